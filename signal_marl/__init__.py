@@ -1,0 +1,49 @@
+"""signal_marl: signalised intersections as PettingZoo agents over SUMO."""
+
+from signal_marl import scenarios as _scenarios  # noqa: F401  (registers the built-in scenarios)
+from signal_marl.demand import Route
+from signal_marl.detectors import DetectorLayout
+from signal_marl.env import EnvConfig, SignalParallelEnv, env, parallel_env
+from signal_marl.errors import (
+    ActionError,
+    ConfigurationError,
+    DemandError,
+    EnvStateError,
+    NetworkBuildError,
+    SignalMarlError,
+    SimulationError,
+    UnknownScenarioError,
+)
+from signal_marl.registry import Scenario, pprint_registry, register, registered_ids, spec
+from signal_marl.rewards import PaperWeights, RewardInputs, register_reward
+from signal_marl.signals import Phase, SignalPlan, Timings
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "ActionError",
+    "ConfigurationError",
+    "DemandError",
+    "DetectorLayout",
+    "EnvConfig",
+    "EnvStateError",
+    "NetworkBuildError",
+    "PaperWeights",
+    "Phase",
+    "RewardInputs",
+    "Route",
+    "Scenario",
+    "SignalMarlError",
+    "SignalParallelEnv",
+    "SignalPlan",
+    "SimulationError",
+    "Timings",
+    "UnknownScenarioError",
+    "env",
+    "parallel_env",
+    "pprint_registry",
+    "register",
+    "register_reward",
+    "registered_ids",
+    "spec",
+]

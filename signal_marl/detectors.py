@@ -1,0 +1,255 @@
+"""Detectors laid out as in the paper, and per-lane readings over each agent's decision interval.
+
+Per incoming lane of a signal:
+
+- ``adv_<lane>``: induction loop 137.9 m upstream of the stop bar (advance detector);
+- ``pres_<lane>``: 55 m lane-area (presence) detector ending at the stop bar;
+- ``tt_<lane>``: multi-entry-exit detector from the advance detector to the stop bar, giving
+  the travel time of every vehicle that crosses the stop bar and the vehicles halting in the zone;
+- ``dis_<lane>``: induction loop at the start of the lane's exit lane (discharge detector).
+
+Readings come only through SUMO's detector APIs, sampled every simulated second (each detector
+aggregates over 1 s) and summed into monotone counters; an agent's interval is the difference of the
+counters between its decisions. The ``oracle`` mode reads the same quantities from ground truth
+(whole-lane halting counts, vehicle positions) for comparison.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from signal_marl.cache import atomic_write_text
+from signal_marl.errors import ConfigurationError
+from signal_marl.network import SignalTopology
+from signal_marl.simulation import Simulation
+
+SENSOR_MODES = ("detector", "oracle")
+
+
+@dataclass(frozen=True)
+class DetectorLayout:
+    """Where the detectors sit, in metres."""
+
+    advance_m: float = 137.9
+    """Advance detector distance upstream of the stop bar."""
+    presence_m: float = 55.0
+    """Length of the stop-bar presence (gap-out) detector."""
+    discharge_m: float = 1.0
+    """Discharge detector distance downstream of the exit lane's start."""
+
+    def __post_init__(self) -> None:
+        for name in ("advance_m", "presence_m", "discharge_m"):
+            value = getattr(self, name)
+            if not isinstance(value, int | float) or not value > 0:
+                raise ConfigurationError(f"{name} must be a positive distance in metres, got {value!r}")
+        if self.presence_m > self.advance_m:
+            raise ConfigurationError(
+                f"presence_m ({self.presence_m}) must not reach beyond advance_m ({self.advance_m})"
+            )
+
+
+@dataclass(frozen=True)
+class LaneReadings:
+    """One agent's per-incoming-lane readings over its last decision interval (arrays, lane order)."""
+
+    queue: np.ndarray
+    """Vehicles halting between the advance detector and the stop bar at the interval's end."""
+    travel_time_s: np.ndarray
+    """Mean advance -> stop-bar travel time of the vehicles that crossed the stop bar in the interval;
+    held from the previous interval when none crossed while vehicles wait, 0 when the zone is empty."""
+    discharged: np.ndarray
+    """Vehicles counted by the discharge detector in the interval."""
+    stuck: np.ndarray
+    """Vehicles queued at the previous decision and still queued now."""
+    arrivals: np.ndarray
+    """Vehicles counted by the advance detector in the interval."""
+    halting_s: np.ndarray
+    """Halting vehicle-seconds in the detection zone over the interval."""
+    free_flow_travel_time_s: np.ndarray
+    """Advance -> stop-bar distance over the speed limit: the desired travel time."""
+    duration_s: int
+    """Length of the interval."""
+
+
+def stuck_vehicles(previous_queue: np.ndarray, discharged: np.ndarray, queue: np.ndarray) -> np.ndarray:
+    """Vehicles queued at the previous decision that are still queued: ``min(L, max(0, L_prev - F))``."""
+    return np.minimum(queue, np.maximum(0.0, previous_queue - discharged))
+
+
+def check_layout(topology: SignalTopology, layout: DetectorLayout) -> None:
+    """Refuse a layout that does not fit the signal's lanes."""
+    for lane in topology.in_lanes:
+        if topology.lane_length_m[lane] <= layout.advance_m:
+            raise ConfigurationError(
+                f"lane {lane} of signal {topology.tls_id} is {topology.lane_length_m[lane]:.1f} m long, "
+                f"too short for an advance detector {layout.advance_m} m upstream of the stop bar"
+            )
+    for lane in topology.out_lanes:
+        if topology.lane_length_m[lane] <= layout.discharge_m:
+            raise ConfigurationError(f"exit lane {lane} is too short for the discharge detector")
+    exits = [_exit_lane(topology, lane) for lane in topology.in_lanes]
+    if len(set(exits)) != len(exits):
+        raise ConfigurationError(
+            f"signal {topology.tls_id}: an exit lane is fed by several incoming lanes, so its "
+            "discharge detector cannot be attributed to one lane (only through movements are supported)"
+        )
+
+
+def _exit_lane(topology: SignalTopology, in_lane: str) -> str:
+    outs = [link.out_lane for link in topology.links if link.in_lane == in_lane]
+    if len(outs) != 1:
+        raise ConfigurationError(
+            f"lane {in_lane} of signal {topology.tls_id} feeds {len(outs)} exit lanes; "
+            "only one movement per incoming lane is supported"
+        )
+    return outs[0]
+
+
+def write_detector_file(path: Path, topologies: Sequence[SignalTopology], layout: DetectorLayout) -> Path:
+    """Write the SUMO additional file declaring every detector (atomically; idempotent)."""
+    lines = ["<additional>"]
+    for topology in topologies:
+        check_layout(topology, layout)
+        for lane in topology.in_lanes:
+            end = topology.lane_length_m[lane]
+            advance = end - layout.advance_m
+            stop_bar = end - 0.1
+            out = _exit_lane(topology, lane)
+            lines += [
+                f'    <inductionLoop id="adv_{lane}" lane="{lane}" pos="{advance:.2f}" period="1" file="NUL"/>',
+                f'    <laneAreaDetector id="pres_{lane}" lane="{lane}" endPos="{end:.2f}" '
+                f'length="{layout.presence_m:.2f}" period="1" file="NUL"/>',
+                f'    <entryExitDetector id="tt_{lane}" period="1" file="NUL" openEntry="true">'
+                f'<detEntry lane="{lane}" pos="{advance:.2f}"/><detExit lane="{lane}" pos="{stop_bar:.2f}"/>'
+                "</entryExitDetector>",
+                f'    <inductionLoop id="dis_{lane}" lane="{out}" pos="{layout.discharge_m:.2f}" '
+                'period="1" file="NUL"/>',
+            ]
+    lines.append("</additional>")
+    atomic_write_text(path, "\n".join(lines) + "\n")
+    return path
+
+
+class SensorBank:
+    """Samples every detector each simulated second and serves each agent its interval readings."""
+
+    def __init__(
+        self,
+        topologies: Sequence[SignalTopology],
+        layout: DetectorLayout,
+        mode: str = "detector",
+    ) -> None:
+        if mode not in SENSOR_MODES:
+            raise ConfigurationError(f"sensors must be one of {SENSOR_MODES}, got {mode!r}")
+        self.mode = mode
+        self.layout = layout
+        self.lanes: list[str] = []
+        self.exit_lanes: list[str] = []
+        self.slices: dict[str, slice] = {}
+        free_flow = []
+        for topology in topologies:
+            check_layout(topology, layout)
+            start = len(self.lanes)
+            for lane in topology.in_lanes:
+                self.lanes.append(lane)
+                self.exit_lanes.append(_exit_lane(topology, lane))
+                free_flow.append(layout.advance_m / topology.lane_speed_m_s[lane])
+            self.slices[topology.tls_id] = slice(start, len(self.lanes))
+        self.free_flow_travel_time_s = np.array(free_flow)
+        self._advance_pos = {
+            lane: topology.lane_length_m[lane] - layout.advance_m
+            for topology in topologies
+            for lane in topology.in_lanes
+        }
+        self.reset(None)
+
+    def reset(self, sim: Simulation | None) -> None:
+        """Bind to a freshly started simulation and zero every counter."""
+        self._sim = sim
+        n = len(self.lanes)
+        # Monotone per-lane totals since the start of the run, one row per quantity:
+        # travel-time sum, vehicles crossing the stop bar, discharged, arrivals, halting vehicle-seconds.
+        self._totals = np.zeros((5, n))
+        self._halting = np.zeros(n)
+        self._occupied = np.zeros(n, dtype=bool)
+        self._snapshots = {tls: self._totals.copy() for tls in self.slices}
+        self._previous_queue = np.zeros(n)
+        self._held_travel_time = np.zeros(n)
+        self._last_decision_s = dict.fromkeys(self.slices, 0)
+        self._entered: dict[str, dict[str, int]] = {lane: {} for lane in self.lanes}
+
+    def sample(self) -> None:
+        """Read every detector for the second just simulated."""
+        if self.mode == "oracle":
+            self._sample_oracle()
+            return
+        api = self._sim.api
+        e3, e1 = api.multientryexit, api.inductionloop
+        totals = self._totals
+        for i, lane in enumerate(self.lanes):
+            crossed = e3.getLastIntervalVehicleSum(f"tt_{lane}")
+            if crossed:
+                totals[0, i] += crossed * e3.getLastIntervalMeanTravelTime(f"tt_{lane}")
+                totals[1, i] += crossed
+            totals[2, i] += e1.getLastIntervalVehicleNumber(f"dis_{lane}")
+            totals[3, i] += e1.getLastIntervalVehicleNumber(f"adv_{lane}")
+            halting = e3.getLastStepHaltingNumber(f"tt_{lane}")
+            self._halting[i] = halting
+            totals[4, i] += halting
+            self._occupied[i] = halting > 0 or e3.getLastStepVehicleNumber(f"tt_{lane}") > 0
+
+    def _sample_oracle(self) -> None:
+        api = self._sim.api
+        now = self._sim.time_s
+        totals = self._totals
+        for i, lane in enumerate(self.lanes):
+            entered = self._entered[lane]
+            ids = api.lane.getLastStepVehicleIDs(lane)
+            present = set(ids)
+            zone = 0
+            for vid in ids:
+                if vid not in entered and api.vehicle.getLanePosition(vid) >= self._advance_pos[lane]:
+                    entered[vid] = now
+                    totals[3, i] += 1
+                zone += vid in entered
+            for vid in [v for v in entered if v not in present]:
+                totals[0, i] += now - entered.pop(vid)
+                totals[1, i] += 1
+                totals[2, i] += 1
+            halting = api.lane.getLastStepHaltingNumber(lane)
+            self._halting[i] = halting
+            totals[4, i] += halting
+            self._occupied[i] = zone > 0
+
+    def take(self, tls_id: str, time_s: int) -> LaneReadings:
+        """Readings of ``tls_id``'s lanes since its previous ``take``; starts its next interval."""
+        lanes = self.slices[tls_id]
+        delta = self._totals[:, lanes] - self._snapshots[tls_id][:, lanes]
+        self._snapshots[tls_id] = self._totals.copy()
+        tt_sum, crossed, discharged, arrivals, halting_s = delta
+        queue = self._halting[lanes].astype(float)
+        held = self._held_travel_time[lanes]
+        travel_time = np.where(
+            crossed > 0,
+            tt_sum / np.maximum(crossed, 1),
+            np.where(self._occupied[lanes], held, 0.0),
+        )
+        self._held_travel_time[lanes] = travel_time
+        stuck = stuck_vehicles(self._previous_queue[lanes], discharged, queue)
+        self._previous_queue[lanes] = queue
+        duration = time_s - self._last_decision_s[tls_id]
+        self._last_decision_s[tls_id] = time_s
+        return LaneReadings(
+            queue=queue,
+            travel_time_s=travel_time,
+            discharged=discharged,
+            stuck=stuck,
+            arrivals=arrivals,
+            halting_s=halting_s,
+            free_flow_travel_time_s=self.free_flow_travel_time_s[lanes],
+            duration_s=duration,
+        )

@@ -1,0 +1,325 @@
+"""The PettingZoo environment: every signalised node of a scenario is an agent.
+
+This is the one module that wires the stages together (network -> simulation -> detectors ->
+observation / reward -> signal controller); see :class:`SignalParallelEnv` for the full spec.
+"""
+
+from __future__ import annotations
+
+import difflib
+import shutil
+import tempfile
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from pettingzoo import ParallelEnv
+from pettingzoo.utils.conversions import parallel_to_aec
+
+from signal_marl.demand import TRAIN, DemandSchedule, demand_names, load_volumes, resolve_demand, routes_xml
+from signal_marl.detectors import SENSOR_MODES, DetectorLayout, LaneReadings, SensorBank, write_detector_file
+from signal_marl.errors import ActionError, ConfigurationError, EnvStateError
+from signal_marl.network import build_network, networks_root, read_topology
+from signal_marl.observation import build_observation, observation_space
+from signal_marl.registry import Scenario, spec
+from signal_marl.rewards import TERM_KEYS, PaperWeights, RewardInputs, get_reward, reward_names
+from signal_marl.signals import CHANGE, KEEP, SignalController, Timings
+from signal_marl.simulation import BACKENDS, Simulation
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    """Overrides accepted by :func:`parallel_env` and :func:`env` (``None`` = the scenario's own)."""
+
+    demand: str = TRAIN
+    """``"train"`` (each direction U(135, 2400) veh/h, drawn per episode from the seed), a period
+    (``"morning"``, ``"midday"``, ``"evening"``) or one hour of the volume table (``"1700"``)."""
+    reward: str = "paper"
+    sensors: str = "detector"
+    """``"detector"`` (loop / lane-area / multi-entry-exit detectors) or ``"oracle"`` (ground truth)."""
+    backend: str = "libsumo"
+    timings: Timings | None = None
+    layout: DetectorLayout | None = None
+    weights: PaperWeights = field(default_factory=PaperWeights)
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.demand, str):
+            raise ConfigurationError(f"demand must be a string, got {self.demand!r}")
+        if self.reward not in reward_names():
+            raise ConfigurationError(f"unknown reward {self.reward!r}; valid: {reward_names()}")
+        if self.sensors not in SENSOR_MODES:
+            raise ConfigurationError(f"sensors must be one of {SENSOR_MODES}, got {self.sensors!r}")
+        if self.backend not in BACKENDS:
+            raise ConfigurationError(f"backend must be one of {BACKENDS}, got {self.backend!r}")
+        for name, kind in (("timings", Timings), ("layout", DetectorLayout), ("weights", PaperWeights)):
+            value = getattr(self, name)
+            if value is not None and not isinstance(value, kind):
+                raise ConfigurationError(f"{name} must be a {kind.__name__}, got {value!r}")
+
+    @classmethod
+    def from_overrides(cls, overrides: dict[str, Any]) -> EnvConfig:
+        valid = [f.name for f in fields(cls)]
+        for name in overrides:
+            if name not in valid:
+                close = difflib.get_close_matches(name, valid, n=1)
+                hint = f" Did you mean {close[0]!r}?" if close else ""
+                raise ConfigurationError(f"unknown override {name!r}.{hint} Valid overrides: {valid}")
+        return cls(**overrides)
+
+
+class SignalParallelEnv(ParallelEnv):
+    """Adaptive signal control over SUMO, one agent per signalised node (PettingZoo ``ParallelEnv``).
+
+    **Agents.** The traffic-light ids of the scenario, sorted (``["C"]`` for ``douglas-70th-v0``).
+
+    **Action.** ``Discrete(2)``: 0 keeps the current phase for ``decision_s`` (3 s); 1 changes to the
+    next phase of the plan: yellow (4 s), all-red (1 s), then the next phase's minimum green (10 s), so
+    the agent's next decision comes 15 s later.
+
+    **Timing of decisions.** The environment advances to the next second at which any agent is due.
+    Agents that are not due (mid-transition or mid-keep) get ``infos[a]["action_mask"] == [1, 0]``,
+    ``infos[a]["due"] == 0``, a reward of 0 and their observation from their last decision; whatever
+    action they are sent is taken as *keep* (no effect). A due agent's reward covers its whole
+    interval since its own previous decision. With one agent every step is exactly 3 s or 15 s.
+
+    **Observation.** A ``Box`` per agent, see :mod:`signal_marl.observation`: per incoming lane the
+    mean advance -> stop-bar travel time (s) and queue (veh), then the one-hot phase and the elapsed
+    green (s). Readings come from detectors (``sensors="detector"``) or ground truth (``"oracle"``).
+
+    **Reward.** ``reward="paper"`` (default): the paper's multi-goal reward; ``"queue"``,
+    ``"wait-change"``, ``"pressure"`` or any name added by :func:`signal_marl.register_reward`. The
+    paper's terms are in every info: ``queue_veh``, ``delay_ratio``, ``discharged_veh``, ``stuck_veh``,
+    ``penalty``; with ``time_s``, ``due``, ``phase``, ``elapsed_green_s``, ``counter`` and
+    ``action_mask``. Keys are fixed from ``reset`` on.
+
+    **Episode end.** The demand's duration (one hour per volume-table hour); all agents are then
+    truncated. No termination otherwise.
+
+    **Start.** ``reset`` starts SUMO, shows phase 0's green and runs its minimum green, so the first
+    observation is at t = 10 s with every agent due.
+
+    **Arguments.** See :class:`EnvConfig`. **Version history.** v0: initial release.
+    """
+
+    metadata = {"name": "signal_marl_v0", "render_modes": [], "is_parallelizable": True}
+
+    def __init__(self, scenario: Scenario, config: EnvConfig | None = None) -> None:
+        self.scenario = scenario
+        self.config = config = config or EnvConfig()
+        self.render_mode = None
+        self.timings = config.timings or scenario.timings
+        layout = config.layout or scenario.layout
+        source_dir = networks_root() / scenario.network
+        self._net_file = build_network(source_dir, scenario.sources)
+        self._volumes = load_volumes(source_dir / scenario.volumes, [r.name for r in scenario.routes])
+        valid_demand = demand_names(self._volumes, scenario.periods)
+        if config.demand not in valid_demand:
+            raise ConfigurationError(f"unknown demand {config.demand!r}; valid: {valid_demand}")
+        topology = read_topology(self._net_file)
+        missing = [p.tls_id for p in scenario.plans if p.tls_id not in topology]
+        if missing:
+            raise ConfigurationError(f"signal plans name traffic lights {missing} absent from the network")
+        self._topologies = [topology[p.tls_id] for p in scenario.plans]
+        self._controllers: dict[str, SignalController] = {}
+        for plan, topo in zip(scenario.plans, self._topologies, strict=True):
+            links = [(link.in_edge, link.out_edge) for link in topo.links]
+            self._controllers[plan.tls_id] = SignalController(plan, self.timings, links)
+            _check_no_conflicts(plan, topo, links)
+        self._sensors = SensorBank(self._topologies, layout, config.sensors)
+        self._detector_file = write_detector_file(
+            self._net_file.parent / f"detectors-{_layout_key(layout)}.add.xml", self._topologies, layout
+        )
+        self._reward_fn = get_reward(config.reward)
+        self._downstream = self._downstream_lanes()
+        self.possible_agents = sorted(self._controllers)
+        self._observation_spaces = {
+            a: observation_space(len(t.in_lanes), self._controllers[t.tls_id].num_phases)
+            for a, t in zip([p.tls_id for p in scenario.plans], self._topologies, strict=True)
+        }
+        self._action_spaces = {a: spaces.Discrete(2) for a in self.possible_agents}
+        self._sim = Simulation(config.backend)
+        self._rng: np.random.Generator | None = None
+        self._tmpdir: Path | None = None
+        self.agents: list[str] = []
+        self._ready = False
+        self.schedule: DemandSchedule | None = None
+
+    # -- spaces ---------------------------------------------------------------------------------
+    def observation_space(self, agent: str) -> spaces.Box:
+        return self._observation_spaces[agent]
+
+    def action_space(self, agent: str) -> spaces.Discrete:
+        return self._action_spaces[agent]
+
+    @property
+    def time_s(self) -> int:
+        """Current simulated time."""
+        return self._sim.time_s
+
+    # -- episode --------------------------------------------------------------------------------
+    def reset(self, seed: int | None = None, options: dict | None = None):
+        if seed is not None:
+            self._rng = np.random.default_rng(seed)
+        elif self._rng is None:
+            self._rng = np.random.default_rng()
+        scenario = self.scenario
+        self.schedule = resolve_demand(
+            self.config.demand, self._volumes, scenario.periods, [r.name for r in scenario.routes],
+            self._rng, scenario.train_range_veh_h,
+        )  # fmt: skip
+        sumo_seed = int(self._rng.integers(0, 2**31 - 1))
+        if self._tmpdir is None:
+            self._tmpdir = Path(tempfile.mkdtemp(prefix="signal_marl-routes-"))
+        route_file = self._tmpdir / "routes.rou.xml"
+        route_file.write_text(routes_xml(self.schedule, scenario.routes))
+        self._ready = False
+        self._sim.start(self._net_file, route_file, self._detector_file, sumo_seed)
+        self._sensors.reset(self._sim)
+        for controller in self._controllers.values():
+            controller.reset(0)
+        self._previous: dict[str, LaneReadings | None] = dict.fromkeys(self.possible_agents)
+        self._end_s = self.schedule.duration_s
+        self.agents = list(self.possible_agents)
+        self._advance_to(self._next_decision_s())
+        observations, _, infos = self._observe()
+        self._last_obs = observations
+        self._ready = True
+        return observations, infos
+
+    def step(self, actions: dict[str, Any]):
+        if not self._ready:
+            raise EnvStateError("call reset() before step()")
+        if not self.agents:
+            raise EnvStateError("the episode has ended; call reset() to start a new one")
+        decided = self._validate(actions)
+        now = self._sim.time_s
+        for agent, action in decided.items():
+            controller = self._controllers[agent]
+            if controller.is_due(now):
+                controller.decide(now, action)
+        self._advance_to(self._next_decision_s())
+        observations, rewards, infos = self._observe()
+        self._last_obs = observations
+        done = self._sim.time_s >= self._end_s
+        terminations = dict.fromkeys(self.agents, False)
+        truncations = dict.fromkeys(self.agents, done)
+        if done:
+            self.agents = []
+        return observations, rewards, terminations, truncations, infos
+
+    def close(self) -> None:
+        self._sim.close()
+        self._ready = False
+        self.agents = []
+        if self._tmpdir is not None:
+            shutil.rmtree(self._tmpdir, ignore_errors=True)
+            self._tmpdir = None
+
+    # -- internals ------------------------------------------------------------------------------
+    def _validate(self, actions: dict[str, Any]) -> dict[str, int]:
+        if not isinstance(actions, dict):
+            raise ActionError(f"actions must be a dict agent -> action, got {type(actions).__name__}")
+        unknown = sorted(set(actions) - set(self.agents), key=str)
+        missing = sorted(set(self.agents) - set(actions))
+        if unknown or missing:
+            raise ActionError(
+                f"actions must have exactly the live agents {self.agents}; "
+                f"unknown: {unknown}, missing: {missing}"
+            )
+        decided = {}
+        for agent, action in actions.items():
+            value = np.asarray(action)
+            if value.size != 1 or not np.issubdtype(value.dtype, np.integer) or int(value) not in (KEEP, CHANGE):
+                raise ActionError(f"action for agent {agent!r} must be 0 (keep) or 1 (change), got {action!r}")
+            decided[agent] = int(value)
+        return decided
+
+    def _next_decision_s(self) -> int:
+        return min(min(c.next_decision_s for c in self._controllers.values()), self._end_s)
+
+    def _advance_to(self, target_s: int) -> None:
+        sim, sensors, controllers = self._sim, self._sensors, self._controllers.values()
+        while sim.time_s < target_s:
+            for controller in controllers:
+                controller.apply(sim.time_s, sim)
+            sim.step()
+            sensors.sample()
+
+    def _downstream_lanes(self) -> dict[str, list[str]]:
+        """Per agent, its exit lanes that are incoming lanes of some signal (for ``pressure``)."""
+        incoming = {lane for t in self._topologies for lane in t.in_lanes}
+        return {t.tls_id: [lane for lane in t.out_lanes if lane in incoming] for t in self._topologies}
+
+    def _observe(self):
+        now = self._sim.time_s
+        final = now >= self._end_s
+        taken: dict[str, LaneReadings] = {}
+        for agent in self.agents:
+            if final or self._controllers[agent].is_due(now):
+                taken[agent] = self._sensors.take(agent, now)
+        queue_of = {
+            lane: q for agent, r in taken.items() for lane, q in zip(self._sensor_lanes(agent), r.queue, strict=True)
+        }
+        observations, rewards, infos = {}, {}, {}
+        for agent in self.agents:
+            controller = self._controllers[agent]
+            info = {"time_s": float(now), "due": 0.0, "phase": float(controller.phase),
+                    "elapsed_green_s": float(controller.elapsed_green_s(now)),
+                    "counter": float(controller.counter), **dict.fromkeys(TERM_KEYS, 0.0)}  # fmt: skip
+            reward = 0.0
+            readings = taken.get(agent)
+            if readings is None:
+                observations[agent] = self._last_obs[agent]
+            else:
+                counter = controller.mark_decision(now)
+                downstream = np.array([queue_of.get(lane, 0.0) for lane in self._downstream[agent]])
+                inputs = RewardInputs(readings, self._previous[agent], counter, downstream, self.config.weights)
+                reward = float(self._reward_fn(inputs))
+                info.update(_terms(inputs))
+                info["counter"] = float(counter)
+                info["due"] = float(controller.is_due(now) and not final)
+                self._previous[agent] = readings
+                observations[agent] = build_observation(
+                    readings, controller.phase, controller.num_phases, controller.elapsed_green_s(now)
+                )
+            info["action_mask"] = np.array([1, int(info["due"])], dtype=np.int8)
+            rewards[agent] = reward
+            infos[agent] = info
+        return observations, rewards, infos
+
+    def _sensor_lanes(self, agent: str) -> list[str]:
+        return self._sensors.lanes[self._sensors.slices[agent]]
+
+
+def _terms(inputs: RewardInputs) -> dict[str, float]:
+    from signal_marl.rewards import reward_terms
+
+    return reward_terms(inputs)
+
+
+def _layout_key(layout: DetectorLayout) -> str:
+    return f"{layout.advance_m:g}-{layout.presence_m:g}-{layout.discharge_m:g}"
+
+
+def _check_no_conflicts(plan, topology, links) -> None:
+    for phase in plan.phases:
+        green = {i for i, m in enumerate(links) if m in set(phase.green)}
+        clashes = [(a, b) for a, b in topology.conflicts if a in green and b in green]
+        if clashes:
+            named = [(links[a], links[b]) for a, b in clashes]
+            raise ConfigurationError(
+                f"phase {phase.name!r} of signal {plan.tls_id!r} gives green to conflicting movements {named}"
+            )
+
+
+def parallel_env(scenario_id: str, **overrides: Any) -> SignalParallelEnv:
+    """The PettingZoo ``ParallelEnv`` of a registered scenario, with :class:`EnvConfig` overrides."""
+    scenario = spec(scenario_id)
+    return SignalParallelEnv(scenario, EnvConfig.from_overrides(overrides))
+
+
+def env(scenario_id: str, **overrides: Any):
+    """The AEC form of :func:`parallel_env` (agents act in turn; the step runs once all have acted)."""
+    return parallel_to_aec(parallel_env(scenario_id, **overrides))

@@ -1,0 +1,42 @@
+"""The package's exception types.
+
+Every error a user can trigger derives from :class:`SignalMarlError`; the subclasses also derive from
+the builtin they refine (``ValueError``, ``KeyError``, ``RuntimeError``) so generic handlers still work.
+"""
+
+from __future__ import annotations
+
+
+class SignalMarlError(Exception):
+    """Base class of every error raised by signal_marl."""
+
+
+class ConfigurationError(SignalMarlError, ValueError):
+    """An argument, override or configuration value is invalid."""
+
+
+class UnknownScenarioError(SignalMarlError, KeyError):
+    """A scenario id is not registered."""
+
+    def __str__(self) -> str:  # KeyError quotes its message; keep it readable.
+        return str(self.args[0]) if self.args else ""
+
+
+class NetworkBuildError(SignalMarlError, RuntimeError):
+    """A network source file is missing or netconvert rejected it."""
+
+
+class DemandError(SignalMarlError, ValueError):
+    """A demand (volume) table is malformed or a demand name is unknown."""
+
+
+class SimulationError(SignalMarlError, RuntimeError):
+    """SUMO failed, or a simulation was used in a way SUMO does not support."""
+
+
+class EnvStateError(SignalMarlError, RuntimeError):
+    """The environment was used out of order (step before reset, after the episode ended, ...)."""
+
+
+class ActionError(SignalMarlError, ValueError):
+    """An action dictionary has a missing or unknown agent, or an out-of-range action."""

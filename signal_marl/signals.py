@@ -1,0 +1,178 @@
+"""Signal timings, phase plans and the signal controller: the only writer of traffic-light state.
+
+The controller is a small state machine over whole simulated seconds. Its safety rules hold whatever
+actions arrive: a change always serves yellow, then all-red, then the full minimum green of the next
+phase before the next decision, and a green is never shown to two conflicting movements (plans are
+checked against the network's conflict matrix when the environment is built).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Protocol
+
+from signal_marl.errors import ConfigurationError
+
+KEEP = 0
+CHANGE = 1
+
+Movement = tuple[str, str]
+"""A movement as ``(incoming_edge_id, outgoing_edge_id)``."""
+
+
+def _whole_seconds(name: str, value: float, minimum: float) -> None:
+    if not isinstance(value, int | float) or isinstance(value, bool):
+        raise ConfigurationError(f"{name} must be a number of seconds, got {value!r}")
+    if value != int(value) or value < minimum:
+        raise ConfigurationError(
+            f"{name} must be a whole number of seconds >= {minimum:g} (the simulation steps 1 s), "
+            f"got {value!r}"
+        )
+
+
+@dataclass(frozen=True)
+class Timings:
+    """Signal timings in seconds; the defaults are the paper's (FHWA-based) values."""
+
+    min_green_s: int = 10
+    yellow_s: int = 4
+    all_red_s: int = 1
+    max_green_s: int = 60
+    """Recommended maximum green (10 s minimum + 50 s max-out). The agent may exceed it; the
+    paper's reward discounts discharges beyond it by ``C**counter``."""
+    decision_s: int = 3
+    """Duration of a *keep* step."""
+
+    def __post_init__(self) -> None:
+        _whole_seconds("min_green_s", self.min_green_s, 1)
+        _whole_seconds("yellow_s", self.yellow_s, 1)
+        _whole_seconds("all_red_s", self.all_red_s, 0)
+        _whole_seconds("decision_s", self.decision_s, 1)
+        _whole_seconds("max_green_s", self.max_green_s, 1)
+        if self.max_green_s < self.min_green_s:
+            raise ConfigurationError(
+                f"max_green_s ({self.max_green_s}) must be >= min_green_s ({self.min_green_s})"
+            )
+
+    @property
+    def change_s(self) -> int:
+        """Duration of a *change* step: yellow + all-red + minimum green (15 s by default)."""
+        return int(self.yellow_s + self.all_red_s + self.min_green_s)
+
+
+@dataclass(frozen=True)
+class Phase:
+    """A signal phase: a name and the movements that get green together."""
+
+    name: str
+    green: tuple[Movement, ...]
+
+    def __post_init__(self) -> None:
+        if not self.green:
+            raise ConfigurationError(f"phase {self.name!r} has no green movement")
+
+
+@dataclass(frozen=True)
+class SignalPlan:
+    """The phase sequence of one signalised node; a change moves to the next phase, cyclically."""
+
+    tls_id: str
+    phases: tuple[Phase, ...]
+
+    def __post_init__(self) -> None:
+        if len(self.phases) < 2:
+            raise ConfigurationError(
+                f"signal {self.tls_id!r} needs at least two phases, got {len(self.phases)}"
+            )
+        names = [p.name for p in self.phases]
+        if len(set(names)) != len(names):
+            raise ConfigurationError(f"signal {self.tls_id!r} has duplicate phase names: {names}")
+
+
+class SignalWriter(Protocol):
+    """What the controller needs from the simulation: a way to show a link-state string."""
+
+    def set_signal_state(self, tls_id: str, state: str) -> None: ...
+
+
+class SignalController:
+    """Runs one node's phase plan and writes its signal state; pure bookkeeping apart from ``writer``.
+
+    ``links`` gives, per SUMO link index of the node, the movement it serves.
+    """
+
+    def __init__(self, plan: SignalPlan, timings: Timings, links: Sequence[Movement]) -> None:
+        self.plan = plan
+        self.timings = timings
+        known = set(links)
+        for phase in plan.phases:
+            missing = [m for m in phase.green if m not in known]
+            if missing:
+                raise ConfigurationError(
+                    f"phase {phase.name!r} of signal {plan.tls_id!r} names movements the network "
+                    f"does not have: {missing}; the node's movements are {sorted(known)}"
+                )
+        greens = [frozenset(phase.green) for phase in plan.phases]
+        self._green_states = [_state(links, g, set()) for g in greens]
+        n = len(greens)
+        self._yellow_states = [_state(links, greens[i] & greens[(i + 1) % n], greens[i]) for i in range(n)]
+        self._red_states = [_state(links, greens[i] & greens[(i + 1) % n], set()) for i in range(n)]
+        self.reset(0)
+
+    @property
+    def num_phases(self) -> int:
+        return len(self.plan.phases)
+
+    def reset(self, time_s: int) -> None:
+        """Start phase 0's green at ``time_s``; the first decision follows its minimum green."""
+        self.phase = 0
+        self.green_start_s = time_s
+        self.next_decision_s = time_s + self.timings.min_green_s
+        self.counter = 0
+        self._pending: list[tuple[int, str]] = [(time_s, self._green_states[0])]
+
+    def is_due(self, time_s: int) -> bool:
+        """Whether the agent decides at ``time_s``."""
+        return time_s >= self.next_decision_s
+
+    def in_transition(self, time_s: int) -> bool:
+        """Whether ``time_s`` falls in a yellow or all-red interval."""
+        return time_s < self.green_start_s
+
+    def elapsed_green_s(self, time_s: int) -> int:
+        """Seconds the current green has been shown (0 during yellow / all-red)."""
+        return max(0, time_s - self.green_start_s)
+
+    def decide(self, time_s: int, action: int) -> None:
+        """Apply a keep (0) or change (1) decision taken at ``time_s``; the agent must be due."""
+        assert self.is_due(time_s), "decide() called for an agent that is not due"
+        t = self.timings
+        if action == CHANGE:
+            current = self.phase
+            self.phase = (current + 1) % self.num_phases
+            self.green_start_s = time_s + t.yellow_s + t.all_red_s
+            self.counter = 0
+            self._pending = [(time_s, self._yellow_states[current])]
+            if t.all_red_s:
+                self._pending.append((time_s + t.yellow_s, self._red_states[current]))
+            self._pending.append((self.green_start_s, self._green_states[self.phase]))
+            self.next_decision_s = self.green_start_s + t.min_green_s
+        else:
+            self.next_decision_s = time_s + t.decision_s
+
+    def mark_decision(self, time_s: int) -> int:
+        """Update and return the counter of decisions taken beyond the recommended max green."""
+        if self.elapsed_green_s(time_s) > self.timings.max_green_s:
+            self.counter += 1
+        return self.counter
+
+    def apply(self, time_s: int, writer: SignalWriter) -> None:
+        """Write every state change due by ``time_s``; call once per simulated second."""
+        while self._pending and self._pending[0][0] <= time_s:
+            writer.set_signal_state(self.plan.tls_id, self._pending.pop(0)[1])
+
+
+def _state(links: Sequence[Movement], green: set | frozenset, yellow: set | frozenset) -> str:
+    """SUMO link-state string: 'G' for ``green`` movements, 'y' for ``yellow`` ones, 'r' otherwise."""
+    return "".join("G" if m in green else "y" if m in yellow else "r" for m in links)
