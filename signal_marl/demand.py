@@ -114,9 +114,7 @@ def resolve_demand(
     elif name in table.rates:
         hours = (name,)
     else:
-        raise DemandError(
-            f"unknown demand {name!r}; valid: {demand_names(table, periods)}"
-        )
+        raise DemandError(f"unknown demand {name!r}; valid: {demand_names(table, periods)}")
     unknown = [h for h in hours if h not in table.rates]
     if unknown:
         raise DemandError(f"period {name!r} names hours {unknown} missing from the volume table")

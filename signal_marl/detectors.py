@@ -160,6 +160,7 @@ class SensorBank:
                 free_flow.append(layout.advance_m / topology.lane_speed_m_s[lane])
             self.slices[topology.tls_id] = slice(start, len(self.lanes))
         self.free_flow_travel_time_s = np.array(free_flow)
+        self._ids = [(f"tt_{lane}", f"dis_{lane}", f"adv_{lane}") for lane in self.lanes]
         self._advance_pos = {
             lane: topology.lane_length_m[lane] - layout.advance_m
             for topology in topologies
@@ -171,12 +172,13 @@ class SensorBank:
         """Bind to a freshly started simulation and zero every counter."""
         self._sim = sim
         n = len(self.lanes)
-        # Monotone per-lane totals since the start of the run, one row per quantity:
-        # travel-time sum, vehicles crossing the stop bar, discharged, arrivals, halting vehicle-seconds.
-        self._totals = np.zeros((5, n))
-        self._halting = np.zeros(n)
-        self._occupied = np.zeros(n, dtype=bool)
-        self._snapshots = {tls: self._totals.copy() for tls in self.slices}
+        # Monotone per-lane totals since the start of the run, one list per quantity (plain lists:
+        # they are updated every simulated second): travel-time sum, vehicles crossing the stop
+        # bar, discharged, arrivals, halting vehicle-seconds.
+        self._totals = [[0.0] * n for _ in range(5)]
+        self._halting = [0] * n
+        self._occupied = [False] * n
+        self._snapshots = {tls: np.zeros((5, n)) for tls in self.slices}
         self._previous_queue = np.zeros(n)
         self._held_travel_time = np.zeros(n)
         self._last_decision_s = dict.fromkeys(self.slices, 0)
@@ -189,18 +191,19 @@ class SensorBank:
             return
         api = self._sim.api
         e3, e1 = api.multientryexit, api.inductionloop
-        totals = self._totals
-        for i, lane in enumerate(self.lanes):
-            crossed = e3.getLastIntervalVehicleSum(f"tt_{lane}")
+        tt_sum, crossed_total, discharged, arrivals, halting_s = self._totals
+        halting_now, occupied = self._halting, self._occupied
+        for i, (tt_id, dis_id, adv_id) in enumerate(self._ids):
+            crossed = e3.getLastIntervalVehicleSum(tt_id)
             if crossed:
-                totals[0, i] += crossed * e3.getLastIntervalMeanTravelTime(f"tt_{lane}")
-                totals[1, i] += crossed
-            totals[2, i] += e1.getLastIntervalVehicleNumber(f"dis_{lane}")
-            totals[3, i] += e1.getLastIntervalVehicleNumber(f"adv_{lane}")
-            halting = e3.getLastStepHaltingNumber(f"tt_{lane}")
-            self._halting[i] = halting
-            totals[4, i] += halting
-            self._occupied[i] = halting > 0 or e3.getLastStepVehicleNumber(f"tt_{lane}") > 0
+                tt_sum[i] += crossed * e3.getLastIntervalMeanTravelTime(tt_id)
+                crossed_total[i] += crossed
+            discharged[i] += e1.getLastIntervalVehicleNumber(dis_id)
+            arrivals[i] += e1.getLastIntervalVehicleNumber(adv_id)
+            halting = e3.getLastStepHaltingNumber(tt_id)
+            halting_now[i] = halting
+            halting_s[i] += halting
+            occupied[i] = halting > 0 or e3.getLastStepVehicleNumber(tt_id) > 0
 
     def _sample_oracle(self) -> None:
         api = self._sim.api
@@ -214,29 +217,30 @@ class SensorBank:
             for vid in ids:
                 if vid not in entered and api.vehicle.getLanePosition(vid) >= self._advance_pos[lane]:
                     entered[vid] = now
-                    totals[3, i] += 1
+                    totals[3][i] += 1
                 zone += vid in entered
             for vid in [v for v in entered if v not in present]:
-                totals[0, i] += now - entered.pop(vid)
-                totals[1, i] += 1
-                totals[2, i] += 1
+                totals[0][i] += now - entered.pop(vid)
+                totals[1][i] += 1
+                totals[2][i] += 1
             halting = api.lane.getLastStepHaltingNumber(lane)
             self._halting[i] = halting
-            totals[4, i] += halting
+            totals[4][i] += halting
             self._occupied[i] = zone > 0
 
     def take(self, tls_id: str, time_s: int) -> LaneReadings:
         """Readings of ``tls_id``'s lanes since its previous ``take``; starts its next interval."""
         lanes = self.slices[tls_id]
-        delta = self._totals[:, lanes] - self._snapshots[tls_id][:, lanes]
-        self._snapshots[tls_id] = self._totals.copy()
+        totals = np.array(self._totals)
+        delta = totals[:, lanes] - self._snapshots[tls_id][:, lanes]
+        self._snapshots[tls_id] = totals
         tt_sum, crossed, discharged, arrivals, halting_s = delta
-        queue = self._halting[lanes].astype(float)
+        queue = np.array(self._halting[lanes], dtype=float)
         held = self._held_travel_time[lanes]
         travel_time = np.where(
             crossed > 0,
             tt_sum / np.maximum(crossed, 1),
-            np.where(self._occupied[lanes], held, 0.0),
+            np.where(np.array(self._occupied[lanes]), held, 0.0),
         )
         self._held_travel_time[lanes] = travel_time
         stuck = stuck_vehicles(self._previous_queue[lanes], discharged, queue)

@@ -145,6 +145,8 @@ class SignalParallelEnv(ParallelEnv):
         self.agents: list[str] = []
         self._ready = False
         self.schedule: DemandSchedule | None = None
+        self.sumo_seed: int | None = None
+        """The seed SUMO was started with at the last reset (drawn from the env's seed)."""
 
     # -- spaces ---------------------------------------------------------------------------------
     def observation_space(self, agent: str) -> spaces.Box:
@@ -152,6 +154,21 @@ class SignalParallelEnv(ParallelEnv):
 
     def action_space(self, agent: str) -> spaces.Discrete:
         return self._action_spaces[agent]
+
+    @property
+    def net_file(self) -> Path:
+        """The built ``.net.xml`` this environment simulates."""
+        return self._net_file
+
+    @property
+    def detector_file(self) -> Path:
+        """The SUMO additional file declaring this environment's detectors."""
+        return self._detector_file
+
+    @property
+    def sensor_lanes(self) -> dict[str, list[str]]:
+        """Per agent, its incoming lanes in observation order."""
+        return {agent: self._sensor_lanes(agent) for agent in self.possible_agents}
 
     @property
     def time_s(self) -> int:
@@ -169,7 +186,7 @@ class SignalParallelEnv(ParallelEnv):
             self.config.demand, self._volumes, scenario.periods, [r.name for r in scenario.routes],
             self._rng, scenario.train_range_veh_h,
         )  # fmt: skip
-        sumo_seed = int(self._rng.integers(0, 2**31 - 1))
+        self.sumo_seed = sumo_seed = int(self._rng.integers(0, 2**31 - 1))
         if self._tmpdir is None:
             self._tmpdir = Path(tempfile.mkdtemp(prefix="signal_marl-routes-"))
         route_file = self._tmpdir / "routes.rou.xml"
@@ -231,8 +248,14 @@ class SignalParallelEnv(ParallelEnv):
         decided = {}
         for agent, action in actions.items():
             value = np.asarray(action)
-            if value.size != 1 or not np.issubdtype(value.dtype, np.integer) or int(value) not in (KEEP, CHANGE):
-                raise ActionError(f"action for agent {agent!r} must be 0 (keep) or 1 (change), got {action!r}")
+            if (
+                value.size != 1
+                or not np.issubdtype(value.dtype, np.integer)
+                or int(value) not in (KEEP, CHANGE)
+            ):
+                raise ActionError(
+                    f"action for agent {agent!r} must be 0 (keep) or 1 (change), got {action!r}"
+                )
             decided[agent] = int(value)
         return decided
 
@@ -260,7 +283,9 @@ class SignalParallelEnv(ParallelEnv):
             if final or self._controllers[agent].is_due(now):
                 taken[agent] = self._sensors.take(agent, now)
         queue_of = {
-            lane: q for agent, r in taken.items() for lane, q in zip(self._sensor_lanes(agent), r.queue, strict=True)
+            lane: q
+            for agent, r in taken.items()
+            for lane, q in zip(self._sensor_lanes(agent), r.queue, strict=True)
         }
         observations, rewards, infos = {}, {}, {}
         for agent in self.agents:
@@ -275,7 +300,9 @@ class SignalParallelEnv(ParallelEnv):
             else:
                 counter = controller.mark_decision(now)
                 downstream = np.array([queue_of.get(lane, 0.0) for lane in self._downstream[agent]])
-                inputs = RewardInputs(readings, self._previous[agent], counter, downstream, self.config.weights)
+                inputs = RewardInputs(
+                    readings, self._previous[agent], counter, downstream, self.config.weights
+                )
                 reward = float(self._reward_fn(inputs))
                 info.update(_terms(inputs))
                 info["counter"] = float(counter)

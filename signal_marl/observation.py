@@ -32,6 +32,6 @@ def build_observation(
     """Concatenate travel times, queues, the one-hot phase and the elapsed green."""
     one_hot = np.zeros(num_phases)
     one_hot[phase] = 1.0
-    return np.concatenate(
-        [readings.travel_time_s, readings.queue, one_hot, [float(elapsed_green_s)]]
-    ).astype(np.float32)
+    return np.concatenate([readings.travel_time_s, readings.queue, one_hot, [float(elapsed_green_s)]]).astype(
+        np.float32
+    )

@@ -1,0 +1,104 @@
+"""One simulated hour of the reference scenario at the 1700 volumes: the ParallelEnv under random
+actions against a raw libsumo loop over the same network, demand, detectors (all read every second)
+and the very same signal timings (the env's decisions replayed), so both simulate identical traffic.
+
+Run: ``python benchmarks/env_speed.py [--repeats 5]``. Target: env / raw <= 1.3.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+
+import libsumo
+import numpy as np
+
+import signal_marl
+from signal_marl.signals import SignalController
+from signal_marl.simulation import sumo_binary
+
+SCENARIO = "douglas-70th-v0"
+
+
+def run_env(seed: int) -> tuple[float, list[int], int, str, int]:
+    """Time one hour through the ParallelEnv; return the decisions taken and what the replay needs."""
+    env = signal_marl.parallel_env(SCENARIO, demand="1700")
+    rng = np.random.default_rng(seed)
+    decisions = []
+    start = time.perf_counter()
+    _, infos = env.reset(seed=seed)
+    while env.agents:
+        action = int(rng.integers(2))
+        if infos["C"]["due"]:
+            decisions.append(action)
+        _, _, _, _, infos = env.step({"C": action})
+    elapsed = time.perf_counter() - start
+    arrived = env._sim.api.simulation.getArrivedNumber()  # last second only; see replay check below
+    env.close()
+    return elapsed, decisions, env.sumo_seed, str(env.schedule), arrived
+
+
+def run_raw(env: signal_marl.SignalParallelEnv, sumo_seed: int, decisions: list[int]) -> tuple[float, int]:
+    """The same hour as a bare loop: libsumo, the same detector reads, the same signal decisions."""
+    route_file = env._tmpdir / "routes.rou.xml"
+    lanes = env.sensor_lanes["C"]
+    controller: SignalController = env._controllers["C"]
+    writer = _Writer()
+    start = time.perf_counter()
+    libsumo.start([sumo_binary(), "-n", str(env.net_file), "-r", str(route_file), "-a", str(env.detector_file),
+                   "--seed", str(sumo_seed), "--begin", "0", "--step-length", "1", "--time-to-teleport", "-1",
+                   "--no-step-log", "true", "--no-warnings", "true", "--duration-log.disable", "true",
+                   "--collision.action", "warn"])  # fmt: skip
+    e3, e1 = libsumo.multientryexit, libsumo.inductionloop
+    controller.reset(0)
+    pending = iter(decisions)
+    total = 0.0
+    for t in range(3600):
+        if controller.is_due(t):
+            controller.decide(t, next(pending, 0))
+        controller.apply(t, writer)
+        libsumo.simulationStep()
+        for lane in lanes:
+            crossed = e3.getLastIntervalVehicleSum(f"tt_{lane}")
+            if crossed:
+                total += e3.getLastIntervalMeanTravelTime(f"tt_{lane}")
+            total += e1.getLastIntervalVehicleNumber(f"dis_{lane}")
+            total += e1.getLastIntervalVehicleNumber(f"adv_{lane}")
+            total += e3.getLastStepHaltingNumber(f"tt_{lane}") + e3.getLastStepVehicleNumber(f"tt_{lane}")
+    arrived = libsumo.simulation.getArrivedNumber()
+    libsumo.close()
+    return time.perf_counter() - start, arrived
+
+
+class _Writer:
+    def set_signal_state(self, tls_id: str, state: str) -> None:
+        libsumo.trafficlight.setRedYellowGreenState(tls_id, state)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--repeats", type=int, default=5)
+    args = parser.parse_args()
+    env_times, raw_times = [], []
+    for seed in range(args.repeats):  # interleaved, so both see the same machine load
+        env_s, decisions, sumo_seed, _, env_arrived = run_env(seed)
+        # A second env object, reset to the same seed, provides the identical route file to replay.
+        probe = signal_marl.parallel_env(SCENARIO, demand="1700")
+        probe.reset(seed=seed)
+        probe._sim.close()
+        raw_s, raw_arrived = run_raw(probe, sumo_seed, decisions)
+        probe.close()
+        if raw_arrived != env_arrived:
+            raise SystemExit(f"replay diverged (arrivals in the last second {raw_arrived} vs {env_arrived})")
+        env_times.append(env_s)
+        raw_times.append(raw_s)
+    env_s, raw_s = statistics.median(env_times), statistics.median(raw_times)
+    print(f"one simulated hour, {SCENARIO} @ 1700 volumes, random actions, median of {args.repeats}")
+    print(f"  raw libsumo loop + detectors : {raw_s:.3f} s wall  ({3600 / raw_s:,.0f} sim-s per wall-s)")
+    print(f"  ParallelEnv                  : {env_s:.3f} s wall  ({3600 / env_s:,.0f} sim-s per wall-s)")
+    print(f"  ratio env / raw              : {env_s / raw_s:.2f}  (target <= 1.3)")
+
+
+if __name__ == "__main__":
+    main()
