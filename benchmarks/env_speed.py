@@ -50,7 +50,7 @@ def run_raw(env: signal_marl.SignalParallelEnv, sumo_seed: int, decisions: list[
                    "--seed", str(sumo_seed), "--begin", "0", "--step-length", "1", "--time-to-teleport", "-1",
                    "--no-step-log", "true", "--no-warnings", "true", "--duration-log.disable", "true",
                    "--collision.action", "warn"])  # fmt: skip
-    e3, e1 = libsumo.multientryexit, libsumo.inductionloop
+    e3, e2, e1 = libsumo.multientryexit, libsumo.lanearea, libsumo.inductionloop
     controller.reset(0)
     pending = iter(decisions)
     total = 0.0
@@ -65,7 +65,7 @@ def run_raw(env: signal_marl.SignalParallelEnv, sumo_seed: int, decisions: list[
                 total += e3.getLastIntervalMeanTravelTime(f"tt_{lane}")
             total += e1.getLastIntervalVehicleNumber(f"dis_{lane}")
             total += e1.getLastIntervalVehicleNumber(f"adv_{lane}")
-            total += e3.getLastStepHaltingNumber(f"tt_{lane}") + e3.getLastStepVehicleNumber(f"tt_{lane}")
+            total += e2.getLastStepHaltingNumber(f"q_{lane}") + e2.getLastStepVehicleNumber(f"q_{lane}")
     arrived = libsumo.simulation.getArrivedNumber()
     libsumo.close()
     return time.perf_counter() - start, arrived

@@ -5,13 +5,15 @@ Per incoming lane of a signal:
 - ``adv_<lane>``: induction loop 137.9 m upstream of the stop bar (advance detector);
 - ``pres_<lane>``: 55 m lane-area (presence) detector ending at the stop bar;
 - ``tt_<lane>``: multi-entry-exit detector from the advance detector to the stop bar, giving
-  the travel time of every vehicle that crosses the stop bar and the vehicles halting in the zone;
+  the travel time of every vehicle that crosses the stop bar;
+- ``q_<lane>``: lane-area detector covering the same zone, giving the halting (queued) vehicles;
 - ``dis_<lane>``: induction loop at the start of the lane's exit lane (discharge detector).
 
 Readings come only through SUMO's detector APIs, sampled every simulated second (each detector
 aggregates over 1 s) and summed into monotone counters; an agent's interval is the difference of the
 counters between its decisions. The ``oracle`` mode reads the same quantities from ground truth
-(whole-lane halting counts, vehicle positions) for comparison.
+(every vehicle on the lane: positions and speeds, the queue not limited to the detection zone) for
+comparison.
 """
 
 from __future__ import annotations
@@ -28,6 +30,8 @@ from signal_marl.network import SignalTopology
 from signal_marl.simulation import Simulation
 
 SENSOR_MODES = ("detector", "oracle")
+HALTING_SPEED_M_S = 5 / 3.6
+"""A vehicle slower than this (SUMO's lane-area default, 5 km/h) counts as queued."""
 
 
 @dataclass(frozen=True)
@@ -60,7 +64,8 @@ class LaneReadings:
     """Vehicles halting between the advance detector and the stop bar at the interval's end."""
     travel_time_s: np.ndarray
     """Mean advance -> stop-bar travel time of the vehicles that crossed the stop bar in the interval;
-    held from the previous interval when none crossed while vehicles wait, 0 when the zone is empty."""
+    held from the previous interval (at first: the free-flow time) when none crossed while vehicles
+    are in the zone, 0 when the zone is empty."""
     discharged: np.ndarray
     """Vehicles counted by the discharge detector in the interval."""
     stuck: np.ndarray
@@ -123,6 +128,9 @@ def write_detector_file(path: Path, topologies: Sequence[SignalTopology], layout
                 f'    <inductionLoop id="adv_{lane}" lane="{lane}" pos="{advance:.2f}" period="1" file="NUL"/>',
                 f'    <laneAreaDetector id="pres_{lane}" lane="{lane}" endPos="{end:.2f}" '
                 f'length="{layout.presence_m:.2f}" period="1" file="NUL"/>',
+                f'    <laneAreaDetector id="q_{lane}" lane="{lane}" endPos="{end:.2f}" '
+                f'length="{layout.advance_m:.2f}" period="1" file="NUL" timeThreshold="0" '
+                f'speedThreshold="{HALTING_SPEED_M_S:.4f}"/>',
                 f'    <entryExitDetector id="tt_{lane}" period="1" file="NUL" openEntry="true">'
                 f'<detEntry lane="{lane}" pos="{advance:.2f}"/><detExit lane="{lane}" pos="{stop_bar:.2f}"/>'
                 "</entryExitDetector>",
@@ -160,7 +168,7 @@ class SensorBank:
                 free_flow.append(layout.advance_m / topology.lane_speed_m_s[lane])
             self.slices[topology.tls_id] = slice(start, len(self.lanes))
         self.free_flow_travel_time_s = np.array(free_flow)
-        self._ids = [(f"tt_{lane}", f"dis_{lane}", f"adv_{lane}") for lane in self.lanes]
+        self._ids = [(f"tt_{lane}", f"q_{lane}", f"dis_{lane}", f"adv_{lane}") for lane in self.lanes]
         self._advance_pos = {
             lane: topology.lane_length_m[lane] - layout.advance_m
             for topology in topologies
@@ -180,7 +188,7 @@ class SensorBank:
         self._occupied = [False] * n
         self._snapshots = {tls: np.zeros((5, n)) for tls in self.slices}
         self._previous_queue = np.zeros(n)
-        self._held_travel_time = np.zeros(n)
+        self._held_travel_time = self.free_flow_travel_time_s.copy()
         self._last_decision_s = dict.fromkeys(self.slices, 0)
         self._entered: dict[str, dict[str, int]] = {lane: {} for lane in self.lanes}
 
@@ -190,20 +198,20 @@ class SensorBank:
             self._sample_oracle()
             return
         api = self._sim.api
-        e3, e1 = api.multientryexit, api.inductionloop
+        e3, e2, e1 = api.multientryexit, api.lanearea, api.inductionloop
         tt_sum, crossed_total, discharged, arrivals, halting_s = self._totals
         halting_now, occupied = self._halting, self._occupied
-        for i, (tt_id, dis_id, adv_id) in enumerate(self._ids):
+        for i, (tt_id, q_id, dis_id, adv_id) in enumerate(self._ids):
             crossed = e3.getLastIntervalVehicleSum(tt_id)
             if crossed:
                 tt_sum[i] += crossed * e3.getLastIntervalMeanTravelTime(tt_id)
                 crossed_total[i] += crossed
             discharged[i] += e1.getLastIntervalVehicleNumber(dis_id)
             arrivals[i] += e1.getLastIntervalVehicleNumber(adv_id)
-            halting = e3.getLastStepHaltingNumber(tt_id)
+            halting = e2.getLastStepHaltingNumber(q_id)
             halting_now[i] = halting
             halting_s[i] += halting
-            occupied[i] = halting > 0 or e3.getLastStepVehicleNumber(tt_id) > 0
+            occupied[i] = halting > 0 or e2.getLastStepVehicleNumber(q_id) > 0
 
     def _sample_oracle(self) -> None:
         api = self._sim.api
@@ -213,17 +221,17 @@ class SensorBank:
             entered = self._entered[lane]
             ids = api.lane.getLastStepVehicleIDs(lane)
             present = set(ids)
-            zone = 0
+            zone = halting = 0
             for vid in ids:
                 if vid not in entered and api.vehicle.getLanePosition(vid) >= self._advance_pos[lane]:
                     entered[vid] = now
                     totals[3][i] += 1
                 zone += vid in entered
+                halting += api.vehicle.getSpeed(vid) < HALTING_SPEED_M_S
             for vid in [v for v in entered if v not in present]:
                 totals[0][i] += now - entered.pop(vid)
                 totals[1][i] += 1
                 totals[2][i] += 1
-            halting = api.lane.getLastStepHaltingNumber(lane)
             self._halting[i] = halting
             totals[4][i] += halting
             self._occupied[i] = zone > 0

@@ -95,7 +95,7 @@ class SignalParallelEnv(ParallelEnv):
     ``action_mask``. Keys are fixed from ``reset`` on.
 
     **Episode end.** The demand's duration (one hour per volume-table hour); all agents are then
-    truncated. No termination otherwise.
+    truncated and SUMO is closed. No termination otherwise.
 
     **Start.** ``reset`` starts SUMO, shows phase 0's green and runs its minimum green, so the first
     observation is at t = 10 s with every agent due.
@@ -171,6 +171,19 @@ class SignalParallelEnv(ParallelEnv):
         return {agent: self._sensor_lanes(agent) for agent in self.possible_agents}
 
     @property
+    def phase_lanes(self) -> dict[str, tuple[tuple[int, ...], ...]]:
+        """Per agent and phase, the indices (into the agent's lanes) of the lanes that phase serves."""
+        result = {}
+        for plan, topology in zip(self.scenario.plans, self._topologies, strict=True):
+            lanes = list(topology.in_lanes)
+            result[plan.tls_id] = tuple(
+                tuple(sorted({lanes.index(link.in_lane) for link in topology.links
+                              if (link.in_edge, link.out_edge) in phase.green}))
+                for phase in plan.phases
+            )  # fmt: skip
+        return result
+
+    @property
     def time_s(self) -> int:
         """Current simulated time."""
         return self._sim.time_s
@@ -224,6 +237,7 @@ class SignalParallelEnv(ParallelEnv):
         truncations = dict.fromkeys(self.agents, done)
         if done:
             self.agents = []
+            self._sim.close()  # frees SUMO (and libsumo's one slot) as soon as the episode ends
         return observations, rewards, terminations, truncations, infos
 
     def close(self) -> None:

@@ -1,0 +1,34 @@
+"""Shared fixtures: every environment a test opens is closed, even when the test fails."""
+
+from __future__ import annotations
+
+import pytest
+
+import signal_marl
+
+
+@pytest.fixture
+def make_env():
+    """Factory ``make_env(scenario_id, **overrides)`` whose environments are closed after the test."""
+    opened = []
+
+    def factory(scenario_id: str = "douglas-70th-v0", **overrides):
+        env = signal_marl.parallel_env(scenario_id, **overrides)
+        opened.append(env)
+        return env
+
+    yield factory
+    for env in opened:
+        env.close()
+
+
+def run_episode(env, policy, seed: int = 0, max_steps: int | None = None):
+    """Run ``policy(obs, infos) -> actions`` and return the list of (obs, rewards, infos) per step."""
+    observations, infos = env.reset(seed=seed)
+    trajectory = [(observations, {}, infos)]
+    steps = 0
+    while env.agents and (max_steps is None or steps < max_steps):
+        observations, rewards, _, _, infos = env.step(policy(observations, infos))
+        trajectory.append((observations, rewards, infos))
+        steps += 1
+    return trajectory

@@ -1,0 +1,186 @@
+"""The environment's dynamics over SUMO: step timing, determinism, multi-agent semantics, sensors."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import signal_marl
+from signal_marl.policies import GreedyQueuePolicy
+from tests.conftest import run_episode
+
+
+def keep(observations, infos):
+    return dict.fromkeys(observations, 0)
+
+
+def alternate_every(seconds: int):
+    """Change whenever the current green has lasted at least ``seconds``."""
+
+    def policy(observations, infos):
+        return {a: int(i["due"] and i["elapsed_green_s"] >= seconds) for a, i in infos.items()}
+
+    return policy
+
+
+def test_single_agent_steps_last_3_or_15_seconds(make_env):
+    env = make_env(demand="1700")
+    _, infos = env.reset(seed=1)
+    assert infos["C"]["time_s"] == 10.0  # phase 0's minimum green has been served
+    for action, duration in [(0, 3), (1, 15), (0, 3), (0, 3), (1, 15), (1, 15)]:
+        before = env.time_s
+        _, _, _, _, infos = env.step({"C": action})
+        assert env.time_s - before == duration
+        assert infos["C"]["due"] == 1.0
+        assert infos["C"]["action_mask"].tolist() == [1, 1]
+    assert infos["C"]["elapsed_green_s"] == 10.0
+    assert infos["C"]["phase"] == 1.0  # three changes in a two-phase plan: 2+6 -> 4+8 -> 2+6 -> 4+8
+
+
+def test_episode_length_follows_demand_and_ends_in_truncation(make_env):
+    env = make_env(demand="1700")
+    trajectory = run_episode(env, keep)
+    assert env.time_s == 3600
+    assert env.agents == []
+    with pytest.raises(signal_marl.EnvStateError, match="ended"):
+        env.step({"C": 0})
+    assert len(trajectory) > 1000
+    evening = make_env(demand="evening")
+    evening.reset(seed=0)
+    assert evening.schedule.duration_s == 3 * 3600
+
+
+def _trajectory_digest(seed: int, scenario: str = "douglas-70th-v0") -> list:
+    env = signal_marl.parallel_env(scenario, demand="1700")
+    try:
+        rng = np.random.default_rng(123)
+        trajectory = run_episode(
+            env, lambda o, i: {a: int(rng.integers(2)) for a in o}, seed=seed, max_steps=300
+        )
+        return [
+            [[float(x) for x in obs[a]] for a in sorted(obs)] + [sorted(rewards.items())]
+            for obs, rewards, _ in trajectory
+        ]
+    finally:
+        env.close()
+
+
+def test_same_seed_same_trajectory_different_seed_different_one():
+    first, again, other = _trajectory_digest(7), _trajectory_digest(7), _trajectory_digest(8)
+    assert first == again
+    assert first != other
+
+
+def test_libsumo_is_deterministic_across_processes():
+    code = "import json, tests.test_env_behaviour as t; print(json.dumps(t._trajectory_digest(7)))"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=".")
+    assert json.loads(out.stdout) == json.loads(json.dumps(_trajectory_digest(7)))
+
+
+def test_training_demand_is_drawn_from_the_seed(make_env):
+    env = make_env()  # demand="train"
+    env.reset(seed=3)
+    rates = dict(env.schedule.blocks[0])
+    env.reset(seed=3)
+    assert dict(env.schedule.blocks[0]) == rates
+    env.reset(seed=4)
+    assert dict(env.schedule.blocks[0]) != rates
+    env.reset()  # no seed: the stream continues, new rates again
+    assert all(135 <= v <= 2400 for v in env.schedule.blocks[0].values())
+    assert env.schedule.duration_s == 3600
+
+
+def test_paper_reward_matches_its_terms_in_infos(make_env):
+    env = make_env(demand="1700")
+    w = signal_marl.PaperWeights()
+    for obs, rewards, infos in run_episode(env, alternate_every(40), max_steps=200)[1:]:
+        i = infos["C"]
+        expected = (
+            w.queue * i["queue_veh"] + w.delay * i["delay_ratio"]
+            + w.discharged * i["discharged_veh"] * i["penalty"] + w.stuck * i["stuck_veh"]
+        )  # fmt: skip
+        assert rewards["C"] == pytest.approx(expected)
+        assert i["penalty"] == pytest.approx(0.9 ** i["counter"])
+        assert i["stuck_veh"] <= i["queue_veh"]
+        assert obs["C"][4:8].sum() == i["queue_veh"]
+
+
+def test_penalty_counter_grows_past_max_green(make_env):
+    env = make_env(demand="1700")
+    env.reset(seed=0)
+    counters = []
+    for _ in range(25):
+        _, _, _, _, infos = env.step({"C": 0})
+        counters.append((infos["C"]["elapsed_green_s"], infos["C"]["counter"]))
+    # elapsed green 13, 16, ... ; decisions beyond 60 s count 1, 2, ...
+    assert [c for e, c in counters if e <= 60] == [0.0] * 16
+    assert [c for e, c in counters if e > 60] == [float(k) for k in range(1, 10)]
+
+
+def test_multi_agent_decisions_out_of_step(make_env):
+    env = make_env("arterial-3-v0", demand="1700")
+    _, infos = env.reset(seed=0)
+    assert env.possible_agents == ["J1", "J2", "J3"]
+    assert all(i["due"] == 1.0 for i in infos.values())
+    # J1 changes (15 s), the others keep (3 s): the env advances 3 s and J1 is not due.
+    _, rewards, _, _, infos = env.step({"J1": 1, "J2": 0, "J3": 0})
+    assert env.time_s == 13
+    assert infos["J1"]["due"] == 0.0 and infos["J1"]["action_mask"].tolist() == [1, 0]
+    assert rewards["J1"] == 0.0
+    assert infos["J2"]["due"] == 1.0
+    # A change sent to J1 while it is not due is taken as keep: J1 still heads for phase 1 once.
+    phases = []
+    for _ in range(4):
+        _, rewards, _, _, infos = env.step({"J1": 1, "J2": 0, "J3": 0})
+        phases.append((env.time_s, infos["J1"]["due"], infos["J1"]["phase"]))
+    assert phases == [(16, 0.0, 1.0), (19, 0.0, 1.0), (22, 0.0, 1.0), (25, 1.0, 1.0)]
+    assert infos["J1"]["elapsed_green_s"] == 10.0
+
+
+def test_detectors_agree_with_oracle_on_light_demand(make_env):
+    results = {}
+    for mode in ("detector", "oracle"):
+        env = make_env(demand="0800", sensors=mode)
+        steps = run_episode(env, alternate_every(20), seed=5)[1:]
+        results[mode] = steps
+        env.close()
+    detector, oracle = results["detector"], results["oracle"]
+    assert len(detector) == len(oracle)
+    queue_d = np.array([s[2]["C"]["queue_veh"] for s in detector])
+    queue_o = np.array([s[2]["C"]["queue_veh"] for s in oracle])
+    assert np.abs(queue_d - queue_o).max() <= 1  # short queues sit inside the detection zone
+    assert np.mean(queue_d == queue_o) > 0.95
+    discharged_d = sum(s[2]["C"]["discharged_veh"] for s in detector)
+    discharged_o = sum(s[2]["C"]["discharged_veh"] for s in oracle)
+    assert discharged_d > 900
+    assert abs(discharged_d - discharged_o) <= 4
+    tt_d = np.array([s[0]["C"][:4] for s in detector])
+    tt_o = np.array([s[0]["C"][:4] for s in oracle])
+    both = (tt_d > 0) & (tt_o > 0)
+    assert both.sum() > 500
+    assert np.median(np.abs(tt_d[both] - tt_o[both])) < 1.0
+
+
+def test_greedy_policy_beats_keeping_one_phase(make_env):
+    env = make_env(demand="1700")
+    greedy = GreedyQueuePolicy(env.phase_lanes)
+    queue = {}
+    for name, policy in (("greedy", greedy), ("keep", keep)):
+        steps = run_episode(env, policy, seed=2)[1:]
+        queue[name] = np.mean([s[2]["C"]["queue_veh"] for s in steps])
+    assert queue["greedy"] < queue["keep"] / 3
+
+
+def test_traci_backend_runs_several_envs_at_once(make_env):
+    a = make_env(demand="1700", backend="traci")
+    b = make_env(demand="1700", backend="traci")
+    obs_a, _ = a.reset(seed=1)
+    obs_b, _ = b.reset(seed=1)
+    for _ in range(20):
+        obs_a, *_ = a.step({"C": 0})
+        obs_b, *_ = b.step({"C": 0})
+    np.testing.assert_array_equal(obs_a["C"], obs_b["C"])

@@ -1,0 +1,74 @@
+"""Observation space and layout (no SUMO)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from signal_marl.detectors import LaneReadings
+from signal_marl.observation import build_observation, observation_space
+
+
+def readings(queue, travel_time) -> LaneReadings:
+    n = len(queue)
+    zeros = np.zeros(n)
+    return LaneReadings(
+        queue=np.array(queue, dtype=float),
+        travel_time_s=np.array(travel_time, dtype=float),
+        discharged=zeros,
+        stuck=zeros,
+        arrivals=zeros,
+        halting_s=zeros,
+        free_flow_travel_time_s=np.full(n, 10.0),
+        duration_s=3,
+    )
+
+
+@pytest.mark.parametrize(("lanes", "phases", "size"), [(4, 2, 11), (2, 2, 7), (12, 3, 28)])
+def test_observation_space(lanes, phases, size):
+    space = observation_space(lanes, phases)
+    assert space.shape == (size,)
+    assert space.dtype == np.float32
+    assert np.all(space.low == 0.0)
+    assert np.all(np.isposinf(space.high))
+
+
+def test_build_observation_layout():
+    r = readings(queue=[3, 0, 7, 1], travel_time=[12.5, 0.0, 30.25, 9.0])
+    obs = build_observation(r, phase=1, num_phases=2, elapsed_green_s=17)
+    assert obs.dtype == np.float32
+    assert obs.shape == (11,)
+    expected = [12.5, 0.0, 30.25, 9.0, 3, 0, 7, 1, 0, 1, 17]
+    np.testing.assert_array_equal(obs, np.array(expected, dtype=np.float32))
+
+
+def test_build_observation_three_phases_first_phase():
+    r = readings(queue=[2, 5], travel_time=[11.0, 14.0])
+    obs = build_observation(r, phase=0, num_phases=3, elapsed_green_s=0)
+    np.testing.assert_array_equal(obs, np.array([11, 14, 2, 5, 1, 0, 0, 0], dtype=np.float32))
+
+
+def test_build_observation_last_phase():
+    r = readings(queue=[2, 5], travel_time=[11.0, 14.0])
+    obs = build_observation(r, phase=2, num_phases=3, elapsed_green_s=61)
+    np.testing.assert_array_equal(obs[4:], np.array([0, 0, 1, 61], dtype=np.float32))
+
+
+def test_build_observation_does_not_alias_readings():
+    r = readings(queue=[2, 5], travel_time=[11.0, 14.0])
+    obs = build_observation(r, phase=0, num_phases=2, elapsed_green_s=3)
+    obs[0] = 999.0
+    assert r.travel_time_s[0] == 11.0
+
+
+def test_observation_is_in_space():
+    r = readings(queue=[3, 0, 7, 1], travel_time=[12.5, 0.0, 30.25, 9.0])
+    space = observation_space(4, 2)
+    for phase in (0, 1):
+        obs = build_observation(r, phase=phase, num_phases=2, elapsed_green_s=42)
+        assert space.contains(obs)
+    # Contains is not trivially true: wrong size or a negative entry is outside.
+    assert not observation_space(4, 3).contains(obs)
+    bad = obs.copy()
+    bad[0] = -1.0
+    assert not space.contains(bad)
