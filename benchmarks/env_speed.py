@@ -46,7 +46,8 @@ def run_raw(env: signal_marl.SignalParallelEnv, sumo_seed: int, decisions: list[
     controller: SignalController = env._controllers["C"]
     writer = _Writer()
     start = time.perf_counter()
-    libsumo.start([sumo_binary(), "-n", str(env.net_file), "-r", str(route_file), "-a", str(env.detector_file),
+    libsumo.start([sumo_binary(), "-n", str(env.net_file), "-r", str(route_file),
+                   "-a", str(env.detector_file),
                    "--seed", str(sumo_seed), "--begin", "0", "--step-length", "1", "--time-to-teleport", "-1",
                    "--no-step-log", "true", "--no-warnings", "true", "--duration-log.disable", "true",
                    "--collision.action", "warn"])  # fmt: skip

@@ -3,7 +3,7 @@
 from signal_marl import scenarios as _scenarios  # noqa: F401  (registers the built-in scenarios)
 from signal_marl.demand import Route
 from signal_marl.detectors import DetectorLayout
-from signal_marl.env import EnvConfig, SignalParallelEnv, env, parallel_env
+from signal_marl.environment import EnvConfig, SignalParallelEnv, env, parallel_env
 from signal_marl.errors import (
     ActionError,
     ConfigurationError,

@@ -9,7 +9,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from signal_marl.env import parallel_env
+from signal_marl.environment import parallel_env
 from signal_marl.errors import SignalMarlError
 from signal_marl.policies import GreedyQueuePolicy
 from signal_marl.registry import registered_ids
@@ -45,7 +45,8 @@ def _run(args: argparse.Namespace) -> int:
     finally:
         env.close()
     print(
-        f"{args.scenario}  demand={args.demand}  policy={args.policy}  seed={args.seed}  sensors={args.sensors}"
+        f"{args.scenario}  demand={args.demand}  policy={args.policy}  seed={args.seed}  "
+        f"sensors={args.sensors}"
     )
     print(f"simulated {simulated} s in {wall:.2f} s wall ({simulated / wall:,.0f} x real time)")
     print(f"{'signal':<8}{'return':>12}{'mean queue (veh)':>18}{'discharged (veh)':>18}{'phase changes':>15}")

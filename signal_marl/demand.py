@@ -59,30 +59,34 @@ def load_volumes(path: Path, routes: Sequence[str]) -> VolumeTable:
     if not path.is_file():
         raise DemandError(f"volume table {path} does not exist")
     with open(path, newline="") as handle:
-        rows = [line for line in handle if line.strip() and not line.lstrip().startswith("#")]
-    reader = csv.DictReader(rows)
+        numbered = [
+            (number, line)
+            for number, line in enumerate(handle, start=1)
+            if line.strip() and not line.lstrip().startswith("#")
+        ]
+    reader = csv.DictReader(line for _, line in numbered)
     header = reader.fieldnames or []
     expected = ["hour", *routes]
     missing = [c for c in expected if c not in header]
     if missing:
         raise DemandError(f"volume table {path} lacks column(s) {missing}; it needs {expected}")
     rates: dict[str, dict[str, float]] = {}
-    for line_no, row in enumerate(reader, start=2):
+    for (line_no, _), row in zip(numbered[1:], reader, strict=True):
         hour = (row["hour"] or "").strip()
         if not (len(hour) == 4 and hour.isdigit() and int(hour[:2]) < 24 and hour[2:] == "00"):
-            raise DemandError(f"{path} row {line_no}: hour must look like 0700, got {hour!r}")
+            raise DemandError(f"{path} line {line_no}: hour must look like 0700, got {hour!r}")
         if hour in rates:
-            raise DemandError(f"{path} row {line_no}: hour {hour} appears twice")
+            raise DemandError(f"{path} line {line_no}: hour {hour} appears twice")
         values = {}
         for route in routes:
             text = (row[route] or "").strip()
             try:
                 value = float(text)
             except ValueError:
-                raise DemandError(f"{path} row {line_no}: {route}={text!r} is not a number") from None
+                raise DemandError(f"{path} line {line_no}: {route}={text!r} is not a number") from None
             if not math.isfinite(value) or value < 0:
                 raise DemandError(
-                    f"{path} row {line_no}: {route}={text!r}; volumes must be finite and >= 0 veh/h"
+                    f"{path} line {line_no}: {route}={text!r}; volumes must be finite and >= 0 veh/h"
                 )
             values[route] = value
         rates[hour] = values
@@ -137,7 +141,7 @@ def routes_xml(schedule: DemandSchedule, routes: Sequence[Route]) -> str:
             if rate_per_s <= 0:
                 continue
             flows.append(
-                f'    <flow id="{route.name}.{index}" type="car" route={quoteattr(route.name)} '
+                f'    <flow id={quoteattr(f"{route.name}.{index}")} type="car" route={quoteattr(route.name)} '
                 f'begin="{begin}" end="{begin + HOUR_S}" period="exp({rate_per_s:.9f})" '
                 'departLane="best" departSpeed="max"/>'
             )

@@ -48,7 +48,7 @@ class DetectorLayout:
     def __post_init__(self) -> None:
         for name in ("advance_m", "presence_m", "discharge_m"):
             value = getattr(self, name)
-            if not isinstance(value, int | float) or not value > 0:
+            if not isinstance(value, int | float) or isinstance(value, bool) or not value > 0:
                 raise ConfigurationError(f"{name} must be a positive distance in metres, got {value!r}")
         if self.presence_m > self.advance_m:
             raise ConfigurationError(
@@ -125,7 +125,8 @@ def write_detector_file(path: Path, topologies: Sequence[SignalTopology], layout
             stop_bar = end - 0.1
             out = _exit_lane(topology, lane)
             lines += [
-                f'    <inductionLoop id="adv_{lane}" lane="{lane}" pos="{advance:.2f}" period="1" file="NUL"/>',
+                f'    <inductionLoop id="adv_{lane}" lane="{lane}" pos="{advance:.2f}" '
+                'period="1" file="NUL"/>',
                 f'    <laneAreaDetector id="pres_{lane}" lane="{lane}" endPos="{end:.2f}" '
                 f'length="{layout.presence_m:.2f}" period="1" file="NUL"/>',
                 f'    <laneAreaDetector id="q_{lane}" lane="{lane}" endPos="{end:.2f}" '

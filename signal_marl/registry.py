@@ -41,7 +41,7 @@ class Scenario:
     train_range_veh_h: tuple[float, float] = (135.0, 2400.0)
 
     def __post_init__(self) -> None:
-        if not _ID.match(self.id):
+        if not isinstance(self.id, str) or not _ID.fullmatch(self.id):
             raise ConfigurationError(
                 f"scenario id {self.id!r} must be lower-case words joined by '-' ending in a "
                 "version, like 'douglas-70th-v0'"

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from itertools import pairwise
+
 from signal_marl.demand import Route
 from signal_marl.registry import Scenario, register
 from signal_marl.signals import Phase, SignalPlan
@@ -42,8 +44,8 @@ def _arterial_plan(i: int) -> SignalPlan:
 
 
 def _arterial_routes() -> tuple[Route, ...]:
-    main = [f"{a}to{b}" for a, b in zip(_CHAIN, _CHAIN[1:], strict=False)]
-    back = [f"{b}to{a}" for a, b in zip(_CHAIN, _CHAIN[1:], strict=False)][::-1]
+    main = [f"{a}to{b}" for a, b in pairwise(_CHAIN)]
+    back = [f"{b}to{a}" for a, b in pairwise(_CHAIN)][::-1]
     routes = [Route("W", tuple(main)), Route("E", tuple(back))]
     for i in (1, 2, 3):
         node = f"J{i}"

@@ -8,6 +8,7 @@ checked against the network's conflict matrix when the environment is built).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Protocol
@@ -24,7 +25,7 @@ Movement = tuple[str, str]
 def _whole_seconds(name: str, value: float, minimum: float) -> None:
     if not isinstance(value, int | float) or isinstance(value, bool):
         raise ConfigurationError(f"{name} must be a number of seconds, got {value!r}")
-    if value != int(value) or value < minimum:
+    if not math.isfinite(value) or value != int(value) or value < minimum:
         raise ConfigurationError(
             f"{name} must be a whole number of seconds >= {minimum:g} (the simulation steps 1 s), "
             f"got {value!r}"

@@ -62,7 +62,7 @@ class Simulation:
             import libsumo
 
             try:
-                libsumo.start([sumo_binary()] + args)
+                libsumo.start([sumo_binary(), *args])
             except Exception as exc:  # libsumo raises TraCIException / FatalTraCIError
                 _close_quietly(libsumo)
                 raise SimulationError(f"SUMO failed to start: {_message(exc)}") from exc
@@ -73,7 +73,7 @@ class Simulation:
 
             label = f"signal_marl-{os.getpid()}-{next(_traci_labels)}"
             try:
-                traci.start([sumo_binary()] + args, label=label, stdout=open(os.devnull, "w"))
+                traci.start([sumo_binary(), *args], label=label, stdout=open(os.devnull, "w"))
             except Exception as exc:
                 raise SimulationError(f"SUMO failed to start: {_message(exc)}") from exc
             self.api = traci.getConnection(label)

@@ -62,11 +62,6 @@ def test_layout_accepts_presence_equal_to_advance():
     assert (layout.advance_m, layout.presence_m, layout.discharge_m) == (80.0, 80.0, 2)
 
 
-@pytest.mark.xfail(
-    reason="BUG: DetectorLayout checks isinstance(value, int | float), which bool passes, so "
-    "discharge_m=True is accepted as 1 m (Timings explicitly rejects bools)",
-    strict=True,
-)
 def test_layout_rejects_bool():
     with pytest.raises(ConfigurationError):
         DetectorLayout(discharge_m=True)

@@ -131,21 +131,11 @@ def test_timings_accept_integral_floats():
     assert Timings(min_green_s=12.0).min_green_s == 12.0
 
 
-@pytest.mark.xfail(
-    reason="BUG: _whole_seconds calls int(value) before any finiteness check, so NaN raises a bare "
-    "ValueError ('cannot convert float NaN to integer') instead of ConfigurationError",
-    strict=True,
-)
 def test_timings_reject_nan_with_configuration_error():
     with pytest.raises(ConfigurationError):
         Timings(min_green_s=float("nan"))
 
 
-@pytest.mark.xfail(
-    reason="BUG: _whole_seconds calls int(value) on infinity, raising OverflowError (not even a "
-    "ValueError / SignalMarlError) instead of ConfigurationError",
-    strict=True,
-)
 def test_timings_reject_infinity_with_configuration_error():
     with pytest.raises(ConfigurationError):
         Timings(max_green_s=float("inf"))
@@ -383,7 +373,7 @@ def test_safety_properties(yellow, all_red, min_green, extra_max, decision, acti
     yellow_starts = [start for state, start, _ in runs if state in (YELLOW_A, YELLOW_B)]
     assert yellow_starts == changes
 
-    for k, (state, start, length) in enumerate(runs):
+    for k, (state, _start, length) in enumerate(runs):
         final = k == len(runs) - 1
         if state in (GREEN_A, GREEN_B):
             if not final:

@@ -11,7 +11,7 @@ import shutil
 import tempfile
 from dataclasses import dataclass, field, fields
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 from gymnasium import spaces
@@ -103,7 +103,11 @@ class SignalParallelEnv(ParallelEnv):
     **Arguments.** See :class:`EnvConfig`. **Version history.** v0: initial release.
     """
 
-    metadata = {"name": "signal_marl_v0", "render_modes": [], "is_parallelizable": True}
+    metadata: ClassVar[dict[str, Any]] = {
+        "name": "signal_marl_v0",
+        "render_modes": [],
+        "is_parallelizable": True,
+    }
 
     def __init__(self, scenario: Scenario, config: EnvConfig | None = None) -> None:
         self.scenario = scenario

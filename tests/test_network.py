@@ -1,0 +1,89 @@
+"""Network build: the cache, concurrent builders and bad sources."""
+
+from __future__ import annotations
+
+import multiprocessing
+import shutil
+
+import pytest
+
+from signal_marl import NetworkBuildError
+from signal_marl.network import build_network, networks_root, read_topology
+
+SOURCES = ["douglas_70th.nod.xml", "douglas_70th.edg.xml", "douglas_70th.con.xml"]
+
+
+@pytest.fixture
+def private_cache(tmp_path, monkeypatch):
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    return tmp_path / "cache"
+
+
+@pytest.fixture
+def sources(tmp_path):
+    folder = tmp_path / "douglas_70th"
+    shutil.copytree(networks_root() / "douglas_70th", folder)
+    return folder
+
+
+def test_build_is_cached_by_content(private_cache, sources):
+    net = build_network(sources, SOURCES)
+    assert net.is_relative_to(private_cache)
+    stamp = net.stat().st_mtime_ns
+    assert build_network(sources, SOURCES) == net
+    assert net.stat().st_mtime_ns == stamp  # not rebuilt
+    edges = sources / "douglas_70th.edg.xml"
+    edges.write_text(edges.read_text().replace('speed="15.65"', 'speed="13.89"', 1))
+    rebuilt = build_network(sources, SOURCES)
+    assert rebuilt != net and rebuilt.is_file()
+
+
+def test_topology_of_the_reference_intersection(private_cache, sources):
+    (topology,) = read_topology(build_network(sources, SOURCES)).values()
+    assert topology.tls_id == "C"
+    assert sorted((link.in_edge, link.out_edge) for link in topology.links) == [
+        ("E2C", "C2W"), ("N2C", "C2S"), ("S2C", "C2N"), ("W2C", "C2E"),
+    ]  # fmt: skip
+    by_edge = {link.in_edge: link.index for link in topology.links}
+    ns, we = {by_edge["N2C"], by_edge["S2C"]}, {by_edge["W2C"], by_edge["E2C"]}
+    expected = {tuple(sorted((a, b))) for a in ns for b in we}
+    assert set(topology.conflicts) == expected
+    assert all(length > 700 for length in topology.lane_length_m.values())
+    assert set(topology.lane_speed_m_s.values()) == {15.65}
+
+
+def _build(args):
+    folder, names = args
+    return str(build_network(folder, names))
+
+
+def test_concurrent_builds_agree_and_leave_one_valid_file(private_cache, sources):
+    with multiprocessing.get_context("spawn").Pool(2) as pool:
+        paths = pool.map(_build, [(sources, SOURCES)] * 4)
+    assert len(set(paths)) == 1
+    text = open(paths[0]).read()
+    assert text.rstrip().endswith("</net>")
+    leftovers = [p.name for p in (private_cache / "networks").rglob("*tmp*")]
+    assert leftovers == []
+
+
+def test_missing_source_names_the_file(private_cache, sources):
+    (sources / "douglas_70th.con.xml").unlink()
+    with pytest.raises(NetworkBuildError, match=r"douglas_70th\.con\.xml does not exist"):
+        build_network(sources, SOURCES)
+
+
+def test_malformed_source_gives_the_file_and_netconvert_message(private_cache, sources):
+    edges = sources / "douglas_70th.edg.xml"
+    edges.write_text(edges.read_text().replace("</edges>", "<edge id="))
+    with pytest.raises(NetworkBuildError) as info:
+        build_network(sources, SOURCES)
+    message = str(info.value)
+    assert "douglas_70th.edg.xml" in message
+    assert "Error" in message  # netconvert's own words follow
+    assert not list((private_cache / "networks").rglob("*.net.xml"))
+
+
+def test_unknown_source_kind(private_cache, sources):
+    with pytest.raises(NetworkBuildError, match="unknown kind"):
+        build_network(sources, [*SOURCES, "volumes.csv"])

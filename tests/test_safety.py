@@ -1,0 +1,109 @@
+"""Safety rules read back from SUMO every simulated second, under arbitrary action sequences."""
+
+from __future__ import annotations
+
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+import signal_marl
+
+
+def record_signal_states(env) -> dict[str, list[str]]:
+    """Wrap the env's simulation so SUMO's shown state of every signal is read after each second.
+
+    ``states[agent][t]`` is the state shown during second ``[t, t + 1)``.
+    """
+    states: dict[str, list[str]] = {agent: [] for agent in env.possible_agents}
+    sim = env._sim
+    original = sim.step
+
+    def step():
+        time_s = original()
+        for agent in states:
+            states[agent].append(sim.api.trafficlight.getRedYellowGreenState(agent))
+        return time_s
+
+    sim.step = step
+    return states
+
+
+def check_rules(states: list[str], conflicts, timings: signal_marl.Timings) -> None:
+    for t, state in enumerate(states):
+        green = {i for i, c in enumerate(state) if c in "Gg"}
+        bad = [(a, b) for a, b in conflicts if a in green and b in green]
+        assert not bad, f"t={t + 1}: conflicting greens {bad} in {state}"
+    # Split the run into maximal blocks of one state and check the transitions.
+    blocks = []
+    for state in states:
+        if blocks and blocks[-1][0] == state:
+            blocks[-1][1] += 1
+        else:
+            blocks.append([state, 1])
+    for k, (state, length) in enumerate(blocks):
+        last = k == len(blocks) - 1
+        if "y" in state:
+            assert k > 0 and "G" in blocks[k - 1][0], "yellow must follow a green"
+            if not last:
+                assert length == timings.yellow_s, f"yellow lasted {length} s"
+                assert set(blocks[k + 1][0]) == {"r"}, "all-red must follow yellow"
+        elif set(state) == {"r"}:
+            assert k > 0 and "y" in blocks[k - 1][0], "all-red must follow a yellow"
+            if not last:
+                assert length == timings.all_red_s, f"all-red lasted {length} s"
+                assert "G" in blocks[k + 1][0]
+        else:
+            assert "G" in state
+            if not last:
+                assert length >= timings.min_green_s, f"green lasted {length} s < min green"
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(
+    scenario_id=st.sampled_from(signal_marl.registered_ids()),
+    actions=st.lists(st.lists(st.integers(0, 1), min_size=3, max_size=3), min_size=20, max_size=400),
+)
+def test_no_conflicting_green_yellow_and_all_red_served_min_green_held(scenario_id, actions):
+    env = signal_marl.parallel_env(scenario_id, demand="1700")
+    try:
+        states = record_signal_states(env)
+        env.reset(seed=len(actions))
+        for row in actions:
+            if not env.agents:
+                break
+            env.step({agent: row[k] for k, agent in enumerate(env.agents)})
+        for agent, topology in zip(env.possible_agents, env._topologies, strict=True):
+            check_rules(states[agent], topology.conflicts, env.timings)
+            assert len(states[agent]) == env.time_s
+    finally:
+        env.close()
+
+
+def test_checker_catches_a_short_yellow():
+    timings = signal_marl.Timings()
+    states = ["GrGr"] * 12 + ["yryr"] * 3 + ["rrrr"] + ["rGrG"] * 12 + ["yryr"]
+    try:
+        check_rules(states, frozenset({(0, 1)}), timings)
+    except AssertionError as exc:
+        assert "yellow lasted 3 s" in str(exc)
+    else:
+        raise AssertionError("a 3 s yellow went unnoticed")
+
+
+def test_checker_catches_a_short_green():
+    states = ["GrGr"] * 12 + ["yryr"] * 4 + ["rrrr"] + ["rGrG"] * 9 + ["ryry"] * 4
+    try:
+        check_rules(states, frozenset({(0, 1)}), signal_marl.Timings())
+    except AssertionError as exc:
+        assert "green lasted 9 s" in str(exc)
+    else:
+        raise AssertionError("a 9 s green went unnoticed")
+
+
+def test_checker_catches_conflicting_greens():
+    states = ["GGrr"] * 3
+    try:
+        check_rules(states, frozenset({(0, 1)}), signal_marl.Timings())
+    except AssertionError as exc:
+        assert "conflicting greens" in str(exc)
+    else:
+        raise AssertionError("conflicting greens went unnoticed")
