@@ -21,25 +21,26 @@ from signal_marl.simulation import sumo_binary
 SCENARIO = "douglas-70th-v0"
 
 
-def run_env(seed: int) -> tuple[float, list[int], int, str, int]:
+def run_env(seed: int) -> tuple[float, list[int], int, float]:
     """Time one hour through the ParallelEnv; return the decisions taken and what the replay needs."""
     env = signal_marl.parallel_env(SCENARIO, demand="1700")
     rng = np.random.default_rng(seed)
     decisions = []
     start = time.perf_counter()
+    discharged = 0.0
     _, infos = env.reset(seed=seed)
     while env.agents:
         action = int(rng.integers(2))
         if infos["C"]["due"]:
             decisions.append(action)
         _, _, _, _, infos = env.step({"C": action})
+        discharged += infos["C"]["discharged_veh"]
     elapsed = time.perf_counter() - start
-    arrived = env._sim.api.simulation.getArrivedNumber()  # last second only; see replay check below
     env.close()
-    return elapsed, decisions, env.sumo_seed, str(env.schedule), arrived
+    return elapsed, decisions, env.sumo_seed, discharged
 
 
-def run_raw(env: signal_marl.SignalParallelEnv, sumo_seed: int, decisions: list[int]) -> tuple[float, int]:
+def run_raw(env: signal_marl.SignalParallelEnv, sumo_seed: int, decisions: list[int]) -> tuple[float, float]:
     """The same hour as a bare loop: libsumo, the same detector reads, the same signal decisions."""
     route_file = env._tmpdir / "routes.rou.xml"
     lanes = env.sensor_lanes["C"]
@@ -54,7 +55,7 @@ def run_raw(env: signal_marl.SignalParallelEnv, sumo_seed: int, decisions: list[
     e3, e2, e1 = libsumo.multientryexit, libsumo.lanearea, libsumo.inductionloop
     controller.reset(0)
     pending = iter(decisions)
-    total = 0.0
+    total = discharged = 0.0
     for t in range(3600):
         if controller.is_due(t):
             controller.decide(t, next(pending, 0))
@@ -64,12 +65,11 @@ def run_raw(env: signal_marl.SignalParallelEnv, sumo_seed: int, decisions: list[
             crossed = e3.getLastIntervalVehicleSum(f"tt_{lane}")
             if crossed:
                 total += e3.getLastIntervalMeanTravelTime(f"tt_{lane}")
-            total += e1.getLastIntervalVehicleNumber(f"dis_{lane}")
+            discharged += e1.getLastIntervalVehicleNumber(f"dis_{lane}")
             total += e1.getLastIntervalVehicleNumber(f"adv_{lane}")
             total += e2.getLastStepHaltingNumber(f"q_{lane}") + e2.getLastStepVehicleNumber(f"q_{lane}")
-    arrived = libsumo.simulation.getArrivedNumber()
     libsumo.close()
-    return time.perf_counter() - start, arrived
+    return time.perf_counter() - start, discharged
 
 
 class _Writer:
@@ -83,15 +83,15 @@ def main() -> None:
     args = parser.parse_args()
     env_times, raw_times = [], []
     for seed in range(args.repeats):  # interleaved, so both see the same machine load
-        env_s, decisions, sumo_seed, _, env_arrived = run_env(seed)
+        env_s, decisions, sumo_seed, env_discharged = run_env(seed)
         # A second env object, reset to the same seed, provides the identical route file to replay.
         probe = signal_marl.parallel_env(SCENARIO, demand="1700")
         probe.reset(seed=seed)
         probe._sim.close()
-        raw_s, raw_arrived = run_raw(probe, sumo_seed, decisions)
+        raw_s, raw_discharged = run_raw(probe, sumo_seed, decisions)
         probe.close()
-        if raw_arrived != env_arrived:
-            raise SystemExit(f"replay diverged (arrivals in the last second {raw_arrived} vs {env_arrived})")
+        if raw_discharged != env_discharged:  # the replay must simulate the very same traffic
+            raise SystemExit(f"replay diverged: {raw_discharged} vs {env_discharged} vehicles discharged")
         env_times.append(env_s)
         raw_times.append(raw_s)
     env_s, raw_s = statistics.median(env_times), statistics.median(raw_times)

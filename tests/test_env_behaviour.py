@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -184,3 +185,15 @@ def test_traci_backend_runs_several_envs_at_once(make_env):
         obs_a, *_ = a.step({"C": 0})
         obs_b, *_ = b.step({"C": 0})
     np.testing.assert_array_equal(obs_a["C"], obs_b["C"])
+
+
+def test_generated_files_live_outside_the_package(make_env):
+    env = make_env(demand="1700")
+    env.reset(seed=0)
+    package = Path(signal_marl.__file__).resolve().parent
+    project = package.parent
+    for path in (env.net_file, env.detector_file, *env._tmpdir.iterdir()):
+        assert not path.resolve().is_relative_to(project), path
+    folder = env._tmpdir
+    env.close()
+    assert not folder.exists()
