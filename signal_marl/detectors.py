@@ -74,6 +74,8 @@ class LaneReadings:
     """Vehicles counted by the advance detector in the interval."""
     halting_s: np.ndarray
     """Halting vehicle-seconds in the detection zone over the interval."""
+    presence: np.ndarray
+    """Vehicles on the 55 m stop-bar presence detector at the interval's end."""
     free_flow_travel_time_s: np.ndarray
     """Advance -> stop-bar distance over the speed limit: the desired travel time."""
     duration_s: int
@@ -237,6 +239,19 @@ class SensorBank:
             totals[4][i] += halting
             self._occupied[i] = zone > 0
 
+    def _presence(self, lanes: slice) -> np.ndarray:
+        api = self._sim.api
+        if self.mode == "oracle":
+            counts = []
+            for lane in self.lanes[lanes]:
+                start = self._advance_pos[lane] + self.layout.advance_m - self.layout.presence_m
+                ids = api.lane.getLastStepVehicleIDs(lane)
+                counts.append(sum(api.vehicle.getLanePosition(v) >= start for v in ids))
+            return np.array(counts, dtype=float)
+        return np.array(
+            [api.lanearea.getLastStepVehicleNumber(f"pres_{lane}") for lane in self.lanes[lanes]], dtype=float
+        )
+
     def take(self, tls_id: str, time_s: int) -> LaneReadings:
         """Readings of ``tls_id``'s lanes since its previous ``take``; starts its next interval."""
         lanes = self.slices[tls_id]
@@ -245,6 +260,7 @@ class SensorBank:
         self._snapshots[tls_id] = totals
         tt_sum, crossed, discharged, arrivals, halting_s = delta
         queue = np.array(self._halting[lanes], dtype=float)
+        presence = self._presence(lanes)
         held = self._held_travel_time[lanes]
         travel_time = np.where(
             crossed > 0,
@@ -263,6 +279,7 @@ class SensorBank:
             stuck=stuck,
             arrivals=arrivals,
             halting_s=halting_s,
+            presence=presence,
             free_flow_travel_time_s=self.free_flow_travel_time_s[lanes],
             duration_s=duration,
         )

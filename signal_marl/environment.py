@@ -25,7 +25,16 @@ from signal_marl.network import build_network, networks_root, read_topology
 from signal_marl.observation import build_observation, observation_space
 from signal_marl.registry import Scenario, spec
 from signal_marl.rewards import TERM_KEYS, PaperWeights, RewardInputs, get_reward, reward_names
-from signal_marl.signals import CHANGE, KEEP, SignalController, Timings
+from signal_marl.signals import (
+    CHANGE,
+    KEEP,
+    MAX_HEADWAY_S,
+    PROGRAMS,
+    SignalController,
+    SumoProgramFollower,
+    Timings,
+    write_actuated_programs,
+)
 from signal_marl.simulation import BACKENDS, Simulation
 
 
@@ -43,6 +52,12 @@ class EnvConfig:
     timings: Timings | None = None
     layout: DetectorLayout | None = None
     weights: PaperWeights = field(default_factory=PaperWeights)
+    program: str = "agent"
+    """``"agent"``: the agents drive the signals; ``"sumo-actuated"``: SUMO's own actuated program
+    does (min / max green from ``timings``; detectors 55 m upstream, 3.5 s max gap) and the agents
+    only observe (their action mask allows keep only)."""
+    output_dir: Path | None = None
+    """If set, SUMO writes ``tripinfo.xml`` and ``statistics.xml`` there when the run closes."""
 
     def __post_init__(self) -> None:
         if not isinstance(self.demand, str):
@@ -53,6 +68,8 @@ class EnvConfig:
             raise ConfigurationError(f"sensors must be one of {SENSOR_MODES}, got {self.sensors!r}")
         if self.backend not in BACKENDS:
             raise ConfigurationError(f"backend must be one of {BACKENDS}, got {self.backend!r}")
+        if self.program not in PROGRAMS:
+            raise ConfigurationError(f"program must be one of {PROGRAMS}, got {self.program!r}")
         for name, kind in (("timings", Timings), ("layout", DetectorLayout), ("weights", PaperWeights)):
             value = getattr(self, name)
             if value is not None and not isinstance(value, kind):
@@ -95,7 +112,8 @@ class SignalParallelEnv(ParallelEnv):
     ``action_mask``. Keys are fixed from ``reset`` on.
 
     **Episode end.** The demand's duration (one hour per volume-table hour); all agents are then
-    truncated and SUMO is closed. No termination otherwise.
+    truncated. No termination otherwise. SUMO stays open (for :meth:`lane_queues` and
+    :meth:`pending_vehicles`) until ``reset`` or ``close``.
 
     **Start.** ``reset`` starts SUMO, shows phase 0's green and runs its minimum green, so the first
     observation is at t = 10 s with every agent due.
@@ -126,15 +144,29 @@ class SignalParallelEnv(ParallelEnv):
         if missing:
             raise ConfigurationError(f"signal plans name traffic lights {missing} absent from the network")
         self._topologies = [topology[p.tls_id] for p in scenario.plans]
+        controller_type = SumoProgramFollower if config.program == "sumo-actuated" else SignalController
         self._controllers: dict[str, SignalController] = {}
         for plan, topo in zip(scenario.plans, self._topologies, strict=True):
             links = [(link.in_edge, link.out_edge) for link in topo.links]
-            self._controllers[plan.tls_id] = SignalController(plan, self.timings, links)
+            self._controllers[plan.tls_id] = controller_type(plan, self.timings, links)
             _check_no_conflicts(plan, topo, links)
         self._sensors = SensorBank(self._topologies, layout, config.sensors)
         self._detector_file = write_detector_file(
             self._net_file.parent / f"detectors-{_layout_key(layout)}.add.xml", self._topologies, layout
         )
+        self._additional_files = [self._detector_file]
+        if config.program == "sumo-actuated":
+            speed = min(s for t in self._topologies for s in t.lane_speed_m_s.values())
+            t = self.timings
+            key = f"{t.min_green_s}-{t.max_green_s}-{t.yellow_s}-{t.all_red_s}-{layout.presence_m:g}"
+            self._additional_files.append(
+                write_actuated_programs(
+                    self._net_file.parent / f"actuated-{key}.add.xml",
+                    list(self._controllers.values()),
+                    detector_gap_s=layout.presence_m / speed,
+                    max_gap_s=MAX_HEADWAY_S,
+                )
+            )
         self._reward_fn = get_reward(config.reward)
         self._downstream = self._downstream_lanes()
         self.possible_agents = sorted(self._controllers)
@@ -209,11 +241,14 @@ class SignalParallelEnv(ParallelEnv):
         route_file = self._tmpdir / "routes.rou.xml"
         route_file.write_text(routes_xml(self.schedule, scenario.routes))
         self._ready = False
-        self._sim.start(self._net_file, route_file, self._detector_file, sumo_seed)
+        self._sim.start(self._net_file, route_file, self._additional_files, sumo_seed, self.config.output_dir)
         self._sensors.reset(self._sim)
         for controller in self._controllers.values():
             controller.reset(0)
         self._previous: dict[str, LaneReadings | None] = dict.fromkeys(self.possible_agents)
+        self._last_presence = {
+            a: np.zeros(len(self._sensor_lanes(a)), dtype=np.float32) for a in self.possible_agents
+        }
         self._end_s = self.schedule.duration_s
         self.agents = list(self.possible_agents)
         self._advance_to(self._next_decision_s())
@@ -241,7 +276,6 @@ class SignalParallelEnv(ParallelEnv):
         truncations = dict.fromkeys(self.agents, done)
         if done:
             self.agents = []
-            self._sim.close()  # frees SUMO (and libsumo's one slot) as soon as the episode ends
         return observations, rewards, terminations, truncations, infos
 
     def close(self) -> None:
@@ -251,6 +285,40 @@ class SignalParallelEnv(ParallelEnv):
         if self._tmpdir is not None:
             shutil.rmtree(self._tmpdir, ignore_errors=True)
             self._tmpdir = None
+
+    # -- measurement (ground truth for evaluation; agents never see it) ---------------------------
+    def lane_queues(self) -> dict[str, np.ndarray]:
+        """Per agent, the true queue (vehicles slower than 0.1 m/s) on each whole incoming lane."""
+        self._require_simulation()
+        return {
+            a: np.array(self._sim.lane_halting(self._sensor_lanes(a)), dtype=float)
+            for a in self.possible_agents
+        }
+
+    def pending_vehicles(self) -> dict[str, float]:
+        """Vehicles demanded but not yet inserted, with how long each has waited to enter (s)."""
+        self._require_simulation()
+        return self._sim.pending_vehicle_delays()
+
+    @property
+    def green_log(self) -> list[dict[str, Any]]:
+        """Every completed green of the episode: agent, phase index, phase group, start and end (s)."""
+        log = []
+        for agent in self.possible_agents:
+            controller = self._controllers[agent]
+            for phase, start, end in controller.greens:
+                group = controller.plan.phases[phase].group
+                log.append({"agent": agent, "phase": phase, "group": group, "start_s": start, "end_s": end})
+        return sorted(log, key=lambda g: (g["end_s"], g["agent"]))
+
+    @property
+    def phase_groups(self) -> dict[str, tuple[str, ...]]:
+        """Per agent, the direction group of each phase (``("WE", "NS")`` for the reference plan)."""
+        return {a: tuple(p.group or p.name for p in c.plan.phases) for a, c in self._controllers.items()}
+
+    def _require_simulation(self) -> None:
+        if not self._sim.running:
+            raise EnvStateError("no simulation is running: call reset() first")
 
     # -- internals ------------------------------------------------------------------------------
     def _validate(self, actions: dict[str, Any]) -> dict[str, int]:
@@ -310,7 +378,8 @@ class SignalParallelEnv(ParallelEnv):
             controller = self._controllers[agent]
             info = {"time_s": float(now), "due": 0.0, "phase": float(controller.phase),
                     "elapsed_green_s": float(controller.elapsed_green_s(now)),
-                    "counter": float(controller.counter), **dict.fromkeys(TERM_KEYS, 0.0)}  # fmt: skip
+                    "counter": float(controller.counter), **dict.fromkeys(TERM_KEYS, 0.0),
+                    "presence_veh": self._last_presence[agent]}  # fmt: skip
             reward = 0.0
             readings = taken.get(agent)
             if readings is None:
@@ -326,10 +395,11 @@ class SignalParallelEnv(ParallelEnv):
                 info["counter"] = float(counter)
                 info["due"] = float(controller.is_due(now) and not final)
                 self._previous[agent] = readings
+                self._last_presence[agent] = info["presence_veh"] = readings.presence.astype(np.float32)
                 observations[agent] = build_observation(
                     readings, controller.phase, controller.num_phases, controller.elapsed_green_s(now)
                 )
-            info["action_mask"] = np.array([1, int(info["due"])], dtype=np.int8)
+            info["action_mask"] = np.array([1, int(info["due"] and controller.can_change)], dtype=np.int8)
             rewards[agent] = reward
             infos[agent] = info
         return observations, rewards, infos

@@ -13,7 +13,7 @@ def _two_phase(
     tls_id: str, west_east: tuple[tuple[str, str], ...], north_south: tuple[tuple[str, str], ...]
 ) -> SignalPlan:
     """NEMA two-phase: phases 2+6 (the west-east arterial) then 4+8 (the north-south street)."""
-    return SignalPlan(tls_id, (Phase("2+6", west_east), Phase("4+8", north_south)))
+    return SignalPlan(tls_id, (Phase("2+6", west_east, "WE"), Phase("4+8", north_south, "NS")))
 
 
 DOUGLAS_70TH = Scenario(

@@ -11,8 +11,10 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Protocol
 
+from signal_marl.cache import atomic_write_text
 from signal_marl.errors import ConfigurationError
 
 KEEP = 0
@@ -64,10 +66,12 @@ class Timings:
 
 @dataclass(frozen=True)
 class Phase:
-    """A signal phase: a name and the movements that get green together."""
+    """A signal phase: a name (``"2+6"``), the movements that get green together, and the direction
+    group its movements belong to (``"WE"``), used to report queues and greens by direction."""
 
     name: str
     green: tuple[Movement, ...]
+    group: str = ""
 
     def __post_init__(self) -> None:
         if not self.green:
@@ -91,10 +95,22 @@ class SignalPlan:
             raise ConfigurationError(f"signal {self.tls_id!r} has duplicate phase names: {names}")
 
 
+PROGRAMS = ("agent", "sumo-actuated")
+"""Who drives the signals: the agents (through :class:`SignalController`) or SUMO's own actuated
+program (followed by :class:`SumoProgramFollower`, an outside reference)."""
+SUMO_ACTUATED_PROGRAM_ID = "signal_marl_actuated"
+MAX_HEADWAY_S = 3.5
+"""The paper's maximum allowable headway for actuated extension."""
+
+
 class SignalWriter(Protocol):
-    """What the controller needs from the simulation: a way to show a link-state string."""
+    """What a controller needs from the simulation."""
 
     def set_signal_state(self, tls_id: str, state: str) -> None: ...
+
+    def set_signal_program(self, tls_id: str, program_id: str) -> None: ...
+
+    def signal_phase_index(self, tls_id: str) -> int: ...
 
 
 class SignalController:
@@ -103,9 +119,13 @@ class SignalController:
     ``links`` gives, per SUMO link index of the node, the movement it serves.
     """
 
+    can_change = True
+    """Whether the agent's *change* action has any effect."""
+
     def __init__(self, plan: SignalPlan, timings: Timings, links: Sequence[Movement]) -> None:
         self.plan = plan
         self.timings = timings
+        self.links = tuple(links)
         known = set(links)
         for phase in plan.phases:
             missing = [m for m in phase.green if m not in known]
@@ -131,6 +151,8 @@ class SignalController:
         self.green_start_s = time_s
         self.next_decision_s = time_s + self.timings.min_green_s
         self.counter = 0
+        self.greens: list[tuple[int, int, int]] = []
+        """Completed greens as ``(phase, start_s, end_s)``."""
         self._pending: list[tuple[int, str]] = [(time_s, self._green_states[0])]
 
     def is_due(self, time_s: int) -> bool:
@@ -151,6 +173,7 @@ class SignalController:
         t = self.timings
         if action == CHANGE:
             current = self.phase
+            self.greens.append((current, self.green_start_s, time_s))
             self.phase = (current + 1) % self.num_phases
             self.green_start_s = time_s + t.yellow_s + t.all_red_s
             self.counter = 0
@@ -177,3 +200,83 @@ class SignalController:
 def _state(links: Sequence[Movement], green: set | frozenset, yellow: set | frozenset) -> str:
     """SUMO link-state string: 'G' for ``green`` movements, 'y' for ``yellow`` ones, 'r' otherwise."""
     return "".join("G" if m in green else "y" if m in yellow else "r" for m in links)
+
+
+class SumoProgramFollower(SignalController):
+    """Lets SUMO's own actuated program drive the signal and follows it second by second.
+
+    It installs the program (see :func:`actuated_program_xml`) at the first ``apply`` and tracks the
+    phase, green start and completed greens from SUMO's phase index, so observations, rewards and
+    records stay comparable. Agents' actions have no effect: every decision is taken as keep.
+    """
+
+    can_change = False
+
+    def reset(self, time_s: int) -> None:
+        super().reset(time_s)
+        self._pending = []
+        self._installed = False
+        self._in_green = True
+
+    def decide(self, time_s: int, action: int) -> None:
+        assert self.is_due(time_s), "decide() called for an agent that is not due"
+        self.next_decision_s = time_s + self.timings.decision_s
+
+    def apply(self, time_s: int, writer: SignalWriter) -> None:
+        if not self._installed:
+            writer.set_signal_program(self.plan.tls_id, SUMO_ACTUATED_PROGRAM_ID)
+            self._installed = True
+        phase, stage = divmod(writer.signal_phase_index(self.plan.tls_id), _stages(self.timings))
+        if stage == 0 and not self._in_green:  # a new green starts now
+            self.phase, self.green_start_s, self.counter = phase, time_s, 0
+            self._in_green = True
+        elif stage != 0 and self._in_green:  # the green just ended: yellow now
+            self.greens.append((self.phase, self.green_start_s, time_s))
+            self.phase = (phase + 1) % self.num_phases
+            self.green_start_s = time_s + self.timings.yellow_s + self.timings.all_red_s
+            self._in_green = False
+
+
+def _stages(timings: Timings) -> int:
+    """SUMO phases per plan phase in :func:`actuated_program_xml`: green, yellow and (if any) all-red."""
+    return 3 if timings.all_red_s else 2
+
+
+def actuated_program_xml(
+    plan: SignalPlan, timings: Timings, links: Sequence[Movement], *, detector_gap_s: float, max_gap_s: float
+) -> str:
+    """A SUMO ``actuated`` tlLogic for ``plan``: per phase green (min/max green), yellow, all-red.
+
+    SUMO places its own loops ``detector_gap_s`` upstream of the stop bar (at the lane speed) and
+    extends a green while vehicles pass them less than ``max_gap_s`` apart.
+    """
+    controller = SignalController(plan, timings, links)
+    lines = [
+        f'    <tlLogic id="{plan.tls_id}" type="actuated" programID="{SUMO_ACTUATED_PROGRAM_ID}" offset="0">',
+        f'        <param key="detector-gap" value="{detector_gap_s:g}"/>',
+        f'        <param key="max-gap" value="{max_gap_s:g}"/>',
+    ]
+    for i in range(controller.num_phases):
+        lines += [
+            f'        <phase duration="{timings.min_green_s}" minDur="{timings.min_green_s}" '
+            f'maxDur="{timings.max_green_s}" state="{controller._green_states[i]}"/>',
+            f'        <phase duration="{timings.yellow_s}" state="{controller._yellow_states[i]}"/>',
+        ]
+        if timings.all_red_s:
+            lines.append(
+                f'        <phase duration="{timings.all_red_s}" state="{controller._red_states[i]}"/>'
+            )
+    lines.append("    </tlLogic>")
+    return "\n".join(lines)
+
+
+def write_actuated_programs(
+    path: Path, controllers: Sequence[SignalController], *, detector_gap_s: float, max_gap_s: float
+) -> Path:
+    """Write the SUMO additional file with an actuated program for each controller (atomically)."""
+    programs = [
+        actuated_program_xml(c.plan, c.timings, c.links, detector_gap_s=detector_gap_s, max_gap_s=max_gap_s)
+        for c in controllers
+    ]
+    atomic_write_text(path, "<additional>\n" + "\n".join(programs) + "\n</additional>\n")
+    return path

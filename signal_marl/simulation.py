@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import itertools
 import os
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -42,16 +43,35 @@ class Simulation:
     def running(self) -> bool:
         return self.api is not None
 
-    def start(self, net_file: Path, route_file: Path, additional_file: Path, seed: int) -> None:
-        """Start SUMO at time 0 with a 1 s step; closes this object's previous run first."""
+    def start(
+        self,
+        net_file: Path,
+        route_file: Path,
+        additional_files: Sequence[Path],
+        seed: int,
+        output_dir: Path | None = None,
+    ) -> None:
+        """Start SUMO at time 0 with a 1 s step; closes this object's previous run first.
+
+        With ``output_dir``, SUMO writes ``tripinfo.xml`` (every vehicle, finished or not) and
+        ``statistics.xml`` there when the run is closed.
+        """
         global _libsumo_owner
         self.close()
         args = [
-            "-n", str(net_file), "-r", str(route_file), "-a", str(additional_file),
+            "-n", str(net_file), "-r", str(route_file), "-a", ",".join(map(str, additional_files)),
             "--seed", str(int(seed)), "--begin", "0", "--step-length", "1",
             "--time-to-teleport", "-1", "--no-step-log", "true", "--no-warnings", "true",
             "--duration-log.disable", "true", "--collision.action", "warn",
         ]  # fmt: skip
+        if output_dir is not None:
+            output_dir = Path(output_dir)
+            output_dir.mkdir(parents=True, exist_ok=True)
+            args += [
+                "--tripinfo-output", str(output_dir / "tripinfo.xml"),
+                "--tripinfo-output.write-unfinished", "true",
+                "--statistic-output", str(output_dir / "statistics.xml"),
+            ]  # fmt: skip
         if self.backend == "libsumo":
             if _libsumo_owner is not None:
                 raise SimulationError(
@@ -92,6 +112,23 @@ class Simulation:
     def set_signal_state(self, tls_id: str, state: str) -> None:
         """Show a link-state string at a traffic light (used only by the signal controller)."""
         self.api.trafficlight.setRedYellowGreenState(tls_id, state)
+
+    def set_signal_program(self, tls_id: str, program_id: str) -> None:
+        """Hand a traffic light to one of SUMO's loaded programs (used only by the signal controller)."""
+        self.api.trafficlight.setProgram(tls_id, program_id)
+
+    def signal_phase_index(self, tls_id: str) -> int:
+        """Index of the phase SUMO's program shows now."""
+        return self.api.trafficlight.getPhase(tls_id)
+
+    def lane_halting(self, lanes: Sequence[str]) -> list[int]:
+        """Ground truth: vehicles slower than 0.1 m/s on each lane (SUMO's halting count)."""
+        return [self.api.lane.getLastStepHaltingNumber(lane) for lane in lanes]
+
+    def pending_vehicle_delays(self) -> dict[str, float]:
+        """Vehicles still waiting to be inserted, with the time they have waited (s)."""
+        vehicle = self.api.vehicle
+        return {vid: vehicle.getDepartDelay(vid) for vid in self.api.simulation.getPendingVehicles()}
 
     def close(self) -> None:
         """End the run; safe to call when nothing is running."""

@@ -50,6 +50,7 @@ def test_episode_length_follows_demand_and_ends_in_truncation(make_env):
     with pytest.raises(signal_marl.EnvStateError, match="ended"):
         env.step({"C": 0})
     assert len(trajectory) > 1000
+    env.close()
     evening = make_env(demand="evening")
     evening.reset(seed=0)
     assert evening.schedule.duration_s == 3 * 3600

@@ -19,6 +19,7 @@ def readings(queue, travel_time) -> LaneReadings:
         stuck=zeros,
         arrivals=zeros,
         halting_s=zeros,
+        presence=zeros,
         free_flow_travel_time_s=np.full(n, 10.0),
         duration_s=3,
     )

@@ -41,6 +41,7 @@ def readings(
         stuck=np.array(stuck, dtype=float),
         arrivals=np.array(arrivals if arrivals is not None else [0] * n, dtype=float),
         halting_s=np.array(halting if halting is not None else [0] * n, dtype=float),
+        presence=np.zeros(n),
         free_flow_travel_time_s=np.array(free_flow, dtype=float),
         duration_s=duration,
     )

@@ -1,0 +1,684 @@
+"""Figures of one evaluation folder: the paper's max-out, queue-histogram and moving-average figures.
+
+:func:`plot_results` reads the ``summary.csv``, ``steps.csv`` and ``greens.csv`` an evaluation run wrote
+into one folder (one scenario, several controllers, periods and seeds) and writes, per controller:
+
+========================================  =====================================================
+``maxout_timeline_<controller>.png``      max-out countdown of every green over the period
+                                          (smallest seed), one panel per period
+``maxout_histogram_<controller>.png``     histogram of the max-out countdown, 5 s bins, all seeds
+``queue_histogram_<controller>.png``      time-weighted queue-length histogram per direction group
+``queue_moving_average_<controller>.png`` 100-sample moving average of the queue on a 5 s grid
+========================================  =====================================================
+
+plus ``delay_by_controller.png`` (mean delay per controller and period with 95 % Student-t intervals
+over seeds). Every PNG has a CSV of the plotted numbers with the same stem beside it. Direction groups
+are read from the ``queue_<GROUP>`` columns of ``steps.csv`` and the ``group`` column of ``greens.csv``.
+Axis ranges are shared across controllers (histograms' x range, timelines' and moving averages' y range)
+so that the figures of different controllers can be compared side by side.
+
+matplotlib is imported when the function is called (it is an optional dependency), through its
+object-oriented API only: no pyplot, no global backend switch.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import re
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from signal_marl.errors import ConfigurationError
+from signal_marl.registry import PAPER_PERIODS
+
+GRID_S = 5.0
+"""Spacing of the uniform grid queue series are resampled onto before the moving average."""
+WINDOW = 100
+"""Moving-average window, in grid samples."""
+MAXOUT_BIN_S = 5.0
+"""Width of the max-out countdown histogram bins; bins are centred on multiples of it."""
+DPI = 150
+
+SUMMARY_COLUMNS = ("controller", "period", "seed", "mean_delay_s")
+STEPS_COLUMNS = ("controller", "period", "seed", "agent", "time_s", "step_s")
+GREENS_COLUMNS = ("controller", "period", "seed", "agent", "group", "start_s", "end_s", "green_s")
+GREENS_COUNTDOWN = "maxout_countdown_s"
+
+# Two-sided 95 % Student t quantiles (0.975) for 1..30 degrees of freedom; 1.96 beyond.
+_T975 = (
+    12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228,
+    2.201, 2.179, 2.160, 2.145, 2.131, 2.120, 2.110, 2.101, 2.093, 2.086,
+    2.080, 2.074, 2.069, 2.064, 2.060, 2.056, 2.052, 2.048, 2.045, 2.042,
+)  # fmt: skip
+
+_GROUP_COLOURS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown")
+_CONTROLLER_COLOURS = ("tab:gray", "tab:blue", "tab:green", "tab:red", "tab:purple", "tab:orange")
+
+
+# ----------------------------------------------------------------------------------------------------
+# Reading
+# ----------------------------------------------------------------------------------------------------
+
+
+@dataclass
+class _Table:
+    path: Path
+    columns: dict[str, list[str]]
+    lines: int  # data rows
+
+    def text(self, name: str) -> list[str]:
+        return self.columns[name]
+
+    def numbers(self, name: str) -> np.ndarray:
+        values = self.columns[name]
+        try:
+            return np.array(values, dtype=float)
+        except ValueError:
+            for row, value in enumerate(values):
+                try:
+                    float(value)
+                except ValueError:
+                    raise ConfigurationError(
+                        f"{self.path}: line {row + 2}, column {name!r}: expected a number, got {value!r}"
+                    ) from None
+            raise
+
+
+def _read(path: Path, required: Sequence[str], extra: Callable[[str], bool] = lambda _: False) -> _Table:
+    """Read the ``required`` columns (and those ``extra`` accepts) of a CSV with a header row."""
+    if not path.is_file():
+        raise ConfigurationError(f"missing results file {path} (the evaluation writes it; run it first)")
+    with path.open(newline="") as handle:
+        reader = csv.reader(handle)
+        header = next(reader, None)
+        if header is None:
+            raise ConfigurationError(f"{path} is empty: expected a header row and one row per result")
+        header = [name.strip() for name in header]
+        missing = [name for name in required if name not in header]
+        if missing:
+            raise ConfigurationError(f"{path} lacks the column(s) {missing}; its header is {header}")
+        keep = {name: header.index(name) for name in header if name in required or extra(name)}
+        columns: dict[str, list[str]] = {name: [] for name in keep}
+        lines = 0
+        for number, row in enumerate(reader, start=2):
+            if not row:
+                continue
+            if len(row) < len(header):
+                raise ConfigurationError(f"{path}: line {number} has {len(row)} fields, header {len(header)}")
+            for name, index in keep.items():
+                columns[name].append(row[index].strip())
+            lines += 1
+    if lines == 0:
+        raise ConfigurationError(f"{path} has a header but no rows: the evaluation produced no results")
+    return _Table(path, columns, lines)
+
+
+def _seed_key(seed: str) -> tuple[int, float | str]:
+    try:
+        return (0, int(seed))
+    except ValueError:
+        return (1, seed)
+
+
+def _ordered(values: Iterable[str]) -> list[str]:
+    return list(dict.fromkeys(values))
+
+
+@dataclass(frozen=True)
+class _Period:
+    name: str
+    start_clock_s: float | None  # seconds after midnight; None when the period's clock time is unknown
+    length_s: float
+
+    @property
+    def label(self) -> str:
+        if self.start_clock_s is None:
+            return self.name
+        return f"{self.name} ({_clock(0, self.start_clock_s)}-{_clock(self.length_s, self.start_clock_s)})"
+
+
+def _clock(t_s: float, start_clock_s: float | None) -> str:
+    """``hh:mm`` of time ``t_s`` into a period; ``+h:mm`` since its start when its clock time is unknown."""
+    if start_clock_s is None:
+        minutes = round(t_s / 60)
+        return f"+{minutes // 60}:{minutes % 60:02d}"
+    minutes = round((start_clock_s + t_s) / 60) % (24 * 60)
+    return f"{minutes // 60:02d}:{minutes % 60:02d}"
+
+
+def _period(name: str, observed_end_s: float) -> _Period:
+    hours: tuple[str, ...] | None = PAPER_PERIODS.get(name)
+    if hours is None and re.fullmatch(r"[0-2]\d[0-5]\d", name):
+        hours = (name,)
+    if hours is None:
+        return _Period(name, None, observed_end_s)
+    start = int(hours[0][:2]) * 3600 + int(hours[0][2:]) * 60
+    return _Period(name, float(start), max(3600.0 * len(hours), observed_end_s))
+
+
+def _sorted_periods(periods: Iterable[_Period]) -> list[_Period]:
+    periods = list(periods)
+    order = {p.name: i for i, p in enumerate(periods)}
+    return sorted(periods, key=lambda p: (p.start_clock_s is None, p.start_clock_s or 0.0, order[p.name]))
+
+
+@dataclass
+class _Series:
+    """One agent's steps in one (controller, period, seed), sorted by time."""
+
+    time_s: np.ndarray
+    step_s: np.ndarray
+    queues: dict[str, np.ndarray]
+
+
+@dataclass
+class _Results:
+    controllers: list[str]
+    periods: list[_Period]
+    groups: list[str]
+    summary: _Table
+    steps: dict[tuple[str, str, str, str], _Series]  # (controller, period, seed, agent)
+    greens: _Table
+    max_green_s: float | None
+
+
+def _load(results_dir: Path) -> _Results:
+    if not results_dir.is_dir():
+        raise ConfigurationError(f"results folder {results_dir} does not exist (or is not a folder)")
+    summary = _read(results_dir / "summary.csv", SUMMARY_COLUMNS)
+    steps_path = results_dir / "steps.csv"
+    steps = _read(steps_path, STEPS_COLUMNS, lambda name: name.startswith("queue_") and name != "queue_veh")
+    queue_groups = [name[len("queue_") :] for name in steps.columns if name.startswith("queue_")]
+    if not queue_groups:
+        raise ConfigurationError(
+            f"{steps_path} has no per-group queue column: expected queue_<GROUP> columns (e.g. queue_WE)"
+        )
+    greens = _read(results_dir / "greens.csv", (*GREENS_COLUMNS, GREENS_COUNTDOWN))
+    groups = _ordered([*queue_groups, *greens.text("group")])
+
+    series: dict[tuple[str, str, str, str], _Series] = {}
+    time_s, step_s = steps.numbers("time_s"), steps.numbers("step_s")
+    queues = {g: steps.numbers(f"queue_{g}") for g in queue_groups}
+    keys = list(zip(*(steps.text(c) for c in ("controller", "period", "seed", "agent")), strict=True))
+    rows: dict[tuple[str, str, str, str], list[int]] = {}
+    for row, key in enumerate(keys):
+        rows.setdefault(key, []).append(row)
+    for key, index in rows.items():
+        index = np.array(index)[np.argsort(time_s[index], kind="stable")]
+        series[key] = _Series(time_s[index], step_s[index], {g: q[index] for g, q in queues.items()})
+
+    ends: dict[str, float] = {}
+    for (_, period, _, _), s in series.items():
+        ends[period] = max(ends.get(period, 0.0), float(s.time_s.max()))
+    for period, end in zip(greens.text("period"), greens.numbers("end_s"), strict=True):
+        ends[period] = max(ends.get(period, 0.0), float(end))
+    period_names = _ordered([*summary.text("period"), *(k[1] for k in series), *greens.text("period")])
+    periods = _sorted_periods(_period(name, ends.get(name, 0.0)) for name in period_names)
+    controllers = _ordered([*summary.text("controller"), *(k[0] for k in series), *greens.text("controller")])
+
+    implied = greens.numbers("green_s") + greens.numbers(GREENS_COUNTDOWN)
+    max_green = float(np.median(implied)) if np.allclose(implied, np.median(implied), atol=0.05) else None
+    return _Results(controllers, periods, groups, summary, series, greens, max_green)
+
+
+# ----------------------------------------------------------------------------------------------------
+# Computation (pure; the CSVs beside the figures hold exactly these numbers)
+# ----------------------------------------------------------------------------------------------------
+
+
+def _resample(
+    time_s: np.ndarray, values: np.ndarray, grid_s: float = GRID_S
+) -> tuple[np.ndarray, np.ndarray]:
+    """Values on the grid ``grid_s, 2 grid_s, ...`` up to the last step end, each taken from the step
+    covering that time (a step ending at ``t`` with length ``d`` covers ``(t - d, t]``)."""
+    grid = grid_s * np.arange(1, math.floor(time_s[-1] / grid_s + 1e-9) + 1)
+    return grid, values[np.searchsorted(time_s, grid - 1e-9, side="left")]
+
+
+def _moving_average(values: np.ndarray, window: int = WINDOW) -> np.ndarray:
+    """Trailing mean of the last ``window`` samples; NaN until ``window`` samples exist (as pandas'
+    ``rolling(window).mean()``)."""
+    out = np.full(len(values), np.nan)
+    if len(values) >= window:
+        cumulative = np.concatenate(([0.0], np.cumsum(values, dtype=float)))
+        out[window - 1 :] = (cumulative[window:] - cumulative[:-window]) / window
+    return out
+
+
+def _t975(df: int) -> float:
+    """The 0.975 quantile of Student's t with ``df`` degrees of freedom."""
+    try:
+        from scipy.stats import t
+
+        return float(t.ppf(0.975, df))
+    except ImportError:
+        return _T975[df - 1] if df <= len(_T975) else 1.96
+
+
+def _smallest_seed(seeds: Iterable[str]) -> str | None:
+    seeds = list(seeds)
+    return min(seeds, key=_seed_key) if seeds else None
+
+
+def _queue_histogram(
+    results: _Results, controller: str
+) -> tuple[dict[str, dict[int, float]], int, list[str]]:
+    """Seconds spent at each (rounded) queue length per group, pooled over periods, seeds and agents."""
+    seconds: dict[str, dict[int, float]] = {}
+    seeds: list[str] = []
+    agents: set[str] = set()
+    for (c, _, seed, agent), s in results.steps.items():
+        if c != controller:
+            continue
+        seeds.append(seed)
+        agents.add(agent)
+        for group, queue in s.queues.items():
+            bins = np.floor(queue + 0.5).astype(int)
+            per_group = seconds.setdefault(group, {})
+            for value, weight in zip(bins.tolist(), s.step_s.tolist(), strict=True):
+                per_group[value] = per_group.get(value, 0.0) + weight
+    return seconds, len(agents), _ordered(seeds)
+
+
+def _queue_moving_average(
+    results: _Results, controller: str, period: str
+) -> tuple[str | None, int, np.ndarray, dict[str, np.ndarray], dict[str, np.ndarray]]:
+    """Seed, number of agents, grid, resampled queue and its moving average per group (agents averaged)."""
+    seed = _smallest_seed(k[2] for k in results.steps if k[0] == controller and k[1] == period)
+    chosen = [s for k, s in results.steps.items() if k[:3] == (controller, period, seed)]
+    if not chosen:
+        return None, 0, np.empty(0), {}, {}
+    resampled: dict[str, list[np.ndarray]] = {}
+    grid = np.empty(0)
+    for s in chosen:
+        for group, queue in s.queues.items():
+            grid_g, values = _resample(s.time_s, queue)
+            if len(grid_g) > len(grid):
+                grid = grid_g
+            resampled.setdefault(group, []).append(values)
+    n = min(len(v) for vs in resampled.values() for v in vs)
+    grid = grid[:n]
+    mean = {g: np.mean([v[:n] for v in vs], axis=0) for g, vs in resampled.items()}
+    return seed, len(chosen), grid, mean, {g: _moving_average(v) for g, v in mean.items()}
+
+
+# ----------------------------------------------------------------------------------------------------
+# Drawing
+# ----------------------------------------------------------------------------------------------------
+
+
+def _safe(name: str) -> str:
+    return re.sub(r"[^A-Za-z0-9_.-]+", "_", name).strip("_") or "controller"
+
+
+def _figure(width_in: float, height_in: float) -> Any:
+    from matplotlib.figure import Figure
+
+    return Figure(figsize=(width_in, height_in), dpi=DPI, layout="constrained")
+
+
+def _time_axis(ax: Any, period: _Period) -> None:
+    from matplotlib.ticker import FixedLocator, FuncFormatter
+
+    step_min = next(m for m in (5, 10, 15, 20, 30, 60, 120, 180, 360, 720) if period.length_s / 60 / m <= 6)
+    ticks = np.arange(0.0, period.length_s + 1e-6, step_min * 60.0)
+    ax.xaxis.set_major_locator(FixedLocator(ticks))
+    ax.xaxis.set_major_formatter(FuncFormatter(lambda t, _: _clock(t, period.start_clock_s)))
+    ax.set_xlim(0.0, period.length_s)
+    unit = "hh:mm" if period.start_clock_s is not None else "h:mm since period start"
+    ax.set_xlabel(f"time of day ({unit})" if period.start_clock_s is not None else f"time ({unit})")
+
+
+def _no_data(ax: Any, message: str) -> None:
+    ax.text(0.5, 0.5, message, ha="center", va="center", transform=ax.transAxes, color="gray")
+
+
+def _colour(results: _Results, group: str) -> str:
+    return _GROUP_COLOURS[results.groups.index(group) % len(_GROUP_COLOURS)]
+
+
+def _write_csv(path: Path, header: Sequence[str], rows: Iterable[Sequence[object]]) -> Path:
+    with path.open("w", newline="") as handle:
+        writer = csv.writer(handle)
+        writer.writerow(header)
+        writer.writerows(rows)
+    return path
+
+
+def _save(fig: Any, path: Path) -> Path:
+    fig.savefig(path, dpi=DPI)
+    return path
+
+
+def _max_green_text(results: _Results) -> str:
+    return f"{results.max_green_s:g} s" if results.max_green_s is not None else "max green"
+
+
+def _countdown_limits(results: _Results) -> tuple[float, float]:
+    values = results.greens.numbers(GREENS_COUNTDOWN)
+    lo, hi = min(float(values.min()), 0.0), max(float(values.max()), 0.0)
+    pad = max(2.0, 0.05 * (hi - lo))
+    return lo - pad, hi + pad
+
+
+def _period_widths(results: _Results) -> list[float]:
+    return [p.length_s for p in results.periods]
+
+
+def _maxout_timeline(results: _Results, controller: str, out_dir: Path) -> list[Path]:
+    g = results.greens
+    cols = {name: g.text(name) for name in ("controller", "period", "seed", "agent", "group")}
+    nums = {name: g.numbers(name) for name in ("start_s", "end_s", "green_s", GREENS_COUNTDOWN)}
+    mine = [i for i in range(g.lines) if cols["controller"][i] == controller]
+    n_panels = len(results.periods)
+    fig = _figure(4.0 + 3.2 * n_panels, 4.4)
+    axes = fig.subplots(1, n_panels, sharey=True, squeeze=False, width_ratios=_period_widths(results))[0]
+    rows: list[list[object]] = []
+    seeds: list[str] = []
+    for ax, period in zip(axes, results.periods, strict=True):
+        in_period = [i for i in mine if cols["period"][i] == period.name]
+        seed = _smallest_seed(cols["seed"][i] for i in in_period)
+        chosen = [i for i in in_period if cols["seed"][i] == seed]
+        ax.axhline(0.0, color="black", linestyle="--", linewidth=1.0, label="0 = recommended max green")
+        for group in results.groups:
+            index = [i for i in chosen if cols["group"][i] == group]
+            if not index:
+                continue
+            index.sort(key=lambda i: nums["start_s"][i])
+            x = nums["start_s"][index]
+            y = nums[GREENS_COUNTDOWN][index]
+            ax.plot(x, y, color=_colour(results, group), linewidth=0.6, alpha=0.5)
+            ax.plot(x, y, "o", color=_colour(results, group), markersize=2.5, label=f"{group} green")
+            for i in index:
+                rows.append(
+                    [
+                        period.name, cols["seed"][i], cols["agent"][i], group, float(nums["start_s"][i]),
+                        float(nums["end_s"][i]), _clock(float(nums["start_s"][i]), period.start_clock_s),
+                        float(nums["green_s"][i]), float(nums[GREENS_COUNTDOWN][i]),
+                    ]
+                )  # fmt: skip
+        if seed is None:
+            _no_data(ax, "no greens recorded")
+        else:
+            seeds.append(seed)
+        ax.set_title(f"{period.label}" + (f", seed {seed}" if seed is not None else ""), fontsize=10)
+        _time_axis(ax, period)
+        ax.set_xlabel(ax.get_xlabel().replace("time", "green start time", 1))
+        ax.grid(alpha=0.3)
+        ax.set_ylim(*_countdown_limits(results))
+    axes[0].set_ylabel(f"max-out countdown (s) = {_max_green_text(results)} - green")
+    handles, labels = _legend_entries(axes)
+    fig.legend(handles, labels, loc="outside right upper", fontsize=9)
+    seed_note = f"seed {seeds[0]} only" if len(set(seeds)) == 1 else "smallest seed per period only"
+    fig.suptitle(
+        f"{controller}: max-out countdown of each green over the period ({seed_note}); "
+        f"below 0 = green longer than the recommended max",
+        fontsize=11,
+    )
+    stem = out_dir / f"maxout_timeline_{_safe(controller)}"
+    header = (
+        "period",
+        "seed",
+        "agent",
+        "group",
+        "start_s",
+        "end_s",
+        "start_clock",
+        "green_s",
+        GREENS_COUNTDOWN,
+    )
+    return [_save(fig, stem.with_suffix(".png")), _write_csv(stem.with_suffix(".csv"), header, rows)]
+
+
+def _legend_entries(axes: Iterable[Any]) -> tuple[list[Any], list[str]]:
+    entries: dict[str, Any] = {}
+    for ax in axes:
+        for handle, label in zip(*ax.get_legend_handles_labels(), strict=True):
+            entries.setdefault(label, handle)
+    return list(entries.values()), list(entries)
+
+
+def _maxout_bins(results: _Results) -> np.ndarray:
+    values = results.greens.numbers(GREENS_COUNTDOWN)
+    half = MAXOUT_BIN_S / 2
+    k_lo = math.floor((min(float(values.min()), 0.0) + half) / MAXOUT_BIN_S)
+    k_hi = math.floor((max(float(values.max()), 0.0) + half) / MAXOUT_BIN_S)
+    return MAXOUT_BIN_S * np.arange(k_lo, k_hi + 2) - half
+
+
+def _maxout_histogram(results: _Results, controller: str, out_dir: Path) -> list[Path]:
+    g = results.greens
+    edges = _maxout_bins(results)
+    centres = (edges[:-1] + edges[1:]) / 2
+    is_mine = np.array([c == controller for c in g.text("controller")])
+    group_of = np.array(g.text("group"))
+    countdown = g.numbers(GREENS_COUNTDOWN)
+    seeds = _ordered(s for s, m in zip(g.text("seed"), is_mine, strict=True) if m)
+    fig = _figure(7.5, 4.6)
+    ax = fig.subplots()
+    present = [grp for grp in results.groups if np.any(is_mine & (group_of == grp))]
+    width = 0.8 * MAXOUT_BIN_S / max(1, len(present))
+    rows: list[list[object]] = []
+    for j, group in enumerate(present):
+        counts, _ = np.histogram(countdown[is_mine & (group_of == group)], bins=edges)
+        offset = (j - (len(present) - 1) / 2) * width
+        ax.bar(centres + offset, counts, width=width, color=_colour(results, group), label=f"{group} greens")
+        total = counts.sum()
+        rows += [
+            [group, float(lo), float(hi), float(c), int(n), float(n / total)]
+            for lo, hi, c, n in zip(edges[:-1], edges[1:], centres, counts, strict=True)
+        ]
+    if not present:
+        _no_data(ax, "no greens recorded")
+    ax.axvline(0.0, color="black", linestyle="--", linewidth=1.0, label="0 = recommended max green")
+    ax.set_xlim(edges[0], edges[-1])
+    ax.set_xlabel(
+        f"max-out countdown (s) = {_max_green_text(results)} - green; {MAXOUT_BIN_S:g} s bins "
+        "(negative = longer than the recommended max)"
+    )
+    ax.set_ylabel("number of greens")
+    ax.grid(axis="y", alpha=0.3)
+    ax.legend(fontsize=9)
+    ax.set_title(
+        f"{controller}: max-out countdown histogram\n"
+        f"all periods, {len(seeds)} seed{'s' if len(seeds) != 1 else ''}, {int(is_mine.sum())} greens",
+        fontsize=11,
+    )
+    stem = out_dir / f"maxout_histogram_{_safe(controller)}"
+    header = ("group", "bin_low_s", "bin_high_s", "bin_centre_s", "greens", "share_of_group_greens")
+    return [_save(fig, stem.with_suffix(".png")), _write_csv(stem.with_suffix(".csv"), header, rows)]
+
+
+def _queue_histogram_figure(
+    results: _Results, controller: str, out_dir: Path, x_range: tuple[int, int]
+) -> list[Path]:
+    seconds, n_agents, seeds = _queue_histogram(results, controller)
+    lo, hi = x_range
+    values = np.arange(lo, hi + 1)
+    fig = _figure(7.5, 4.6)
+    ax = fig.subplots()
+    present = [grp for grp in results.groups if grp in seconds]
+    width = 0.8 / max(1, len(present))
+    rows: list[list[object]] = []
+    for j, group in enumerate(present):
+        weights = np.array([seconds[group].get(int(v), 0.0) for v in values])
+        total = weights.sum()
+        share = weights / total if total > 0 else weights
+        mean = float(np.dot(values, weights) / total) if total > 0 else float("nan")
+        colour = _colour(results, group)
+        offset = (j - (len(present) - 1) / 2) * width
+        ax.bar(
+            values + offset, 100 * share, width=width, color=colour, label=f"{group} (mean {mean:.1f} veh)"
+        )
+        ax.axvline(mean, color=colour, linestyle="--", linewidth=1.0)
+        rows += [[group, int(v), float(w), float(s)] for v, w, s in zip(values, weights, share, strict=True)]
+    if not present:
+        _no_data(ax, "no steps recorded")
+    ax.set_xlim(lo - 0.5, hi + 0.5)
+    ax.set_xlabel("queue length (veh), 1-vehicle bins; dashed lines = means")
+    ax.set_ylabel("share of simulated time (%)")
+    ax.grid(axis="y", alpha=0.3)
+    ax.legend(title="direction group", fontsize=9, title_fontsize=9)
+    pooled = f", {n_agents} intersections pooled" if n_agents > 1 else ""
+    ax.set_title(
+        f"{controller}: queue length per direction group, time-weighted\n"
+        f"all periods, {len(seeds)} seed{'s' if len(seeds) != 1 else ''}{pooled}",
+        fontsize=11,
+    )
+    stem = out_dir / f"queue_histogram_{_safe(controller)}"
+    header = ("group", "queue_veh", "time_s", "share_of_time")
+    return [_save(fig, stem.with_suffix(".png")), _write_csv(stem.with_suffix(".csv"), header, rows)]
+
+
+def _queue_moving_average_figure(
+    results: _Results, controller: str, out_dir: Path, y_max: float, computed: dict[str, tuple]
+) -> list[Path]:
+    n_panels = len(results.periods)
+    fig = _figure(4.0 + 3.2 * n_panels, 4.4)
+    axes = fig.subplots(1, n_panels, sharey=True, squeeze=False, width_ratios=_period_widths(results))[0]
+    rows: list[list[object]] = []
+    agents_seen = 0
+    for ax, period in zip(axes, results.periods, strict=True):
+        seed, n_agents, grid, resampled, averaged = computed[period.name]
+        agents_seen = max(agents_seen, n_agents)
+        for group in results.groups:
+            if group not in averaged:
+                continue
+            ax.plot(grid, averaged[group], color=_colour(results, group), linewidth=1.5, label=group)
+            rows += [
+                [
+                    period.name,
+                    seed,
+                    group,
+                    float(t),
+                    _clock(float(t), period.start_clock_s),
+                    float(q),
+                    float(m),
+                ]
+                for t, q, m in zip(grid, resampled[group], averaged[group], strict=True)
+            ]
+        if seed is None:
+            _no_data(ax, "no steps recorded")
+        elif len(grid) < WINDOW:
+            _no_data(ax, f"fewer than {WINDOW} samples")
+        ax.set_title(f"{period.label}" + (f", seed {seed}" if seed is not None else ""), fontsize=10)
+        _time_axis(ax, period)
+        ax.grid(alpha=0.3)
+        ax.set_ylim(0.0, y_max)
+    axes[0].set_ylabel(
+        f"queue length (veh),\n{WINDOW}-sample ({WINDOW * GRID_S:g} s) moving average", fontsize=9
+    )
+    handles, labels = _legend_entries(axes)
+    fig.legend(handles, labels, loc="outside right upper", title="direction\ngroup", fontsize=9)
+    per = f", mean over {agents_seen} intersections" if agents_seen > 1 else ""
+    fig.suptitle(
+        f"{controller}: queue length per direction group, resampled to a {GRID_S:g} s grid, trailing "
+        f"{WINDOW}-sample moving average (smallest seed{per})",
+        fontsize=11,
+    )
+    stem = out_dir / f"queue_moving_average_{_safe(controller)}"
+    header = ("period", "seed", "group", "time_s", "clock", "queue_veh", "moving_average_veh")
+    return [_save(fig, stem.with_suffix(".png")), _write_csv(stem.with_suffix(".csv"), header, rows)]
+
+
+def _delay_figure(results: _Results, out_dir: Path) -> list[Path]:
+    s = results.summary
+    delay = s.numbers("mean_delay_s")
+    values: dict[tuple[str, str], list[float]] = {}
+    for c, p, d in zip(s.text("controller"), s.text("period"), delay.tolist(), strict=True):
+        values.setdefault((c, p), [])
+        if math.isfinite(d):
+            values[(c, p)].append(d)
+    periods = [p for p in results.periods if any(k[1] == p.name for k in values)]
+    controllers = [c for c in results.controllers if any(k[0] == c for k in values)]
+    rows: list[list[object]] = []
+    fig = _figure(max(6.5, 1.6 + 0.55 * len(periods) * len(controllers) + 1.8), 4.8)
+    ax = fig.subplots()
+    width = 0.8 / max(1, len(controllers))
+    x = np.arange(len(periods))
+    seed_counts: set[int] = set()
+    for j, controller in enumerate(controllers):
+        means, halves = [], []
+        for period in periods:
+            d = np.array(values.get((controller, period.name), []))
+            n = len(d)
+            seed_counts.add(n)
+            mean = float(d.mean()) if n else float("nan")
+            std = float(d.std(ddof=1)) if n > 1 else float("nan")
+            t = _t975(n - 1) if n > 1 else float("nan")
+            half = t * std / math.sqrt(n) if n > 1 else float("nan")
+            means.append(mean)
+            halves.append(half)
+            rows.append([period.name, controller, n, mean, std, t, half, mean - half, mean + half])
+        colour = _CONTROLLER_COLOURS[j % len(_CONTROLLER_COLOURS)]
+        xs = x + (j - (len(controllers) - 1) / 2) * width
+        ax.bar(xs, means, width=width, color=colour, label=controller)
+        errors = np.nan_to_num(np.array(halves), nan=0.0)
+        ax.errorbar(xs, means, yerr=errors, fmt="none", ecolor="black", capsize=4, linewidth=1.0)
+    ax.set_xticks(x, [p.label.replace(" (", "\n(") for p in periods])
+    ax.set_xlabel("evaluation period")
+    ax.set_ylabel("mean delay per vehicle (s)")
+    ax.set_ylim(bottom=0.0)
+    ax.grid(axis="y", alpha=0.3)
+    ax.legend(title="controller", fontsize=9)
+    n_text = (
+        f"{seed_counts.pop()} seeds"
+        if len(seed_counts) == 1
+        else f"{min(seed_counts)}-{max(seed_counts)} seeds"
+    )
+    ax.set_title(
+        f"Mean delay per controller and period: mean over {n_text}\n"
+        "whiskers = 95% confidence interval of the mean (Student t)",
+        fontsize=11,
+    )
+    stem = out_dir / "delay_by_controller"
+    header = (
+        "period", "controller", "seeds", "mean_delay_s", "std_delay_s", "t_975", "ci95_half_width_s",
+        "ci95_low_s", "ci95_high_s",
+    )  # fmt: skip
+    return [_save(fig, stem.with_suffix(".png")), _write_csv(stem.with_suffix(".csv"), header, rows)]
+
+
+def plot_results(results_dir: Path, out_dir: Path | None = None) -> list[Path]:
+    """Draw the evaluation figures of ``results_dir`` into ``out_dir`` (default ``results_dir/figures``).
+
+    Reads ``summary.csv``, ``steps.csv`` and ``greens.csv``; writes each figure as PNG plus a CSV of the
+    plotted numbers with the same stem, and returns the written paths (PNG, CSV, PNG, CSV, ...).
+    Raises :class:`~signal_marl.errors.ConfigurationError` for a missing folder or file, a missing
+    column, a non-numeric value or a file without rows.
+    """
+    results_dir = Path(results_dir)
+    results = _load(results_dir)
+    out_dir = results_dir / "figures" if out_dir is None else Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+
+    queue_bins = [
+        b for key in results.steps.values() for q in key.queues.values() for b in (q.min(), q.max())
+    ]
+    queue_range = (min(0, math.floor(min(queue_bins) + 0.5)), max(1, math.floor(max(queue_bins) + 0.5)))
+    averages = {
+        c: {p.name: _queue_moving_average(results, c, p.name) for p in results.periods}
+        for c in results.controllers
+    }
+    peak = [
+        float(np.nanmax(m))
+        for per in averages.values()
+        for a in per.values()
+        for m in a[4].values()
+        if np.isfinite(m).any()
+    ]
+    y_max = max(1.0, 1.08 * max(peak)) if peak else 1.0
+
+    written: list[Path] = []
+    for controller in results.controllers:
+        written += _maxout_timeline(results, controller, out_dir)
+        written += _maxout_histogram(results, controller, out_dir)
+        written += _queue_histogram_figure(results, controller, out_dir, queue_range)
+        written += _queue_moving_average_figure(results, controller, out_dir, y_max, averages[controller])
+    written += _delay_figure(results, out_dir)
+    return written
