@@ -1,80 +1,102 @@
-"""Command line: ``signal-marl run`` simulates a scenario under a built-in policy and prints statistics."""
+"""The ``signal-marl`` command: run, evaluate and plot signal controllers on registered scenarios."""
 
 from __future__ import annotations
 
 import argparse
 import sys
-import time
 from collections.abc import Sequence
+from pathlib import Path
 
-import numpy as np
-
-from signal_marl.environment import parallel_env
+from signal_marl.controllers import BASELINES, controller_names, make_controller
 from signal_marl.errors import SignalMarlError
-from signal_marl.policies import GreedyQueuePolicy
+from signal_marl.evaluation import evaluate, run_one
 from signal_marl.registry import registered_ids
-
-POLICIES = ("greedy", "random", "keep")
 
 
 def _run(args: argparse.Namespace) -> int:
-    env = parallel_env(args.scenario, demand=args.demand, backend=args.backend, sensors=args.sensors)
-    try:
-        start = time.perf_counter()
-        observations, infos = env.reset(seed=args.seed)
-        greedy = GreedyQueuePolicy(env.phase_lanes)
-        rng = np.random.default_rng(args.seed)
-        totals = {a: {"reward": 0.0, "queue": [], "discharged": 0.0, "changes": 0} for a in env.agents}
-        while env.agents:
-            if args.policy == "greedy":
-                actions = greedy(observations, infos)
-            elif args.policy == "random":
-                actions = {a: int(rng.integers(2)) for a in env.agents}
-            else:
-                actions = dict.fromkeys(env.agents, 0)
-            for agent, action in actions.items():
-                totals[agent]["changes"] += int(action == 1 and infos[agent]["due"] > 0)
-            observations, rewards, _, _, infos = env.step(actions)
-            for agent, info in infos.items():
-                totals[agent]["reward"] += rewards[agent]
-                totals[agent]["discharged"] += info["discharged_veh"]
-                if info["due"] or not env.agents:
-                    totals[agent]["queue"].append(info["queue_veh"])
-        wall = time.perf_counter() - start
-        simulated = env.time_s
-    finally:
-        env.close()
-    print(
-        f"{args.scenario}  demand={args.demand}  policy={args.policy}  seed={args.seed}  "
-        f"sensors={args.sensors}"
+    record = run_one(make_controller(args.controller), args.scenario, args.demand, args.seed)
+    s = record.summary
+    print(f"{args.scenario}  demand={args.demand}  controller={args.controller}  seed={args.seed}")
+    print(f"  vehicles demanded      {s['vehicles']:>10d}")
+    print(f"  arrived                {s['arrived']:>10d}   (still in the network {s['in_network']}, "
+          f"never inserted {s['not_inserted']})")  # fmt: skip
+    print(f"  mean delay             {s['mean_delay_s']:>10.1f} s per vehicle (time loss + insertion delay)")
+    print(f"  mean travel time       {s['mean_travel_time_s']:>10.1f} s per arrived vehicle")
+    print(f"  mean queue             {s['mean_queue_veh']:>10.2f} veh per intersection")
+    print(f"  mean stops             {s['mean_stops']:>10.2f} per vehicle")
+    print(f"  greens                 {len(record.greens):>10d}")
+    print(f"  wall time              {s['wall_s']:>10.2f} s")
+    return 0
+
+
+def _split(values: Sequence[str]) -> list[str]:
+    return [item.strip() for value in values for item in value.split(",") if item.strip()]
+
+
+def _evaluate(args: argparse.Namespace) -> int:
+    result = evaluate(
+        _split(args.controller),
+        scenario=args.scenario,
+        periods="all" if args.period == ["all"] else _split(args.period),
+        seeds=args.seeds,
+        out_dir=args.out,
+        workers=args.workers,
+        progress=not args.quiet,
     )
-    print(f"simulated {simulated} s in {wall:.2f} s wall ({simulated / wall:,.0f} x real time)")
-    print(f"{'signal':<8}{'return':>12}{'mean queue (veh)':>18}{'discharged (veh)':>18}{'phase changes':>15}")
-    for agent, t in totals.items():
-        print(
-            f"{agent:<8}{t['reward']:>12.1f}{np.mean(t['queue']):>18.2f}{t['discharged']:>18.0f}{t['changes']:>15d}"
-        )
+    print((Path(args.out) / "summary.md").read_text())
+    if result.failures:
+        for controller, period, seed, error in result.failures:
+            print(f"FAILED {controller} {period} seed {seed}: {error}", file=sys.stderr)
+        print(f"{len(result.failures)} run(s) failed; the others are in {args.out}", file=sys.stderr)
+        return 1
+    print(f"results written to {args.out}")
+    return 0
+
+
+def _plot(args: argparse.Namespace) -> int:
+    from signal_marl.figures import plot_results
+
+    for path in plot_results(Path(args.results), Path(args.out) if args.out else None):
+        print(path)
     return 0
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="signal-marl", description=__doc__)
     commands = parser.add_subparsers(dest="command", required=True)
-    run = commands.add_parser("run", help="simulate a scenario under a built-in policy and print statistics")
-    run.add_argument("--scenario", default="douglas-70th-v0", help=f"one of {registered_ids()}")
-    run.add_argument(
-        "--demand", default="evening", help="train, a period (morning/midday/evening) or an hour"
-    )
-    run.add_argument("--policy", default="greedy", choices=POLICIES)
+    scenario_help = f"one of {registered_ids()}"
+
+    run = commands.add_parser("run", help="simulate one episode under a controller and print its statistics")
+    run.add_argument("--scenario", default="douglas-70th-v0", help=scenario_help)
+    run.add_argument("--controller", default="max-pressure", choices=controller_names())
+    run.add_argument("--demand", default="1700", help="a period (morning/midday/evening), an hour, or train")
     run.add_argument("--seed", type=int, default=0)
-    run.add_argument("--sensors", default="detector", choices=("detector", "oracle"))
-    run.add_argument("--backend", default="libsumo", choices=("libsumo", "traci"))
     run.set_defaults(handler=_run)
+
+    ev = commands.add_parser("evaluate", help="evaluate controllers over periods and seeds")
+    ev.add_argument("--scenario", default="douglas-70th-v0", help=scenario_help)
+    ev.add_argument(
+        "--controller", action="append", required=True,
+        help=f"{', '.join(controller_names())}, or all (= {', '.join(BASELINES)}); repeat or comma-separate",
+    )  # fmt: skip
+    ev.add_argument("--period", action="append", default=None, help="morning, midday, evening or all")
+    ev.add_argument("--seeds", default="0-9", help="e.g. 0-9, 4 or 0,2,5-7")
+    ev.add_argument("--out", required=True, help="folder for the results (must not hold results already)")
+    ev.add_argument("--workers", type=int, default=None, help="worker processes (default: one per core)")
+    ev.add_argument("--quiet", action="store_true", help="no progress bar")
+    ev.set_defaults(handler=_evaluate)
+
+    plot = commands.add_parser("plot", help="draw the paper's figures from an evaluation folder")
+    plot.add_argument("results", help="folder written by 'signal-marl evaluate'")
+    plot.add_argument("--out", default=None, help="folder for the figures (default: RESULTS/figures)")
+    plot.set_defaults(handler=_plot)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    if getattr(args, "period", "") is None:
+        args.period = ["evening"]
     try:
         return args.handler(args)
     except SignalMarlError as exc:

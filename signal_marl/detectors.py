@@ -18,6 +18,7 @@ comparison.
 
 from __future__ import annotations
 
+from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -44,9 +45,17 @@ class DetectorLayout:
     """Length of the stop-bar presence (gap-out) detector."""
     discharge_m: float = 1.0
     """Discharge detector distance downstream of the exit lane's start."""
+    queue_m: float | None = None
+    """Length of the queue detector ending at the stop bar; ``None``: up to the advance detector, as
+    the paper's loops see it. Queues longer than this zone read as the zone's capacity (about 18
+    vehicles for 137.9 m); a longer zone models queue sensing beyond the advance loop."""
+
+    @property
+    def queue_zone_m(self) -> float:
+        return self.advance_m if self.queue_m is None else self.queue_m
 
     def __post_init__(self) -> None:
-        for name in ("advance_m", "presence_m", "discharge_m"):
+        for name in ("advance_m", "presence_m", "discharge_m", "queue_zone_m"):
             value = getattr(self, name)
             if not isinstance(value, int | float) or isinstance(value, bool) or not value > 0:
                 raise ConfigurationError(f"{name} must be a positive distance in metres, got {value!r}")
@@ -61,11 +70,12 @@ class LaneReadings:
     """One agent's per-incoming-lane readings over its last decision interval (arrays, lane order)."""
 
     queue: np.ndarray
-    """Vehicles halting between the advance detector and the stop bar at the interval's end."""
+    """Vehicles slower than 5 km/h on the queue detector (by default from the advance detector to the
+    stop bar) at the interval's end."""
     travel_time_s: np.ndarray
-    """Mean advance -> stop-bar travel time of the vehicles that crossed the stop bar in the interval;
-    held from the previous interval (at first: the free-flow time) when none crossed while vehicles
-    are in the zone, 0 when the zone is empty."""
+    """Mean time from the advance detector to the stop bar over the vehicles that crossed the stop bar
+    in the interval (their whole travel time) and those still in the zone (their time so far, so a
+    queue held at red shows a growing value); 0 when there are none."""
     discharged: np.ndarray
     """Vehicles counted by the discharge detector in the interval."""
     stuck: np.ndarray
@@ -90,6 +100,11 @@ def stuck_vehicles(previous_queue: np.ndarray, discharged: np.ndarray, queue: np
 def check_layout(topology: SignalTopology, layout: DetectorLayout) -> None:
     """Refuse a layout that does not fit the signal's lanes."""
     for lane in topology.in_lanes:
+        if topology.lane_length_m[lane] < layout.queue_zone_m:
+            raise ConfigurationError(
+                f"lane {lane} of signal {topology.tls_id} is {topology.lane_length_m[lane]:.1f} m long, "
+                f"shorter than the {layout.queue_zone_m} m queue detector"
+            )
         if topology.lane_length_m[lane] <= layout.advance_m:
             raise ConfigurationError(
                 f"lane {lane} of signal {topology.tls_id} is {topology.lane_length_m[lane]:.1f} m long, "
@@ -132,7 +147,7 @@ def write_detector_file(path: Path, topologies: Sequence[SignalTopology], layout
                 f'    <laneAreaDetector id="pres_{lane}" lane="{lane}" endPos="{end:.2f}" '
                 f'length="{layout.presence_m:.2f}" period="1" file="NUL"/>',
                 f'    <laneAreaDetector id="q_{lane}" lane="{lane}" endPos="{end:.2f}" '
-                f'length="{layout.advance_m:.2f}" period="1" file="NUL" timeThreshold="0" '
+                f'length="{layout.queue_zone_m:.2f}" period="1" file="NUL" timeThreshold="0" '
                 f'speedThreshold="{HALTING_SPEED_M_S:.4f}"/>',
                 f'    <entryExitDetector id="tt_{lane}" period="1" file="NUL" openEntry="true">'
                 f'<detEntry lane="{lane}" pos="{advance:.2f}"/><detExit lane="{lane}" pos="{stop_bar:.2f}"/>'
@@ -171,6 +186,7 @@ class SensorBank:
                 free_flow.append(layout.advance_m / topology.lane_speed_m_s[lane])
             self.slices[topology.tls_id] = slice(start, len(self.lanes))
         self.free_flow_travel_time_s = np.array(free_flow)
+        self._index = {lane: i for i, lane in enumerate(self.lanes)}
         self._ids = [(f"tt_{lane}", f"q_{lane}", f"dis_{lane}", f"adv_{lane}") for lane in self.lanes]
         self._advance_pos = {
             lane: topology.lane_length_m[lane] - layout.advance_m
@@ -188,11 +204,12 @@ class SensorBank:
         # bar, discharged, arrivals, halting vehicle-seconds.
         self._totals = [[0.0] * n for _ in range(5)]
         self._halting = [0] * n
-        self._occupied = [False] * n
         self._snapshots = {tls: np.zeros((5, n)) for tls in self.slices}
         self._previous_queue = np.zeros(n)
-        self._held_travel_time = self.free_flow_travel_time_s.copy()
         self._last_decision_s = dict.fromkeys(self.slices, 0)
+        # Entry times at the advance detector of the vehicles still between it and the stop bar.
+        # One lane is first-in first-out, so loop counts alone pair each crossing with its entry.
+        self._in_zone: list[deque[int]] = [deque() for _ in range(n)]
         self._entered: dict[str, dict[str, int]] = {lane: {} for lane in self.lanes}
 
     def sample(self) -> None:
@@ -201,20 +218,26 @@ class SensorBank:
             self._sample_oracle()
             return
         api = self._sim.api
+        now = self._sim.time_s
         e3, e2, e1 = api.multientryexit, api.lanearea, api.inductionloop
         tt_sum, crossed_total, discharged, arrivals, halting_s = self._totals
-        halting_now, occupied = self._halting, self._occupied
+        halting_now = self._halting
         for i, (tt_id, q_id, dis_id, adv_id) in enumerate(self._ids):
+            zone = self._in_zone[i]
+            entering = e1.getLastIntervalVehicleNumber(adv_id)
+            if entering:
+                arrivals[i] += entering
+                zone.extend([now] * entering)
             crossed = e3.getLastIntervalVehicleSum(tt_id)
             if crossed:
                 tt_sum[i] += crossed * e3.getLastIntervalMeanTravelTime(tt_id)
                 crossed_total[i] += crossed
+                for _ in range(min(crossed, len(zone))):
+                    zone.popleft()
             discharged[i] += e1.getLastIntervalVehicleNumber(dis_id)
-            arrivals[i] += e1.getLastIntervalVehicleNumber(adv_id)
             halting = e2.getLastStepHaltingNumber(q_id)
             halting_now[i] = halting
             halting_s[i] += halting
-            occupied[i] = halting > 0 or e2.getLastStepVehicleNumber(q_id) > 0
 
     def _sample_oracle(self) -> None:
         api = self._sim.api
@@ -224,12 +247,11 @@ class SensorBank:
             entered = self._entered[lane]
             ids = api.lane.getLastStepVehicleIDs(lane)
             present = set(ids)
-            zone = halting = 0
+            halting = 0
             for vid in ids:
                 if vid not in entered and api.vehicle.getLanePosition(vid) >= self._advance_pos[lane]:
                     entered[vid] = now
                     totals[3][i] += 1
-                zone += vid in entered
                 halting += api.vehicle.getSpeed(vid) < HALTING_SPEED_M_S
             for vid in [v for v in entered if v not in present]:
                 totals[0][i] += now - entered.pop(vid)
@@ -237,7 +259,11 @@ class SensorBank:
                 totals[2][i] += 1
             self._halting[i] = halting
             totals[4][i] += halting
-            self._occupied[i] = zone > 0
+            self._in_zone[i] = deque(entered.values())
+
+    def current_queue(self, lanes: Sequence[str]) -> np.ndarray:
+        """The queue on ``lanes`` (any signal's) at the last sampled second."""
+        return np.array([self._halting[self._index[lane]] for lane in lanes], dtype=float)
 
     def _presence(self, lanes: slice) -> np.ndarray:
         api = self._sim.api
@@ -261,13 +287,10 @@ class SensorBank:
         tt_sum, crossed, discharged, arrivals, halting_s = delta
         queue = np.array(self._halting[lanes], dtype=float)
         presence = self._presence(lanes)
-        held = self._held_travel_time[lanes]
-        travel_time = np.where(
-            crossed > 0,
-            tt_sum / np.maximum(crossed, 1),
-            np.where(np.array(self._occupied[lanes]), held, 0.0),
-        )
-        self._held_travel_time[lanes] = travel_time
+        waiting = self._in_zone[lanes]
+        waited_s = np.array([sum(time_s - entry for entry in zone) for zone in waiting], dtype=float)
+        counted = crossed + np.array([len(zone) for zone in waiting], dtype=float)
+        travel_time = np.where(counted > 0, (tt_sum + waited_s) / np.maximum(counted, 1), 0.0)
         stuck = stuck_vehicles(self._previous_queue[lanes], discharged, queue)
         self._previous_queue[lanes] = queue
         duration = time_s - self._last_decision_s[tls_id]

@@ -20,7 +20,7 @@ from pettingzoo.utils.conversions import parallel_to_aec
 
 from signal_marl.demand import TRAIN, DemandSchedule, demand_names, load_volumes, resolve_demand, routes_xml
 from signal_marl.detectors import SENSOR_MODES, DetectorLayout, LaneReadings, SensorBank, write_detector_file
-from signal_marl.errors import ActionError, ConfigurationError, EnvStateError
+from signal_marl.errors import ActionError, ConfigurationError, EnvStateError, SimulationError
 from signal_marl.network import build_network, networks_root, read_topology
 from signal_marl.observation import build_observation, observation_space
 from signal_marl.registry import Scenario, spec
@@ -58,6 +58,9 @@ class EnvConfig:
     only observe (their action mask allows keep only)."""
     output_dir: Path | None = None
     """If set, SUMO writes ``tripinfo.xml`` and ``statistics.xml`` there when the run closes."""
+    measure: bool = False
+    """Also read the true queue of every incoming lane each second (for evaluation, slower): infos then
+    carry ``true_queue_veh``, the per-lane mean over the step just taken."""
 
     def __post_init__(self) -> None:
         if not isinstance(self.demand, str):
@@ -70,7 +73,9 @@ class EnvConfig:
             raise ConfigurationError(f"backend must be one of {BACKENDS}, got {self.backend!r}")
         if self.program not in PROGRAMS:
             raise ConfigurationError(f"program must be one of {PROGRAMS}, got {self.program!r}")
-        for name, kind in (("timings", Timings), ("layout", DetectorLayout), ("weights", PaperWeights)):
+        if not isinstance(self.weights, PaperWeights):
+            raise ConfigurationError(f"weights must be a PaperWeights, got {self.weights!r}")
+        for name, kind in (("timings", Timings), ("layout", DetectorLayout)):
             value = getattr(self, name)
             if value is not None and not isinstance(value, kind):
                 raise ConfigurationError(f"{name} must be a {kind.__name__}, got {value!r}")
@@ -176,10 +181,12 @@ class SignalParallelEnv(ParallelEnv):
         }
         self._action_spaces = {a: spaces.Discrete(2) for a in self.possible_agents}
         self._sim = Simulation(config.backend)
+        self._truth_queue_s: list[int] | None = [0] * len(self._sensors.lanes) if config.measure else None
+        self._step_start_s = 0
         self._rng: np.random.Generator | None = None
         self._tmpdir: Path | None = None
         self.agents: list[str] = []
-        self._ready = False
+        self._ready = self._failed = False
         self.schedule: DemandSchedule | None = None
         self.sumo_seed: int | None = None
         """The seed SUMO was started with at the last reset (drawn from the env's seed)."""
@@ -240,7 +247,7 @@ class SignalParallelEnv(ParallelEnv):
             self._tmpdir = Path(tempfile.mkdtemp(prefix="signal_marl-routes-"))
         route_file = self._tmpdir / "routes.rou.xml"
         route_file.write_text(routes_xml(self.schedule, scenario.routes))
-        self._ready = False
+        self._ready = self._failed = False
         self._sim.start(self._net_file, route_file, self._additional_files, sumo_seed, self.config.output_dir)
         self._sensors.reset(self._sim)
         for controller in self._controllers.values():
@@ -254,10 +261,13 @@ class SignalParallelEnv(ParallelEnv):
         self._advance_to(self._next_decision_s())
         observations, _, infos = self._observe()
         self._last_obs = observations
+        self._clear_truth()
         self._ready = True
         return observations, infos
 
     def step(self, actions: dict[str, Any]):
+        if self._failed:
+            raise EnvStateError("the simulation failed during the last step; call reset() to start again")
         if not self._ready:
             raise EnvStateError("call reset() before step()")
         if not self.agents:
@@ -268,9 +278,14 @@ class SignalParallelEnv(ParallelEnv):
             controller = self._controllers[agent]
             if controller.is_due(now):
                 controller.decide(now, action)
-        self._advance_to(self._next_decision_s())
+        try:
+            self._advance_to(self._next_decision_s())
+        except SimulationError:
+            self._failed, self._ready, self.agents = True, False, []
+            raise
         observations, rewards, infos = self._observe()
         self._last_obs = observations
+        self._clear_truth()
         done = self._sim.time_s >= self._end_s
         terminations = dict.fromkeys(self.agents, False)
         truncations = dict.fromkeys(self.agents, done)
@@ -286,15 +301,33 @@ class SignalParallelEnv(ParallelEnv):
             shutil.rmtree(self._tmpdir, ignore_errors=True)
             self._tmpdir = None
 
-    # -- measurement (ground truth for evaluation; agents never see it) ---------------------------
-    def lane_queues(self) -> dict[str, np.ndarray]:
-        """Per agent, the true queue (vehicles slower than 0.1 m/s) on each whole incoming lane."""
-        self._require_simulation()
+    @property
+    def downstream_lanes(self) -> dict[str, tuple[tuple[str, int] | None, ...]]:
+        """Per agent and incoming lane, the ``(agent, lane index)`` its exit lane feeds, if signalised."""
+        where = {lane: (a, i) for a in self.possible_agents for i, lane in enumerate(self._sensor_lanes(a))}
+        exits = self._sensors.exit_lanes
         return {
-            a: np.array(self._sim.lane_halting(self._sensor_lanes(a)), dtype=float)
+            a: tuple(where.get(exits[k]) for k in range(len(exits))[self._sensors.slices[a]])
             for a in self.possible_agents
         }
 
+    def lane_volumes_veh_h(self) -> dict[str, np.ndarray]:
+        """Per agent, the current episode's demand per hour block and incoming lane (veh/h)."""
+        if self.schedule is None:
+            raise EnvStateError("call reset() first: the demand is drawn at reset")
+        result = {}
+        for agent in self.possible_agents:
+            edges = [lane.rsplit("_", 1)[0] for lane in self._sensor_lanes(agent)]
+            volumes = np.zeros((len(self.schedule.blocks), len(edges)))
+            for h, block in enumerate(self.schedule.blocks):
+                for route in self.scenario.routes:
+                    for i, edge in enumerate(edges):
+                        if edge in route.edges:
+                            volumes[h, i] += block[route.name]
+            result[agent] = volumes
+        return result
+
+    # -- measurement (ground truth for evaluation; agents never see it) ---------------------------
     def pending_vehicles(self) -> dict[str, float]:
         """Vehicles demanded but not yet inserted, with how long each has waited to enter (s)."""
         self._require_simulation()
@@ -337,12 +370,12 @@ class SignalParallelEnv(ParallelEnv):
             if (
                 value.size != 1
                 or not np.issubdtype(value.dtype, np.integer)
-                or int(value) not in (KEEP, CHANGE)
+                or value.item() not in (KEEP, CHANGE)
             ):
                 raise ActionError(
                     f"action for agent {agent!r} must be 0 (keep) or 1 (change), got {action!r}"
                 )
-            decided[agent] = int(value)
+            decided[agent] = int(value.item())
         return decided
 
     def _next_decision_s(self) -> int:
@@ -350,11 +383,16 @@ class SignalParallelEnv(ParallelEnv):
 
     def _advance_to(self, target_s: int) -> None:
         sim, sensors, controllers = self._sim, self._sensors, self._controllers.values()
+        truth, lanes = self._truth_queue_s, self._sensors.lanes
+        self._step_start_s = sim.time_s
         while sim.time_s < target_s:
             for controller in controllers:
                 controller.apply(sim.time_s, sim)
             sim.step()
             sensors.sample()
+            if truth is not None:
+                for i, halting in enumerate(sim.lane_halting(lanes)):
+                    truth[i] += halting
 
     def _downstream_lanes(self) -> dict[str, list[str]]:
         """Per agent, its exit lanes that are incoming lanes of some signal (for ``pressure``)."""
@@ -368,25 +406,20 @@ class SignalParallelEnv(ParallelEnv):
         for agent in self.agents:
             if final or self._controllers[agent].is_due(now):
                 taken[agent] = self._sensors.take(agent, now)
-        queue_of = {
-            lane: q
-            for agent, r in taken.items()
-            for lane, q in zip(self._sensor_lanes(agent), r.queue, strict=True)
-        }
         observations, rewards, infos = {}, {}, {}
         for agent in self.agents:
             controller = self._controllers[agent]
             info = {"time_s": float(now), "due": 0.0, "phase": float(controller.phase),
                     "elapsed_green_s": float(controller.elapsed_green_s(now)),
                     "counter": float(controller.counter), **dict.fromkeys(TERM_KEYS, 0.0),
-                    "presence_veh": self._last_presence[agent]}  # fmt: skip
+                    "presence_veh": self._last_presence[agent], **self._truth(agent)}  # fmt: skip
             reward = 0.0
             readings = taken.get(agent)
             if readings is None:
                 observations[agent] = self._last_obs[agent]
             else:
                 counter = controller.mark_decision(now)
-                downstream = np.array([queue_of.get(lane, 0.0) for lane in self._downstream[agent]])
+                downstream = self._sensors.current_queue(self._downstream[agent])
                 inputs = RewardInputs(
                     readings, self._previous[agent], counter, downstream, self.config.weights
                 )
@@ -404,6 +437,18 @@ class SignalParallelEnv(ParallelEnv):
             infos[agent] = info
         return observations, rewards, infos
 
+    def _clear_truth(self) -> None:
+        if self._truth_queue_s is not None:
+            self._truth_queue_s = [0] * len(self._sensors.lanes)
+
+    def _truth(self, agent: str) -> dict[str, np.ndarray]:
+        """With ``measure=True``: the true queue per lane, averaged over the step just simulated."""
+        if self._truth_queue_s is None:
+            return {}
+        duration = max(self._sim.time_s - self._step_start_s, 1)
+        lanes = self._sensors.slices[agent]
+        return {"true_queue_veh": np.array(self._truth_queue_s[lanes], dtype=np.float32) / duration}
+
     def _sensor_lanes(self, agent: str) -> list[str]:
         return self._sensors.lanes[self._sensors.slices[agent]]
 
@@ -415,7 +460,7 @@ def _terms(inputs: RewardInputs) -> dict[str, float]:
 
 
 def _layout_key(layout: DetectorLayout) -> str:
-    return f"{layout.advance_m:g}-{layout.presence_m:g}-{layout.discharge_m:g}"
+    return f"{layout.advance_m:g}-{layout.presence_m:g}-{layout.discharge_m:g}-{layout.queue_zone_m:g}"
 
 
 def _check_no_conflicts(plan, topology, links) -> None:

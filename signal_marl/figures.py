@@ -57,7 +57,10 @@ _T975 = (
 )  # fmt: skip
 
 _GROUP_COLOURS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown")
-_CONTROLLER_COLOURS = ("tab:gray", "tab:blue", "tab:green", "tab:red", "tab:purple", "tab:orange")
+_CONTROLLER_COLOURS = (
+    "tab:gray", "tab:blue", "tab:green", "tab:red", "tab:purple", "tab:orange", "tab:brown", "tab:pink",
+    "tab:olive", "tab:cyan",
+)  # fmt: skip
 
 
 # ----------------------------------------------------------------------------------------------------
@@ -75,7 +78,8 @@ class _Table:
         return self.columns[name]
 
     def numbers(self, name: str) -> np.ndarray:
-        values = self.columns[name]
+        """The column as floats; an empty field (how the evaluation writes NaN) is NaN."""
+        values = [value or "nan" for value in self.columns[name]]
         try:
             return np.array(values, dtype=float)
         except ValueError:
@@ -133,13 +137,14 @@ def _ordered(values: Iterable[str]) -> list[str]:
 class _Period:
     name: str
     start_clock_s: float | None  # seconds after midnight; None when the period's clock time is unknown
-    length_s: float
+    nominal_s: float  # the period's length by its definition (observed length when unknown)
+    length_s: float  # the time axis: the nominal length, or longer if some data lie beyond it
 
     @property
     def label(self) -> str:
         if self.start_clock_s is None:
             return self.name
-        return f"{self.name} ({_clock(0, self.start_clock_s)}-{_clock(self.length_s, self.start_clock_s)})"
+        return f"{self.name} ({_clock(0, self.start_clock_s)}-{_clock(self.nominal_s, self.start_clock_s)})"
 
 
 def _clock(t_s: float, start_clock_s: float | None) -> str:
@@ -156,9 +161,10 @@ def _period(name: str, observed_end_s: float) -> _Period:
     if hours is None and re.fullmatch(r"[0-2]\d[0-5]\d", name):
         hours = (name,)
     if hours is None:
-        return _Period(name, None, observed_end_s)
+        return _Period(name, None, observed_end_s, observed_end_s)
     start = int(hours[0][:2]) * 3600 + int(hours[0][2:]) * 60
-    return _Period(name, float(start), max(3600.0 * len(hours), observed_end_s))
+    nominal = 3600.0 * len(hours)
+    return _Period(name, float(start), nominal, max(nominal, observed_end_s))
 
 
 def _sorted_periods(periods: Iterable[_Period]) -> list[_Period]:
@@ -198,6 +204,7 @@ def _load(results_dir: Path) -> _Results:
         raise ConfigurationError(
             f"{steps_path} has no per-group queue column: expected queue_<GROUP> columns (e.g. queue_WE)"
         )
+    summary.numbers("mean_delay_s")  # fail on a bad value before drawing anything
     greens = _read(results_dir / "greens.csv", (*GREENS_COLUMNS, GREENS_COUNTDOWN))
     groups = _ordered([*queue_groups, *greens.text("group")])
 
@@ -232,11 +239,13 @@ def _load(results_dir: Path) -> _Results:
 
 
 def _resample(
-    time_s: np.ndarray, values: np.ndarray, grid_s: float = GRID_S
+    time_s: np.ndarray, step_s: np.ndarray, values: np.ndarray, grid_s: float = GRID_S
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Values on the grid ``grid_s, 2 grid_s, ...`` up to the last step end, each taken from the step
-    covering that time (a step ending at ``t`` with length ``d`` covers ``(t - d, t]``)."""
-    grid = grid_s * np.arange(1, math.floor(time_s[-1] / grid_s + 1e-9) + 1)
+    """Values on the multiples of ``grid_s`` that the steps cover, each taken from the step covering
+    that time (a step ending at ``t`` with length ``d`` covers ``(t - d, t]``)."""
+    first = math.floor((time_s[0] - step_s[0]) / grid_s + 1e-9) + 1
+    last = math.floor(time_s[-1] / grid_s + 1e-9)
+    grid = grid_s * np.arange(first, last + 1)
     return grid, values[np.searchsorted(time_s, grid - 1e-9, side="left")]
 
 
@@ -278,9 +287,12 @@ def _queue_histogram(
         seeds.append(seed)
         agents.add(agent)
         for group, queue in s.queues.items():
-            bins = np.floor(queue + 0.5).astype(int)
+            known = np.isfinite(queue)  # an agent without this group has empty fields
+            if not known.any():
+                continue
+            bins = np.floor(queue[known] + 0.5).astype(int)
             per_group = seconds.setdefault(group, {})
-            for value, weight in zip(bins.tolist(), s.step_s.tolist(), strict=True):
+            for value, weight in zip(bins.tolist(), s.step_s[known].tolist(), strict=True):
                 per_group[value] = per_group.get(value, 0.0) + weight
     return seconds, len(agents), _ordered(seeds)
 
@@ -293,17 +305,22 @@ def _queue_moving_average(
     chosen = [s for k, s in results.steps.items() if k[:3] == (controller, period, seed)]
     if not chosen:
         return None, 0, np.empty(0), {}, {}
-    resampled: dict[str, list[np.ndarray]] = {}
-    grid = np.empty(0)
+    resampled: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
     for s in chosen:
         for group, queue in s.queues.items():
-            grid_g, values = _resample(s.time_s, queue)
-            if len(grid_g) > len(grid):
-                grid = grid_g
-            resampled.setdefault(group, []).append(values)
-    n = min(len(v) for vs in resampled.values() for v in vs)
-    grid = grid[:n]
-    mean = {g: np.mean([v[:n] for v in vs], axis=0) for g, vs in resampled.items()}
+            pair = _resample(s.time_s, s.step_s, queue)
+            if np.isfinite(queue).any() and len(pair[0]):  # else this agent has no such group
+                resampled.setdefault(group, []).append(pair)
+    pairs = [pair for per_group in resampled.values() for pair in per_group]
+    start = max((grid[0] for grid, _ in pairs), default=0.0)
+    stop = min((grid[-1] for grid, _ in pairs), default=-1.0)
+    grid = GRID_S * np.arange(round(start / GRID_S), round(stop / GRID_S) + 1)  # times every agent covers
+
+    def common(pair: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
+        first = round((start - pair[0][0]) / GRID_S)
+        return pair[1][first : first + len(grid)]
+
+    mean = {g: np.mean([common(p) for p in per_group], axis=0) for g, per_group in resampled.items()}
     return seed, len(chosen), grid, mean, {g: _moving_average(v) for g, v in mean.items()}
 
 
@@ -322,16 +339,17 @@ def _figure(width_in: float, height_in: float) -> Any:
     return Figure(figsize=(width_in, height_in), dpi=DPI, layout="constrained")
 
 
-def _time_axis(ax: Any, period: _Period) -> None:
+def _time_axis(ax: Any, period: _Period, longest_s: float, what: str = "time") -> None:
+    """hh:mm ticks, spaced alike in every panel (at most 7 ticks on the longest period)."""
     from matplotlib.ticker import FixedLocator, FuncFormatter
 
-    step_min = next(m for m in (5, 10, 15, 20, 30, 60, 120, 180, 360, 720) if period.length_s / 60 / m <= 6)
+    step_min = next((m for m in (5, 10, 15, 20, 30, 60, 120, 180, 360) if longest_s / 60 / m <= 6), 720)
     ticks = np.arange(0.0, period.length_s + 1e-6, step_min * 60.0)
     ax.xaxis.set_major_locator(FixedLocator(ticks))
     ax.xaxis.set_major_formatter(FuncFormatter(lambda t, _: _clock(t, period.start_clock_s)))
     ax.set_xlim(0.0, period.length_s)
-    unit = "hh:mm" if period.start_clock_s is not None else "h:mm since period start"
-    ax.set_xlabel(f"time of day ({unit})" if period.start_clock_s is not None else f"time ({unit})")
+    known = period.start_clock_s is not None
+    ax.set_xlabel(f"{what} of day (hh:mm)" if known else f"{what} since period start (h:mm)")
 
 
 def _no_data(ax: Any, message: str) -> None:
@@ -359,15 +377,22 @@ def _max_green_text(results: _Results) -> str:
     return f"{results.max_green_s:g} s" if results.max_green_s is not None else "max green"
 
 
+def _finite(values: np.ndarray) -> np.ndarray:
+    values = values[np.isfinite(values)]
+    return values if len(values) else np.zeros(1)
+
+
 def _countdown_limits(results: _Results) -> tuple[float, float]:
-    values = results.greens.numbers(GREENS_COUNTDOWN)
+    values = _finite(results.greens.numbers(GREENS_COUNTDOWN))
     lo, hi = min(float(values.min()), 0.0), max(float(values.max()), 0.0)
     pad = max(2.0, 0.05 * (hi - lo))
     return lo - pad, hi + pad
 
 
 def _period_widths(results: _Results) -> list[float]:
-    return [p.length_s for p in results.periods]
+    """Panel widths proportional to period length, none narrower than half the longest."""
+    longest = max(p.length_s for p in results.periods)
+    return [max(p.length_s, longest / 2) for p in results.periods]
 
 
 def _maxout_timeline(results: _Results, controller: str, out_dir: Path) -> list[Path]:
@@ -384,7 +409,13 @@ def _maxout_timeline(results: _Results, controller: str, out_dir: Path) -> list[
         in_period = [i for i in mine if cols["period"][i] == period.name]
         seed = _smallest_seed(cols["seed"][i] for i in in_period)
         chosen = [i for i in in_period if cols["seed"][i] == seed]
-        ax.axhline(0.0, color="black", linestyle="--", linewidth=1.0, label="0 = recommended max green")
+        ax.axhline(
+            0.0,
+            color="black",
+            linestyle="--",
+            linewidth=1.0,
+            label=f"0 = recommended max green ({_max_green_text(results)}); below 0 = green longer than it",
+        )
         for group in results.groups:
             index = [i for i in chosen if cols["group"][i] == group]
             if not index:
@@ -407,19 +438,13 @@ def _maxout_timeline(results: _Results, controller: str, out_dir: Path) -> list[
         else:
             seeds.append(seed)
         ax.set_title(f"{period.label}" + (f", seed {seed}" if seed is not None else ""), fontsize=10)
-        _time_axis(ax, period)
-        ax.set_xlabel(ax.get_xlabel().replace("time", "green start time", 1))
+        _time_axis(ax, period, max(p.nominal_s for p in results.periods), "green start time")
         ax.grid(alpha=0.3)
         ax.set_ylim(*_countdown_limits(results))
     axes[0].set_ylabel(f"max-out countdown (s) = {_max_green_text(results)} - green")
     handles, labels = _legend_entries(axes)
-    fig.legend(handles, labels, loc="outside right upper", fontsize=9)
-    seed_note = f"seed {seeds[0]} only" if len(set(seeds)) == 1 else "smallest seed per period only"
-    fig.suptitle(
-        f"{controller}: max-out countdown of each green over the period ({seed_note}); "
-        f"below 0 = green longer than the recommended max",
-        fontsize=11,
-    )
+    fig.legend(handles, labels, loc="outside lower center", ncols=len(labels), fontsize=9)
+    fig.suptitle(f"{controller}: max-out countdown of each green ({_seed_note(seeds)})", fontsize=11)
     stem = out_dir / f"maxout_timeline_{_safe(controller)}"
     header = (
         "period",
@@ -435,6 +460,12 @@ def _maxout_timeline(results: _Results, controller: str, out_dir: Path) -> list[
     return [_save(fig, stem.with_suffix(".png")), _write_csv(stem.with_suffix(".csv"), header, rows)]
 
 
+def _seed_note(seeds: Sequence[str]) -> str:
+    if not seeds:
+        return "no data"
+    return f"seed {seeds[0]} only" if len(set(seeds)) == 1 else "smallest seed of each period only"
+
+
 def _legend_entries(axes: Iterable[Any]) -> tuple[list[Any], list[str]]:
     entries: dict[str, Any] = {}
     for ax in axes:
@@ -444,7 +475,7 @@ def _legend_entries(axes: Iterable[Any]) -> tuple[list[Any], list[str]]:
 
 
 def _maxout_bins(results: _Results) -> np.ndarray:
-    values = results.greens.numbers(GREENS_COUNTDOWN)
+    values = _finite(results.greens.numbers(GREENS_COUNTDOWN))
     half = MAXOUT_BIN_S / 2
     k_lo = math.floor((min(float(values.min()), 0.0) + half) / MAXOUT_BIN_S)
     k_hi = math.floor((max(float(values.max()), 0.0) + half) / MAXOUT_BIN_S)
@@ -475,7 +506,13 @@ def _maxout_histogram(results: _Results, controller: str, out_dir: Path) -> list
         ]
     if not present:
         _no_data(ax, "no greens recorded")
-    ax.axvline(0.0, color="black", linestyle="--", linewidth=1.0, label="0 = recommended max green")
+    ax.axvline(
+        0.0,
+        color="black",
+        linestyle="--",
+        linewidth=1.0,
+        label=f"0 = recommended max green ({_max_green_text(results)})",
+    )
     ax.set_xlim(edges[0], edges[-1])
     ax.set_xlabel(
         f"max-out countdown (s) = {_max_green_text(results)} - green; {MAXOUT_BIN_S:g} s bins "
@@ -515,7 +552,7 @@ def _queue_histogram_figure(
         ax.bar(
             values + offset, 100 * share, width=width, color=colour, label=f"{group} (mean {mean:.1f} veh)"
         )
-        ax.axvline(mean, color=colour, linestyle="--", linewidth=1.0)
+        ax.axvline(mean, color=colour, linestyle="--", linewidth=1.2, zorder=3)
         rows += [[group, int(v), float(w), float(s)] for v, w, s in zip(values, weights, share, strict=True)]
     if not present:
         _no_data(ax, "no steps recorded")
@@ -543,9 +580,11 @@ def _queue_moving_average_figure(
     axes = fig.subplots(1, n_panels, sharey=True, squeeze=False, width_ratios=_period_widths(results))[0]
     rows: list[list[object]] = []
     agents_seen = 0
+    seeds: list[str] = []
     for ax, period in zip(axes, results.periods, strict=True):
         seed, n_agents, grid, resampled, averaged = computed[period.name]
         agents_seen = max(agents_seen, n_agents)
+        seeds += [seed] if seed is not None else []
         for group in results.groups:
             if group not in averaged:
                 continue
@@ -567,18 +606,20 @@ def _queue_moving_average_figure(
         elif len(grid) < WINDOW:
             _no_data(ax, f"fewer than {WINDOW} samples")
         ax.set_title(f"{period.label}" + (f", seed {seed}" if seed is not None else ""), fontsize=10)
-        _time_axis(ax, period)
+        _time_axis(ax, period, max(p.nominal_s for p in results.periods))
         ax.grid(alpha=0.3)
         ax.set_ylim(0.0, y_max)
     axes[0].set_ylabel(
         f"queue length (veh),\n{WINDOW}-sample ({WINDOW * GRID_S:g} s) moving average", fontsize=9
     )
     handles, labels = _legend_entries(axes)
-    fig.legend(handles, labels, loc="outside right upper", title="direction\ngroup", fontsize=9)
+    fig.legend(
+        handles, labels, loc="outside lower center", ncols=len(labels), title="direction group", fontsize=9
+    )
     per = f", mean over {agents_seen} intersections" if agents_seen > 1 else ""
     fig.suptitle(
-        f"{controller}: queue length per direction group, resampled to a {GRID_S:g} s grid, trailing "
-        f"{WINDOW}-sample moving average (smallest seed{per})",
+        f"{controller}: queue length per direction group over the period ({_seed_note(seeds)}{per})\n"
+        f"resampled to a {GRID_S:g} s grid, then a trailing {WINDOW}-sample moving average",
         fontsize=11,
     )
     stem = out_dir / f"queue_moving_average_{_safe(controller)}"
@@ -601,13 +642,14 @@ def _delay_figure(results: _Results, out_dir: Path) -> list[Path]:
     ax = fig.subplots()
     width = 0.8 / max(1, len(controllers))
     x = np.arange(len(periods))
-    seed_counts: set[int] = set()
+    seed_counts = {len(v) for v in values.values() if v}
+    lowest, highest = 0.0, 1.0
     for j, controller in enumerate(controllers):
-        means, halves = [], []
+        means, halves, counts = [], [], []
         for period in periods:
             d = np.array(values.get((controller, period.name), []))
             n = len(d)
-            seed_counts.add(n)
+            counts.append(n)
             mean = float(d.mean()) if n else float("nan")
             std = float(d.std(ddof=1)) if n > 1 else float("nan")
             t = _t975(n - 1) if n > 1 else float("nan")
@@ -619,21 +661,45 @@ def _delay_figure(results: _Results, out_dir: Path) -> list[Path]:
         xs = x + (j - (len(controllers) - 1) / 2) * width
         ax.bar(xs, means, width=width, color=colour, label=controller)
         errors = np.nan_to_num(np.array(halves), nan=0.0)
-        ax.errorbar(xs, means, yerr=errors, fmt="none", ecolor="black", capsize=4, linewidth=1.0)
+        has_ci = np.isfinite(np.array(halves))
+        if has_ci.any():
+            ax.errorbar(
+                xs[has_ci],
+                np.array(means)[has_ci],
+                yerr=errors[has_ci],
+                fmt="none",
+                ecolor="black",
+                capsize=4,
+                linewidth=1.0,
+            )
+        lowest = min(lowest, float(np.nanmin(np.array(means) - errors, initial=0.0)))
+        highest = max(highest, float(np.nanmax(np.array(means) + errors, initial=0.0)))
+        if len(seed_counts) > 1:  # say how many seeds each bar averages when they differ
+            for xi, m, e, n in zip(xs, means, errors, counts, strict=True):
+                if n:
+                    ax.annotate(
+                        f"n={n}",
+                        (xi, m + e),
+                        xytext=(0, 4),
+                        textcoords="offset points",
+                        ha="center",
+                        fontsize=8,
+                    )
     ax.set_xticks(x, [p.label.replace(" (", "\n(") for p in periods])
     ax.set_xlabel("evaluation period")
     ax.set_ylabel("mean delay per vehicle (s)")
-    ax.set_ylim(bottom=0.0)
+    ax.set_ylim(1.05 * lowest, 1.1 * highest)
+    ax.axhline(0.0, color="black", linewidth=0.8)
     ax.grid(axis="y", alpha=0.3)
-    ax.legend(title="controller", fontsize=9)
-    n_text = (
-        f"{seed_counts.pop()} seeds"
-        if len(seed_counts) == 1
-        else f"{min(seed_counts)}-{max(seed_counts)} seeds"
-    )
+    fig.legend(*ax.get_legend_handles_labels(), title="controller", loc="outside right upper", fontsize=9)
+    if len(seed_counts) <= 1:
+        n = max(seed_counts, default=0)
+        n_text = f"{n} seed" + ("s" if n != 1 else " (too few for a confidence interval)")
+    else:
+        n_text = f"{min(seed_counts)}-{max(seed_counts)} seeds (n on each bar)"
     ax.set_title(
-        f"Mean delay per controller and period: mean over {n_text}\n"
-        "whiskers = 95% confidence interval of the mean (Student t)",
+        f"Mean delay per controller and period over {n_text}\n"
+        "whiskers = 95% confidence interval of the mean (Student t over seeds)",
         fontsize=11,
     )
     stem = out_dir / "delay_by_controller"
@@ -657,10 +723,9 @@ def plot_results(results_dir: Path, out_dir: Path | None = None) -> list[Path]:
     out_dir = results_dir / "figures" if out_dir is None else Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
 
-    queue_bins = [
-        b for key in results.steps.values() for q in key.queues.values() for b in (q.min(), q.max())
-    ]
-    queue_range = (min(0, math.floor(min(queue_bins) + 0.5)), max(1, math.floor(max(queue_bins) + 0.5)))
+    queues = [q[np.isfinite(q)] for s in results.steps.values() for q in s.queues.values()]
+    extremes = [b for q in queues if len(q) for b in (float(q.min()), float(q.max()))] or [0.0]
+    queue_range = (min(0, math.floor(min(extremes) + 0.5)), max(1, math.floor(max(extremes) + 0.5)))
     averages = {
         c: {p.name: _queue_moving_average(results, c, p.name) for p in results.periods}
         for c in results.controllers

@@ -12,6 +12,8 @@ infos (:data:`TERM_KEYS`) so other combinations can be built from them. Also ava
 
 from __future__ import annotations
 
+import math
+import numbers
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -33,6 +35,10 @@ class PaperWeights:
     """``C`` in ``P = C**counter``."""
 
     def __post_init__(self) -> None:
+        for name in ("queue", "delay", "discharged", "stuck", "penalty_base"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(value):
+                raise ConfigurationError(f"{name} must be a finite number, got {value!r}")
         if not 0.0 < self.penalty_base <= 1.0:
             raise ConfigurationError(f"penalty_base must lie in (0, 1], got {self.penalty_base!r}")
 
@@ -114,6 +120,8 @@ _REWARDS: dict[str, RewardFn] = {
 
 def register_reward(name: str, fn: RewardFn) -> None:
     """Make ``fn`` selectable as ``reward=name``; it receives :class:`RewardInputs`."""
+    if not isinstance(name, str) or not name:
+        raise ConfigurationError(f"a reward name must be a non-empty string, got {name!r}")
     if not callable(fn):
         raise ConfigurationError(f"reward {name!r} must be callable, got {fn!r}")
     if name in _REWARDS:

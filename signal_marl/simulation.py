@@ -8,8 +8,13 @@ a socket: several per process, several times slower.
 
 from __future__ import annotations
 
+import contextlib
+import io
 import itertools
 import os
+import subprocess
+import tempfile
+import weakref
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -18,7 +23,8 @@ from signal_marl.errors import ConfigurationError, SimulationError
 
 BACKENDS = ("libsumo", "traci")
 
-_libsumo_owner: Simulation | None = None
+_libsumo_owner: weakref.ref[Simulation] | None = None
+"""The live libsumo simulation, held weakly: one dropped without close() does not block the next."""
 _traci_labels = itertools.count()
 
 
@@ -38,6 +44,7 @@ class Simulation:
         self.backend = backend
         self.api: Any = None
         self.time_s = 0
+        self._error_log: Path | None = None
 
     @property
     def running(self) -> bool:
@@ -72,8 +79,13 @@ class Simulation:
                 "--tripinfo-output.write-unfinished", "true",
                 "--statistic-output", str(output_dir / "statistics.xml"),
             ]  # fmt: skip
+        fd, log = tempfile.mkstemp(prefix="signal_marl-sumo-", suffix=".log")
+        os.close(fd)
+        self._error_log = Path(log)
+        args += ["--error-log", log]
         if self.backend == "libsumo":
-            if _libsumo_owner is not None:
+            owner = _libsumo_owner() if _libsumo_owner is not None else None
+            if owner is not None:
                 raise SimulationError(
                     "a libsumo simulation is already running in this process (libsumo allows one per "
                     "process and would silently replace it): close() the other environment first, run "
@@ -85,27 +97,46 @@ class Simulation:
                 libsumo.start([sumo_binary(), *args])
             except Exception as exc:  # libsumo raises TraCIException / FatalTraCIError
                 _close_quietly(libsumo)
-                raise SimulationError(f"SUMO failed to start: {_message(exc)}") from exc
+                raise SimulationError(f"SUMO failed to start: {self._explain(exc)}") from exc
             self.api = libsumo
-            _libsumo_owner = self
+            _libsumo_owner = weakref.ref(self)
         else:
-            import traci
-
-            label = f"signal_marl-{os.getpid()}-{next(_traci_labels)}"
-            try:
-                traci.start([sumo_binary(), *args], label=label, stdout=open(os.devnull, "w"))
-            except Exception as exc:
-                raise SimulationError(f"SUMO failed to start: {_message(exc)}") from exc
-            self.api = traci.getConnection(label)
+            self.api = self._start_traci(args)
         self.time_s = 0
+
+    def _start_traci(self, args: list[str]) -> Any:
+        import sumolib
+        import traci
+
+        port = sumolib.miscutils.getFreeSocketPort()
+        process = subprocess.Popen(
+            [sumo_binary(), *args, "--remote-port", str(port)],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
+        label = f"signal_marl-{os.getpid()}-{next(_traci_labels)}"
+        try:
+            with contextlib.redirect_stdout(io.StringIO()):  # traci prints its connection retries
+                traci.connect(port=port, proc=process, waitBetweenRetries=0.05, numRetries=400, label=label)
+        except Exception as exc:
+            process.kill()
+            process.wait()
+            raise SimulationError(f"SUMO failed to start: {self._explain(exc)}") from exc
+        return traci.getConnection(label)
+
+    def _explain(self, exc: BaseException) -> str:
+        """SUMO's own error log if it wrote one, else the exception's text."""
+        logged = self._error_log.read_text().strip() if self._error_log and self._error_log.exists() else ""
+        return logged or _message(exc)
 
     def step(self) -> int:
         """Advance one simulated second and return the new time."""
         try:
             self.api.simulationStep()
         except Exception as exc:
+            message = self._explain(exc)
             self.close()
-            raise SimulationError(f"SUMO failed at t={self.time_s} s: {_message(exc)}") from exc
+            raise SimulationError(f"SUMO failed at t={self.time_s} s: {message}") from exc
         self.time_s += 1
         return self.time_s
 
@@ -136,9 +167,12 @@ class Simulation:
         if self.api is None:
             return
         api, self.api = self.api, None
-        if _libsumo_owner is self:
+        if _libsumo_owner is not None and _libsumo_owner() is self:
             _libsumo_owner = None
         _close_quietly(api)
+        if self._error_log is not None:
+            self._error_log.unlink(missing_ok=True)
+            self._error_log = None
 
 
 def _close_quietly(api: Any) -> None:

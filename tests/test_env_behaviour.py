@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 
 import signal_marl
-from signal_marl.policies import GreedyQueuePolicy
+from signal_marl.controllers import MaxPressureController
+from signal_marl.evaluation import controller_context
 from tests.conftest import run_episode
 
 
@@ -167,14 +168,16 @@ def test_detectors_agree_with_oracle_on_light_demand(make_env):
     assert np.median(np.abs(tt_d[both] - tt_o[both])) < 1.0
 
 
-def test_greedy_policy_beats_keeping_one_phase(make_env):
+def test_max_pressure_beats_keeping_one_phase(make_env):
     env = make_env(demand="1700")
-    greedy = GreedyQueuePolicy(env.phase_lanes)
+    env.reset(seed=2)
+    controller = MaxPressureController()
+    controller.reset(controller_context(env))
     queue = {}
-    for name, policy in (("greedy", greedy), ("keep", keep)):
+    for name, policy in (("max-pressure", controller.act), ("keep", keep)):
         steps = run_episode(env, policy, seed=2)[1:]
         queue[name] = np.mean([s[2]["C"]["queue_veh"] for s in steps])
-    assert queue["greedy"] < queue["keep"] / 3
+    assert queue["max-pressure"] < queue["keep"] / 3
 
 
 def test_traci_backend_runs_several_envs_at_once(make_env):

@@ -212,10 +212,20 @@ def test_paper_weights_defaults():
     assert (w.queue, w.delay, w.discharged, w.stuck, w.penalty_base) == (-1.0, -0.5, 2.0, -1.0, 0.9)
 
 
-@pytest.mark.parametrize("base", [0.0, -0.1, 1.0001, 2.0, float("nan")])
+@pytest.mark.parametrize("base", [0.0, -0.1, 1.0001, 2.0])
 def test_paper_weights_reject_penalty_base(base):
     with pytest.raises(ConfigurationError, match="penalty_base must lie in"):
         PaperWeights(penalty_base=base)
+
+
+@pytest.mark.parametrize(
+    ("field", "value"),
+    [("queue", "a"), ("delay", float("nan")), ("stuck", float("inf")), ("discharged", True),
+     ("penalty_base", float("nan")), ("queue", None)],
+)  # fmt: skip
+def test_paper_weights_must_be_finite_numbers(field, value):
+    with pytest.raises(ConfigurationError, match=f"{field} must be a finite number"):
+        PaperWeights(**{field: value})
 
 
 @pytest.mark.parametrize("base", [1.0, 0.5, 1e-6])

@@ -1,0 +1,430 @@
+"""The evaluation harness: run controllers on the same demand, seeds and sensors, and record everything.
+
+``evaluate(controllers, scenario, periods, seeds, out_dir)`` runs every (controller, period, seed) in
+worker processes (libsumo runs one simulation per process) and returns, and with ``out_dir`` writes:
+
+- ``summary.csv``: one row per run (see :data:`SUMMARY_FIELDS`); ``summary.md``: means with 95%
+  confidence intervals across seeds, controller by period;
+- ``steps.csv``: per environment step and agent, the phase and the true queue (time-mean over the
+  step) per direction group and per lane;
+- ``greens.csv``: every completed green with the paper's max-out countdown (max green - green);
+- ``vehicles.csv``: every vehicle demanded: arrived, still in the network or never inserted, with
+  travel time, delay (time loss + insertion delay), waiting time and stops;
+- ``failures.csv``: runs that failed, with their seed and error (the others are kept).
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import math
+import os
+import pickle
+import re
+import statistics
+import tempfile
+import time
+import traceback
+import xml.etree.ElementTree as ET
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass, field
+from multiprocessing import get_context
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from signal_marl.controllers import BASELINES, Controller, ControllerContext, make_controller
+from signal_marl.environment import parallel_env
+from signal_marl.errors import ConfigurationError
+from signal_marl.registry import spec
+
+SUMMARY_FIELDS = (
+    "controller", "period", "seed", "mean_delay_s", "mean_queue_veh", "throughput_veh", "vehicles",
+    "arrived", "in_network", "not_inserted", "teleports", "mean_travel_time_s", "mean_waiting_s",
+    "mean_stops", "wall_s",
+)  # fmt: skip
+"""Columns of ``summary.csv``. ``mean_delay_s`` averages every demanded vehicle (time loss plus
+insertion delay so far); ``mean_queue_veh`` is the time-mean true queue per intersection."""
+GREEN_FIELDS = (
+    "controller", "period", "seed", "agent", "phase", "group", "start_s", "end_s", "green_s",
+    "maxout_countdown_s",
+)  # fmt: skip
+VEHICLE_FIELDS = (
+    "controller", "period", "seed", "vehicle", "status", "depart_s", "arrival_s", "travel_time_s",
+    "delay_s", "waiting_s", "stops",
+)  # fmt: skip
+RESULT_FILES = ("summary.csv", "summary.md", "steps.csv", "greens.csv", "vehicles.csv", "failures.csv")
+
+Policy = Callable[[Mapping[str, np.ndarray], Mapping[str, dict]], dict[str, int]]
+
+
+def parse_seeds(text: str) -> list[int]:
+    """``"0-9"``, ``"3"``, ``"0,2,5-7"`` -> a sorted list of distinct non-negative seeds."""
+    seeds: set[int] = set()
+    for part in str(text).split(","):
+        match = re.fullmatch(r"\s*(\d+)\s*(?:-\s*(\d+)\s*)?", part)
+        if not match:
+            raise ConfigurationError(f"malformed seed range {text!r}: use forms like '0-9', '4' or '0,2,5-7'")
+        low, high = int(match[1]), int(match[2] if match[2] is not None else match[1])
+        if high < low:
+            raise ConfigurationError(f"malformed seed range {part.strip()!r}: the end is below the start")
+        seeds.update(range(low, high + 1))
+    return sorted(seeds)
+
+
+class PolicyController:
+    """Wraps a plain ``policy(observations, infos) -> actions`` callable as a :class:`Controller`."""
+
+    decision_s = None
+    program = "agent"
+
+    def __init__(self, policy: Policy, name: str = "policy") -> None:
+        self.policy, self.name = policy, name
+
+    def reset(self, context: ControllerContext) -> None:
+        reset = getattr(self.policy, "reset", None)
+        if callable(reset):
+            reset(context)
+
+    def act(self, observations, infos):
+        return self.policy(observations, infos)
+
+
+@dataclass
+class RunRecord:
+    """Everything recorded for one (controller, period, seed)."""
+
+    summary: dict[str, Any]
+    steps: list[dict[str, Any]] = field(default_factory=list)
+    greens: list[dict[str, Any]] = field(default_factory=list)
+    vehicles: list[dict[str, Any]] = field(default_factory=list)
+
+
+@dataclass
+class Evaluation:
+    """The records of an evaluation, and the runs that failed as ``(controller, period, seed, error)``."""
+
+    runs: list[RunRecord]
+    failures: list[tuple[str, str, int, str]]
+
+    @property
+    def summary(self) -> list[dict[str, Any]]:
+        return [run.summary for run in self.runs]
+
+
+def controller_context(env, seed: int | None = None) -> ControllerContext:
+    """What a controller may know before the episode: plan, timings, demand per lane, topology."""
+    return ControllerContext(
+        agents=tuple(env.possible_agents),
+        timings=env.timings,
+        phase_lanes=env.phase_lanes,
+        lane_volumes_veh_h=env.lane_volumes_veh_h(),
+        downstream=env.downstream_lanes,
+        seed=seed,
+    )
+
+
+def run_one(controller: Controller, scenario_id: str, period: str, seed: int) -> RunRecord:
+    """Run one episode of ``period`` (any ``demand`` value) with ``controller`` and collect its records."""
+    scenario = spec(scenario_id)
+    timings = scenario.timings
+    if controller.decision_s is not None:
+        timings = dataclasses.replace(timings, decision_s=controller.decision_s)
+    start = time.perf_counter()
+    with tempfile.TemporaryDirectory(prefix="signal_marl-eval-") as folder:
+        env = parallel_env(
+            scenario_id, demand=period, timings=timings, program=controller.program,
+            output_dir=Path(folder), measure=True,
+        )  # fmt: skip
+        try:
+            observations, infos = env.reset(seed=seed)
+            controller.reset(controller_context(env, seed))
+            groups = env.phase_groups
+            lanes = env.sensor_lanes
+            lanes_of_group = {
+                a: {g: [i for p, gg in enumerate(groups[a]) if gg == g for i in env.phase_lanes[a][p]]
+                    for g in dict.fromkeys(groups[a])}
+                for a in env.possible_agents
+            }  # fmt: skip
+            label = {"controller": controller.name, "period": period, "seed": seed}
+            steps, previous = [], env.time_s
+            queue_time = 0.0
+            while env.agents:
+                observations, _, _, _, infos = env.step(controller.act(observations, infos))
+                step_s = env.time_s - previous
+                previous = env.time_s
+                for agent, info in infos.items():
+                    truth = info["true_queue_veh"]
+                    row = {**label, "agent": agent, "time_s": env.time_s, "step_s": step_s,
+                           "phase": int(info["phase"]), "queue_veh": float(truth.sum())}  # fmt: skip
+                    for group, members in lanes_of_group[agent].items():
+                        row[f"queue_{group}"] = float(truth[members].sum())
+                    for lane, value in zip(lanes[agent], truth, strict=True):
+                        row[f"q_{lane}"] = float(value)
+                    steps.append(row)
+                    queue_time += float(truth.sum()) * step_s
+            duration_s = env.time_s
+            pending = env.pending_vehicles()
+            greens = [
+                {**label, **g, "green_s": g["end_s"] - g["start_s"],
+                 "maxout_countdown_s": env.timings.max_green_s - (g["end_s"] - g["start_s"])}
+                for g in env.green_log
+            ]  # fmt: skip
+            num_agents = len(env.possible_agents)
+        finally:
+            env.close()  # SUMO writes its trip and statistics files here
+        vehicles = _vehicle_rows(Path(folder) / "tripinfo.xml", pending, label)
+        counts = _statistics(Path(folder) / "statistics.xml")
+    arrived = [v for v in vehicles if v["status"] == "arrived"]
+    summary = {
+        **label,
+        "mean_delay_s": _mean(v["delay_s"] for v in vehicles),
+        "mean_queue_veh": queue_time / max(duration_s, 1) / num_agents,
+        "throughput_veh": len(arrived),
+        "vehicles": counts["loaded"],
+        "arrived": len(arrived),
+        "in_network": sum(v["status"] == "in_network" for v in vehicles),
+        "not_inserted": len(pending),
+        "teleports": counts["teleports"],
+        "mean_travel_time_s": _mean(v["travel_time_s"] for v in arrived),
+        "mean_waiting_s": _mean(v["waiting_s"] for v in vehicles if v["status"] != "not_inserted"),
+        "mean_stops": _mean(v["stops"] for v in vehicles if v["status"] != "not_inserted"),
+        "wall_s": time.perf_counter() - start,
+    }
+    return RunRecord(summary, steps, greens, vehicles)
+
+
+def _mean(values: Iterable[float]) -> float:
+    values = list(values)
+    return float(np.mean(values)) if values else math.nan
+
+
+def _vehicle_rows(tripinfo: Path, pending: Mapping[str, float], label: dict) -> list[dict[str, Any]]:
+    rows = []
+    for trip in ET.parse(tripinfo).getroot().iter("tripinfo"):
+        a = trip.attrib
+        arrived = float(a["arrival"]) >= 0
+        rows.append({
+            **label, "vehicle": a["id"], "status": "arrived" if arrived else "in_network",
+            "depart_s": float(a["depart"]), "arrival_s": float(a["arrival"]) if arrived else math.nan,
+            "travel_time_s": float(a["duration"]),
+            "delay_s": float(a["timeLoss"]) + float(a["departDelay"]),
+            "waiting_s": float(a["waitingTime"]), "stops": int(a["waitingCount"]),
+        })  # fmt: skip
+    for vehicle, waited in sorted(pending.items()):
+        rows.append({
+            **label, "vehicle": vehicle, "status": "not_inserted", "depart_s": math.nan,
+            "arrival_s": math.nan, "travel_time_s": math.nan, "delay_s": float(waited),
+            "waiting_s": math.nan, "stops": 0,
+        })  # fmt: skip
+    return rows
+
+
+def _statistics(path: Path) -> dict[str, int]:
+    root = ET.parse(path).getroot()
+    vehicles, teleports = root.find("vehicles"), root.find("teleports")
+    return {"loaded": int(vehicles.get("loaded")), "teleports": int(teleports.get("total"))}
+
+
+def _job(controller: Controller, scenario_id: str, period: str, seed: int) -> RunRecord:
+    return run_one(controller, scenario_id, period, seed)
+
+
+def _resolve(controllers: str | Controller | Policy | Sequence[Any]) -> list[Controller]:
+    items = (
+        [controllers]
+        if isinstance(controllers, str) or not isinstance(controllers, Sequence)
+        else controllers
+    )
+    resolved: list[Controller] = []
+    for item in items:
+        if item == "all":
+            resolved += [make_controller(name) for name in BASELINES]
+        elif isinstance(item, str):
+            resolved.append(make_controller(item))
+        elif isinstance(item, Controller):
+            resolved.append(item)
+        elif callable(item):
+            resolved.append(PolicyController(item, getattr(item, "name", "policy")))
+        else:
+            raise ConfigurationError(f"not a controller, controller name or policy: {item!r}")
+    return resolved
+
+
+def _picklable(obj: Any) -> bool:
+    try:
+        pickle.dumps(obj)
+    except Exception:  # noqa: BLE001 - any failure means "run it in this process"
+        return False
+    return True
+
+
+def evaluate(
+    controllers: str | Controller | Policy | Sequence[Any],
+    scenario: str = "douglas-70th-v0",
+    periods: str | Sequence[str] = "evening",
+    seeds: str | Iterable[int] = "0-9",
+    out_dir: Path | str | None = None,
+    workers: int | None = None,
+    progress: bool = True,
+) -> Evaluation:
+    """Run every (controller, period, seed); write the result files to ``out_dir`` if given.
+
+    ``controllers`` is a name (``"actuated"``, ``"all"`` for the five baselines), a
+    :class:`~signal_marl.controllers.Controller`, a ``policy(observations, infos)`` callable, or a list
+    of those. Runs go to ``workers`` processes (default: one per core); controllers that cannot be
+    pickled run in this process.
+    """
+    scenario_spec = spec(scenario)
+    resolved = _resolve(controllers)
+    period_list = list(scenario_spec.periods) if periods == "all" else (
+        [periods] if isinstance(periods, str) else list(periods))  # fmt: skip
+    for period in period_list:
+        if period not in scenario_spec.periods:
+            raise ConfigurationError(
+                f"unknown period {period!r} for {scenario}; valid: {[*scenario_spec.periods, 'all']}"
+            )
+    seed_list = parse_seeds(seeds) if isinstance(seeds, str) else sorted(set(int(s) for s in seeds))
+    if not seed_list:
+        raise ConfigurationError("no seeds to evaluate")
+    out = Path(out_dir) if out_dir is not None else None
+    if out is not None:
+        existing = [name for name in RESULT_FILES if (out / name).exists()]
+        if existing:
+            raise ConfigurationError(
+                f"{out} already holds results ({', '.join(existing)}); choose another folder or remove them"
+            )
+    jobs = [(c, scenario, p, s) for c in resolved for p in period_list for s in seed_list]
+    runs: dict[tuple[int, str, int], RunRecord] = {}
+    failures: list[tuple[str, str, int, str]] = []
+    bar = _progress(len(jobs), progress)
+    parallel = [j for j in jobs if _picklable(j[0])]
+    local = [j for j in jobs if not _picklable(j[0])]
+    index = {id(c): k for k, c in enumerate(resolved)}
+    if parallel:
+        count = workers or min(os.cpu_count() or 1, len(parallel))
+        with ProcessPoolExecutor(max_workers=count, mp_context=get_context("spawn")) as pool:
+            futures = {pool.submit(_job, *job): job for job in parallel}
+            for future in as_completed(futures):
+                c, _, p, s = futures[future]
+                try:
+                    runs[(index[id(c)], p, s)] = future.result()
+                except Exception as exc:  # noqa: BLE001 - a failed seed is reported, the rest kept
+                    failures.append((c.name, p, s, _describe(exc)))
+                bar.update(1)
+    for c, _, p, s in local:
+        try:
+            runs[(index[id(c)], p, s)] = run_one(c, scenario, p, s)
+        except Exception as exc:  # noqa: BLE001
+            failures.append((c.name, p, s, _describe(exc)))
+        bar.update(1)
+    bar.close()
+    order = {p: k for k, p in enumerate(period_list)}
+    ordered = [runs[key] for key in sorted(runs, key=lambda k: (k[0], order[k[1]], k[2]))]
+    evaluation = Evaluation(ordered, sorted(failures))
+    if out is not None:
+        write_results(evaluation, out)
+    return evaluation
+
+
+def _describe(exc: BaseException) -> str:
+    last = traceback.format_exception_only(type(exc), exc)[-1].strip()
+    return last
+
+
+def _progress(total: int, enabled: bool):
+    from tqdm.auto import tqdm
+
+    return tqdm(total=total, desc="evaluating", unit="run", disable=not enabled)
+
+
+def write_results(evaluation: Evaluation, out: Path) -> None:
+    """Write the CSV and Markdown result files into ``out``."""
+    out.mkdir(parents=True, exist_ok=True)
+    _write_csv(out / "summary.csv", SUMMARY_FIELDS, evaluation.summary)
+    steps = [row for run in evaluation.runs for row in run.steps]
+    step_fields = list(dict.fromkeys(key for row in steps for key in row)) or ["controller"]
+    _write_csv(out / "steps.csv", step_fields, steps)
+    _write_csv(out / "greens.csv", GREEN_FIELDS, [g for run in evaluation.runs for g in run.greens])
+    _write_csv(out / "vehicles.csv", VEHICLE_FIELDS, [v for run in evaluation.runs for v in run.vehicles])
+    _write_csv(
+        out / "failures.csv", ("controller", "period", "seed", "error"),
+        [dict(zip(("controller", "period", "seed", "error"), f, strict=True)) for f in evaluation.failures],
+    )  # fmt: skip
+    (out / "summary.md").write_text(summary_markdown(evaluation.summary))
+
+
+def _write_csv(path: Path, fields: Sequence[str], rows: Iterable[Mapping[str, Any]]) -> None:
+    with open(path, "w", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=list(fields), extrasaction="ignore")
+        writer.writeheader()
+        for row in rows:
+            writer.writerow({k: _format(v) for k, v in row.items()})
+
+
+def _format(value: Any) -> Any:
+    if isinstance(value, float):
+        return "" if math.isnan(value) else f"{value:.6g}"
+    return value
+
+
+def confidence_interval(values: Sequence[float], level: float = 0.95) -> tuple[float, float]:
+    """Mean and half-width of the Student-t confidence interval over ``values``."""
+    from scipy import stats
+
+    data = [v for v in values if not math.isnan(v)]
+    if not data:
+        return math.nan, math.nan
+    mean = statistics.fmean(data)
+    if len(data) < 2:
+        return mean, math.nan
+    half = stats.t.ppf(0.5 + level / 2, len(data) - 1) * statistics.stdev(data) / math.sqrt(len(data))
+    return mean, float(half)
+
+
+def summary_markdown(rows: Sequence[Mapping[str, Any]]) -> str:
+    """Controller-by-period tables of means with 95% confidence intervals across seeds."""
+    controllers = list(dict.fromkeys(r["controller"] for r in rows))
+    periods = list(dict.fromkeys(r["period"] for r in rows))
+    seeds = sorted({r["seed"] for r in rows})
+    lines = [
+        "# Evaluation summary",
+        "",
+        f"Means over {len(seeds)} seed(s) ({_seed_text(seeds)}) with 95% confidence intervals (Student t).",
+        "",
+    ]
+    metrics = [
+        ("mean_delay_s", "Mean delay per vehicle (s)"),
+        ("mean_queue_veh", "Mean queue per intersection (veh)"),
+        ("throughput_veh", "Throughput (veh)"),
+        ("mean_travel_time_s", "Mean travel time of arrived vehicles (s)"),
+        ("mean_stops", "Mean stops per vehicle"),
+        ("not_inserted", "Vehicles never inserted"),
+        ("teleports", "Teleports"),
+    ]
+    for key, title in metrics:
+        lines += [f"## {title}", "", "| controller | " + " | ".join(periods) + " |",
+                  "|---|" + "---|" * len(periods)]  # fmt: skip
+        for controller in controllers:
+            cells = []
+            for period in periods:
+                values = [
+                    float(r[key]) for r in rows if r["controller"] == controller and r["period"] == period
+                ]
+                mean, half = confidence_interval(values)
+                cells.append(
+                    "-"
+                    if math.isnan(mean)
+                    else f"{mean:.2f}" + ("" if math.isnan(half) else f" ± {half:.2f}")
+                )
+            lines.append(f"| {controller} | " + " | ".join(cells) + " |")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def _seed_text(seeds: Sequence[int]) -> str:
+    if seeds and seeds == list(range(seeds[0], seeds[-1] + 1)) and len(seeds) > 2:
+        return f"{seeds[0]}-{seeds[-1]}"
+    return ", ".join(map(str, seeds))

@@ -1,0 +1,152 @@
+"""Baseline controllers on hand-made detector sequences (no SUMO)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from signal_marl import ConfigurationError, Timings
+from signal_marl.controllers import (
+    BASELINES,
+    ActuatedController,
+    ControllerContext,
+    FixedTimeController,
+    MaxPressureController,
+    WebsterController,
+    controller_names,
+    make_controller,
+    webster_timing,
+)
+
+# Lanes of the reference intersection in observation order: N, E, S, W; phase 0 = WE, phase 1 = NS.
+PHASE_LANES = ((1, 3), (0, 2))
+
+
+def context(volumes=None, agents=("C",), phase_lanes=None, downstream=None) -> ControllerContext:
+    phase_lanes = phase_lanes or dict.fromkeys(agents, PHASE_LANES)
+    return ControllerContext(
+        agents=tuple(agents),
+        timings=Timings(decision_s=1),
+        phase_lanes=phase_lanes,
+        lane_volumes_veh_h={a: np.array(volumes if volumes is not None else [[0.0] * 4]) for a in agents},
+        downstream=downstream or {a: (None,) * 4 for a in agents},
+    )
+
+
+def info(elapsed, presence=(0, 0, 0, 0), phase=0, due=True, time_s=0.0):
+    return {"elapsed_green_s": float(elapsed), "presence_veh": np.array(presence, dtype=float),
+            "phase": float(phase), "due": float(due), "time_s": float(time_s)}  # fmt: skip
+
+
+def observation(queues, phase=0, elapsed=10.0):
+    one_hot = [1.0, 0.0] if phase == 0 else [0.0, 1.0]
+    return np.array([0.0] * 4 + list(queues) + one_hot + [elapsed], dtype=np.float32)
+
+
+def drive(controller, infos):
+    """Feed one info per second; return the elapsed green at which the controller changed first."""
+    for i in infos:
+        if controller.act({"C": observation([0] * 4)}, {"C": i})["C"] == 1:
+            return i["elapsed_green_s"]
+    return None
+
+
+def test_actuated_gaps_out_when_the_presence_detector_empties_and_a_call_waits():
+    controller = ActuatedController()
+    controller.reset(context())
+    served_then_empty = [
+        info(e, presence=(1, 1 if e < 15 else 0, 0, 1 if e < 13 else 0)) for e in range(10, 40)
+    ]
+    assert drive(controller, served_then_empty) == 15
+
+
+def test_actuated_rests_in_green_without_a_call():
+    controller = ActuatedController()
+    controller.reset(context())
+    no_call = [info(e, presence=(0, 0, 0, 0)) for e in range(10, 200)]
+    assert drive(controller, no_call) is None
+
+
+def test_actuated_maxes_out_at_60_s_when_the_call_was_there_from_the_start():
+    controller = ActuatedController()
+    controller.reset(context())
+    busy = [info(e, presence=(2, 1, 0, 1)) for e in range(10, 120)]
+    assert drive(controller, busy) == 60
+
+
+def test_actuated_max_out_timer_runs_only_while_a_call_waits():
+    controller = ActuatedController()
+    controller.reset(context())
+    # Served lanes always occupied; the first call arrives at 30 s of green: 60 s of timer end at 89 s.
+    seq = [info(e, presence=(1 if e >= 30 else 0, 1, 0, 1)) for e in range(10, 150)]
+    assert drive(controller, seq) == 89
+
+
+def test_actuated_timer_restarts_with_each_green():
+    controller = ActuatedController()
+    controller.reset(context())
+    assert drive(controller, [info(e, presence=(2, 1, 0, 1)) for e in range(10, 120)]) == 60
+    # Next green (phase 1): its lanes are N and S; the call is now on W.
+    nxt = [info(e, presence=(1, 0, 1, 1), phase=1) for e in range(10, 120)]
+    assert drive(controller, nxt) == 60
+
+
+def test_actuated_ignores_agents_that_are_not_due():
+    controller = ActuatedController()
+    controller.reset(context())
+    assert controller.act({"C": observation([0] * 4)}, {"C": info(20, presence=(1, 0, 0, 0), due=False)}) == {
+        "C": 0
+    }
+
+
+def test_pretimed_changes_at_exactly_60_s_of_green():
+    controller = FixedTimeController()
+    controller.reset(context())
+    assert controller.decision_s == 1
+    assert drive(controller, [info(e) for e in range(10, 100)]) == 60
+
+
+def test_webster_worked_example():
+    # y = (0.3, 0.2), L = 10 s: C0 = (1.5 * 10 + 5) / (1 - 0.5) = 40 s; greens 30 * 0.3/0.5, 30 * 0.2/0.5.
+    cycle, greens = webster_timing([0.3, 0.2], lost_time_s=10, min_green_s=5)
+    assert cycle == pytest.approx(40.0)
+    assert greens == pytest.approx([18.0, 12.0])
+
+
+def test_webster_limits():
+    assert webster_timing([0.6, 0.5], 10, 10) == (150.0, pytest.approx([140 * 0.6 / 1.1, 140 * 0.5 / 1.1]))
+    assert webster_timing([0.0, 0.0], 10, 10) == (30.0, [10.0, 10.0])
+    cycle, greens = webster_timing([0.05, 0.05], 10, 10)  # C0 = 20 / 0.9 = 22.2 s < 10 + 2 * 10
+    assert cycle == 30.0 and greens == [10.0, 10.0]
+
+
+def test_webster_controller_times_each_hour_from_its_volumes():
+    # Hour 0: NS y = 180/1800 = 0.1, WE y = 540/1800 = 0.3, L = 2 * (4 + 1) = 10 s
+    #   C0 = 20 / 0.6 = 33.3 s; WE green = 23.3 * 0.75 = 17.5 -> 18; NS = 5.8 -> min green 10.
+    # Hour 1: NS y = 0.25, WE y = 0.25: C0 = 20 / 0.5 = 40 s; both greens 15.
+    controller = WebsterController()
+    controller.reset(context(volumes=[[180, 540, 90, 360], [450, 450, 450, 450]]))
+    assert list(controller.greens_s("C", 100.0)) == [18, 10]
+    assert list(controller.greens_s("C", 3700.0)) == [15, 15]
+    assert drive(controller, [info(e, time_s=3600 + e) for e in range(10, 60)]) == 15
+
+
+def test_max_pressure_subtracts_downstream_queues():
+    agents = ("J1", "J2")
+    downstream = {"J1": (None, None, None, ("J2", 3)), "J2": (None, None, None, None)}
+    controller = MaxPressureController()
+    controller.reset(context(agents=agents, downstream=downstream))
+    # J1: WE lanes (1, 3) hold 2 + 6 = 8, but lane 3 feeds J2's lane 3 holding 5 -> pressure 3;
+    # NS lanes hold 2 + 2 = 4 > 3 -> change. Without the downstream queue 8 > 4 -> keep.
+    obs = {"J1": observation([2, 2, 2, 6]), "J2": observation([0, 0, 0, 5])}
+    infos = {a: info(20) for a in agents}
+    assert controller.act(obs, infos) == {"J1": 1, "J2": 0}
+    obs["J2"] = observation([0, 0, 0, 0])
+    assert controller.act(obs, infos)["J1"] == 0
+
+
+def test_registry_of_controllers():
+    assert set(BASELINES) <= set(controller_names())
+    assert make_controller("actuated").name == "actuated"
+    with pytest.raises(ConfigurationError, match="unknown controller 'actuatd'; valid: \\['pretimed'"):
+        make_controller("actuatd")

@@ -1,0 +1,154 @@
+"""The evaluation harness over SUMO: records, conservation, reproducibility, baselines, bad input."""
+
+from __future__ import annotations
+
+import csv
+
+import pytest
+
+from signal_marl import ConfigurationError
+from signal_marl.cli import main
+from signal_marl.controllers import make_controller
+from signal_marl.evaluation import evaluate, parse_seeds, run_one
+
+
+class KeepPhaseZero:
+    """Never changes: the north-south queue grows until vehicles cannot enter the network."""
+
+    name = "keep"
+    decision_s = None
+    program = "agent"
+
+    def reset(self, context):
+        pass
+
+    def act(self, observations, infos):
+        return dict.fromkeys(infos, 0)
+
+
+def test_vehicles_are_conserved_even_when_insertion_is_blocked():
+    record = run_one(KeepPhaseZero(), "douglas-70th-v0", "train", seed=3)
+    s = record.summary
+    assert s["not_inserted"] > 0  # the red approaches spilled back to the network edge
+    assert s["vehicles"] == s["arrived"] + s["in_network"] + s["not_inserted"]
+    assert len(record.vehicles) == s["vehicles"]
+    delays = [v["delay_s"] for v in record.vehicles if v["status"] == "not_inserted"]
+    assert min(delays) > 0
+
+
+def test_records_of_one_run():
+    record = run_one(make_controller("pretimed"), "douglas-70th-v0", "0800", seed=0)
+    s = record.summary
+    assert s["vehicles"] == s["arrived"] + s["in_network"] + s["not_inserted"]
+    assert s["throughput_veh"] == s["arrived"] > 900
+    # Pre-timed: every completed green lasts exactly 60 s, so the max-out countdown is 0.
+    assert {g["green_s"] for g in record.greens} == {60}
+    assert {g["maxout_countdown_s"] for g in record.greens} == {0}
+    assert {g["group"] for g in record.greens} == {"WE", "NS"}
+    steps = record.steps
+    assert sum(r["step_s"] for r in steps) == 3600 - 10
+    assert all(r["queue_veh"] == pytest.approx(r["queue_WE"] + r["queue_NS"], abs=1e-4) for r in steps)
+    weighted = sum(r["queue_veh"] * r["step_s"] for r in steps) / 3600
+    assert s["mean_queue_veh"] == pytest.approx(weighted)
+
+
+def test_actuated_and_max_pressure_beat_pretimed_in_every_period(tmp_path):
+    result = evaluate(["pretimed", "actuated", "max-pressure"], periods="all", seeds="0-1", progress=False)
+    assert not result.failures
+    delay = {}
+    for row in result.summary:
+        delay.setdefault((row["controller"], row["period"]), []).append(row["mean_delay_s"])
+    for period in ("morning", "midday", "evening"):
+        pretimed = sum(delay[("pretimed", period)]) / 2
+        for controller in ("actuated", "max-pressure"):
+            assert sum(delay[(controller, period)]) / 2 < pretimed, (controller, period)
+
+
+def test_a_multi_seed_evaluation_reproduces_identical_numbers():
+    def numbers(result):
+        return [{k: v for k, v in row.items() if k != "wall_s"} for row in result.summary]
+
+    first = evaluate("actuated", periods="midday", seeds="0-2", progress=False)
+    again = evaluate("actuated", periods="midday", seeds=[2, 1, 0], progress=False)
+    assert numbers(first) == numbers(again)
+    assert [r["seed"] for r in first.summary] == [0, 1, 2]
+    assert len({r["mean_delay_s"] for r in first.summary}) == 3  # different seeds, different demand
+
+
+def test_cli_evaluate_writes_results_and_refuses_to_overwrite(tmp_path, capsys):
+    out = tmp_path / "results"
+    code = main(["evaluate", "--controller", "sumo-actuated,webster", "--period", "morning",
+                 "--seeds", "0", "--out", str(out), "--quiet"])  # fmt: skip
+    assert code == 0
+    with open(out / "summary.csv") as handle:
+        rows = list(csv.DictReader(handle))
+    assert [(r["controller"], r["period"], r["seed"]) for r in rows] == [
+        ("sumo-actuated", "morning", "0"), ("webster", "morning", "0"),
+    ]  # fmt: skip
+    for column in (
+        "controller",
+        "period",
+        "seed",
+        "mean_delay_s",
+        "mean_queue_veh",
+        "throughput_veh",
+        "vehicles",
+    ):
+        assert rows[0][column] != ""
+    for name in ("summary.md", "steps.csv", "greens.csv", "vehicles.csv", "failures.csv"):
+        assert (out / name).is_file()
+    assert "Mean delay per vehicle (s)" in (out / "summary.md").read_text()
+    before = (out / "summary.csv").read_bytes()
+    assert main(["evaluate", "--controller", "pretimed", "--seeds", "0", "--out", str(out), "--quiet"]) == 2
+    assert "already holds results" in capsys.readouterr().err
+    assert (out / "summary.csv").read_bytes() == before
+
+
+class BreaksOnSeedOne(KeepPhaseZero):
+    """Raises inside the run for seed 1 only."""
+
+    name = "breaks-on-seed-1"
+
+    def reset(self, context):
+        self.broken = context.seed == 1
+
+    def act(self, observations, infos):
+        if self.broken:
+            raise RuntimeError("controller broke on purpose")
+        return super().act(observations, infos)
+
+
+def test_a_failing_seed_is_reported_and_the_others_are_kept(tmp_path):
+    out = tmp_path / "r"
+    result = evaluate(BreaksOnSeedOne(), periods="morning", seeds="0-2", out_dir=out, progress=False)
+    assert [(f[0], f[2]) for f in result.failures] == [("breaks-on-seed-1", 1)]
+    assert "controller broke on purpose" in result.failures[0][3]
+    assert [r["seed"] for r in result.summary] == [0, 2]
+    with open(out / "failures.csv") as handle:
+        assert "controller broke on purpose" in handle.read()
+    with open(out / "summary.csv") as handle:
+        assert [row["seed"] for row in csv.DictReader(handle)] == ["0", "2"]
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"controllers": "fixed"}, "unknown controller 'fixed'; valid: \\['pretimed', 'webster'"),
+        ({"controllers": "pretimed", "periods": "night"}, "unknown period 'night'.*valid: \\['morning'"),
+        ({"controllers": "pretimed", "seeds": "3-1"}, "the end is below the start"),
+        ({"controllers": "pretimed", "seeds": "a-b"}, "malformed seed range 'a-b'"),
+        ({"controllers": 42}, "not a controller"),
+    ],
+)
+def test_bad_input(kwargs, message):
+    with pytest.raises(ConfigurationError, match=message):
+        evaluate(progress=False, **kwargs)
+
+
+def test_parse_seeds():
+    assert parse_seeds("0-3") == [0, 1, 2, 3]
+    assert parse_seeds("5") == [5]
+    assert parse_seeds("0, 2,5-6,2") == [0, 2, 5, 6]
+    for bad in ("", "1-", "-1", "1..3", "x"):
+        with pytest.raises(ConfigurationError):
+            parse_seeds(bad)

@@ -1,0 +1,300 @@
+"""Figures of an evaluation folder, from small synthetic CSVs whose plotted numbers are known by hand."""
+
+from __future__ import annotations
+
+import csv
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from signal_marl.errors import ConfigurationError
+from signal_marl.figures import plot_results
+
+pytest.importorskip("matplotlib")
+
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+CONTROLLERS = ("fixed", "smart")
+PERIODS = ("morning", "evening")
+SEEDS = ("9", "10")  # numeric order: 9 is the smallest seed (as text, "10" sorts first)
+SUMMARY_HEADER = (
+    "controller,period,seed,mean_delay_s,mean_queue_veh,throughput_veh,vehicles,arrived,in_network,"
+    "not_inserted,teleports,mean_travel_time_s,mean_waiting_s,mean_stops,wall_s"
+).split(",")
+DELAYS = {  # (controller, period) -> delay per seed
+    ("fixed", "morning"): {"9": 30.0, "10": 34.0},
+    ("fixed", "evening"): {"9": 40.0, "10": 40.0},
+    ("smart", "morning"): {"9": 20.0, "10": 26.0},
+    ("smart", "evening"): {"9": 10.0, "10": 12.0, "11": 17.0},  # a third seed: df = 2
+}
+SMART_STEPS_S = (3.0, 15.0)  # the smart controller's steps alternate between these lengths
+
+
+def _fixed_steps(seed: str) -> list[tuple[float, float, float, float]]:
+    """(time_s, step_s, queue_WE, queue_NS): 200 steps of 5 s; WE alternates 0/1, NS is 2 (seed 9) or 3."""
+    ns = 2.0 if seed == "9" else 3.0
+    return [(5.0 * i, 5.0, float((i - 1) % 2), ns) for i in range(1, 201)]
+
+
+def _smart_steps(seed: str) -> list[tuple[float, float, float, float]]:
+    """Steps alternating 3 s / 15 s up to 1008 s; WE ramps 1, 2, 3, ...; NS 0.4 then 0.6 (bins 0 and 1)."""
+    rows, t, i = [], 0.0, 0
+    while t < 1000:
+        step = SMART_STEPS_S[i % 2]
+        t += step
+        i += 1
+        rows.append((t, step, float(i), 0.4 if i % 2 else 0.6 + (seed == "10")))
+    return rows
+
+
+STEPS = {"fixed": _fixed_steps, "smart": _smart_steps}
+GREENS = {  # controller -> (group, start_s, green_s) per green, in every period and seed
+    "fixed": [("WE", 0.0, 60.0), ("NS", 65.0, 60.0), ("WE", 130.0, 60.0), ("NS", 195.0, 60.0)],
+    "smart": [("WE", 0.0, 80.0), ("NS", 85.0, 10.0), ("WE", 120.0, 72.5), ("NS", 197.5, 12.0)],
+}
+
+
+def _write(path: Path, header: list[str], rows: list[list[object]]) -> None:
+    with path.open("w", newline="") as handle:
+        writer = csv.writer(handle)
+        writer.writerow(header)
+        writer.writerows(rows)
+
+
+def _make_results(folder: Path, groups: tuple[str, str] = ("WE", "NS")) -> Path:
+    folder.mkdir(parents=True, exist_ok=True)
+    summary = []
+    for (controller, period), per_seed in DELAYS.items():
+        for seed, delay in per_seed.items():
+            summary.append([controller, period, seed, delay, 1, 100, 110, 100, 10, 0, 0, 60, 20, 1, 0.5])
+    _write(folder / "summary.csv", SUMMARY_HEADER, summary)
+    a, b = groups
+    header = ["controller", "period", "seed", "agent", "time_s", "step_s", "phase", "queue_veh"]
+    header += [f"queue_{a}", f"queue_{b}", "q_lane_0", "q_lane_1"]
+    steps, greens = [], []
+    for controller in CONTROLLERS:
+        for period in PERIODS:
+            for seed in SEEDS:
+                for t, step, qa, qb in STEPS[controller](seed):
+                    steps.append([controller, period, seed, "C", t, step, 0, qa + qb, qa, qb, 99, 99])
+                for group, start, green in GREENS[controller]:
+                    name = a if group == "WE" else b
+                    greens.append(
+                        [controller, period, seed, "C", 2, name, start, start + green, green, 60 - green]
+                    )
+    _write(folder / "steps.csv", header, steps)
+    greens_header = "controller,period,seed,agent,phase,group,start_s,end_s,green_s,maxout_countdown_s"
+    _write(folder / "greens.csv", greens_header.split(","), greens)
+    return folder
+
+
+def _rows(path: Path) -> list[dict[str, str]]:
+    with path.open(newline="") as handle:
+        return list(csv.DictReader(handle))
+
+
+@pytest.fixture(scope="module")
+def figures(tmp_path_factory) -> tuple[Path, list[Path]]:
+    results = _make_results(tmp_path_factory.mktemp("results"))
+    return results / "figures", plot_results(results)
+
+
+def test_writes_every_figure_as_png_with_a_csv_beside_it(figures):
+    out, written = figures
+    stems = [f"{kind}_{c}" for c in CONTROLLERS for kind in ("maxout_timeline", "maxout_histogram")]
+    stems += [f"{kind}_{c}" for c in CONTROLLERS for kind in ("queue_histogram", "queue_moving_average")]
+    stems.append("delay_by_controller")
+    expected = {out / f"{stem}{suffix}" for stem in stems for suffix in (".png", ".csv")}
+    assert set(written) == expected
+    assert len(written) == len(expected)
+    for path in written:
+        assert path.is_file()
+        if path.suffix == ".png":
+            assert path.read_bytes()[:8] == PNG_MAGIC
+            from matplotlib.image import imread
+
+            height, width = imread(path).shape[:2]
+            assert width > 600 and height > 400
+
+
+def _expected_grid_values(steps, column: int, grid_s: float = 5.0) -> list[float]:
+    """Resample by a plain search: each grid time takes the value of the first step ending at or after it."""
+    values, last_end = [], steps[-1][0]
+    k = 1
+    while k * grid_s <= last_end:
+        g = k * grid_s
+        values.append(next(row[column] for row in steps if row[0] >= g))
+        k += 1
+    return values
+
+
+def test_moving_average_of_known_series(figures):
+    out, _ = figures
+    rows = _rows(out / "queue_moving_average_fixed.csv")
+    assert {r["seed"] for r in rows} == {"9"}  # the smallest seed, numerically
+    morning_we = [r for r in rows if r["period"] == "morning" and r["group"] == "WE"]
+    morning_ns = [r for r in rows if r["period"] == "morning" and r["group"] == "NS"]
+    assert [float(r["time_s"]) for r in morning_we] == [5.0 * k for k in range(1, 201)]
+    assert morning_we[0]["clock"] == "07:00" and morning_we[-1]["clock"] == "07:17"  # 07:16:40 rounds up
+    assert all(math.isnan(float(r["moving_average_veh"])) for r in morning_we[:99])
+    assert all(float(r["moving_average_veh"]) == pytest.approx(0.5) for r in morning_we[99:])  # 0,1,0,1...
+    assert all(float(r["moving_average_veh"]) == pytest.approx(2.0) for r in morning_ns[99:])  # seed 9's 2
+
+    rows = _rows(out / "queue_moving_average_smart.csv")
+    we = [r for r in rows if r["period"] == "evening" and r["group"] == "WE"]
+    expected = _expected_grid_values(_smart_steps("9"), column=2)
+    assert [float(r["queue_veh"]) for r in we] == expected
+    assert expected[:6] == [2.0, 2.0, 2.0, 3.0, 4.0, 4.0]  # steps end at 3, 18, 21, 36: 5 s -> step 2
+    for k in (99, 150, len(expected) - 1):
+        assert float(we[k]["moving_average_veh"]) == pytest.approx(sum(expected[k - 99 : k + 1]) / 100)
+
+
+def test_queue_histogram_is_time_weighted_and_pooled_over_seeds_and_periods(figures):
+    out, _ = figures
+    rows = _rows(out / "queue_histogram_fixed.csv")
+    seconds = {(r["group"], int(r["queue_veh"])): float(r["time_s"]) for r in rows}
+    # WE: 100 steps of 5 s at 0 and 100 at 1, per (period, seed): 4 x 500 s each.
+    assert seconds[("WE", 0)] == 2000.0 and seconds[("WE", 1)] == 2000.0
+    # NS: 2 vehicles in seed 9, 3 in seed 10, 1000 s per (period, seed).
+    assert seconds[("NS", 2)] == 2000.0 and seconds[("NS", 3)] == 2000.0
+    assert sum(v for (g, _), v in seconds.items() if g == "NS") == 4000.0
+    share = {(r["group"], int(r["queue_veh"])): float(r["share_of_time"]) for r in rows}
+    assert share[("WE", 0)] == pytest.approx(0.5) and share[("NS", 3)] == pytest.approx(0.5)
+
+    rows = _rows(out / "queue_histogram_smart.csv")
+    seconds = {(r["group"], int(r["queue_veh"])): float(r["time_s"]) for r in rows}
+    # NS: 0.4 (bin 0) during the 3 s steps, 0.6 (bin 1; 1.6 -> bin 2 in seed 10) during the 15 s steps.
+    n_pairs = len(_smart_steps("9")) // 2
+    assert seconds[("NS", 0)] == pytest.approx(4 * 3.0 * n_pairs)
+    assert seconds[("NS", 1)] == pytest.approx(2 * 15.0 * n_pairs)
+    assert seconds[("NS", 2)] == pytest.approx(2 * 15.0 * n_pairs)
+    # Both controllers' histograms cover the same queue range (shared x axis).
+    assert {r["queue_veh"] for r in rows} == {
+        r["queue_veh"] for r in _rows(out / "queue_histogram_fixed.csv")
+    }
+
+
+def test_maxout_histogram_bins_are_5_s_wide_and_centred_on_multiples_of_5(figures):
+    out, _ = figures
+    rows = _rows(out / "maxout_histogram_smart.csv")
+    counts = {(r["group"], float(r["bin_centre_s"])): int(r["greens"]) for r in rows if int(r["greens"])}
+    # Per (period, seed): WE countdowns -20 and -12.5 (bin [-12.5, -7.5)), NS 50 and 48 (both bin 50).
+    assert counts == {("WE", -20.0): 4, ("WE", -10.0): 4, ("NS", 50.0): 8}
+    assert all(float(r["bin_high_s"]) - float(r["bin_low_s"]) == 5.0 for r in rows)
+    fixed = _rows(out / "maxout_histogram_fixed.csv")
+    assert {(r["group"], float(r["bin_centre_s"])): int(r["greens"]) for r in fixed if int(r["greens"])} == {
+        ("WE", 0.0): 8,
+        ("NS", 0.0): 8,
+    }
+    assert [r["bin_low_s"] for r in fixed] == [r["bin_low_s"] for r in rows]  # shared x range
+
+
+def test_maxout_timeline_uses_the_smallest_seed_and_clock_times(figures):
+    out, _ = figures
+    rows = _rows(out / "maxout_timeline_smart.csv")
+    assert {r["seed"] for r in rows} == {"9"}
+    assert len(rows) == 2 * len(GREENS["smart"])
+    evening = sorted((r for r in rows if r["period"] == "evening"), key=lambda r: float(r["start_s"]))
+    assert [r["start_clock"] for r in evening] == ["15:00", "15:01", "15:02", "15:03"]  # 197.5 s -> 15:03
+    assert [float(r["maxout_countdown_s"]) for r in evening] == [-20.0, 50.0, -12.5, 48.0]
+
+
+def test_resampling_starts_at_the_first_grid_time_a_step_covers():
+    from signal_marl import figures
+
+    time_s = np.arange(11.0, 31.0)  # 1 s steps from 10 s on, as the evaluation records them
+    grid, values = figures._resample(time_s, np.ones_like(time_s), time_s * 10)
+    assert grid.tolist() == [15.0, 20.0, 25.0, 30.0]  # 10 s is the first step's start, not covered
+    assert values.tolist() == [150.0, 200.0, 250.0, 300.0]
+
+
+def _t975_df1() -> float:
+    return math.tan(math.pi * (0.975 - 0.5))  # Student t with 1 df is the standard Cauchy
+
+
+def _t975_df2() -> float:
+    p = 0.975
+    return (2 * p - 1) / math.sqrt(2 * p * (1 - p))  # closed form for 2 df
+
+
+def test_delay_means_and_student_t_intervals(figures):
+    out, _ = figures
+    rows = {(r["controller"], r["period"]): r for r in _rows(out / "delay_by_controller.csv")}
+    assert set(rows) == set(DELAYS)
+    r = rows[("fixed", "morning")]
+    assert int(r["seeds"]) == 2
+    assert float(r["mean_delay_s"]) == pytest.approx(32.0)
+    assert float(r["std_delay_s"]) == pytest.approx(math.sqrt(8.0))
+    assert float(r["t_975"]) == pytest.approx(_t975_df1(), rel=1e-6)
+    assert float(r["ci95_half_width_s"]) == pytest.approx(_t975_df1() * math.sqrt(8.0) / math.sqrt(2))
+    assert float(r["ci95_low_s"]) == pytest.approx(32.0 - _t975_df1() * 2.0)
+    r = rows[("smart", "evening")]
+    assert int(r["seeds"]) == 3 and float(r["mean_delay_s"]) == pytest.approx(13.0)
+    assert float(r["ci95_half_width_s"]) == pytest.approx(_t975_df2() * math.sqrt(13.0) / math.sqrt(3))
+    assert float(rows[("fixed", "evening")]["ci95_half_width_s"]) == 0.0  # identical seeds
+
+
+def test_t_table_is_used_without_scipy(monkeypatch):
+    from signal_marl import figures
+
+    monkeypatch.setitem(sys.modules, "scipy.stats", None)  # makes ``from scipy.stats import t`` fail
+    assert [figures._t975(df) for df in (1, 2, 30, 31, 1000)] == [12.706, 4.303, 2.042, 1.96, 1.96]
+
+
+def test_custom_output_folder(tmp_path):
+    out = tmp_path / "elsewhere"
+    written = plot_results(_make_results(tmp_path / "results", groups=("EW", "SN")), out)
+    assert all(path.parent == out for path in written) and len(written) == 18
+    assert not (tmp_path / "results" / "figures").exists()
+    # The direction groups come from the column names.
+    assert {r["group"] for r in _rows(out / "queue_histogram_fixed.csv")} == {"EW", "SN"}
+    assert {r["group"] for r in _rows(out / "maxout_histogram_fixed.csv")} == {"EW", "SN"}
+    assert {r["group"] for r in _rows(out / "queue_moving_average_smart.csv")} == {"EW", "SN"}
+
+
+def test_missing_folder(tmp_path):
+    with pytest.raises(ConfigurationError, match="does not exist"):
+        plot_results(tmp_path / "nowhere")
+
+
+@pytest.mark.parametrize("name", ["summary.csv", "steps.csv", "greens.csv"])
+def test_missing_file_is_named(tmp_path, name):
+    (_make_results(tmp_path) / name).unlink()
+    with pytest.raises(ConfigurationError, match=f"missing results file .*{name}"):
+        plot_results(tmp_path)
+
+
+@pytest.mark.parametrize("name", ["summary.csv", "steps.csv", "greens.csv"])
+def test_empty_results(tmp_path, name):
+    path = _make_results(tmp_path) / name
+    path.write_text(path.read_text().splitlines()[0] + "\n")
+    with pytest.raises(ConfigurationError, match=f"{name} has a header but no rows"):
+        plot_results(tmp_path)
+    path.write_text("")
+    with pytest.raises(ConfigurationError, match=f"{name} is empty"):
+        plot_results(tmp_path)
+
+
+def test_missing_column_and_bad_number(tmp_path):
+    path = _make_results(tmp_path) / "summary.csv"
+    text = path.read_text()
+    path.write_text(text.replace("mean_delay_s", "delay", 1))
+    with pytest.raises(ConfigurationError, match=r"summary.csv lacks the column\(s\) \['mean_delay_s'\]"):
+        plot_results(tmp_path)
+    lines = text.splitlines()
+    lines[2] = lines[2].replace(",34.0,", ",slow,")
+    path.write_text("\n".join(lines) + "\n")
+    with pytest.raises(
+        ConfigurationError, match="line 3, column 'mean_delay_s': expected a number, got 'slow'"
+    ):
+        plot_results(tmp_path)
+
+
+def test_steps_without_group_queues(tmp_path):
+    path = _make_results(tmp_path) / "steps.csv"
+    text = path.read_text()
+    path.write_text(text.replace("queue_WE", "qWE", 1).replace("queue_NS", "qNS", 1))
+    with pytest.raises(ConfigurationError, match="no per-group queue column"):
+        plot_results(tmp_path)
