@@ -52,7 +52,7 @@ def run_raw(env: signal_marl.SignalParallelEnv, sumo_seed: int, decisions: list[
                    "--seed", str(sumo_seed), "--begin", "0", "--step-length", "1", "--time-to-teleport", "-1",
                    "--no-step-log", "true", "--no-warnings", "true", "--duration-log.disable", "true",
                    "--collision.action", "warn"])  # fmt: skip
-    e3, e2, e1 = libsumo.multientryexit, libsumo.lanearea, libsumo.inductionloop
+    e2, e1 = libsumo.lanearea, libsumo.inductionloop
     controller.reset(0)
     pending = iter(decisions)
     total = discharged = 0.0
@@ -62,12 +62,10 @@ def run_raw(env: signal_marl.SignalParallelEnv, sumo_seed: int, decisions: list[
         controller.apply(t, writer)
         libsumo.simulationStep()
         for lane in lanes:
-            crossed = e3.getLastIntervalVehicleSum(f"tt_{lane}")
-            if crossed:
-                total += e3.getLastIntervalMeanTravelTime(f"tt_{lane}")
-            discharged += e1.getLastIntervalVehicleNumber(f"dis_{lane}")
             total += e1.getLastIntervalVehicleNumber(f"adv_{lane}")
-            total += e2.getLastStepHaltingNumber(f"q_{lane}") + e2.getLastStepVehicleNumber(f"q_{lane}")
+            total += e1.getLastIntervalVehicleNumber(f"sb_{lane}")
+            discharged += e1.getLastIntervalVehicleNumber(f"dis_{lane}")
+            total += e2.getLastStepHaltingNumber(f"q_{lane}")
     libsumo.close()
     return time.perf_counter() - start, discharged
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import fcntl
+import hashlib
 import os
 import tempfile
 from collections.abc import Iterator
@@ -42,3 +43,15 @@ def atomic_write_text(path: Path, text: str) -> None:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
         raise
+
+
+def write_by_content(folder: Path, stem: str, suffix: str, text: str) -> Path:
+    """Write ``text`` to ``folder/stem-<hash of text><suffix>`` unless that file exists; return its path.
+
+    Naming files by their content means that processes writing different versions never clash.
+    """
+    digest = hashlib.sha256(text.encode()).hexdigest()[:16]
+    path = Path(folder) / f"{stem}-{digest}{suffix}"
+    if not path.is_file():
+        atomic_write_text(path, text)
+    return path

@@ -4,15 +4,17 @@ Per incoming lane of a signal:
 
 - ``adv_<lane>``: induction loop 137.9 m upstream of the stop bar (advance detector);
 - ``pres_<lane>``: 55 m lane-area (presence) detector ending at the stop bar;
-- ``tt_<lane>``: multi-entry-exit detector from the advance detector to the stop bar, giving
-  the travel time of every vehicle that crosses the stop bar;
-- ``q_<lane>``: lane-area detector covering the same zone, giving the halting (queued) vehicles;
+- ``sb_<lane>``: induction loop at the stop bar;
+- ``q_<lane>``: lane-area detector from the advance detector to the stop bar, giving the halting
+  (queued) vehicles;
 - ``dis_<lane>``: induction loop at the start of the lane's exit lane (discharge detector).
 
 Readings come only through SUMO's detector APIs, sampled every simulated second (each detector
 aggregates over 1 s) and summed into monotone counters; an agent's interval is the difference of the
-counters between its decisions. The ``oracle`` mode reads the same quantities from ground truth
-(every vehicle on the lane: positions and speeds, the queue not limited to the detection zone) for
+counters between its decisions. Travel times pair the advance and stop-bar loop counts first in,
+first out (one lane, no overtaking), as input-output counting does in the field. The ``oracle``
+mode reads the same quantities from ground truth (every vehicle on the lane: positions and speeds,
+the queue not limited to the detection zone) for
 comparison.
 """
 
@@ -25,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from signal_marl.cache import atomic_write_text
+from signal_marl.cache import write_by_content
 from signal_marl.errors import ConfigurationError
 from signal_marl.network import SignalTopology
 from signal_marl.simulation import Simulation
@@ -100,15 +102,15 @@ def stuck_vehicles(previous_queue: np.ndarray, discharged: np.ndarray, queue: np
 def check_layout(topology: SignalTopology, layout: DetectorLayout) -> None:
     """Refuse a layout that does not fit the signal's lanes."""
     for lane in topology.in_lanes:
-        if topology.lane_length_m[lane] < layout.queue_zone_m:
-            raise ConfigurationError(
-                f"lane {lane} of signal {topology.tls_id} is {topology.lane_length_m[lane]:.1f} m long, "
-                f"shorter than the {layout.queue_zone_m} m queue detector"
-            )
         if topology.lane_length_m[lane] <= layout.advance_m:
             raise ConfigurationError(
                 f"lane {lane} of signal {topology.tls_id} is {topology.lane_length_m[lane]:.1f} m long, "
                 f"too short for an advance detector {layout.advance_m} m upstream of the stop bar"
+            )
+        if topology.lane_length_m[lane] < layout.queue_zone_m:
+            raise ConfigurationError(
+                f"lane {lane} of signal {topology.tls_id} is {topology.lane_length_m[lane]:.1f} m long, "
+                f"shorter than the {layout.queue_zone_m} m queue detector"
             )
     for lane in topology.out_lanes:
         if topology.lane_length_m[lane] <= layout.discharge_m:
@@ -131,8 +133,8 @@ def _exit_lane(topology: SignalTopology, in_lane: str) -> str:
     return outs[0]
 
 
-def write_detector_file(path: Path, topologies: Sequence[SignalTopology], layout: DetectorLayout) -> Path:
-    """Write the SUMO additional file declaring every detector (atomically; idempotent)."""
+def write_detector_file(folder: Path, topologies: Sequence[SignalTopology], layout: DetectorLayout) -> Path:
+    """Write (once, named by its content) the SUMO additional file declaring every detector."""
     lines = ["<additional>"]
     for topology in topologies:
         check_layout(topology, layout)
@@ -149,15 +151,13 @@ def write_detector_file(path: Path, topologies: Sequence[SignalTopology], layout
                 f'    <laneAreaDetector id="q_{lane}" lane="{lane}" endPos="{end:.2f}" '
                 f'length="{layout.queue_zone_m:.2f}" period="1" file="NUL" timeThreshold="0" '
                 f'speedThreshold="{HALTING_SPEED_M_S:.4f}"/>',
-                f'    <entryExitDetector id="tt_{lane}" period="1" file="NUL" openEntry="true">'
-                f'<detEntry lane="{lane}" pos="{advance:.2f}"/><detExit lane="{lane}" pos="{stop_bar:.2f}"/>'
-                "</entryExitDetector>",
+                f'    <inductionLoop id="sb_{lane}" lane="{lane}" pos="{stop_bar:.2f}" '
+                'period="1" file="NUL"/>',
                 f'    <inductionLoop id="dis_{lane}" lane="{out}" pos="{layout.discharge_m:.2f}" '
                 'period="1" file="NUL"/>',
             ]
     lines.append("</additional>")
-    atomic_write_text(path, "\n".join(lines) + "\n")
-    return path
+    return write_by_content(folder, "detectors", ".add.xml", "\n".join(lines) + "\n")
 
 
 class SensorBank:
@@ -187,7 +187,7 @@ class SensorBank:
             self.slices[topology.tls_id] = slice(start, len(self.lanes))
         self.free_flow_travel_time_s = np.array(free_flow)
         self._index = {lane: i for i, lane in enumerate(self.lanes)}
-        self._ids = [(f"tt_{lane}", f"q_{lane}", f"dis_{lane}", f"adv_{lane}") for lane in self.lanes]
+        self._ids = [(f"sb_{lane}", f"q_{lane}", f"dis_{lane}", f"adv_{lane}") for lane in self.lanes]
         self._advance_pos = {
             lane: topology.lane_length_m[lane] - layout.advance_m
             for topology in topologies
@@ -219,21 +219,20 @@ class SensorBank:
             return
         api = self._sim.api
         now = self._sim.time_s
-        e3, e2, e1 = api.multientryexit, api.lanearea, api.inductionloop
+        e2, e1 = api.lanearea, api.inductionloop
         tt_sum, crossed_total, discharged, arrivals, halting_s = self._totals
         halting_now = self._halting
-        for i, (tt_id, q_id, dis_id, adv_id) in enumerate(self._ids):
+        for i, (sb_id, q_id, dis_id, adv_id) in enumerate(self._ids):
             zone = self._in_zone[i]
             entering = e1.getLastIntervalVehicleNumber(adv_id)
             if entering:
                 arrivals[i] += entering
                 zone.extend([now] * entering)
-            crossed = e3.getLastIntervalVehicleSum(tt_id)
+            crossed = e1.getLastIntervalVehicleNumber(sb_id)
             if crossed:
-                tt_sum[i] += crossed * e3.getLastIntervalMeanTravelTime(tt_id)
                 crossed_total[i] += crossed
-                for _ in range(min(crossed, len(zone))):
-                    zone.popleft()
+                for _ in range(crossed):
+                    tt_sum[i] += now - (zone.popleft() if zone else now)
             discharged[i] += e1.getLastIntervalVehicleNumber(dis_id)
             halting = e2.getLastStepHaltingNumber(q_id)
             halting_now[i] = halting

@@ -156,17 +156,13 @@ class SignalParallelEnv(ParallelEnv):
             self._controllers[plan.tls_id] = controller_type(plan, self.timings, links)
             _check_no_conflicts(plan, topo, links)
         self._sensors = SensorBank(self._topologies, layout, config.sensors)
-        self._detector_file = write_detector_file(
-            self._net_file.parent / f"detectors-{_layout_key(layout)}.add.xml", self._topologies, layout
-        )
+        self._detector_file = write_detector_file(self._net_file.parent, self._topologies, layout)
         self._additional_files = [self._detector_file]
         if config.program == "sumo-actuated":
             speed = min(s for t in self._topologies for s in t.lane_speed_m_s.values())
-            t = self.timings
-            key = f"{t.min_green_s}-{t.max_green_s}-{t.yellow_s}-{t.all_red_s}-{layout.presence_m:g}"
             self._additional_files.append(
                 write_actuated_programs(
-                    self._net_file.parent / f"actuated-{key}.add.xml",
+                    self._net_file.parent,
                     list(self._controllers.values()),
                     detector_gap_s=layout.presence_m / speed,
                     max_gap_s=MAX_HEADWAY_S,
@@ -457,10 +453,6 @@ def _terms(inputs: RewardInputs) -> dict[str, float]:
     from signal_marl.rewards import reward_terms
 
     return reward_terms(inputs)
-
-
-def _layout_key(layout: DetectorLayout) -> str:
-    return f"{layout.advance_m:g}-{layout.presence_m:g}-{layout.discharge_m:g}-{layout.queue_zone_m:g}"
 
 
 def _check_no_conflicts(plan, topology, links) -> None:

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Protocol
 
-from signal_marl.cache import atomic_write_text
+from signal_marl.cache import write_by_content
 from signal_marl.errors import ConfigurationError
 
 KEEP = 0
@@ -271,12 +271,12 @@ def actuated_program_xml(
 
 
 def write_actuated_programs(
-    path: Path, controllers: Sequence[SignalController], *, detector_gap_s: float, max_gap_s: float
+    folder: Path, controllers: Sequence[SignalController], *, detector_gap_s: float, max_gap_s: float
 ) -> Path:
-    """Write the SUMO additional file with an actuated program for each controller (atomically)."""
+    """Write (once, named by its content) the SUMO additional file of an actuated program per signal."""
     programs = [
         actuated_program_xml(c.plan, c.timings, c.links, detector_gap_s=detector_gap_s, max_gap_s=max_gap_s)
         for c in controllers
     ]
-    atomic_write_text(path, "<additional>\n" + "\n".join(programs) + "\n</additional>\n")
-    return path
+    text = "<additional>\n" + "\n".join(programs) + "\n</additional>\n"
+    return write_by_content(folder, "actuated", ".add.xml", text)

@@ -48,7 +48,11 @@ def test_topology_of_the_reference_intersection(private_cache, sources):
     ns, we = {by_edge["N2C"], by_edge["S2C"]}, {by_edge["W2C"], by_edge["E2C"]}
     expected = {tuple(sorted((a, b))) for a in ns for b in we}
     assert set(topology.conflicts) == expected
-    assert all(length > 700 for length in topology.lane_length_m.values())
+    approaches = {link.in_lane for link in topology.links}
+    assert all(topology.lane_length_m[lane] > 700 for lane in approaches)
+    assert all(
+        200 < topology.lane_length_m[lane] < 250 for lane in topology.lane_length_m if lane not in approaches
+    )
     assert set(topology.lane_speed_m_s.values()) == {15.65}
 
 
