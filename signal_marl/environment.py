@@ -7,6 +7,7 @@ observation / reward -> signal controller); see :class:`SignalParallelEnv` for t
 from __future__ import annotations
 
 import difflib
+import numbers
 import shutil
 import tempfile
 from dataclasses import dataclass, field, fields
@@ -104,7 +105,8 @@ class SignalParallelEnv(ParallelEnv):
     Agents that are not due (mid-transition or mid-keep) get ``infos[a]["action_mask"] == [1, 0]``,
     ``infos[a]["due"] == 0``, a reward of 0 and their observation from their last decision; whatever
     action they are sent is taken as *keep* (no effect). A due agent's reward covers its whole
-    interval since its own previous decision. With one agent every step is exactly 3 s or 15 s.
+    interval since its own previous decision. With one agent every step is exactly 3 s or 15 s (the
+    last one may be cut short by the episode's end).
 
     **Observation.** A ``Box`` per agent, see :mod:`signal_marl.observation`: per incoming lane the
     mean advance -> stop-bar travel time (s) and queue (veh), then the one-hot phase and the elapsed
@@ -141,6 +143,13 @@ class SignalParallelEnv(ParallelEnv):
         source_dir = networks_root() / scenario.network
         self._net_file = build_network(source_dir, scenario.sources)
         self._volumes = load_volumes(source_dir / scenario.volumes, [r.name for r in scenario.routes])
+        for period, hours in scenario.periods.items():
+            missing_hours = [h for h in hours if h not in self._volumes.rates]
+            if missing_hours:
+                raise ConfigurationError(
+                    f"period {period!r} of {scenario.id} names hours {missing_hours} missing from "
+                    f"{scenario.volumes}"
+                )
         valid_demand = demand_names(self._volumes, scenario.periods)
         if config.demand not in valid_demand:
             raise ConfigurationError(f"unknown demand {config.demand!r}; valid: {valid_demand}")
@@ -230,7 +239,9 @@ class SignalParallelEnv(ParallelEnv):
     # -- episode --------------------------------------------------------------------------------
     def reset(self, seed: int | None = None, options: dict | None = None):
         if seed is not None:
-            self._rng = np.random.default_rng(seed)
+            if isinstance(seed, bool) or not isinstance(seed, numbers.Integral) or seed < 0:
+                raise ConfigurationError(f"seed must be a non-negative integer or None, got {seed!r}")
+            self._rng = np.random.default_rng(int(seed))
         elif self._rng is None:
             self._rng = np.random.default_rng()
         scenario = self.scenario
@@ -381,14 +392,15 @@ class SignalParallelEnv(ParallelEnv):
         sim, sensors, controllers = self._sim, self._sensors, self._controllers.values()
         truth, lanes = self._truth_queue_s, self._sensors.lanes
         self._step_start_s = sim.time_s
-        while sim.time_s < target_s:
-            for controller in controllers:
-                controller.apply(sim.time_s, sim)
-            sim.step()
-            sensors.sample()
-            if truth is not None:
-                for i, halting in enumerate(sim.lane_halting(lanes)):
-                    truth[i] += halting
+        with sim.guard():
+            while sim.time_s < target_s:
+                for controller in controllers:
+                    controller.apply(sim.time_s, sim)
+                sim.step()
+                sensors.sample()
+                if truth is not None:
+                    for i, halting in enumerate(sim.lane_halting(lanes)):
+                        truth[i] += halting
 
     def _downstream_lanes(self) -> dict[str, list[str]]:
         """Per agent, its exit lanes that are incoming lanes of some signal (for ``pressure``)."""

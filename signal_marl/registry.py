@@ -49,6 +49,9 @@ class Scenario:
         ids = [plan.tls_id for plan in self.plans]
         if not ids or len(set(ids)) != len(ids):
             raise ConfigurationError(f"scenario {self.id!r} needs distinct signal plans, got {ids}")
+        for name, hours in self.periods.items():
+            if not hours or any(not isinstance(h, str) for h in hours):
+                raise ConfigurationError(f"period {name!r} of {self.id!r} must list hours like '0700'")
         low, high = self.train_range_veh_h
         if not 0 <= low <= high:
             raise ConfigurationError(f"train_range_veh_h must satisfy 0 <= low <= high, got {(low, high)}")
@@ -59,6 +62,8 @@ _REGISTRY: dict[str, Scenario] = {}
 
 def register(scenario: Scenario) -> None:
     """Add a scenario; an id can be registered once."""
+    if not isinstance(scenario, Scenario):
+        raise ConfigurationError(f"register() takes a Scenario, got {scenario!r}")
     if scenario.id in _REGISTRY:
         raise ConfigurationError(f"scenario {scenario.id!r} is already registered")
     _REGISTRY[scenario.id] = scenario

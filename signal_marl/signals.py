@@ -9,10 +9,13 @@ checked against the network's conflict matrix when the environment is built).
 from __future__ import annotations
 
 import math
+import numbers
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Protocol
+
+import numpy as np
 
 from signal_marl.cache import write_by_content
 from signal_marl.errors import ConfigurationError
@@ -25,7 +28,7 @@ Movement = tuple[str, str]
 
 
 def _whole_seconds(name: str, value: float, minimum: float) -> None:
-    if not isinstance(value, int | float) or isinstance(value, bool):
+    if not isinstance(value, numbers.Real) or isinstance(value, bool | np.bool_):
         raise ConfigurationError(f"{name} must be a number of seconds, got {value!r}")
     if not math.isfinite(value) or value != int(value) or value < minimum:
         raise ConfigurationError(
@@ -53,6 +56,8 @@ class Timings:
         _whole_seconds("all_red_s", self.all_red_s, 0)
         _whole_seconds("decision_s", self.decision_s, 1)
         _whole_seconds("max_green_s", self.max_green_s, 1)
+        for name in ("min_green_s", "yellow_s", "all_red_s", "decision_s", "max_green_s"):
+            object.__setattr__(self, name, int(getattr(self, name)))  # times stay whole seconds
         if self.max_green_s < self.min_green_s:
             raise ConfigurationError(
                 f"max_green_s ({self.max_green_s}) must be >= min_green_s ({self.min_green_s})"

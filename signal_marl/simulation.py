@@ -15,7 +15,7 @@ import os
 import subprocess
 import tempfile
 import weakref
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -131,14 +131,28 @@ class Simulation:
 
     def step(self) -> int:
         """Advance one simulated second and return the new time."""
+        self.api.simulationStep()
+        self.time_s += 1
+        return self.time_s
+
+    @contextlib.contextmanager
+    def guard(self) -> Iterator[None]:
+        """Turn SUMO's errors inside the block into :class:`SimulationError` (and end the run)."""
         try:
-            self.api.simulationStep()
-        except Exception as exc:
+            yield
+        except self._sumo_errors() as exc:
             message = self._explain(exc)
             self.close()
             raise SimulationError(f"SUMO failed at t={self.time_s} s: {message}") from exc
-        self.time_s += 1
-        return self.time_s
+
+    def _sumo_errors(self) -> tuple[type[BaseException], ...]:
+        if self.backend == "libsumo":
+            import libsumo
+
+            return (libsumo.TraCIException, libsumo.FatalTraCIError)
+        from traci import exceptions
+
+        return (exceptions.TraCIException, exceptions.FatalTraCIError)
 
     def set_signal_state(self, tls_id: str, state: str) -> None:
         """Show a link-state string at a traffic light (used only by the signal controller)."""

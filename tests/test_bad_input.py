@@ -29,6 +29,9 @@ def test_unknown_scenario_names_the_closest():
         ({"backend": "gpu"}, "backend must be one of \\('libsumo', 'traci'\\)"),
         ({"timings": {"min_green_s": 5}}, "timings must be a Timings"),
         ({"layout": signal_marl.DetectorLayout(advance_m=900.0)}, "too short for an advance detector"),
+        ({"layout": signal_marl.DetectorLayout(queue_m=800.0)}, "shorter than the 800.0 m queue detector"),
+        ({"weights": None}, "weights must be a PaperWeights"),
+        ({"program": "vissim"}, "program must be one of \\('agent', 'sumo-actuated'\\)"),
     ],
 )
 def test_bad_overrides(overrides, message):
@@ -54,6 +57,7 @@ def test_step_before_reset(make_env):
         ({"C": "1"}, "got '1'"),
         ({"C": np.array([0, 1])}, "must be 0"),
         ([0], "must be a dict"),
+        ({"C": True}, "got True"),
     ],
 )
 def test_bad_actions_are_refused_and_change_nothing(make_env, actions, message):
@@ -109,3 +113,55 @@ def test_timings_override_changes_step_durations(make_env):
     assert env.time_s == 7 + 12
     env.step({"C": 0})
     assert env.time_s == 7 + 12 + 5
+
+
+def test_size_one_integer_arrays_are_actions(make_env):
+    env = make_env(demand="1700")
+    env.reset(seed=0)
+    env.step({"C": np.array([1])})
+    assert env.time_s == 25
+
+
+@pytest.mark.parametrize("seed", [-1, "a", 1.5, True])
+def test_bad_seeds(make_env, seed):
+    env = make_env(demand="1700")
+    with pytest.raises(ConfigurationError, match="seed must be a non-negative integer"):
+        env.reset(seed=seed)
+
+
+def test_a_sumo_failure_during_a_step_ends_the_episode_cleanly(make_env, monkeypatch):
+    env = make_env(demand="1700")
+    env.reset(seed=0)
+
+    def crash():
+        raise env._sim.api.TraCIException("simulated SUMO crash")
+
+    monkeypatch.setattr(env._sim.api, "simulationStep", crash)
+    with pytest.raises(SimulationError, match="SUMO failed at t=10 s: simulated SUMO crash"):
+        env.step({"C": 0})
+    assert env.agents == []
+    with pytest.raises(EnvStateError, match="failed during the last step"):
+        env.step({"C": 0})
+    monkeypatch.undo()
+    env.reset(seed=0)
+    env.step({"C": 0})
+    assert env.time_s == 13
+
+
+def test_traci_backend_reports_sumos_own_message(make_env, monkeypatch):
+    env = make_env(demand="1700", backend="traci")
+    broken = (
+        '<routes>\n<route id="x" edges="N2C NOWHERE"/>\n<vehicle id="v" route="x" depart="0"/>\n</routes>\n'
+    )
+    monkeypatch.setattr(signal_marl.environment, "routes_xml", lambda *args: broken)
+    with pytest.raises(SimulationError, match="NOWHERE"):
+        env.reset(seed=0)
+    monkeypatch.undo()
+    env.reset(seed=0)
+    assert env.time_s == 10
+
+
+def test_timings_accept_numpy_integers_and_keep_whole_seconds():
+    timings = signal_marl.Timings(min_green_s=np.int64(8), yellow_s=4.0)
+    assert (timings.min_green_s, timings.yellow_s) == (8, 4)
+    assert type(timings.min_green_s) is int and type(timings.yellow_s) is int

@@ -80,7 +80,8 @@ def test_same_seed_same_trajectory_different_seed_different_one():
 
 def test_libsumo_is_deterministic_across_processes():
     code = "import json, tests.test_env_behaviour as t; print(json.dumps(t._trajectory_digest(7)))"
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=".")
+    root = Path(__file__).resolve().parents[1]
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=root)
     assert json.loads(out.stdout) == json.loads(json.dumps(_trajectory_digest(7)))
 
 
@@ -163,9 +164,11 @@ def test_detectors_agree_with_oracle_on_light_demand(make_env):
     assert abs(discharged_d - discharged_o) <= 4
     tt_d = np.array([s[0]["C"][:4] for s in detector])
     tt_o = np.array([s[0]["C"][:4] for s in oracle])
-    both = (tt_d > 0) & (tt_o > 0)
-    assert both.sum() > 500
-    assert np.median(np.abs(tt_d[both] - tt_o[both])) < 1.0
+    assert ((tt_d > 0) & (tt_o > 0)).sum() > 500
+    # Both see the same vehicles in the zone, up to the 1 s resolution of the loop counts.
+    assert np.mean((tt_d > 0) != (tt_o > 0)) < 0.05
+    assert np.median(np.abs(tt_d - tt_o)) < 1.0
+    assert np.mean(np.abs(tt_d - tt_o)) < 1.5
 
 
 def test_max_pressure_beats_keeping_one_phase(make_env):
@@ -181,14 +184,17 @@ def test_max_pressure_beats_keeping_one_phase(make_env):
 
 
 def test_traci_backend_runs_several_envs_at_once(make_env):
-    a = make_env(demand="1700", backend="traci")
-    b = make_env(demand="1700", backend="traci")
-    obs_a, _ = a.reset(seed=1)
-    obs_b, _ = b.reset(seed=1)
-    for _ in range(20):
-        obs_a, *_ = a.step({"C": 0})
-        obs_b, *_ = b.step({"C": 0})
-    np.testing.assert_array_equal(obs_a["C"], obs_b["C"])
+    a, b, c = (make_env(demand="1700", backend="traci") for _ in range(3))
+    a.reset(seed=1)
+    b.reset(seed=1)
+    c.reset(seed=2)
+    history = {"a": [], "b": [], "c": []}
+    for k in range(60):
+        for name, env in (("a", a), ("b", b), ("c", c)):
+            obs, *_ = env.step({"C": int(k % 7 == 0)})
+            history[name].append(obs["C"])
+    np.testing.assert_array_equal(np.array(history["a"]), np.array(history["b"]))
+    assert not np.array_equal(np.array(history["a"]), np.array(history["c"]))
 
 
 def test_generated_files_live_outside_the_package(make_env):
@@ -201,3 +207,18 @@ def test_generated_files_live_outside_the_package(make_env):
     folder = env._tmpdir
     env.close()
     assert not folder.exists()
+
+
+def test_travel_time_of_a_lane_held_at_red_is_positive_and_grows(make_env):
+    env = make_env(demand="1700")
+    env.reset(seed=0)
+    lanes = env.sensor_lanes["C"]
+    north = lanes.index("N2C_0")
+    readings = []
+    for _ in range(80):  # keep phase 0 (west-east) green: the north approach waits at red
+        obs, *_ = env.step({"C": 0})
+        readings.append((obs["C"][north], obs["C"][4 + north]))
+    waiting = [(tt, q) for tt, q in readings if q > 0]
+    assert len(waiting) > 40
+    assert all(tt > 0 for tt, _ in waiting)
+    assert waiting[-1][0] > waiting[0][0] + 60
