@@ -1,6 +1,7 @@
 """signal_marl: signalised intersections as PettingZoo agents over SUMO."""
 
 from signal_marl import scenarios as _scenarios  # noqa: F401  (registers the built-in scenarios)
+from signal_marl.controllers import Controller, ControllerContext, make_controller
 from signal_marl.demand import Route
 from signal_marl.detectors import DetectorLayout
 from signal_marl.environment import EnvConfig, SignalParallelEnv, env, parallel_env
@@ -14,6 +15,7 @@ from signal_marl.errors import (
     SimulationError,
     UnknownScenarioError,
 )
+from signal_marl.evaluation import evaluate
 from signal_marl.registry import Scenario, pprint_registry, register, registered_ids, spec
 from signal_marl.rewards import PaperWeights, RewardInputs, register_reward
 from signal_marl.signals import Phase, SignalPlan, Timings
@@ -23,6 +25,8 @@ __version__ = "0.1.0"
 __all__ = [
     "ActionError",
     "ConfigurationError",
+    "Controller",
+    "ControllerContext",
     "DemandError",
     "DetectorLayout",
     "EnvConfig",
@@ -40,6 +44,8 @@ __all__ = [
     "Timings",
     "UnknownScenarioError",
     "env",
+    "evaluate",
+    "make_controller",
     "parallel_env",
     "pprint_registry",
     "register",
