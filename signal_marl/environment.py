@@ -59,6 +59,10 @@ class EnvConfig:
     only observe (their action mask allows keep only)."""
     output_dir: Path | None = None
     """If set, SUMO writes ``tripinfo.xml`` and ``statistics.xml`` there when the run closes."""
+    max_insertion_delay_s: int | None = None
+    """Drop vehicles that wait this long to enter the network (it is full to its edge). ``None`` keeps
+    them all, as evaluation must; training may set it, since such vehicles are beyond every sensor
+    and simulating their insertion attempts is costly under heavy demand."""
     measure: bool = False
     """Also read the true queue of every incoming lane each second (for evaluation, slower): infos then
     carry ``true_queue_veh``, the per-lane mean over the step just taken."""
@@ -72,6 +76,13 @@ class EnvConfig:
             raise ConfigurationError(f"sensors must be one of {SENSOR_MODES}, got {self.sensors!r}")
         if self.backend not in BACKENDS:
             raise ConfigurationError(f"backend must be one of {BACKENDS}, got {self.backend!r}")
+        delay = self.max_insertion_delay_s
+        if delay is not None and (
+            isinstance(delay, bool) or not isinstance(delay, numbers.Integral) or delay < 0
+        ):
+            raise ConfigurationError(
+                f"max_insertion_delay_s must be a whole number >= 0 or None, got {delay!r}"
+            )
         if self.program not in PROGRAMS:
             raise ConfigurationError(f"program must be one of {PROGRAMS}, got {self.program!r}")
         if not isinstance(self.weights, PaperWeights):
@@ -255,7 +266,10 @@ class SignalParallelEnv(ParallelEnv):
         route_file = self._tmpdir / "routes.rou.xml"
         route_file.write_text(routes_xml(self.schedule, scenario.routes))
         self._ready = self._failed = False
-        self._sim.start(self._net_file, route_file, self._additional_files, sumo_seed, self.config.output_dir)
+        self._sim.start(
+            self._net_file, route_file, self._additional_files, sumo_seed,
+            self.config.output_dir, self.config.max_insertion_delay_s,
+        )  # fmt: skip
         self._sensors.reset(self._sim)
         for controller in self._controllers.values():
             controller.reset(0)

@@ -57,11 +57,13 @@ class Simulation:
         additional_files: Sequence[Path],
         seed: int,
         output_dir: Path | None = None,
+        max_insertion_delay_s: int | None = None,
     ) -> None:
         """Start SUMO at time 0 with a 1 s step; closes this object's previous run first.
 
         With ``output_dir``, SUMO writes ``tripinfo.xml`` (every vehicle, finished or not) and
-        ``statistics.xml`` there when the run is closed.
+        ``statistics.xml`` there when the run is closed. With ``max_insertion_delay_s``, vehicles that
+        could not enter the network for that long are dropped (SUMO's ``--max-depart-delay``).
         """
         global _libsumo_owner
         self.close()
@@ -71,6 +73,8 @@ class Simulation:
             "--time-to-teleport", "-1", "--no-step-log", "true", "--no-warnings", "true",
             "--duration-log.disable", "true", "--collision.action", "warn",
         ]  # fmt: skip
+        if max_insertion_delay_s is not None:
+            args += ["--max-depart-delay", str(int(max_insertion_delay_s))]
         if output_dir is not None:
             output_dir = Path(output_dir)
             output_dir.mkdir(parents=True, exist_ok=True)

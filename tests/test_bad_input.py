@@ -31,6 +31,7 @@ def test_unknown_scenario_names_the_closest():
         ({"layout": signal_marl.DetectorLayout(advance_m=900.0)}, "too short for an advance detector"),
         ({"layout": signal_marl.DetectorLayout(queue_m=800.0)}, "shorter than the 800.0 m queue detector"),
         ({"weights": None}, "weights must be a PaperWeights"),
+        ({"max_insertion_delay_s": -5}, "max_insertion_delay_s must be a whole number >= 0"),
         ({"program": "vissim"}, "program must be one of \\('agent', 'sumo-actuated'\\)"),
     ],
 )

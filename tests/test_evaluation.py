@@ -36,6 +36,19 @@ def test_vehicles_are_conserved_even_when_insertion_is_blocked():
     assert min(delays) > 0
 
 
+def test_max_insertion_delay_drops_vehicles_that_cannot_enter(make_env):
+    counts = {}
+    for delay in (None, 60):
+        env = make_env(demand="train", max_insertion_delay_s=delay)
+        env.reset(seed=3)
+        while env.agents:
+            env.step({"C": 0})
+        counts[delay] = env.pending_vehicles()
+        env.close()
+    assert len(counts[None]) > 200
+    assert max(counts[60].values(), default=0) <= 60 < max(counts[None].values())
+
+
 def test_records_of_one_run():
     record = run_one(make_controller("pretimed"), "douglas-70th-v0", "0800", seed=0)
     s = record.summary
