@@ -42,6 +42,7 @@ def _evaluate(args: argparse.Namespace) -> int:
         out_dir=args.out,
         workers=args.workers,
         progress=not args.quiet,
+        checkpoint=args.checkpoint,
     )
     print((Path(args.out) / "summary.md").read_text())
     if result.failures:
@@ -77,12 +78,14 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--scenario", default="douglas-70th-v0", help=scenario_help)
     ev.add_argument(
         "--controller", action="append", required=True,
-        help=f"{', '.join(controller_names())}, or all (= {', '.join(BASELINES)}); repeat or comma-separate",
+        help=f"{', '.join(controller_names())}, dqn (needs --checkpoint) or all (= {', '.join(BASELINES)}); "
+        "repeat or comma-separate",
     )  # fmt: skip
     ev.add_argument("--period", action="append", default=None, help="morning, midday, evening or all")
     ev.add_argument("--seeds", default="0-9", help="e.g. 0-9, 4 or 0,2,5-7")
     ev.add_argument("--out", required=True, help="folder for the results (must not hold results already)")
     ev.add_argument("--workers", type=int, default=None, help="worker processes (default: one per core)")
+    ev.add_argument("--checkpoint", default=None, help="trained DQN checkpoint, for --controller dqn")
     ev.add_argument("--quiet", action="store_true", help="no progress bar")
     ev.set_defaults(handler=_evaluate)
 

@@ -261,4 +261,5 @@ def make_controller(name: str) -> Controller:
     try:
         return _CONTROLLERS[name]()
     except KeyError:
-        raise ConfigurationError(f"unknown controller {name!r}; valid: {controller_names()}") from None
+        valid = [*controller_names(), "dqn"]
+        raise ConfigurationError(f"unknown controller {name!r}; valid: {valid}") from None

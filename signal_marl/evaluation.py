@@ -232,7 +232,11 @@ def _job(controller: Controller, scenario_id: str, period: str, seed: int) -> Ru
     return run_one(controller, scenario_id, period, seed)
 
 
-def _resolve(controllers: str | Controller | Policy | Sequence[Any]) -> list[Controller]:
+def _resolve(
+    controllers: str | Controller | Policy | Sequence[Any],
+    checkpoint: Path | str | None = None,
+    scenario: str | None = None,
+) -> list[Controller]:
     items = (
         [controllers]
         if isinstance(controllers, str) or not isinstance(controllers, Sequence)
@@ -242,6 +246,12 @@ def _resolve(controllers: str | Controller | Policy | Sequence[Any]) -> list[Con
     for item in items:
         if item == "all":
             resolved += [make_controller(name) for name in BASELINES]
+        elif item == "dqn":
+            if checkpoint is None:
+                raise ConfigurationError("controller 'dqn' needs a checkpoint (--checkpoint PATH)")
+            from signal_marl.dqn import DQNController
+
+            resolved.append(DQNController(checkpoint, scenario))
         elif isinstance(item, str):
             resolved.append(make_controller(item))
         elif isinstance(item, Controller):
@@ -269,16 +279,17 @@ def evaluate(
     out_dir: Path | str | None = None,
     workers: int | None = None,
     progress: bool = True,
+    checkpoint: Path | str | None = None,
 ) -> Evaluation:
     """Run every (controller, period, seed); write the result files to ``out_dir`` if given.
 
     ``controllers`` is a name (``"actuated"``, ``"all"`` for the five baselines), a
     :class:`~signal_marl.controllers.Controller`, a ``policy(observations, infos)`` callable, or a list
-    of those. Runs go to ``workers`` processes (default: one per core); controllers that cannot be
-    pickled run in this process.
+    of those; ``"dqn"`` is the policy trained into ``checkpoint``. Runs go to ``workers`` processes
+    (default: one per core); controllers that cannot be pickled run in this process.
     """
     scenario_spec = spec(scenario)
-    resolved = _resolve(controllers)
+    resolved = _resolve(controllers, checkpoint, scenario)
     period_list = list(scenario_spec.periods) if periods == "all" else (
         [periods] if isinstance(periods, str) else list(periods))  # fmt: skip
     for period in period_list:

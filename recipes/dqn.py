@@ -1,0 +1,318 @@
+"""Train the paper's DQN agent (Tan et al. 2019) on a signal_marl scenario with TorchRL.
+
+    python recipes/dqn.py --out runs/dqn                 # the default preset, 500 episodes
+    python recipes/dqn.py --preset paper --episodes 50   # the paper's exact recipe, shorter
+    python recipes/dqn.py --out runs/dqn --resume        # continue from runs/dqn/checkpoint.pt
+
+Reads top to bottom: configuration, model, exploration, buffer, loss, optimiser, logger, collector,
+loop. Writes ``OUT/checkpoint.pt`` (every few episodes, atomically, and on Ctrl-C), ``OUT/training.csv``
+and ``OUT/training_curve.png``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import dataclasses
+import functools
+import json
+import math
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import torch
+from torchrl.collectors import Collector
+from torchrl.data import LazyTensorStorage, ReplayBuffer
+from torchrl.modules import EGreedyModule
+from torchrl.objectives import DQNLoss, HardUpdate
+from tqdm.auto import tqdm
+
+import signal_marl
+from signal_marl.dqn import GROUP, build_policy, load_checkpoint, observation_scale, save_checkpoint
+from signal_marl.torchrl_env import SignalTorchEnv
+
+
+# -- configuration ---------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class DQNConfig:
+    """Every knob of the recipe; the defaults of ``preset="paper"`` are the paper's Table 1."""
+
+    scenario: str = "douglas-70th-v0"
+    episodes: int = 500
+    hidden: tuple[int, ...] = (32, 16)
+    gamma: float = 0.99
+    lr: float = 1e-3
+    batch_size: int = 16
+    eps_start: float = 1.0
+    eps_end: float = 0.005
+    eps_steps: int = 20_000
+    replay_start: int = 15_000
+    target_update: int = 2_000
+    buffer_size: int = 100_000
+    updates_per_frame: int = 1
+    double_dqn: bool = False
+    normalise: bool = False
+    reward_scale: float = 1.0
+    frames_per_batch: int = 128
+    collector_workers: int = 1
+    seed: int = 0
+    max_insertion_delay_s: int | None = 120
+    checkpoint_every: int = 10
+    preset: str = "paper"
+
+    def __post_init__(self) -> None:
+        for name in ("episodes", "batch_size", "eps_steps", "target_update", "buffer_size",
+                     "frames_per_batch", "collector_workers", "checkpoint_every"):  # fmt: skip
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if not 0 < self.gamma <= 1:
+            raise ValueError(f"gamma must lie in (0, 1], got {self.gamma}")
+
+
+PRESETS = {
+    # The paper's recipe, exactly: plain DQN on raw observations and rewards.
+    "paper": {},
+    # What reaches the targets: Double DQN, observations scaled to order one, rewards scaled down.
+    "default": {"double_dqn": True, "normalise": True, "reward_scale": 0.05},
+}
+
+
+def make_config(preset: str = "default", **overrides) -> DQNConfig:
+    if preset not in PRESETS:
+        raise ValueError(f"unknown preset {preset!r}; valid: {sorted(PRESETS)}")
+    return DQNConfig(**{**PRESETS[preset], "preset": preset, **overrides})
+
+
+def make_env(config: DQNConfig, first_episode: int = 0) -> SignalTorchEnv:
+    return SignalTorchEnv(
+        config.scenario, seed=config.seed * 1_000_003, first_episode=first_episode,
+        max_insertion_delay_s=config.max_insertion_delay_s,
+    )  # fmt: skip
+
+
+def train(config: DQNConfig, out: Path, resume: bool = False, progress: bool = True) -> Path:
+    """Run the recipe; return the checkpoint path."""
+    out.mkdir(parents=True, exist_ok=True)
+    checkpoint_path = out / "checkpoint.pt"
+    torch.manual_seed(config.seed)
+    start = time.perf_counter()
+    state = load_checkpoint(checkpoint_path, config.scenario) if resume else None
+    if state is not None:
+        config = DQNConfig(**{**state["config"], "hidden": tuple(state["config"]["hidden"]),
+                              "episodes": config.episodes})  # fmt: skip
+
+    # -- model: MLP 32-16 ReLU -> 2 Q-values, shared by every agent, greedy over the action mask ----
+    probe = make_env(config)
+    scenario = signal_marl.spec(config.scenario)
+    num_lanes = len(probe.core.sensor_lanes[probe.agent_ids[0]])
+    num_phases = len(scenario.plans[0].phases)
+    obs_dim = probe.observation_spec[GROUP, "observation"].shape[-1]
+    action_spec = probe.full_action_spec[GROUP, "action"]
+    agents = list(probe.agent_ids)
+    probe.close()
+    scale = observation_scale(num_lanes, num_phases) if config.normalise else None
+    policy = build_policy(obs_dim, config.hidden, scale)
+
+    # -- exploration: epsilon-greedy, 1 -> 0.005 over 20,000 frames --------------------------------
+    greedy = EGreedyModule(
+        spec=action_spec, eps_init=config.eps_start, eps_end=config.eps_end,
+        annealing_num_steps=config.eps_steps, action_key=(GROUP, "action"),
+        action_mask_key=(GROUP, "action_mask"),
+    )  # fmt: skip
+    explore = _explorer(policy, greedy)
+
+    # -- buffer: uniform replay ------------------------------------------------------------------
+    buffer = ReplayBuffer(storage=LazyTensorStorage(config.buffer_size), batch_size=config.batch_size)
+
+    # -- loss: DQN (or Double DQN) on the agent-level keys, hard target updates ----------------------
+    loss = DQNLoss(policy, delay_value=True, double_dqn=config.double_dqn, loss_function="l2",
+                   action_space="categorical")  # fmt: skip
+    loss.set_keys(
+        reward=(GROUP, "reward"), done=(GROUP, "done"), terminated=(GROUP, "terminated"),
+        action=(GROUP, "action"), value=(GROUP, "chosen_action_value"), action_value=(GROUP, "action_value"),
+    )  # fmt: skip
+    loss.make_value_estimator(gamma=config.gamma)
+    target_updater = HardUpdate(loss, value_network_update_interval=config.target_update)
+
+    # -- optimiser --------------------------------------------------------------------------------
+    optimiser = torch.optim.Adam(loss.parameters(), lr=config.lr)
+
+    counters = {"frames": 0, "episodes": 0, "updates": 0}
+    if state is not None:
+        loss.load_state_dict(state["loss"])
+        optimiser.load_state_dict(state["optimiser"])
+        greedy.load_state_dict(state["exploration"])
+        counters = dict(state["counters"])
+
+    # -- logger: CSV (and TensorBoard when installed) -----------------------------------------------
+    log_path = out / "training.csv"
+    fields = ["episode", "frames", "updates", "return", "mean_queue_veh", "mean_delay_ratio",
+              "epsilon", "loss", "wall_s"]  # fmt: skip
+    if not resume or not log_path.exists():
+        with open(log_path, "w", newline="") as handle:
+            csv.writer(handle).writerow(fields)
+    board = _tensorboard(out)
+
+    def save() -> None:
+        save_checkpoint(checkpoint_path, {
+            "scenario": config.scenario, "agents": agents, "obs_dim": obs_dim,
+            "num_phases": num_phases, "hidden": list(config.hidden),
+            "config": dataclasses.asdict(config), "policy": policy.state_dict(), "loss": loss.state_dict(),
+            "optimiser": optimiser.state_dict(), "exploration": greedy.state_dict(), "counters": counters,
+        })  # fmt: skip
+
+    # -- collector: the environment runs in its own process, concurrently with learning ------------
+    collector = Collector(
+        create_env_fn=functools.partial(make_env, config, counters["episodes"]),
+        policy=explore, frames_per_batch=config.frames_per_batch, total_frames=-1,
+        num_collectors=config.collector_workers, sync=False,
+    )  # fmt: skip
+
+    # -- loop ---------------------------------------------------------------------------------------
+    bar = tqdm(total=config.episodes, initial=counters["episodes"], unit="episode", disable=not progress)
+    episode = {"return": 0.0, "queue": 0.0, "delay": 0.0, "steps": 0}
+    losses: list[float] = []
+    try:
+        for batch in collector:
+            batch = batch.reshape(-1)
+            if config.reward_scale != 1.0:
+                batch["next", GROUP, "reward"] = batch["next", GROUP, "reward"] * config.reward_scale
+            buffer.extend(batch)
+            counters["frames"] += batch.numel()
+            greedy.step(batch.numel())
+            if len(buffer) >= config.replay_start:
+                for _ in range(batch.numel() * config.updates_per_frame):
+                    value = loss(buffer.sample())["loss"]
+                    optimiser.zero_grad()
+                    value.backward()
+                    optimiser.step()
+                    target_updater.step()
+                    counters["updates"] += 1
+                    losses.append(float(value.detach()))
+            collector.update_policy_weights_()
+            finished = _episode_stats(batch, episode, config.reward_scale)
+            for stats in finished:
+                counters["episodes"] += 1
+                row = [counters["episodes"], counters["frames"], counters["updates"], stats["return"],
+                       stats["queue"], stats["delay"], float(greedy.eps), _mean(losses),
+                       time.perf_counter() - start]  # fmt: skip
+                losses.clear()
+                with open(log_path, "a", newline="") as handle:
+                    csv.writer(handle).writerow(row)
+                if board is not None:
+                    for name, value in zip(fields[3:8], row[3:8], strict=True):
+                        board.add_scalar(name, value, counters["episodes"])
+                bar.update(1)
+                if counters["episodes"] % config.checkpoint_every == 0:
+                    save()
+            if counters["episodes"] >= config.episodes:
+                break
+    except KeyboardInterrupt:
+        save()
+        print(
+            f"\ninterrupted: checkpoint saved to {checkpoint_path}; continue with --resume", file=sys.stderr
+        )
+        raise
+    finally:
+        collector.shutdown()
+        bar.close()
+    save()
+    plot_training_curve(log_path, out / "training_curve.png")
+    return checkpoint_path
+
+
+def _explorer(policy, greedy):
+    from tensordict.nn import TensorDictSequential
+
+    return TensorDictSequential(policy, greedy)
+
+
+def _episode_stats(batch, running: dict, reward_scale: float) -> list[dict]:
+    """Accumulate per-step rewards and terms; return the stats of every episode that ended."""
+    rewards = batch["next", GROUP, "reward"].sum((-1, -2)).tolist()
+    queues = batch["next", GROUP, "queue_veh"].mean((-1, -2)).tolist()
+    delays = batch["next", GROUP, "delay_ratio"].mean((-1, -2)).tolist()
+    dones = batch["next", "done"].reshape(-1).tolist()
+    finished = []
+    for reward, queue, delay, done in zip(rewards, queues, delays, dones, strict=True):
+        running["return"] += reward / reward_scale
+        running["queue"] += queue
+        running["delay"] += delay
+        running["steps"] += 1
+        if done:
+            steps = max(running["steps"], 1)
+            finished.append({"return": running["return"], "queue": running["queue"] / steps,
+                             "delay": running["delay"] / steps})  # fmt: skip
+            running.update({"return": 0.0, "queue": 0.0, "delay": 0.0, "steps": 0})
+    return finished
+
+
+def _mean(values: list[float]) -> float:
+    return sum(values) / len(values) if values else math.nan
+
+
+def _tensorboard(out: Path):
+    try:
+        from torch.utils.tensorboard import SummaryWriter
+    except ImportError:
+        return None
+    return SummaryWriter(str(out / "tensorboard"))
+
+
+def plot_training_curve(log_path: Path, png_path: Path) -> Path:
+    """Episode return and mean queue against episodes, with a 20-episode moving average."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    with open(log_path) as handle:
+        rows = list(csv.DictReader(handle))
+    episodes = np.array([int(r["episode"]) for r in rows])
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4), constrained_layout=True)
+    panels = (("return", "episode return (paper reward)"), ("mean_queue_veh", "mean detector queue (veh)"))
+    for ax, (key, label) in zip(axes, panels, strict=True):
+        values = np.array([float(r[key]) for r in rows])
+        ax.plot(episodes, values, color="0.75", lw=0.8, label="per episode")
+        if len(values) >= 20:
+            smooth = np.convolve(values, np.ones(20) / 20, mode="valid")
+            ax.plot(episodes[19:], smooth, color="C0", lw=2, label="20-episode moving average")
+        ax.set_xlabel("training episode (1 simulated hour each)")
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+        ax.legend()
+    fig.suptitle("DQN training on random demand U(135, 2400) veh/h per approach")
+    fig.savefig(png_path, dpi=130)
+    plt.close(fig)
+    return png_path
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--out", type=Path, default=Path("runs/dqn"))
+    parser.add_argument("--preset", default="default", choices=sorted(PRESETS))
+    parser.add_argument("--episodes", type=int, default=None)
+    parser.add_argument("--scenario", default="douglas-70th-v0")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--resume", action="store_true")
+    parser.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="override config fields")
+    args = parser.parse_args(argv)
+    overrides = {k: json.loads(v) for k, v in (item.split("=", 1) for item in args.set)}
+    if args.episodes is not None:
+        overrides["episodes"] = args.episodes
+    config = make_config(args.preset, scenario=args.scenario, seed=args.seed, **overrides)
+    try:
+        path = train(config, args.out, resume=args.resume)
+    except KeyboardInterrupt:
+        return 130
+    print(f"checkpoint: {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

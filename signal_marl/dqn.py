@@ -1,0 +1,131 @@
+"""The paper's Q-network, its checkpoints, and a trained checkpoint as an evaluation controller.
+
+Needs the ``train`` extra (torch, torchrl, tensordict). The network reads ``("agents",
+"observation")``, scales it by fixed physical units when ``normalise`` is on (travel times / 60 s,
+queues / 10 veh, elapsed green / 60 s), and outputs ``("agents", "action_value")``: one MLP shared by
+every agent of the group (parameter sharing, decentralised execution).
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from tensordict.nn import TensorDictModule, TensorDictSequential
+from torch import nn
+from torchrl.data import Categorical
+from torchrl.modules import MLP, QValueModule
+
+from signal_marl.controllers import ControllerContext
+from signal_marl.errors import ConfigurationError
+from signal_marl.signals import KEEP
+
+GROUP = "agents"
+CHECKPOINT_FORMAT = "signal_marl.dqn/1"
+
+
+def observation_scale(num_lanes: int, num_phases: int) -> torch.Tensor:
+    """Per-entry divisor that brings every observation entry to order one."""
+    return torch.tensor([60.0] * num_lanes + [10.0] * num_lanes + [1.0] * num_phases + [60.0])
+
+
+class ScaledMLP(nn.Module):
+    """``MLP(observation / scale)``; ``scale`` is a buffer, saved with the weights."""
+
+    def __init__(self, obs_dim: int, hidden: Sequence[int], scale: torch.Tensor | None) -> None:
+        super().__init__()
+        self.register_buffer("scale", torch.ones(obs_dim) if scale is None else scale.clone().float())
+        self.mlp = MLP(in_features=obs_dim, out_features=2, num_cells=list(hidden), activation_class=nn.ReLU)
+
+    def forward(self, observation: torch.Tensor) -> torch.Tensor:
+        return self.mlp(observation / self.scale)
+
+
+def build_policy(obs_dim: int, hidden: Sequence[int], scale: torch.Tensor | None) -> TensorDictSequential:
+    """Q-network followed by TorchRL's greedy ``QValueModule`` (masked by the action mask)."""
+    q_net = TensorDictModule(
+        ScaledMLP(obs_dim, hidden, scale),
+        in_keys=[(GROUP, "observation")],
+        out_keys=[(GROUP, "action_value")],
+    )
+    greedy = QValueModule(
+        spec=Categorical(2),
+        action_value_key=(GROUP, "action_value"),
+        action_mask_key=(GROUP, "action_mask"),
+        out_keys=[(GROUP, "action"), (GROUP, "action_value"), (GROUP, "chosen_action_value")],
+    )
+    return TensorDictSequential(q_net, greedy)
+
+
+def save_checkpoint(path: Path, payload: Mapping[str, Any]) -> None:
+    """Write ``payload`` with torch.save to ``path`` atomically (a crash leaves the old file)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    os.close(fd)
+    try:
+        torch.save({"format": CHECKPOINT_FORMAT, **payload}, tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def load_checkpoint(path: Path, scenario_id: str | None = None) -> dict[str, Any]:
+    """Read a checkpoint; a missing, corrupted or foreign file, or another scenario's, is refused."""
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigurationError(f"checkpoint {path} does not exist")
+    try:
+        payload = torch.load(path, map_location="cpu", weights_only=False)
+    except Exception as exc:  # noqa: BLE001 - torch raises many kinds for a bad file
+        raise ConfigurationError(f"checkpoint {path} is not readable ({type(exc).__name__}: {exc})") from None
+    if not isinstance(payload, dict) or payload.get("format") != CHECKPOINT_FORMAT:
+        raise ConfigurationError(f"{path} is not a signal_marl DQN checkpoint")
+    if scenario_id is not None and payload["scenario"] != scenario_id:
+        raise ConfigurationError(
+            f"checkpoint {path} was trained on {payload['scenario']!r}, not {scenario_id!r}"
+        )
+    return payload
+
+
+def policy_from_checkpoint(payload: Mapping[str, Any]) -> TensorDictSequential:
+    """The greedy policy stored in a checkpoint."""
+    policy = build_policy(payload["obs_dim"], payload["hidden"], None)
+    policy.load_state_dict(payload["policy"])
+    return policy.eval()
+
+
+class DQNController:
+    """A trained checkpoint as a :class:`~signal_marl.controllers.Controller` (greedy, no exploration)."""
+
+    name = "dqn"
+    decision_s = None
+    program = "agent"
+
+    def __init__(self, checkpoint: Path | str, scenario_id: str | None = None) -> None:
+        self.checkpoint = Path(checkpoint)
+        load_checkpoint(self.checkpoint, scenario_id)  # fail early on a bad or foreign file
+        self._net: nn.Module | None = None
+
+    def reset(self, context: ControllerContext) -> None:
+        payload = load_checkpoint(self.checkpoint)
+        dims = {len(lanes) for lanes in context.phase_lanes.values()}
+        if payload["agents"] != list(context.agents) or dims != {payload["num_phases"]}:
+            raise ConfigurationError(
+                f"checkpoint {self.checkpoint} controls {payload['agents']} "
+                f"({payload['scenario']}), not {list(context.agents)}"
+            )
+        self._net = policy_from_checkpoint(payload)[0].module
+        self._agents = list(context.agents)
+
+    def act(self, observations: Mapping[str, np.ndarray], infos: Mapping[str, dict]) -> dict[str, int]:
+        with torch.no_grad():
+            obs = torch.as_tensor(np.stack([observations[a] for a in self._agents]))
+            greedy = self._net(obs).argmax(-1).tolist()
+        return {a: (greedy[i] if infos[a]["due"] else KEEP) for i, a in enumerate(self._agents)}
