@@ -55,6 +55,7 @@ class DQNConfig:
     double_dqn: bool = False
     normalise: bool = False
     reward_scale: float = 1.0
+    loss_function: str = "l2"
     frames_per_batch: int = 128
     collector_workers: int = 1
     seed: int = 0
@@ -64,9 +65,11 @@ class DQNConfig:
 
     def __post_init__(self) -> None:
         for name in ("episodes", "batch_size", "eps_steps", "target_update", "buffer_size",
-                     "frames_per_batch", "collector_workers", "checkpoint_every"):  # fmt: skip
+                     "frames_per_batch", "checkpoint_every"):  # fmt: skip
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.collector_workers < 0:
+            raise ValueError(f"collector_workers must be >= 0, got {self.collector_workers}")
         if not 0 < self.gamma <= 1:
             raise ValueError(f"gamma must lie in (0, 1], got {self.gamma}")
 
@@ -75,7 +78,7 @@ PRESETS = {
     # The paper's recipe, exactly: plain DQN on raw observations and rewards.
     "paper": {},
     # What reaches the targets: Double DQN, observations scaled to order one, rewards scaled down.
-    "default": {"double_dqn": True, "normalise": True, "reward_scale": 0.05},
+    "default": {"double_dqn": True, "normalise": True, "reward_scale": 0.05, "loss_function": "smooth_l1"},
 }
 
 
@@ -127,7 +130,7 @@ def train(config: DQNConfig, out: Path, resume: bool = False, progress: bool = T
     buffer = ReplayBuffer(storage=LazyTensorStorage(config.buffer_size), batch_size=config.batch_size)
 
     # -- loss: DQN (or Double DQN) on the agent-level keys, hard target updates ----------------------
-    loss = DQNLoss(policy, delay_value=True, double_dqn=config.double_dqn, loss_function="l2",
+    loss = DQNLoss(policy, delay_value=True, double_dqn=config.double_dqn, loss_function=config.loss_function,
                    action_space="categorical")  # fmt: skip
     loss.set_keys(
         reward=(GROUP, "reward"), done=(GROUP, "done"), terminated=(GROUP, "terminated"),
@@ -163,11 +166,14 @@ def train(config: DQNConfig, out: Path, resume: bool = False, progress: bool = T
             "optimiser": optimiser.state_dict(), "exploration": greedy.state_dict(), "counters": counters,
         })  # fmt: skip
 
-    # -- collector: the environment runs in its own process, concurrently with learning ------------
+    # -- collector: the environment runs in its own process(es), concurrently with learning -------
+    # (collector_workers=0 collects in this process, in turn with learning: slower, deterministic)
+    env_fn = functools.partial(make_env, config, counters["episodes"])
+    workers = {"num_collectors": config.collector_workers, "sync": False} if config.collector_workers else {}
     collector = Collector(
-        create_env_fn=functools.partial(make_env, config, counters["episodes"]),
-        policy=explore, frames_per_batch=config.frames_per_batch, total_frames=-1,
-        num_collectors=config.collector_workers, sync=False,
+        create_env_fn=env_fn if workers else env_fn(), policy=explore,
+        frames_per_batch=config.frames_per_batch, total_frames=-1, auto_register_policy_transforms=False,
+        **workers,
     )  # fmt: skip
 
     # -- loop ---------------------------------------------------------------------------------------
@@ -175,7 +181,7 @@ def train(config: DQNConfig, out: Path, resume: bool = False, progress: bool = T
     episode = {"return": 0.0, "queue": 0.0, "delay": 0.0, "steps": 0}
     losses: list[float] = []
     try:
-        for batch in collector:
+        for batch in collector if counters["episodes"] < config.episodes else ():
             batch = batch.reshape(-1)
             if config.reward_scale != 1.0:
                 batch["next", GROUP, "reward"] = batch["next", GROUP, "reward"] * config.reward_scale

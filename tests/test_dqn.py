@@ -1,0 +1,130 @@
+"""The TorchRL side: the lean env matches the PettingZoo env; the recipe trains, checkpoints, resumes."""
+
+from __future__ import annotations
+
+import csv
+import importlib.util
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+import signal_marl
+from signal_marl import ConfigurationError
+from signal_marl.dqn import DQNController, load_checkpoint
+from signal_marl.evaluation import run_one
+from signal_marl.torchrl_env import GROUP, SignalTorchEnv
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def load_recipe():
+    spec = importlib.util.spec_from_file_location("dqn_recipe", ROOT / "recipes" / "dqn.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules["dqn_recipe"] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_torchrl_env_and_pettingzoo_env_give_identical_trajectories():
+    actions = [int(a) for a in np.random.default_rng(5).integers(0, 2, 150)]
+    torch_env = SignalTorchEnv("douglas-70th-v0", seed=11, demand="1700")
+    td = torch_env.reset()
+    torch_steps = [(td[GROUP, "observation"][0].numpy().copy(), None)]
+    for action in actions:
+        td[GROUP, "action"] = torch.tensor([action])
+        td = torch_env.step(td)["next"]
+        torch_steps.append((td[GROUP, "observation"][0].numpy().copy(), float(td[GROUP, "reward"][0, 0])))
+    torch_env.close()
+
+    env = signal_marl.parallel_env("douglas-70th-v0", demand="1700")
+    obs, _ = env.reset(seed=11)
+    pz_steps = [(obs["C"], None)]
+    for action in actions:
+        obs, rewards, *_ = env.step({"C": action})
+        pz_steps.append((obs["C"], rewards["C"]))
+    env.close()
+    assert len(torch_steps) == len(pz_steps)
+    for (o1, r1), (o2, r2) in zip(torch_steps, pz_steps, strict=True):
+        np.testing.assert_array_equal(o1, o2)
+        assert r1 == pytest.approx(r2, rel=1e-6)
+
+
+def tiny_config(recipe, **overrides):
+    base = {"episodes": 2, "replay_start": 200, "frames_per_batch": 64, "collector_workers": 0,
+            "checkpoint_every": 1, "eps_steps": 500}  # fmt: skip
+    return recipe.make_config("default", **{**base, **overrides})
+
+
+def rows(path: Path) -> list[dict]:
+    with open(path) as handle:
+        return list(csv.DictReader(handle))
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    recipe = load_recipe()
+    out = tmp_path_factory.mktemp("dqn")
+    checkpoint = recipe.train(tiny_config(recipe), out, progress=False)
+    return recipe, out, checkpoint
+
+
+def test_a_tiny_run_writes_a_checkpoint_that_loads_and_evaluates(trained):
+    _, out, checkpoint = trained
+    payload = load_checkpoint(checkpoint, "douglas-70th-v0")
+    assert payload["counters"]["episodes"] == 2
+    assert payload["counters"]["updates"] > 0
+    assert (out / "training_curve.png").stat().st_size > 10_000
+    log = rows(out / "training.csv")
+    assert [int(r["episode"]) for r in log] == [1, 2]
+    record = run_one(DQNController(checkpoint, "douglas-70th-v0"), "douglas-70th-v0", "0800", seed=0)
+    s = record.summary
+    assert s["controller"] == "dqn" and s["vehicles"] == s["arrived"] + s["in_network"] + s["not_inserted"]
+
+
+def test_the_same_seed_gives_the_same_losses(trained, tmp_path):
+    recipe, out, _ = trained
+    recipe.train(tiny_config(recipe), tmp_path, progress=False)
+    first, again = rows(out / "training.csv"), rows(tmp_path / "training.csv")
+    assert [r["loss"] for r in first] == [r["loss"] for r in again]
+    assert [r["return"] for r in first] == [r["return"] for r in again]
+    other = tmp_path / "other"
+    recipe.train(tiny_config(recipe, seed=1), other, progress=False)
+    assert [r["return"] for r in rows(other / "training.csv")] != [r["return"] for r in first]
+
+
+def test_resume_continues_with_identical_counters_and_weights(trained, tmp_path):
+    recipe, out, _ = trained
+    copy = tmp_path / "run"
+    copy.mkdir()
+    for name in ("checkpoint.pt", "training.csv"):
+        (copy / name).write_bytes((out / name).read_bytes())
+    before = load_checkpoint(copy / "checkpoint.pt")
+    recipe.train(tiny_config(recipe), copy, resume=True, progress=False)  # already at 2 episodes
+    same = load_checkpoint(copy / "checkpoint.pt")
+    assert same["counters"] == before["counters"]
+    for key, value in before["policy"].items():
+        assert torch.equal(value, same["policy"][key]), key
+    recipe.train(tiny_config(recipe, episodes=3), copy, resume=True, progress=False)
+    after = load_checkpoint(copy / "checkpoint.pt")
+    assert after["counters"]["episodes"] == 3
+    assert after["counters"]["frames"] > before["counters"]["frames"]
+    assert [int(r["episode"]) for r in rows(copy / "training.csv")] == [1, 2, 3]
+
+
+def test_bad_checkpoints_are_refused(trained, tmp_path):
+    _, _, checkpoint = trained
+    with pytest.raises(ConfigurationError, match="was trained on 'douglas-70th-v0', not 'arterial-3-v0'"):
+        DQNController(checkpoint, "arterial-3-v0")
+    corrupt = tmp_path / "corrupt.pt"
+    corrupt.write_bytes(checkpoint.read_bytes()[:200])
+    with pytest.raises(ConfigurationError, match="is not readable"):
+        DQNController(corrupt)
+    foreign = tmp_path / "foreign.pt"
+    torch.save({"weights": 1}, foreign)
+    with pytest.raises(ConfigurationError, match="not a signal_marl DQN checkpoint"):
+        load_checkpoint(foreign)
+    with pytest.raises(ConfigurationError, match="does not exist"):
+        load_checkpoint(tmp_path / "missing.pt")
