@@ -62,6 +62,19 @@ def _plot(args: argparse.Namespace) -> int:
     return 0
 
 
+def _reproduce(args: argparse.Namespace) -> int:
+    from signal_marl.report import reproduce
+
+    report = reproduce(
+        Path(args.out), scenario=args.scenario, episodes=args.episodes,
+        checkpoint=Path(args.checkpoint) if args.checkpoint else None, preset=args.preset,
+        seeds=args.seeds, workers=args.workers, progress=not args.quiet,
+    )  # fmt: skip
+    print(report.read_text())
+    print(f"report written to {report}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="signal-marl", description=__doc__)
     commands = parser.add_subparsers(dest="command", required=True)
@@ -88,6 +101,23 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--checkpoint", default=None, help="trained DQN checkpoint, for --controller dqn")
     ev.add_argument("--quiet", action="store_true", help="no progress bar")
     ev.set_defaults(handler=_evaluate)
+
+    rep = commands.add_parser(
+        "reproduce", help="train the paper's DQN agent, evaluate it with the baselines, report"
+    )
+    rep.add_argument("--scenario", default="douglas-70th-v0", help=scenario_help)
+    rep.add_argument(
+        "--out", default="runs/reproduce", help="folder for training, evaluation, figures, report"
+    )
+    rep.add_argument(
+        "--episodes", type=int, default=None, help="training episodes (default 500, the paper's)"
+    )
+    rep.add_argument("--checkpoint", default=None, help="skip training: evaluate this checkpoint")
+    rep.add_argument("--preset", default="default", choices=("default", "paper"))
+    rep.add_argument("--seeds", default="10000-10004", help="evaluation seeds (held out from training)")
+    rep.add_argument("--workers", type=int, default=None)
+    rep.add_argument("--quiet", action="store_true")
+    rep.set_defaults(handler=_reproduce)
 
     plot = commands.add_parser("plot", help="draw the paper's figures from an evaluation folder")
     plot.add_argument("results", help="folder written by 'signal-marl evaluate'")

@@ -1,0 +1,146 @@
+"""``signal-marl reproduce``: train the paper's agent, evaluate it beside every baseline, write a report.
+
+Stages (each timed in the report): train with ``recipes/dqn.py`` (or take ``checkpoint``), evaluate
+``dqn`` and the five baselines on the three periods over seeds the agent never trained on, draw the
+paper's figures, and write ``OUT/report.md``.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import math
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from types import ModuleType
+
+from signal_marl.controllers import BASELINES
+from signal_marl.errors import ConfigurationError
+from signal_marl.evaluation import confidence_interval, evaluate, summary_markdown
+
+EVALUATION_SEEDS = "10000-10004"
+"""Held out: training episode ``k`` of a run with seed ``s`` uses seed ``s * 1000003 + k``."""
+
+
+def recipe_path() -> Path:
+    """``recipes/dqn.py``: inside the installed package, or at the project root of a checkout."""
+    here = Path(__file__).resolve().parent
+    for candidate in (here / "recipes" / "dqn.py", here.parent / "recipes" / "dqn.py"):
+        if candidate.is_file():
+            return candidate
+    raise ConfigurationError(f"cannot find recipes/dqn.py next to {here}")
+
+
+def load_recipe() -> ModuleType:
+    """Import the DQN recipe as a module (it is a script, not part of the package's namespace)."""
+    spec = importlib.util.spec_from_file_location("signal_marl_dqn_recipe", recipe_path())
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+def reproduce(
+    out: Path,
+    scenario: str = "douglas-70th-v0",
+    episodes: int | None = None,
+    checkpoint: Path | None = None,
+    preset: str = "default",
+    seeds: str = EVALUATION_SEEDS,
+    workers: int | None = None,
+    progress: bool = True,
+) -> Path:
+    """Run every stage into ``out`` and return the path of ``report.md``."""
+    out = Path(out)
+    if (out / "report.md").exists():
+        raise ConfigurationError(f"{out} already holds a report; choose another folder or remove it")
+    stages: dict[str, float] = {}
+    recipe = load_recipe()
+    if checkpoint is None:
+        overrides = {"scenario": scenario} | ({"episodes": episodes} if episodes is not None else {})
+        config = recipe.make_config(preset, **overrides)
+        start = time.perf_counter()
+        checkpoint = recipe.train(config, out / "training", progress=progress)
+        stages["training"] = time.perf_counter() - start
+    start = time.perf_counter()
+    result = evaluate(["dqn", *BASELINES], scenario, "all", seeds, out_dir=out / "evaluation",
+                      workers=workers, progress=progress, checkpoint=checkpoint)  # fmt: skip
+    stages["evaluation"] = time.perf_counter() - start
+    start = time.perf_counter()
+    from signal_marl.figures import plot_results
+
+    figures = plot_results(out / "evaluation", out / "figures")
+    stages["figures"] = time.perf_counter() - start
+    report = out / "report.md"
+    report.write_text(_report_text(out, Path(checkpoint), result, figures, stages))
+    return report
+
+
+def _report_text(
+    out: Path, checkpoint: Path, result, figures: Sequence[Path], stages: dict[str, float]
+) -> str:
+    from signal_marl.dqn import load_checkpoint
+
+    payload = load_checkpoint(checkpoint)
+    config = payload["config"]
+    rows = result.summary
+    periods = list(dict.fromkeys(r["period"] for r in rows))
+
+    def mean_delay(controller: str, period: str) -> float:
+        values = [r["mean_delay_s"] for r in rows if r["controller"] == controller and r["period"] == period]
+        return confidence_interval(values)[0] if values else math.nan
+
+    lines = [
+        "# signal_marl: the paper's DQN agent against pre-timed and actuated control",
+        "",
+        f"Scenario `{payload['scenario']}`; DQN checkpoint `{_relative(checkpoint, out)}` "
+        f"({payload['counters']['episodes']} training episodes, {payload['counters']['frames']} decisions, "
+        f"preset `{config['preset']}`). Evaluation seeds were never used in training.",
+        "",
+        "## Targets (mean delay per vehicle)",
+        "",
+        "| period | dqn (s) | sumo-actuated (s) | dqn / sumo-actuated (target <= 0.85) | actuated (s) | "
+        "dqn < actuated | pretimed (s) | dqn / pretimed (target <= 0.5) |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for period in periods:
+        dqn, sumo, act, pre = (
+            mean_delay(c, period) for c in ("dqn", "sumo-actuated", "actuated", "pretimed")
+        )
+        lines.append(
+            f"| {period} | {dqn:.2f} | {sumo:.2f} | {dqn / sumo:.2f} {_mark(dqn / sumo <= 0.85)} "
+            f"| {act:.2f} | {_mark(dqn < act)} | {pre:.2f} | {dqn / pre:.2f} {_mark(dqn / pre <= 0.5)} |"
+        )
+    if result.failures:
+        lines += ["", "Failed runs:", ""] + [f"- {c} {p} seed {s}: {e}" for c, p, s, e in result.failures]
+    summary = summary_markdown(rows).split("\n", 2)[2]  # drop its title
+    lines += ["", "## Comparison (means over seeds, 95% confidence intervals)", "", summary]
+    lines += ["## Figures", ""]
+    lines += [f"![{p.stem}]({_relative(p, out)})" for p in figures if p.suffix == ".png"]
+    curve = checkpoint.parent / "training_curve.png"
+    if curve.exists():
+        lines += ["", "## Training curve", "", f"![training curve]({_relative(curve, out)})"]
+    lines += [
+        "", "## Configuration", "",
+        "The `paper` preset is Tan et al.'s recipe exactly (plain DQN on raw observations and rewards). "
+        "The `default` preset adds Double DQN, observations scaled to order one (travel times / 60 s, "
+        "queues / 10 veh, elapsed green / 60 s), rewards scaled by `reward_scale` and a Huber loss, "
+        "which make the learning problem well conditioned without changing what the agent sees or optimises.",
+        "", "```json", json.dumps(config, indent=2), "```", "",
+        "## Wall time per stage", "", "| stage | wall time (s) |", "|---|---|",
+        *[f"| {stage} | {seconds:.1f} |" for stage, seconds in stages.items()], "",
+    ]  # fmt: skip
+    return "\n".join(lines)
+
+
+def _mark(ok: bool) -> str:
+    return "(met)" if ok else "(not met)"
+
+
+def _relative(path: Path, base: Path) -> str:
+    try:
+        return str(Path(path).resolve().relative_to(Path(base).resolve()))
+    except ValueError:
+        return str(path)
