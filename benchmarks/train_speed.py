@@ -1,0 +1,123 @@
+"""Training throughput of the DQN recipe: collection alone, learning alone, the full loop, and SUMO.
+
+Run: ``python benchmarks/train_speed.py [--frames 3000]``. Prints frames (decisions) per second for
+each part, in one process, on the training demand, and the ratios to SUMO's own cost for the same
+simulated time. The issue's target: 500 paper episodes (about 200k decisions) in 10 minutes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+from torchrl.collectors import Collector
+from torchrl.data import LazyTensorStorage, ReplayBuffer
+from torchrl.modules import EGreedyModule
+from torchrl.objectives import DQNLoss, HardUpdate
+
+import signal_marl
+from signal_marl.dqn import GROUP, build_policy
+from signal_marl.report import load_recipe
+from signal_marl.torchrl_env import SignalTorchEnv
+
+SCENARIO = "douglas-70th-v0"
+
+
+def collection(frames: int) -> tuple[float, list[torch.Tensor], float]:
+    """Frames per second of the TorchRL collector (exploring policy) and SUMO's share of the time."""
+    env = SignalTorchEnv(SCENARIO, seed=0, max_insertion_delay_s=120)
+    policy = build_policy(env.observation_spec[GROUP, "observation"].shape[-1], (32, 16), None)
+    greedy = EGreedyModule(spec=env.full_action_spec[GROUP, "action"], action_key=(GROUP, "action"),
+                           action_mask_key=(GROUP, "action_mask"))  # fmt: skip
+    from tensordict.nn import TensorDictSequential
+
+    explore = TensorDictSequential(policy, greedy)
+    sim = env.core._sim
+    sumo_s = 0.0
+    original = sim.step
+
+    def timed_step():
+        nonlocal sumo_s
+        t = time.perf_counter()
+        result = original()
+        sumo_s += time.perf_counter() - t
+        return result
+
+    sim.step = timed_step
+    collector = Collector(create_env_fn=env, policy=explore, frames_per_batch=128, total_frames=frames,
+                          auto_register_policy_transforms=False)  # fmt: skip
+    batches = []
+    start = time.perf_counter()
+    for batch in collector:
+        batches.append(batch.reshape(-1))
+    wall = time.perf_counter() - start
+    collector.shutdown()
+    env.close()
+    return frames / wall, batches, sumo_s / wall
+
+
+def learning(batches: list, updates: int) -> float:
+    """Gradient steps per second of DQNLoss + Adam + HardUpdate at minibatch 16."""
+    policy = build_policy(batches[0][GROUP, "observation"].shape[-1], (32, 16), None)
+    loss = DQNLoss(policy, delay_value=True, action_space="categorical")
+    loss.set_keys(reward=(GROUP, "reward"), done=(GROUP, "done"), terminated=(GROUP, "terminated"),
+                  action=(GROUP, "action"), value=(GROUP, "chosen_action_value"),
+                  action_value=(GROUP, "action_value"))  # fmt: skip
+    loss.make_value_estimator(gamma=0.99)
+    optimiser = torch.optim.Adam(loss.parameters(), lr=1e-3)
+    target = HardUpdate(loss, value_network_update_interval=2000)
+    buffer = ReplayBuffer(storage=LazyTensorStorage(100_000), batch_size=16)
+    for batch in batches:
+        buffer.extend(batch)
+    start = time.perf_counter()
+    for _ in range(updates):
+        value = loss(buffer.sample())["loss"]
+        optimiser.zero_grad()
+        value.backward()
+        optimiser.step()
+        target.step()
+    return updates / (time.perf_counter() - start)
+
+
+def full_loop(episodes: int, workers: int) -> float:
+    recipe = load_recipe()
+    config = recipe.make_config("default", episodes=episodes, replay_start=256, collector_workers=workers)
+    with tempfile.TemporaryDirectory() as folder:
+        start = time.perf_counter()
+        checkpoint = recipe.train(config, Path(folder), progress=False)
+        wall = time.perf_counter() - start
+        frames = signal_marl.dqn.load_checkpoint(checkpoint)["counters"]["frames"]
+    return frames / wall
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--frames", type=int, default=3000)
+    parser.add_argument("--episodes", type=int, default=6)
+    parser.add_argument("--workers", type=int, default=2)
+    args = parser.parse_args()
+    torch.manual_seed(0)
+    np.random.seed(0)
+    collect_fps, batches, sumo_share = collection(args.frames)
+    learn_ups = learning(batches, 3000)
+    loop_fps = full_loop(args.episodes, args.workers)
+    sumo_fps = collect_fps / sumo_share
+    print(f"training demand, {SCENARIO}; one frame = one decision of the agent")
+    print(f"  SUMO alone (simulationStep)     : {sumo_fps:8.0f} frames/s")
+    print(f"  collection (env + policy)       : {collect_fps:8.0f} frames/s  "
+          f"({sumo_share:.0%} of it in SUMO; ratio to SUMO {sumo_fps / collect_fps:.2f})")  # fmt: skip
+    print(f"  learning alone (update steps)   : {learn_ups:8.0f} updates/s at minibatch 16")
+    print(f"  full loop, {args.workers} collector workers : {loop_fps:8.0f} frames/s "
+          f"(ratio to SUMO {sumo_fps / loop_fps:.2f})")  # fmt: skip
+    episodes = max(1, sum(int(b["next", "done"].sum()) for b in batches))
+    frames_500 = 500 * args.frames / episodes
+    minutes = frames_500 / loop_fps / 60
+    print(f"  500 episodes (~{frames_500:,.0f} frames) at the full-loop rate: {minutes:.1f} min")
+
+
+if __name__ == "__main__":
+    main()
