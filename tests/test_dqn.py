@@ -128,3 +128,19 @@ def test_bad_checkpoints_are_refused(trained, tmp_path):
         load_checkpoint(foreign)
     with pytest.raises(ConfigurationError, match="does not exist"):
         load_checkpoint(tmp_path / "missing.pt")
+
+
+def test_reproduce_with_a_checkpoint_writes_the_report(trained, tmp_path):
+    from signal_marl.report import reproduce
+
+    _, _, checkpoint = trained
+    report = reproduce(tmp_path / "rep", checkpoint=checkpoint, seeds="0", progress=False)
+    text = report.read_text()
+    assert "## Targets (mean delay per vehicle)" in text
+    for period in ("morning", "midday", "evening"):
+        assert f"| {period} |" in text
+    assert "delay_by_controller.png" in text and "## Wall time per stage" in text
+    controllers = {r["controller"] for r in rows(tmp_path / "rep" / "evaluation" / "summary.csv")}
+    assert controllers == {"dqn", "pretimed", "webster", "actuated", "sumo-actuated", "max-pressure"}
+    with pytest.raises(ConfigurationError, match="already holds a report"):
+        reproduce(tmp_path / "rep", checkpoint=checkpoint, seeds="0", progress=False)
