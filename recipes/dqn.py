@@ -60,6 +60,7 @@ class DQNConfig:
     collector_workers: int = 1
     seed: int = 0
     max_insertion_delay_s: int | None = 120
+    train_range_veh_h: tuple[float, float] | None = None
     checkpoint_every: int = 10
     preset: str = "paper"
 
@@ -77,8 +78,16 @@ class DQNConfig:
 PRESETS = {
     # The paper's recipe, exactly: plain DQN on raw observations and rewards.
     "paper": {},
-    # What reaches the targets: Double DQN, observations scaled to order one, rewards scaled down.
-    "default": {"double_dqn": True, "normalise": True, "reward_scale": 0.05, "loss_function": "smooth_l1"},
+    # What reaches the targets: Double DQN, observations scaled to order one, rewards scaled down, a
+    # Huber loss, and training volumes U(50, 1000) veh/h that cover the real ones (86-862 veh/h)
+    # instead of mostly exceeding what one lane can carry.
+    "default": {
+        "double_dqn": True,
+        "normalise": True,
+        "reward_scale": 0.05,
+        "loss_function": "smooth_l1",
+        "train_range_veh_h": (50.0, 1000.0),
+    },
 }
 
 
@@ -91,7 +100,7 @@ def make_config(preset: str = "default", **overrides) -> DQNConfig:
 def make_env(config: DQNConfig, first_episode: int = 0) -> SignalTorchEnv:
     return SignalTorchEnv(
         config.scenario, seed=config.seed * 1_000_003, first_episode=first_episode,
-        max_insertion_delay_s=config.max_insertion_delay_s,
+        max_insertion_delay_s=config.max_insertion_delay_s, train_range_veh_h=config.train_range_veh_h,
     )  # fmt: skip
 
 

@@ -7,6 +7,7 @@ observation / reward -> signal controller); see :class:`SignalParallelEnv` for t
 from __future__ import annotations
 
 import difflib
+import math
 import numbers
 import shutil
 import tempfile
@@ -59,6 +60,8 @@ class EnvConfig:
     only observe (their action mask allows keep only)."""
     output_dir: Path | None = None
     """If set, SUMO writes ``tripinfo.xml`` and ``statistics.xml`` there when the run closes."""
+    train_range_veh_h: tuple[float, float] | None = None
+    """Range of the training sampler's uniform volume draw (``None``: the scenario's, U(135, 2400))."""
     max_insertion_delay_s: int | None = None
     """Drop vehicles that wait this long to enter the network (it is full to its edge). ``None`` keeps
     them all, as evaluation must; training may set it, since such vehicles are beyond every sensor
@@ -76,6 +79,17 @@ class EnvConfig:
             raise ConfigurationError(f"sensors must be one of {SENSOR_MODES}, got {self.sensors!r}")
         if self.backend not in BACKENDS:
             raise ConfigurationError(f"backend must be one of {BACKENDS}, got {self.backend!r}")
+        if self.train_range_veh_h is not None:
+            try:
+                low, high = (float(v) for v in self.train_range_veh_h)
+            except (TypeError, ValueError):
+                raise ConfigurationError(
+                    f"train_range_veh_h must be (low, high) in veh/h, got {self.train_range_veh_h!r}"
+                ) from None
+            if not 0 <= low <= high or not math.isfinite(high):
+                raise ConfigurationError(
+                    f"train_range_veh_h must satisfy 0 <= low <= high, got {(low, high)}"
+                )
         delay = self.max_insertion_delay_s
         if delay is not None and (
             isinstance(delay, bool) or not isinstance(delay, numbers.Integral) or delay < 0
@@ -258,7 +272,7 @@ class SignalParallelEnv(ParallelEnv):
         scenario = self.scenario
         self.schedule = resolve_demand(
             self.config.demand, self._volumes, scenario.periods, [r.name for r in scenario.routes],
-            self._rng, scenario.train_range_veh_h,
+            self._rng, self.config.train_range_veh_h or scenario.train_range_veh_h,
         )  # fmt: skip
         self.sumo_seed = sumo_seed = int(self._rng.integers(0, 2**31 - 1))
         if self._tmpdir is None:
