@@ -32,6 +32,8 @@ def test_unknown_scenario_names_the_closest():
         ({"layout": signal_marl.DetectorLayout(queue_m=800.0)}, "shorter than the 800.0 m queue detector"),
         ({"weights": None}, "weights must be a PaperWeights"),
         ({"max_insertion_delay_s": -5}, "max_insertion_delay_s must be a whole number >= 0"),
+        ({"train_range_veh_h": (900, 100)}, "train_range_veh_h must satisfy 0 <= low <= high"),
+        ({"train_range_veh_h": "wide"}, "train_range_veh_h must be \\(low, high\\)"),
         ({"program": "vissim"}, "program must be one of \\('agent', 'sumo-actuated'\\)"),
     ],
 )

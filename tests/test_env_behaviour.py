@@ -98,6 +98,16 @@ def test_training_demand_is_drawn_from_the_seed(make_env):
     assert env.schedule.duration_s == 3600
 
 
+def test_training_range_override(make_env):
+    env = make_env(train_range_veh_h=(100, 200))
+    rates = []
+    for seed in range(20):
+        env.reset(seed=seed)
+        rates += list(env.schedule.blocks[0].values())
+    assert 100 <= min(rates) and max(rates) <= 200
+    assert max(rates) - min(rates) > 50
+
+
 def test_paper_reward_matches_its_terms_in_infos(make_env):
     env = make_env(demand="1700")
     w = signal_marl.PaperWeights()
