@@ -45,6 +45,7 @@ class Simulation:
         self.api: Any = None
         self.time_s = 0
         self._error_log: Path | None = None
+        self._process: subprocess.Popen | None = None
 
     @property
     def running(self) -> bool:
@@ -118,6 +119,7 @@ class Simulation:
             stdout=subprocess.DEVNULL,
             stderr=subprocess.DEVNULL,
         )
+        self._process = process
         label = f"signal_marl-{os.getpid()}-{next(_traci_labels)}"
         try:
             with contextlib.redirect_stdout(io.StringIO()):  # traci prints its connection retries
@@ -130,6 +132,9 @@ class Simulation:
 
     def _explain(self, exc: BaseException) -> str:
         """SUMO's own error log if it wrote one, else the exception's text."""
+        if self._process is not None:  # let a dying SUMO finish writing its log
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                self._process.wait(timeout=5)
         logged = self._error_log.read_text().strip() if self._error_log and self._error_log.exists() else ""
         return logged or _message(exc)
 
@@ -191,6 +196,10 @@ class Simulation:
         if self._error_log is not None:
             self._error_log.unlink(missing_ok=True)
             self._error_log = None
+        if self._process is not None:
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                self._process.wait(timeout=5)
+            self._process = None
 
 
 def _close_quietly(api: Any) -> None:
