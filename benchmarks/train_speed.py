@@ -71,8 +71,9 @@ def learning(batches: list, updates: int) -> float:
     optimiser = torch.optim.Adam(loss.parameters(), lr=1e-3)
     target = HardUpdate(loss, value_network_update_interval=2000)
     buffer = ReplayBuffer(storage=LazyTensorStorage(100_000), batch_size=16)
+    recipe = load_recipe()
     for batch in batches:
-        buffer.extend(batch)
+        buffer.extend(batch.select(*recipe.REPLAY_KEYS))
     start = time.perf_counter()
     for _ in range(updates):
         value = loss(buffer.sample())["loss"]
@@ -85,7 +86,7 @@ def learning(batches: list, updates: int) -> float:
 
 def full_loop(episodes: int, workers: int) -> float:
     recipe = load_recipe()
-    config = recipe.make_config("default", episodes=episodes, replay_start=256, collector_workers=workers)
+    config = recipe.make_config("paper", episodes=episodes, replay_start=256, collector_workers=workers)
     with tempfile.TemporaryDirectory() as folder:
         start = time.perf_counter()
         checkpoint = recipe.train(config, Path(folder), progress=False)
@@ -101,6 +102,7 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=2)
     args = parser.parse_args()
     torch.manual_seed(0)
+    torch.set_num_threads(1)
     np.random.seed(0)
     collect_fps, batches, sumo_share = collection(args.frames)
     learn_ups = learning(batches, 3000)

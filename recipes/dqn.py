@@ -31,7 +31,7 @@ from tqdm.auto import tqdm
 
 import signal_marl
 from signal_marl.dqn import GROUP, build_policy, load_checkpoint, observation_scale, save_checkpoint
-from signal_marl.torchrl_env import SignalTorchEnv
+from signal_marl.torchrl_env import training_env
 
 
 # -- configuration ---------------------------------------------------------------------------------
@@ -75,6 +75,12 @@ class DQNConfig:
             raise ValueError(f"gamma must lie in (0, 1], got {self.gamma}")
 
 
+REPLAY_KEYS = [
+    (GROUP, "observation"), (GROUP, "action"), (GROUP, "action_mask"), ("next", GROUP, "observation"),
+    ("next", GROUP, "action_mask"), ("next", GROUP, "reward"), ("next", GROUP, "done"),
+    ("next", GROUP, "terminated"),
+]  # fmt: skip
+
 PRESETS = {
     # The paper's recipe, exactly: plain DQN on raw observations and rewards.
     "paper": {},
@@ -97,9 +103,10 @@ def make_config(preset: str = "default", **overrides) -> DQNConfig:
     return DQNConfig(**{**PRESETS[preset], "preset": preset, **overrides})
 
 
-def make_env(config: DQNConfig, first_episode: int = 0) -> SignalTorchEnv:
-    return SignalTorchEnv(
-        config.scenario, seed=config.seed * 1_000_003, first_episode=first_episode,
+def env_factory(config: DQNConfig, first_episode: int = 0) -> functools.partial:
+    """A picklable constructor of the training environment (collector workers call it)."""
+    return functools.partial(
+        training_env, config.scenario, seed=config.seed * 1_000_003, first_episode=first_episode,
         max_insertion_delay_s=config.max_insertion_delay_s, train_range_veh_h=config.train_range_veh_h,
     )  # fmt: skip
 
@@ -109,6 +116,7 @@ def train(config: DQNConfig, out: Path, resume: bool = False, progress: bool = T
     out.mkdir(parents=True, exist_ok=True)
     checkpoint_path = out / "checkpoint.pt"
     torch.manual_seed(config.seed)
+    torch.set_num_threads(1)  # the paper's tiny network learns fastest single-threaded
     start = time.perf_counter()
     state = load_checkpoint(checkpoint_path, config.scenario) if resume else None
     if state is not None:
@@ -116,7 +124,7 @@ def train(config: DQNConfig, out: Path, resume: bool = False, progress: bool = T
                               "episodes": config.episodes})  # fmt: skip
 
     # -- model: MLP 32-16 ReLU -> 2 Q-values, shared by every agent, greedy over the action mask ----
-    probe = make_env(config)
+    probe = env_factory(config)()
     scenario = signal_marl.spec(config.scenario)
     num_lanes = len(probe.core.sensor_lanes[probe.agent_ids[0]])
     num_phases = len(scenario.plans[0].phases)
@@ -177,7 +185,7 @@ def train(config: DQNConfig, out: Path, resume: bool = False, progress: bool = T
 
     # -- collector: the environment runs in its own process(es), concurrently with learning -------
     # (collector_workers=0 collects in this process, in turn with learning: slower, deterministic)
-    env_fn = functools.partial(make_env, config, counters["episodes"])
+    env_fn = env_factory(config, counters["episodes"])
     workers = {"num_collectors": config.collector_workers, "sync": False} if config.collector_workers else {}
     collector = Collector(
         create_env_fn=env_fn if workers else env_fn(), policy=explore,
@@ -194,7 +202,7 @@ def train(config: DQNConfig, out: Path, resume: bool = False, progress: bool = T
             batch = batch.reshape(-1)
             if config.reward_scale != 1.0:
                 batch["next", GROUP, "reward"] = batch["next", GROUP, "reward"] * config.reward_scale
-            buffer.extend(batch)
+            buffer.extend(batch.select(*REPLAY_KEYS))  # only what the loss reads: faster sampling
             counters["frames"] += batch.numel()
             greedy.step(batch.numel())
             if len(buffer) >= config.replay_start:

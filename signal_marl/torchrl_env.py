@@ -122,3 +122,10 @@ class SignalTorchEnv(EnvBase):
     def close(self, *, raise_if_closed: bool = True) -> None:
         self.core.close()
         super().close(raise_if_closed=raise_if_closed)
+
+
+def training_env(scenario_id: str, **kwargs: Any) -> SignalTorchEnv:
+    """:class:`SignalTorchEnv` for a collector worker process, with one torch thread: the paper's
+    tiny network runs fastest single-threaded, and the worker's core is busy with SUMO."""
+    torch.set_num_threads(1)
+    return SignalTorchEnv(scenario_id, **kwargs)

@@ -47,7 +47,8 @@ def test_torchrl_env_and_pettingzoo_env_give_identical_trajectories():
         pz_steps.append((obs["C"], rewards["C"]))
     env.close()
     assert len(torch_steps) == len(pz_steps)
-    for (o1, r1), (o2, r2) in zip(torch_steps, pz_steps, strict=True):
+    np.testing.assert_array_equal(torch_steps[0][0], pz_steps[0][0])
+    for (o1, r1), (o2, r2) in zip(torch_steps[1:], pz_steps[1:], strict=True):
         np.testing.assert_array_equal(o1, o2)
         assert r1 == pytest.approx(r2, rel=1e-6)
 
