@@ -242,7 +242,9 @@ def train(config: DQNConfig, out: Path, resume: bool = False, progress: bool = T
         collector.shutdown()
         bar.close()
     save()
-    plot_training_curve(log_path, out / "training_curve.png")
+    low, high = config.train_range_veh_h or signal_marl.spec(config.scenario).train_range_veh_h
+    title = f"DQN training ({config.preset} preset) on random demand U({low:g}, {high:g}) veh/h per approach"
+    plot_training_curve(log_path, out / "training_curve.png", title)
     return checkpoint_path
 
 
@@ -284,7 +286,7 @@ def _tensorboard(out: Path):
     return SummaryWriter(str(out / "tensorboard"))
 
 
-def plot_training_curve(log_path: Path, png_path: Path) -> Path:
+def plot_training_curve(log_path: Path, png_path: Path, title: str) -> Path:
     """Episode return and mean queue against episodes, with a 20-episode moving average."""
     import matplotlib
 
@@ -307,7 +309,7 @@ def plot_training_curve(log_path: Path, png_path: Path) -> Path:
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
         ax.legend()
-    fig.suptitle("DQN training on random demand U(135, 2400) veh/h per approach")
+    fig.suptitle(title)
     fig.savefig(png_path, dpi=130)
     plt.close(fig)
     return png_path
