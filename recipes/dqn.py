@@ -61,6 +61,7 @@ class DQNConfig:
     seed: int = 0
     max_insertion_delay_s: int | None = 120
     train_range_veh_h: tuple[float, float] | None = None
+    reward: str = "paper"
     checkpoint_every: int = 10
     preset: str = "paper"
 
@@ -108,6 +109,7 @@ def env_factory(config: DQNConfig, first_episode: int = 0) -> functools.partial:
     return functools.partial(
         training_env, config.scenario, seed=config.seed * 1_000_003, first_episode=first_episode,
         max_insertion_delay_s=config.max_insertion_delay_s, train_range_veh_h=config.train_range_veh_h,
+        reward=config.reward,
     )  # fmt: skip
 
 

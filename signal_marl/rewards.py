@@ -7,7 +7,8 @@ discharged and S the vehicles stuck in the queue since the previous decision, an
 the decisions taken after the green passed the recommended maximum. Every term is reported in the
 infos (:data:`TERM_KEYS`) so other combinations can be built from them. Also available: ``queue``
 (``-sum(L)``), ``wait-change`` (drop in mean halting vehicles from the previous interval) and
-``pressure`` (``-(sum(L) - downstream queue)``). :func:`register_reward` adds custom ones.
+``pressure`` (``-(sum(L) - downstream queue)``) and ``paper-time-weighted`` (the paper's terms with
+L, D and S counted once per 3 s of the interval). :func:`register_reward` adds custom ones.
 """
 
 from __future__ import annotations
@@ -90,6 +91,16 @@ def paper_reward(inputs: RewardInputs) -> float:
     )
 
 
+def paper_time_weighted_reward(inputs: RewardInputs, decision_s: float = 3.0) -> float:
+    """The paper's reward with its state terms (L, D, S) weighted by the interval's length in keep
+    steps, so that a 15 s change step counts its queues as five 3 s keep steps would; the discharge
+    term already sums over the interval. Without this, changing looks cheaper than keeping."""
+    t, w = reward_terms(inputs), inputs.weights
+    weight = inputs.readings.duration_s / decision_s
+    state = w.queue * t["queue_veh"] + w.delay * t["delay_ratio"] + w.stuck * t["stuck_veh"]
+    return weight * state + w.discharged * t["discharged_veh"] * t["penalty"]
+
+
 def queue_reward(inputs: RewardInputs) -> float:
     """Minus the total queue."""
     return -float(inputs.readings.queue.sum())
@@ -115,6 +126,7 @@ _REWARDS: dict[str, RewardFn] = {
     "queue": queue_reward,
     "wait-change": wait_change_reward,
     "pressure": pressure_reward,
+    "paper-time-weighted": paper_time_weighted_reward,
 }
 
 

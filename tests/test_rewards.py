@@ -231,3 +231,17 @@ def test_paper_weights_must_be_finite_numbers(field, value):
 @pytest.mark.parametrize("base", [1.0, 0.5, 1e-6])
 def test_paper_weights_accept_penalty_base(base):
     assert PaperWeights(penalty_base=base).penalty_base == base
+
+
+def test_time_weighted_paper_reward_counts_state_terms_per_keep_step():
+    from signal_marl.rewards import paper_time_weighted_reward
+
+    # L = 8, D = 2 + 3 = 5, F = 6, S = 1 over a 15 s change step (5 keep steps of 3 s):
+    # 5 * (-1 * 8 - 0.5 * 5 - 1 * 1) + 2 * 6 * 1 = 5 * -11.5 + 12 = -45.5
+    r = readings([3, 5], [20, 30], [4, 2], [1, 0], [10, 10], duration=15)
+    assert paper_time_weighted_reward(inputs(r)) == pytest.approx(-45.5)
+    # Over a 3 s keep step it is the paper's reward: -11.5 + 12 = 0.5
+    r3 = readings([3, 5], [20, 30], [4, 2], [1, 0], [10, 10], duration=3)
+    assert paper_time_weighted_reward(inputs(r3)) == pytest.approx(0.5)
+    assert paper_time_weighted_reward(inputs(r3)) == pytest.approx(paper_reward(inputs(r3)))
+    assert "paper-time-weighted" in reward_names()
