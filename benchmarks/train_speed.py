@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from tensordict.nn import TensorDictSequential
 from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, ReplayBuffer
 from torchrl.modules import EGreedyModule
@@ -33,8 +34,6 @@ def collection(frames: int) -> tuple[float, list[torch.Tensor], float]:
     policy = build_policy(env.observation_spec[GROUP, "observation"].shape[-1], (32, 16), None)
     greedy = EGreedyModule(spec=env.full_action_spec[GROUP, "action"], action_key=(GROUP, "action"),
                            action_mask_key=(GROUP, "action_mask"))  # fmt: skip
-    from tensordict.nn import TensorDictSequential
-
     explore = TensorDictSequential(policy, greedy)
     sim = env.core._sim
     sumo_s = 0.0

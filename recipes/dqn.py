@@ -23,6 +23,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import torch
+from tensordict.nn import TensorDictSequential
 from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, ReplayBuffer
 from torchrl.modules import EGreedyModule
@@ -143,7 +144,7 @@ def train(config: DQNConfig, out: Path, resume: bool = False, progress: bool = T
         annealing_num_steps=config.eps_steps, action_key=(GROUP, "action"),
         action_mask_key=(GROUP, "action_mask"),
     )  # fmt: skip
-    explore = _explorer(policy, greedy)
+    explore = TensorDictSequential(policy, greedy)
 
     # -- buffer: uniform replay ------------------------------------------------------------------
     buffer = ReplayBuffer(storage=LazyTensorStorage(config.buffer_size), batch_size=config.batch_size)
@@ -248,12 +249,6 @@ def train(config: DQNConfig, out: Path, resume: bool = False, progress: bool = T
     title = f"DQN training ({config.preset} preset) on random demand U({low:g}, {high:g}) veh/h per approach"
     plot_training_curve(log_path, out / "training_curve.png", title)
     return checkpoint_path
-
-
-def _explorer(policy, greedy):
-    from tensordict.nn import TensorDictSequential
-
-    return TensorDictSequential(policy, greedy)
 
 
 def _episode_stats(batch, running: dict, reward_scale: float) -> list[dict]:

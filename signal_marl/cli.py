@@ -11,6 +11,7 @@ from signal_marl.controllers import BASELINES, controller_names, make_controller
 from signal_marl.errors import SignalMarlError
 from signal_marl.evaluation import evaluate, run_one
 from signal_marl.registry import registered_ids
+from signal_marl.report import EVALUATION_SEEDS
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -37,7 +38,7 @@ def _evaluate(args: argparse.Namespace) -> int:
     result = evaluate(
         _split(args.controller),
         scenario=args.scenario,
-        periods="all" if args.period == ["all"] else _split(args.period),
+        periods="all" if args.period == ["all"] else _split(args.period or ["evening"]),
         seeds=args.seeds,
         out_dir=args.out,
         workers=args.workers,
@@ -94,7 +95,9 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"{', '.join(controller_names())}, dqn (needs --checkpoint) or all (= {', '.join(BASELINES)}); "
         "repeat or comma-separate",
     )  # fmt: skip
-    ev.add_argument("--period", action="append", default=None, help="morning, midday, evening or all")
+    ev.add_argument(
+        "--period", action="append", default=None, help="morning, midday, evening or all (default evening)"
+    )
     ev.add_argument("--seeds", default="0-9", help="e.g. 0-9, 4 or 0,2,5-7")
     ev.add_argument("--out", required=True, help="folder for the results (must not hold results already)")
     ev.add_argument("--workers", type=int, default=None, help="worker processes (default: one per core)")
@@ -114,7 +117,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     rep.add_argument("--checkpoint", default=None, help="skip training: evaluate this checkpoint")
     rep.add_argument("--preset", default="default", choices=("default", "paper"))
-    rep.add_argument("--seeds", default="10000-10004", help="evaluation seeds (held out from training)")
+    rep.add_argument("--seeds", default=EVALUATION_SEEDS, help="evaluation seeds (held out from training)")
     rep.add_argument("--workers", type=int, default=None)
     rep.add_argument("--quiet", action="store_true")
     rep.set_defaults(handler=_reproduce)
@@ -128,8 +131,6 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    if getattr(args, "period", "") is None:
-        args.period = ["evening"]
     try:
         return args.handler(args)
     except SignalMarlError as exc:

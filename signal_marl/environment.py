@@ -26,7 +26,7 @@ from signal_marl.errors import ActionError, ConfigurationError, EnvStateError, S
 from signal_marl.network import build_network, networks_root, read_topology
 from signal_marl.observation import build_observation, observation_space
 from signal_marl.registry import Scenario, spec
-from signal_marl.rewards import TERM_KEYS, PaperWeights, RewardInputs, get_reward, reward_names
+from signal_marl.rewards import TERM_KEYS, PaperWeights, RewardInputs, get_reward, reward_names, reward_terms
 from signal_marl.signals import (
     CHANGE,
     KEEP,
@@ -460,7 +460,7 @@ class SignalParallelEnv(ParallelEnv):
                     readings, self._previous[agent], counter, downstream, self.config.weights
                 )
                 reward = float(self._reward_fn(inputs))
-                info.update(_terms(inputs))
+                info.update(reward_terms(inputs))
                 info["counter"] = float(counter)
                 info["due"] = float(controller.is_due(now) and not final)
                 self._previous[agent] = readings
@@ -489,15 +489,10 @@ class SignalParallelEnv(ParallelEnv):
         return self._sensors.lanes[self._sensors.slices[agent]]
 
 
-def _terms(inputs: RewardInputs) -> dict[str, float]:
-    from signal_marl.rewards import reward_terms
-
-    return reward_terms(inputs)
-
-
 def _check_no_conflicts(plan, topology, links) -> None:
     for phase in plan.phases:
-        green = {i for i, m in enumerate(links) if m in set(phase.green)}
+        movements = set(phase.green)
+        green = {i for i, m in enumerate(links) if m in movements}
         clashes = [(a, b) for a, b in topology.conflicts if a in green and b in green]
         if clashes:
             named = [(links[a], links[b]) for a, b in clashes]

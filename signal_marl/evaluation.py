@@ -228,10 +228,6 @@ def _statistics(path: Path) -> dict[str, int]:
     return {"loaded": int(vehicles.get("loaded")), "teleports": int(teleports.get("total"))}
 
 
-def _job(controller: Controller, scenario_id: str, period: str, seed: int) -> RunRecord:
-    return run_one(controller, scenario_id, period, seed)
-
-
 def _resolve(
     controllers: str | Controller | Policy | Sequence[Any],
     checkpoint: Path | str | None = None,
@@ -311,13 +307,14 @@ def evaluate(
     runs: dict[tuple[int, str, int], RunRecord] = {}
     failures: list[tuple[str, str, int, str]] = []
     bar = _progress(len(jobs), progress)
-    parallel = [j for j in jobs if _picklable(j[0])]
-    local = [j for j in jobs if not _picklable(j[0])]
+    in_pool = {id(c): _picklable(c) for c in resolved}
+    parallel = [j for j in jobs if in_pool[id(j[0])]]
+    local = [j for j in jobs if not in_pool[id(j[0])]]
     index = {id(c): k for k, c in enumerate(resolved)}
     if parallel:
         count = workers or min(os.cpu_count() or 1, len(parallel))
         with ProcessPoolExecutor(max_workers=count, mp_context=get_context("spawn")) as pool:
-            futures = {pool.submit(_job, *job): job for job in parallel}
+            futures = {pool.submit(run_one, *job): job for job in parallel}
             for future in as_completed(futures):
                 c, _, p, s = futures[future]
                 try:
@@ -341,8 +338,7 @@ def evaluate(
 
 
 def _describe(exc: BaseException) -> str:
-    last = traceback.format_exception_only(type(exc), exc)[-1].strip()
-    return last
+    return traceback.format_exception_only(type(exc), exc)[-1].strip()
 
 
 def _progress(total: int, enabled: bool):
