@@ -54,6 +54,9 @@ class DQNConfig:
     buffer_size: int = 100_000
     updates_per_frame: int = 1
     double_dqn: bool = False
+    time_discount: bool = False
+    """Discount by simulated time (gamma per keep step of 3 s, so gamma**5 over a 15 s change)
+    instead of once per decision."""
     normalise: bool = False
     reward_scale: float = 1.0
     loss_function: str = "l2"
@@ -61,8 +64,10 @@ class DQNConfig:
     collector_workers: int = 1
     seed: int = 0
     max_insertion_delay_s: int | None = 120
+    network: str = "training"
     train_range_veh_h: tuple[float, float] | None = None
     reward: str = "paper"
+    observation: str = "paper"
     checkpoint_every: int = 10
     preset: str = "paper"
 
@@ -80,19 +85,25 @@ class DQNConfig:
 REPLAY_KEYS = [
     (GROUP, "observation"), (GROUP, "action"), (GROUP, "action_mask"), ("next", GROUP, "observation"),
     ("next", GROUP, "action_mask"), ("next", GROUP, "reward"), ("next", GROUP, "done"),
-    ("next", GROUP, "terminated"),
+    ("next", GROUP, "terminated"), ("next", GROUP, "steps_to_next_obs"),
 ]  # fmt: skip
 
 PRESETS = {
     # The paper's recipe, exactly: plain DQN on raw observations and rewards.
     "paper": {},
-    # What reaches the targets: Double DQN, observations scaled to order one, rewards scaled down, a
-    # Huber loss, and training volumes U(50, 1000) veh/h that cover the real ones (86-862 veh/h)
-    # instead of mostly exceeding what one lane can carry.
+    # What reaches the targets: the agent also sees the presence detector and the vehicles between
+    # the loops (whether traffic still comes on green: what actuated control acts on), the reward is
+    # the stopped delay of the interval (so a 15 s change and five 3 s keeps are charged alike),
+    # Double DQN, observations scaled to order one, rewards scaled down, a Huber loss, and training
+    # volumes U(50, 1000) veh/h that cover the real ones (86-862 veh/h) instead of mostly exceeding
+    # what one lane can carry.
     "default": {
+        "observation": "extended",
+        "reward": "halting-time",
         "double_dqn": True,
+        "time_discount": True,
         "normalise": True,
-        "reward_scale": 0.05,
+        "reward_scale": 0.01,
         "loss_function": "smooth_l1",
         "train_range_veh_h": (50.0, 1000.0),
     },
@@ -105,12 +116,26 @@ def make_config(preset: str = "default", **overrides) -> DQNConfig:
     return DQNConfig(**{**PRESETS[preset], "preset": preset, **overrides})
 
 
+def make_loss(policy: TensorDictSequential, config: DQNConfig) -> tuple[DQNLoss, HardUpdate]:
+    """``DQNLoss`` on the agent-level keys (one-step TD target, discounted by
+    ``gamma ** steps_to_next_obs``) and its hard target-network updater."""
+    loss = DQNLoss(policy, delay_value=True, double_dqn=config.double_dqn, loss_function=config.loss_function,
+                   action_space="categorical")  # fmt: skip
+    loss.set_keys(
+        reward=(GROUP, "reward"), done=(GROUP, "done"), terminated=(GROUP, "terminated"),
+        action=(GROUP, "action"), value=(GROUP, "chosen_action_value"), action_value=(GROUP, "action_value"),
+    )  # fmt: skip
+    loss.make_value_estimator(gamma=config.gamma)
+    loss.value_estimator.set_keys(steps_to_next_obs=("next", GROUP, "steps_to_next_obs"))
+    return loss, HardUpdate(loss, value_network_update_interval=config.target_update)
+
+
 def env_factory(config: DQNConfig, first_episode: int = 0) -> functools.partial:
     """A picklable constructor of the training environment (collector workers call it)."""
     return functools.partial(
         training_env, config.scenario, seed=config.seed * 1_000_003, first_episode=first_episode,
         max_insertion_delay_s=config.max_insertion_delay_s, train_range_veh_h=config.train_range_veh_h,
-        reward=config.reward,
+        reward=config.reward, observation=config.observation, network=config.network,
     )  # fmt: skip
 
 
@@ -131,11 +156,12 @@ def train(config: DQNConfig, out: Path, resume: bool = False, progress: bool = T
     scenario = signal_marl.spec(config.scenario)
     num_lanes = len(probe.core.sensor_lanes[probe.agent_ids[0]])
     num_phases = len(scenario.plans[0].phases)
+    decision_s = float(scenario.timings.decision_s)
     obs_dim = probe.observation_spec[GROUP, "observation"].shape[-1]
     action_spec = probe.full_action_spec[GROUP, "action"]
     agents = list(probe.agent_ids)
     probe.close()
-    scale = observation_scale(num_lanes, num_phases) if config.normalise else None
+    scale = observation_scale(num_lanes, num_phases, config.observation) if config.normalise else None
     policy = build_policy(obs_dim, config.hidden, scale)
 
     # -- exploration: epsilon-greedy, 1 -> 0.005 over 20,000 frames --------------------------------
@@ -150,14 +176,7 @@ def train(config: DQNConfig, out: Path, resume: bool = False, progress: bool = T
     buffer = ReplayBuffer(storage=LazyTensorStorage(config.buffer_size), batch_size=config.batch_size)
 
     # -- loss: DQN (or Double DQN) on the agent-level keys, hard target updates ----------------------
-    loss = DQNLoss(policy, delay_value=True, double_dqn=config.double_dqn, loss_function=config.loss_function,
-                   action_space="categorical")  # fmt: skip
-    loss.set_keys(
-        reward=(GROUP, "reward"), done=(GROUP, "done"), terminated=(GROUP, "terminated"),
-        action=(GROUP, "action"), value=(GROUP, "chosen_action_value"), action_value=(GROUP, "action_value"),
-    )  # fmt: skip
-    loss.make_value_estimator(gamma=config.gamma)
-    target_updater = HardUpdate(loss, value_network_update_interval=config.target_update)
+    loss, target_updater = make_loss(policy, config)
 
     # -- optimiser --------------------------------------------------------------------------------
     optimiser = torch.optim.Adam(loss.parameters(), lr=config.lr)
@@ -205,6 +224,10 @@ def train(config: DQNConfig, out: Path, resume: bool = False, progress: bool = T
             batch = batch.reshape(-1)
             if config.reward_scale != 1.0:
                 batch["next", GROUP, "reward"] = batch["next", GROUP, "reward"] * config.reward_scale
+            duration = batch["next", GROUP, "duration_s"]
+            batch["next", GROUP, "steps_to_next_obs"] = (
+                duration / decision_s if config.time_discount else torch.ones_like(duration)
+            )
             buffer.extend(batch.select(*REPLAY_KEYS))  # only what the loss reads: faster sampling
             counters["frames"] += batch.numel()
             greedy.step(batch.numel())

@@ -58,6 +58,8 @@ class Controller(Protocol):
     """Keep step the controller needs (``None``: the scenario's, 3 s)."""
     program: str
     """``"agent"`` (acts through the signal controller) or ``"sumo-actuated"``."""
+    observation: str
+    """The observation layout the controller reads (see :mod:`signal_marl.observation`)."""
 
     def reset(self, context: ControllerContext) -> None:
         """Prepare for a new episode."""
@@ -83,6 +85,7 @@ class _Base:
     name = "base"
     decision_s: int | None = None
     program = "agent"
+    observation = "paper"
 
     def reset(self, context: ControllerContext) -> None:
         self.context = context

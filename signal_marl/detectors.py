@@ -9,12 +9,12 @@ Per incoming lane of a signal:
   (queued) vehicles;
 - ``dis_<lane>``: induction loop at the start of the lane's exit lane (discharge detector).
 
-Readings come only through SUMO's detector APIs, sampled every simulated second (each detector
-aggregates over 1 s) and summed into monotone counters; an agent's interval is the difference of the
-counters between its decisions. Travel times pair the advance and stop-bar loop counts first in,
-first out (one lane, no overtaking), as input-output counting does in the field. The ``oracle``
-mode reads the same quantities from ground truth (every vehicle on the lane: positions and speeds,
-the queue not limited to the detection zone) for
+Readings come only through SUMO's detector APIs, sampled every simulated second and summed into
+monotone counters (loops count the vehicles that reach them, as a loop's rising edges do); an
+agent's interval is the difference of the counters between its decisions. Travel times pair the
+advance and stop-bar loop counts first in, first out (one lane, no overtaking), as input-output
+counting does in the field. The ``oracle`` mode reads the same quantities from ground truth (every
+vehicle on the lane: positions and speeds, the queue not limited to the detection zone) for
 comparison.
 """
 
@@ -88,6 +88,9 @@ class LaneReadings:
     """Halting vehicle-seconds in the detection zone over the interval."""
     presence: np.ndarray
     """Vehicles on the 55 m stop-bar presence detector at the interval's end."""
+    in_zone: np.ndarray
+    """Vehicles between the advance loop and the stop bar at the interval's end (advance count minus
+    stop-bar count: input-output counting), moving or queued."""
     free_flow_travel_time_s: np.ndarray
     """Advance -> stop-bar distance over the speed limit: the desired travel time."""
     duration_s: int
@@ -210,6 +213,7 @@ class SensorBank:
         # Entry times at the advance detector of the vehicles still between it and the stop bar.
         # One lane is first-in first-out, so loop counts alone pair each crossing with its entry.
         self._in_zone: list[deque[int]] = [deque() for _ in range(n)]
+        self._on_loops: dict[str, tuple[str, ...]] = {}
         self._entered: dict[str, dict[str, int]] = {lane: {} for lane in self.lanes}
 
     def sample(self) -> None:
@@ -222,21 +226,32 @@ class SensorBank:
         e2, e1 = api.lanearea, api.inductionloop
         tt_sum, crossed_total, discharged, arrivals, halting_s = self._totals
         halting_now = self._halting
+        on_loops = self._on_loops
         for i, (sb_id, q_id, dis_id, adv_id) in enumerate(self._ids):
             zone = self._in_zone[i]
-            entering = e1.getLastIntervalVehicleNumber(adv_id)
+            entering = self._count_entries(on_loops, adv_id, e1)
             if entering:
                 arrivals[i] += entering
                 zone.extend([now] * entering)
-            crossed = e1.getLastIntervalVehicleNumber(sb_id)
+            crossed = self._count_entries(on_loops, sb_id, e1)
             if crossed:
                 crossed_total[i] += crossed
                 for _ in range(crossed):
                     tt_sum[i] += now - (zone.popleft() if zone else now)
-            discharged[i] += e1.getLastIntervalVehicleNumber(dis_id)
+            discharged[i] += self._count_entries(on_loops, dis_id, e1)
             halting = e2.getLastStepHaltingNumber(q_id)
             halting_now[i] = halting
             halting_s[i] += halting
+
+    @staticmethod
+    def _count_entries(on_loops: dict[str, tuple[str, ...]], loop_id: str, e1) -> int:
+        """Vehicles that reached the loop in the last second (a field loop counts the rising edges of
+        its presence signal; SUMO's interval count would count a vehicle standing on the loop again
+        in every 1 s interval, so queues over a loop would be counted many times)."""
+        now_on = e1.getLastStepVehicleIDs(loop_id)
+        before = on_loops.get(loop_id, ())
+        on_loops[loop_id] = now_on
+        return sum(vehicle not in before for vehicle in now_on)
 
     def _sample_oracle(self) -> None:
         api = self._sim.api
@@ -288,7 +303,8 @@ class SensorBank:
         presence = self._presence(lanes)
         waiting = self._in_zone[lanes]
         waited_s = np.array([sum(time_s - entry for entry in zone) for zone in waiting], dtype=float)
-        counted = crossed + np.array([len(zone) for zone in waiting], dtype=float)
+        in_zone = np.array([len(zone) for zone in waiting], dtype=float)
+        counted = crossed + in_zone
         travel_time = np.where(counted > 0, (tt_sum + waited_s) / np.maximum(counted, 1), 0.0)
         stuck = stuck_vehicles(self._previous_queue[lanes], discharged, queue)
         self._previous_queue[lanes] = queue
@@ -302,6 +318,7 @@ class SensorBank:
             arrivals=arrivals,
             halting_s=halting_s,
             presence=presence,
+            in_zone=in_zone,
             free_flow_travel_time_s=self.free_flow_travel_time_s[lanes],
             duration_s=duration,
         )

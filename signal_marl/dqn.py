@@ -2,8 +2,9 @@
 
 Needs the ``train`` extra (torch, torchrl, tensordict). The network reads ``("agents",
 "observation")``, scales it by fixed physical units when ``normalise`` is on (travel times / 60 s,
-queues / 10 veh, elapsed green / 60 s), and outputs ``("agents", "action_value")``: one MLP shared by
-every agent of the group (parameter sharing, decentralised execution).
+queues / 10 veh, elapsed green / 60 s, presence / 5 veh, vehicles in the zone / 10 veh), and
+outputs ``("agents", "action_value")``: one MLP shared by every agent of the group (parameter
+sharing, decentralised execution).
 """
 
 from __future__ import annotations
@@ -29,9 +30,12 @@ GROUP = "agents"
 CHECKPOINT_FORMAT = "signal_marl.dqn/1"
 
 
-def observation_scale(num_lanes: int, num_phases: int) -> torch.Tensor:
-    """Per-entry divisor that brings every observation entry to order one."""
-    return torch.tensor([60.0] * num_lanes + [10.0] * num_lanes + [1.0] * num_phases + [60.0])
+def observation_scale(num_lanes: int, num_phases: int, kind: str = "paper") -> torch.Tensor:
+    """Per-entry divisor that brings every observation entry to order one (see :mod:`observation`)."""
+    scale = [60.0] * num_lanes + [10.0] * num_lanes + [1.0] * num_phases + [60.0]
+    if kind == "extended":
+        scale += [5.0] * num_lanes + [10.0] * num_lanes
+    return torch.tensor(scale)
 
 
 class ScaledMLP(nn.Module):
@@ -110,7 +114,8 @@ class DQNController:
 
     def __init__(self, checkpoint: Path | str, scenario_id: str | None = None) -> None:
         self.checkpoint = Path(checkpoint)
-        load_checkpoint(self.checkpoint, scenario_id)  # fail early on a bad or foreign file
+        payload = load_checkpoint(self.checkpoint, scenario_id)  # fail early on a bad or foreign file
+        self.observation = payload["config"].get("observation", "paper")
         self._net: nn.Module | None = None
 
     def reset(self, context: ControllerContext) -> None:

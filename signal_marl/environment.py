@@ -24,7 +24,7 @@ from signal_marl.demand import TRAIN, DemandSchedule, demand_names, load_volumes
 from signal_marl.detectors import SENSOR_MODES, DetectorLayout, LaneReadings, SensorBank, write_detector_file
 from signal_marl.errors import ActionError, ConfigurationError, EnvStateError, SimulationError
 from signal_marl.network import build_network, networks_root, read_topology
-from signal_marl.observation import build_observation, observation_space
+from signal_marl.observation import OBSERVATIONS, build_observation, observation_space
 from signal_marl.registry import Scenario, spec
 from signal_marl.rewards import TERM_KEYS, PaperWeights, RewardInputs, get_reward, reward_names, reward_terms
 from signal_marl.signals import (
@@ -39,6 +39,8 @@ from signal_marl.signals import (
 )
 from signal_marl.simulation import BACKENDS, Simulation
 
+NETWORKS = ("full", "training")
+
 
 @dataclass(frozen=True)
 class EnvConfig:
@@ -48,9 +50,15 @@ class EnvConfig:
     """``"train"`` (each direction U(135, 2400) veh/h, drawn per episode from the seed), a period
     (``"morning"``, ``"midday"``, ``"evening"``) or one hour of the volume table (``"1700"``)."""
     reward: str = "paper"
+    observation: str = "paper"
+    """``"paper"`` (the paper's state) or ``"extended"`` (also presence and vehicles in the zone per
+    lane); see :mod:`signal_marl.observation`."""
     sensors: str = "detector"
     """``"detector"`` (loop / lane-area / multi-entry-exit detectors) or ``"oracle"`` (ground truth)."""
     backend: str = "libsumo"
+    network: str = "full"
+    """``"full"`` (the scenario's network) or ``"training"`` (its cheaper training network, with
+    approaches trimmed beyond the detectors; the full one if the scenario defines none)."""
     timings: Timings | None = None
     layout: DetectorLayout | None = None
     weights: PaperWeights = field(default_factory=PaperWeights)
@@ -75,10 +83,14 @@ class EnvConfig:
             raise ConfigurationError(f"demand must be a string, got {self.demand!r}")
         if self.reward not in reward_names():
             raise ConfigurationError(f"unknown reward {self.reward!r}; valid: {reward_names()}")
+        if self.observation not in OBSERVATIONS:
+            raise ConfigurationError(f"observation must be one of {OBSERVATIONS}, got {self.observation!r}")
         if self.sensors not in SENSOR_MODES:
             raise ConfigurationError(f"sensors must be one of {SENSOR_MODES}, got {self.sensors!r}")
         if self.backend not in BACKENDS:
             raise ConfigurationError(f"backend must be one of {BACKENDS}, got {self.backend!r}")
+        if self.network not in NETWORKS:
+            raise ConfigurationError(f"network must be one of {NETWORKS}, got {self.network!r}")
         if self.train_range_veh_h is not None:
             try:
                 low, high = (float(v) for v in self.train_range_veh_h)
@@ -135,13 +147,16 @@ class SignalParallelEnv(ParallelEnv):
 
     **Observation.** A ``Box`` per agent, see :mod:`signal_marl.observation`: per incoming lane the
     mean advance -> stop-bar travel time (s) and queue (veh), then the one-hot phase and the elapsed
-    green (s). Readings come from detectors (``sensors="detector"``) or ground truth (``"oracle"``).
+    green (s); ``observation="extended"`` adds per lane the vehicles on the presence detector and
+    between the loops. Readings come from detectors (``sensors="detector"``) or ground truth
+    (``"oracle"``).
 
     **Reward.** ``reward="paper"`` (default): the paper's multi-goal reward; ``"queue"``,
-    ``"wait-change"``, ``"pressure"`` or any name added by :func:`signal_marl.register_reward`. The
-    paper's terms are in every info: ``queue_veh``, ``delay_ratio``, ``discharged_veh``, ``stuck_veh``,
-    ``penalty``; with ``time_s``, ``due``, ``phase``, ``elapsed_green_s``, ``counter`` and
-    ``action_mask``. Keys are fixed from ``reset`` on.
+    ``"wait-change"``, ``"pressure"``, ``"paper-time-weighted"``, ``"halting-time"`` or any name
+    added by :func:`signal_marl.register_reward`. The paper's terms are in every info:
+    ``queue_veh``, ``delay_ratio``, ``discharged_veh``, ``stuck_veh``, ``penalty``; with ``time_s``,
+    ``due``, ``phase``, ``elapsed_green_s``, ``counter`` and ``action_mask``. Keys are fixed from
+    ``reset`` on.
 
     **Episode end.** The demand's duration (one hour per volume-table hour); all agents are then
     truncated. No termination otherwise. SUMO stays open (for :meth:`lane_queues` and
@@ -166,7 +181,10 @@ class SignalParallelEnv(ParallelEnv):
         self.timings = config.timings or scenario.timings
         layout = config.layout or scenario.layout
         source_dir = networks_root() / scenario.network
-        self._net_file = build_network(source_dir, scenario.sources)
+        sources = scenario.sources
+        if config.network == "training" and scenario.training_sources is not None:
+            sources = scenario.training_sources
+        self._net_file = build_network(source_dir, sources)
         self._volumes = load_volumes(source_dir / scenario.volumes, [r.name for r in scenario.routes])
         for period, hours in scenario.periods.items():
             missing_hours = [h for h in hours if h not in self._volumes.rates]
@@ -206,7 +224,7 @@ class SignalParallelEnv(ParallelEnv):
         self._downstream = self._downstream_lanes()
         self.possible_agents = sorted(self._controllers)
         self._observation_spaces = {
-            a: observation_space(len(t.in_lanes), self._controllers[t.tls_id].num_phases)
+            a: observation_space(len(t.in_lanes), self._controllers[t.tls_id].num_phases, config.observation)
             for a, t in zip([p.tls_id for p in scenario.plans], self._topologies, strict=True)
         }
         self._action_spaces = {a: spaces.Discrete(2) for a in self.possible_agents}
@@ -466,7 +484,11 @@ class SignalParallelEnv(ParallelEnv):
                 self._previous[agent] = readings
                 self._last_presence[agent] = info["presence_veh"] = readings.presence.astype(np.float32)
                 observations[agent] = build_observation(
-                    readings, controller.phase, controller.num_phases, controller.elapsed_green_s(now)
+                    readings,
+                    controller.phase,
+                    controller.num_phases,
+                    controller.elapsed_green_s(now),
+                    self.config.observation,
                 )
             info["action_mask"] = np.array([1, int(info["due"] and controller.can_change)], dtype=np.int8)
             rewards[agent] = reward

@@ -79,6 +79,7 @@ class PolicyController:
 
     decision_s = None
     program = "agent"
+    observation = "paper"
 
     def __init__(self, policy: Policy, name: str = "policy") -> None:
         self.policy, self.name = policy, name
@@ -136,7 +137,7 @@ def run_one(controller: Controller, scenario_id: str, period: str, seed: int) ->
     with tempfile.TemporaryDirectory(prefix="signal_marl-eval-") as folder:
         env = parallel_env(
             scenario_id, demand=period, timings=timings, program=controller.program,
-            output_dir=Path(folder), measure=True,
+            observation=controller.observation, output_dir=Path(folder), measure=True,
         )  # fmt: skip
         try:
             observations, infos = env.reset(seed=seed)

@@ -1,6 +1,7 @@
 """The observation: a pure function of one agent's detector readings and its signal state.
 
-Layout for an agent with ``n`` incoming lanes and ``p`` phases (``float32``, all entries >= 0):
+Two layouts. ``"paper"`` (the default) is Tan et al.'s state. For an agent with ``n`` incoming lanes
+and ``p`` phases (``float32``, all entries >= 0):
 
 ==================  ======  ==================================================================
 slice               unit    meaning
@@ -10,6 +11,17 @@ slice               unit    meaning
 ``[2n, 2n + p)``    --      current phase, one-hot (the phase being served or being changed to)
 ``2n + p``          s       elapsed green of the current phase (0 during yellow / all-red)
 ==================  ======  ==================================================================
+
+``"extended"`` appends what the same loops and the presence detector also tell, and what a fully
+actuated controller acts on: whether vehicles are still coming on the green approach.
+
+=============================  ======  ========================================================
+slice                          unit    meaning
+=============================  ======  ========================================================
+``[2n + p + 1, 3n + p + 1)``   veh     vehicles on the 55 m stop-bar presence detector per lane
+``[3n + p + 1, 4n + p + 1)``   veh     vehicles between the advance loop and the stop bar per
+                                       lane (input-output count: moving or queued)
+=============================  ======  ========================================================
 """
 
 from __future__ import annotations
@@ -18,20 +30,34 @@ import numpy as np
 from gymnasium import spaces
 
 from signal_marl.detectors import LaneReadings
+from signal_marl.errors import ConfigurationError
+
+OBSERVATIONS = ("paper", "extended")
 
 
-def observation_space(num_lanes: int, num_phases: int) -> spaces.Box:
+def observation_size(num_lanes: int, num_phases: int, kind: str = "paper") -> int:
+    """Number of entries of an agent's observation."""
+    if kind not in OBSERVATIONS:
+        raise ConfigurationError(f"observation must be one of {OBSERVATIONS}, got {kind!r}")
+    return (2 if kind == "paper" else 4) * num_lanes + num_phases + 1
+
+
+def observation_space(num_lanes: int, num_phases: int, kind: str = "paper") -> spaces.Box:
     """The Box of an agent's observation."""
-    size = 2 * num_lanes + num_phases + 1
+    size = observation_size(num_lanes, num_phases, kind)
     return spaces.Box(low=0.0, high=np.inf, shape=(size,), dtype=np.float32)
 
 
 def build_observation(
-    readings: LaneReadings, phase: int, num_phases: int, elapsed_green_s: float
+    readings: LaneReadings, phase: int, num_phases: int, elapsed_green_s: float, kind: str = "paper"
 ) -> np.ndarray:
-    """Concatenate travel times, queues, the one-hot phase and the elapsed green."""
+    """Concatenate travel times, queues, the one-hot phase and the elapsed green (and, ``extended``,
+    presence and vehicles in the zone)."""
     one_hot = np.zeros(num_phases)
     one_hot[phase] = 1.0
-    return np.concatenate([readings.travel_time_s, readings.queue, one_hot, [float(elapsed_green_s)]]).astype(
-        np.float32
-    )
+    parts = [readings.travel_time_s, readings.queue, one_hot, [float(elapsed_green_s)]]
+    if kind == "extended":
+        parts += [readings.presence, readings.in_zone]
+    elif kind != "paper":
+        raise ConfigurationError(f"observation must be one of {OBSERVATIONS}, got {kind!r}")
+    return np.concatenate(parts).astype(np.float32)

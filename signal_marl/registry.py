@@ -39,6 +39,10 @@ class Scenario:
     timings: Timings = field(default_factory=Timings)
     layout: DetectorLayout = field(default_factory=DetectorLayout)
     train_range_veh_h: tuple[float, float] = (135.0, 2400.0)
+    training_sources: tuple[str, ...] | None = None
+    """Sources of a cheaper network for training (``network="training"``): the same signals, lanes
+    and detectors with shorter approaches, so SUMO simulates fewer vehicles the sensors cannot see.
+    ``None``: training uses ``sources``."""
 
     def __post_init__(self) -> None:
         if not isinstance(self.id, str) or not _ID.fullmatch(self.id):

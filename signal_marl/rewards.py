@@ -7,8 +7,10 @@ discharged and S the vehicles stuck in the queue since the previous decision, an
 the decisions taken after the green passed the recommended maximum. Every term is reported in the
 infos (:data:`TERM_KEYS`) so other combinations can be built from them. Also available: ``queue``
 (``-sum(L)``), ``wait-change`` (drop in mean halting vehicles from the previous interval) and
-``pressure`` (``-(sum(L) - downstream queue)``) and ``paper-time-weighted`` (the paper's terms with
-L, D and S counted once per 3 s of the interval). :func:`register_reward` adds custom ones.
+``pressure`` (``-(sum(L) - downstream queue)``), ``paper-time-weighted`` (the paper's terms with
+L, D and S counted once per 3 s of the interval) and ``halting-time`` (minus the halting
+vehicle-seconds of the interval: the stopped delay it added, so a 15 s change step and five 3 s keep
+steps are charged alike). :func:`register_reward` adds custom ones.
 """
 
 from __future__ import annotations
@@ -106,6 +108,11 @@ def queue_reward(inputs: RewardInputs) -> float:
     return -float(inputs.readings.queue.sum())
 
 
+def halting_time_reward(inputs: RewardInputs) -> float:
+    """Minus the halting vehicle-seconds in the detection zones over the interval (veh*s)."""
+    return -float(inputs.readings.halting_s.sum())
+
+
 def wait_change_reward(inputs: RewardInputs) -> float:
     """Drop in mean halting vehicles (halting vehicle-seconds per second) since the previous interval."""
 
@@ -127,6 +134,7 @@ _REWARDS: dict[str, RewardFn] = {
     "wait-change": wait_change_reward,
     "pressure": pressure_reward,
     "paper-time-weighted": paper_time_weighted_reward,
+    "halting-time": halting_time_reward,
 }
 
 

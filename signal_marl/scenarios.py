@@ -21,6 +21,7 @@ DOUGLAS_70TH = Scenario(
     description="Douglas Ave & 70th St, Des Moines: the paper's 4-way, through-only intersection",
     network="douglas_70th",
     sources=("douglas_70th.nod.xml", "douglas_70th.edg.xml", "douglas_70th.con.xml"),
+    training_sources=("douglas_70th_training.nod.xml", "douglas_70th.edg.xml", "douglas_70th.con.xml"),
     plans=(_two_phase("C", (("W2C", "C2E"), ("E2C", "C2W")), (("N2C", "C2S"), ("S2C", "C2N"))),),
     routes=(
         Route("N", ("N2C", "C2S")),

@@ -10,6 +10,7 @@ key                                 shape      meaning
 ``("agents", "observation")``       (n, d)     the agents' observations (see :mod:`observation`)
 ``("agents", "action_mask")``       (n, 2)     keep is always allowed; change only when due
 ``("agents", "due")``               (n, 1)     whether the agent decided at this step
+``("agents", "duration_s")``        (n, 1)     simulated seconds the step just taken lasted (0 at reset)
 ``("agents", "queue_veh")``         (n, 1)     the paper's reward terms, for logging
 ``("agents", "delay_ratio")``       (n, 1)
 ``("agents", "action")``            (n,)       0 keep, 1 change
@@ -56,6 +57,7 @@ class SignalTorchEnv(EnvBase):
             "observation": Unbounded(shape=(n, d), dtype=torch.float32),
             "action_mask": Binary(n=2, shape=(n, 2), dtype=torch.bool),
             "due": Unbounded(shape=(n, 1), dtype=torch.float32),
+            "duration_s": Unbounded(shape=(n, 1), dtype=torch.float32),
             **{key: Unbounded(shape=(n, 1), dtype=torch.float32) for key in _INFO_KEYS},
         }
         self.observation_spec = Composite({GROUP: Composite(group, shape=(n,))})
@@ -71,9 +73,10 @@ class SignalTorchEnv(EnvBase):
         if seed is not None:
             self.seed_base = int(seed)
 
-    def _observation(self, observations, infos) -> dict[str, torch.Tensor]:
+    def _observation(self, observations, infos, duration_s: float = 0.0) -> dict[str, torch.Tensor]:
         ids = self.agent_ids
         return {
+            "duration_s": torch.full((self._n, 1), float(duration_s)),
             "observation": torch.as_tensor(np.stack([observations[a] for a in ids])),
             "action_mask": torch.as_tensor(np.stack([infos[a]["action_mask"] for a in ids]).astype(bool)),
             "due": torch.tensor([[infos[a]["due"]] for a in ids], dtype=torch.float32),
@@ -96,6 +99,7 @@ class SignalTorchEnv(EnvBase):
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         action = tensordict.get((GROUP, "action")).tolist()
+        before_s = self.core.time_s
         observations, rewards, terminations, truncations, infos = self.core.step(
             {a: int(action[i]) for i, a in enumerate(self.agent_ids)}
         )
@@ -104,7 +108,7 @@ class SignalTorchEnv(EnvBase):
         truncated = torch.tensor([[truncations[a]] for a in ids], dtype=torch.bool)
         done = terminated | truncated
         group = TensorDict(
-            {**self._observation(observations, infos),
+            {**self._observation(observations, infos, self.core.time_s - before_s),
              "reward": torch.tensor([[rewards[a]] for a in ids], dtype=torch.float32),
              "done": done, "terminated": terminated, "truncated": truncated},
             batch_size=[self._n],

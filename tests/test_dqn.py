@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from tensordict import TensorDict
 
 import signal_marl
 from signal_marl import ConfigurationError
@@ -33,9 +34,12 @@ def test_torchrl_env_and_pettingzoo_env_give_identical_trajectories():
     torch_env = SignalTorchEnv("douglas-70th-v0", seed=11, demand="1700")
     td = torch_env.reset()
     torch_steps = [(td[GROUP, "observation"][0].numpy().copy(), None)]
+    assert float(td[GROUP, "duration_s"][0, 0]) == 0.0
     for action in actions:
         td[GROUP, "action"] = torch.tensor([action])
+        before_s = torch_env.core.time_s
         td = torch_env.step(td)["next"]
+        assert float(td[GROUP, "duration_s"][0, 0]) == torch_env.core.time_s - before_s
         torch_steps.append((td[GROUP, "observation"][0].numpy().copy(), float(td[GROUP, "reward"][0, 0])))
     torch_env.close()
 
@@ -51,6 +55,33 @@ def test_torchrl_env_and_pettingzoo_env_give_identical_trajectories():
     for (o1, r1), (o2, r2) in zip(torch_steps[1:], pz_steps[1:], strict=True):
         np.testing.assert_array_equal(o1, o2)
         assert r1 == pytest.approx(r2, rel=1e-6)
+
+
+@pytest.mark.parametrize("time_discount", [False, True])
+def test_td_target_discounts_by_simulated_time(time_discount):
+    recipe = load_recipe()
+    config = recipe.make_config("default", time_discount=time_discount, gamma=0.9)
+    policy = signal_marl.dqn.build_policy(3, (4,), None)
+    loss, _ = recipe.make_loss(policy, config)
+    obs, next_obs = torch.tensor([[[1.0, 0.0, 2.0]]] * 2), torch.tensor([[[0.5, 1.0, 0.0]]] * 2)
+    duration = torch.tensor([[[3.0]], [[15.0]]])  # a keep step and a change step
+    sample = TensorDict(
+        {GROUP: {"observation": obs, "action": torch.zeros(2, 1, dtype=torch.long),
+                 "action_mask": torch.ones(2, 1, 2, dtype=torch.bool)},
+         "next": {GROUP: {"observation": next_obs, "action_mask": torch.ones(2, 1, 2, dtype=torch.bool),
+                          "reward": torch.tensor([[[-1.0]], [[-5.0]]]),
+                          "done": torch.zeros(2, 1, 1, dtype=torch.bool),
+                          "terminated": torch.zeros(2, 1, 1, dtype=torch.bool),
+                          "steps_to_next_obs": duration / 3 if time_discount else torch.ones(2, 1, 1)}}},
+        batch_size=[2],
+    )  # fmt: skip
+    with torch.no_grad():
+        q_next = policy[0].module(next_obs)  # target net = online net before any update
+        q_next_best = q_next.gather(-1, policy[0].module(next_obs).argmax(-1, keepdim=True))
+    steps = torch.tensor([1.0, 5.0]) if time_discount else torch.ones(2)
+    expected = torch.tensor([-1.0, -5.0]) + 0.9**steps * q_next_best.reshape(2)
+    target = loss.value_estimator.value_estimate(sample.clone()).reshape(2)
+    torch.testing.assert_close(target, expected)
 
 
 def tiny_config(recipe, **overrides):

@@ -158,7 +158,7 @@ def test_multi_agent_decisions_out_of_step(make_env):
 def test_detectors_agree_with_oracle_on_light_demand(make_env):
     results = {}
     for mode in ("detector", "oracle"):
-        env = make_env(demand="0800", sensors=mode)
+        env = make_env(demand="0800", sensors=mode, observation="extended")
         steps = run_episode(env, alternate_every(20), seed=5)[1:]
         results[mode] = steps
         env.close()
@@ -179,6 +179,51 @@ def test_detectors_agree_with_oracle_on_light_demand(make_env):
     assert np.mean((tt_d > 0) != (tt_o > 0)) < 0.05
     assert np.median(np.abs(tt_d - tt_o)) < 1.0
     assert np.mean(np.abs(tt_d - tt_o)) < 1.5
+    # Extended observation: presence and vehicles between the loops (input-output counts).
+    for entries in (slice(11, 15), slice(15, 19)):
+        d = np.array([s[0]["C"][entries] for s in detector])
+        o = np.array([s[0]["C"][entries] for s in oracle])
+        assert d.sum() > 1000
+        assert np.abs(d - o).max() <= 2
+        assert np.mean(d == o) > 0.85  # a vehicle on an edge of a zone: 1 s and 1 vehicle-length resolution
+
+
+def test_extended_observation_appends_to_the_paper_one(make_env):
+    runs = {}
+    for kind in ("paper", "extended"):
+        env = make_env(demand="1700", observation=kind)
+        runs[kind] = run_episode(env, alternate_every(20), seed=4, max_steps=200)
+        env.close()
+    paper, extended = runs["paper"], runs["extended"]
+    for (obs_p, _, _), (obs_e, _, _) in zip(paper, extended, strict=True):
+        assert obs_e["C"].shape == (19,)
+        np.testing.assert_array_equal(obs_e["C"][:11], obs_p["C"])
+        presence, in_zone = obs_e["C"][11:15], obs_e["C"][15:19]
+        # The zones lie inside the loops' zone; a lane-area detector also counts a vehicle standing over
+        # a loop, which the loop counts only once it has left it (one per loop).
+        assert np.all(presence <= in_zone + 1)
+        assert np.all(obs_e["C"][4:8] <= in_zone + 2)
+
+
+def test_training_network_trims_only_what_no_detector_sees(make_env):
+    full = make_env(demand="0800")
+    trimmed = make_env(demand="0800", network="training")
+    assert full.net_file != trimmed.net_file
+    lengths = {}
+    for name, env in (("full", full), ("trimmed", trimmed)):
+        topology = signal_marl.network.read_topology(env.net_file)["C"]
+        lengths[name] = topology.lane_length_m
+    for lane in full.sensor_lanes["C"]:
+        assert lengths["trimmed"][lane] == pytest.approx(lengths["full"][lane] - 500, abs=1)
+        assert lengths["trimmed"][lane] > 137.9 + 50
+    steps = run_episode(trimmed, alternate_every(20), seed=1)
+    assert sum(s[2]["C"]["discharged_veh"] for s in steps) > 900
+    trimmed.close()
+    # A scenario without a training network trains on its own.
+    arterial = [make_env("arterial-3-v0", network=n).net_file for n in ("full", "training")]
+    assert arterial[0] == arterial[1]
+    with pytest.raises(signal_marl.ConfigurationError, match="network must be one of"):
+        make_env(network="short")
 
 
 def test_max_pressure_beats_keeping_one_phase(make_env):

@@ -18,6 +18,7 @@ class KeepPhaseZero:
     name = "keep"
     decision_s = None
     program = "agent"
+    observation = "paper"
 
     def reset(self, context):
         pass

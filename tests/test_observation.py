@@ -6,10 +6,11 @@ import numpy as np
 import pytest
 
 from signal_marl.detectors import LaneReadings
+from signal_marl.errors import ConfigurationError
 from signal_marl.observation import build_observation, observation_space
 
 
-def readings(queue, travel_time) -> LaneReadings:
+def readings(queue, travel_time, presence=None, in_zone=None) -> LaneReadings:
     n = len(queue)
     zeros = np.zeros(n)
     return LaneReadings(
@@ -19,7 +20,8 @@ def readings(queue, travel_time) -> LaneReadings:
         stuck=zeros,
         arrivals=zeros,
         halting_s=zeros,
-        presence=zeros,
+        presence=zeros if presence is None else np.array(presence, dtype=float),
+        in_zone=zeros if in_zone is None else np.array(in_zone, dtype=float),
         free_flow_travel_time_s=np.full(n, 10.0),
         duration_s=3,
     )
@@ -73,3 +75,20 @@ def test_observation_is_in_space():
     bad = obs.copy()
     bad[0] = -1.0
     assert not space.contains(bad)
+
+
+def test_extended_observation_layout():
+    r = readings(queue=[3, 0], travel_time=[12.5, 0.0], presence=[2, 1], in_zone=[4, 6])
+    obs = build_observation(r, phase=0, num_phases=2, elapsed_green_s=5, kind="extended")
+    expected = [12.5, 0.0, 3, 0, 1, 0, 5, 2, 1, 4, 6]
+    np.testing.assert_array_equal(obs, np.array(expected, dtype=np.float32))
+    assert observation_space(2, 2, "extended").contains(obs)
+    assert observation_space(4, 2, "extended").shape == (19,)
+
+
+def test_unknown_observation_kind():
+    r = readings(queue=[3, 0], travel_time=[12.5, 0.0])
+    with pytest.raises(ConfigurationError, match="observation must be one of"):
+        build_observation(r, phase=0, num_phases=2, elapsed_green_s=5, kind="full")
+    with pytest.raises(ConfigurationError, match="observation must be one of"):
+        observation_space(2, 2, "full")

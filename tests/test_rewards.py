@@ -42,6 +42,7 @@ def readings(
         arrivals=np.array(arrivals if arrivals is not None else [0] * n, dtype=float),
         halting_s=np.array(halting if halting is not None else [0] * n, dtype=float),
         presence=np.zeros(n),
+        in_zone=np.zeros(n),
         free_flow_travel_time_s=np.array(free_flow, dtype=float),
         duration_s=duration,
     )
@@ -245,3 +246,17 @@ def test_time_weighted_paper_reward_counts_state_terms_per_keep_step():
     assert paper_time_weighted_reward(inputs(r3)) == pytest.approx(0.5)
     assert paper_time_weighted_reward(inputs(r3)) == pytest.approx(paper_reward(inputs(r3)))
     assert "paper-time-weighted" in reward_names()
+
+
+def test_halting_time_reward_charges_every_halting_second():
+    from signal_marl.rewards import halting_time_reward
+
+    # 12 + 6 halting vehicle-seconds over a 3 s keep step; the snapshot queue does not matter.
+    keep = readings([3, 5], [0, 0], [0, 0], [0, 0], [1, 1], halting=[12, 6], duration=3)
+    assert halting_time_reward(inputs(keep)) == pytest.approx(-18.0)
+    # A 15 s change step holding the same queues is charged five times as much.
+    change = readings([3, 5], [0, 0], [0, 0], [0, 0], [1, 1], halting=[60, 30], duration=15)
+    assert halting_time_reward(inputs(change)) == pytest.approx(5 * halting_time_reward(inputs(keep)))
+    empty = readings([0, 0], [0, 0], [0, 0], [0, 0], [1, 1], halting=[0, 0], duration=3)
+    assert halting_time_reward(inputs(empty)) == 0.0
+    assert "halting-time" in reward_names()
