@@ -53,6 +53,8 @@ class DQNConfig:
     target_update: int = 2_000
     buffer_size: int = 100_000
     updates_per_frame: int = 1
+    compile: bool = True
+    """Compile the loss and its backward pass with ``torch.compile`` (same result, faster updates)."""
     double_dqn: bool = False
     time_discount: bool = False
     """Discount by simulated time (gamma per keep step of 3 s, so gamma**5 over a 15 s change)
@@ -179,7 +181,12 @@ def train(config: DQNConfig, out: Path, resume: bool = False, progress: bool = T
     loss, target_updater = make_loss(policy, config)
 
     # -- optimiser --------------------------------------------------------------------------------
-    optimiser = torch.optim.Adam(loss.parameters(), lr=config.lr)
+    optimiser = torch.optim.Adam(loss.parameters(), lr=config.lr, fused=True)
+    # The loss and its backward pass, compiled once (about 10 s) into one graph: the paper's tiny
+    # network makes each update pure Python overhead otherwise.
+    gradient = functools.partial(_gradient, loss)
+    if config.compile:
+        gradient = torch.compile(gradient)
 
     counters = {"frames": 0, "episodes": 0, "updates": 0}
     if state is not None:
@@ -233,13 +240,12 @@ def train(config: DQNConfig, out: Path, resume: bool = False, progress: bool = T
             greedy.step(batch.numel())
             if len(buffer) >= config.replay_start:
                 for _ in range(batch.numel() * config.updates_per_frame):
-                    value = loss(buffer.sample())["loss"]
                     optimiser.zero_grad()
-                    value.backward()
+                    value = gradient(buffer.sample())
                     optimiser.step()
                     target_updater.step()
                     counters["updates"] += 1
-                    losses.append(float(value.detach()))
+                    losses.append(float(value))
             collector.update_policy_weights_()
             finished = _episode_stats(batch, episode, config.reward_scale)
             for stats in finished:
@@ -272,6 +278,13 @@ def train(config: DQNConfig, out: Path, resume: bool = False, progress: bool = T
     title = f"DQN training ({config.preset} preset) on random demand U({low:g}, {high:g}) veh/h per approach"
     plot_training_curve(log_path, out / "training_curve.png", title)
     return checkpoint_path
+
+
+def _gradient(loss: DQNLoss, sample) -> torch.Tensor:
+    """Accumulate the gradient of the loss on ``sample``; return the loss value."""
+    value = loss(sample)["loss"]
+    value.backward()
+    return value.detach()
 
 
 def _episode_stats(batch, running: dict, reward_scale: float) -> list[dict]:
