@@ -71,6 +71,9 @@ class DQNConfig:
     reward: str = "paper"
     observation: str = "paper"
     checkpoint_every: int = 10
+    validate_every: int = 0
+    """Every so many episodes, evaluate the greedy policy on the real periods (seeds
+    :data:`VALIDATION_SEEDS`) and keep the best one as ``best.pt`` (0: never; the last one is used)."""
     preset: str = "paper"
 
     def __post_init__(self) -> None:
@@ -78,11 +81,16 @@ class DQNConfig:
                      "frames_per_batch", "checkpoint_every"):  # fmt: skip
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.validate_every < 0:
+            raise ValueError(f"validate_every must be >= 0 (0: never), got {self.validate_every}")
         if self.collector_workers < 0:
             raise ValueError(f"collector_workers must be >= 0, got {self.collector_workers}")
         if not 0 < self.gamma <= 1:
             raise ValueError(f"gamma must lie in (0, 1], got {self.gamma}")
 
+
+VALIDATION_SEEDS = "20000"
+"""Seeds of the validation runs: neither training seeds nor ``signal-marl reproduce``'s evaluation ones."""
 
 REPLAY_KEYS = [
     (GROUP, "observation"), (GROUP, "action"), (GROUP, "action_mask"), ("next", GROUP, "observation"),
@@ -108,6 +116,7 @@ PRESETS = {
         "reward_scale": 0.01,
         "loss_function": "smooth_l1",
         "train_range_veh_h": (50.0, 1000.0),
+        "validate_every": 25,
     },
 }
 
@@ -142,9 +151,9 @@ def env_factory(config: DQNConfig, first_episode: int = 0) -> functools.partial:
 
 
 def train(config: DQNConfig, out: Path, resume: bool = False, progress: bool = True) -> Path:
-    """Run the recipe; return the checkpoint path."""
+    """Run the recipe; return the checkpoint to evaluate (``best.pt`` when validating, else the last)."""
     out.mkdir(parents=True, exist_ok=True)
-    checkpoint_path = out / "checkpoint.pt"
+    checkpoint_path, best_path = out / "checkpoint.pt", out / "best.pt"
     torch.manual_seed(config.seed)
     torch.set_num_threads(1)  # the paper's tiny network learns fastest single-threaded
     start = time.perf_counter()
@@ -188,24 +197,24 @@ def train(config: DQNConfig, out: Path, resume: bool = False, progress: bool = T
     if config.compile:
         gradient = torch.compile(gradient)
 
-    counters = {"frames": 0, "episodes": 0, "updates": 0}
+    counters = {"frames": 0, "episodes": 0, "updates": 0, "best_validation_delay_s": math.inf}
     if state is not None:
         loss.load_state_dict(state["loss"])
         optimiser.load_state_dict(state["optimiser"])
         greedy.load_state_dict(state["exploration"])
-        counters = dict(state["counters"])
+        counters = {**counters, **state["counters"]}
 
     # -- logger: CSV (and TensorBoard when installed) -----------------------------------------------
     log_path = out / "training.csv"
     fields = ["episode", "frames", "updates", "return", "mean_queue_veh", "mean_delay_ratio",
-              "epsilon", "loss", "wall_s"]  # fmt: skip
+              "epsilon", "loss", "validation_delay_s", "wall_s"]  # fmt: skip
     if not resume or not log_path.exists():
         with open(log_path, "w", newline="") as handle:
             csv.writer(handle).writerow(fields)
     board = _tensorboard(out)
 
-    def save() -> None:
-        save_checkpoint(checkpoint_path, {
+    def save(path: Path = checkpoint_path) -> None:
+        save_checkpoint(path, {
             "scenario": config.scenario, "agents": agents, "obs_dim": obs_dim,
             "num_phases": num_phases, "hidden": list(config.hidden),
             "config": dataclasses.asdict(config), "policy": policy.state_dict(), "loss": loss.state_dict(),
@@ -250,15 +259,22 @@ def train(config: DQNConfig, out: Path, resume: bool = False, progress: bool = T
             finished = _episode_stats(batch, episode, config.reward_scale)
             for stats in finished:
                 counters["episodes"] += 1
+                validation = math.nan
+                if config.validate_every and counters["episodes"] % config.validate_every == 0:
+                    validation = validate(save, out, config.scenario)
+                    if validation < counters["best_validation_delay_s"]:
+                        counters["best_validation_delay_s"] = validation
+                        save(best_path)
                 row = [counters["episodes"], counters["frames"], counters["updates"], stats["return"],
-                       stats["queue"], stats["delay"], float(greedy.eps), _mean(losses),
+                       stats["queue"], stats["delay"], float(greedy.eps), _mean(losses), validation,
                        time.perf_counter() - start]  # fmt: skip
                 losses.clear()
                 with open(log_path, "a", newline="") as handle:
                     csv.writer(handle).writerow(row)
                 if board is not None:
-                    for name, value in zip(fields[3:8], row[3:8], strict=True):
-                        board.add_scalar(name, value, counters["episodes"])
+                    for name, value in zip(fields[3:9], row[3:9], strict=True):
+                        if not math.isnan(value):
+                            board.add_scalar(name, value, counters["episodes"])
                 bar.update(1)
                 if counters["episodes"] % config.checkpoint_every == 0:
                     save()
@@ -276,8 +292,20 @@ def train(config: DQNConfig, out: Path, resume: bool = False, progress: bool = T
     save()
     low, high = config.train_range_veh_h or signal_marl.spec(config.scenario).train_range_veh_h
     title = f"DQN training ({config.preset} preset) on random demand U({low:g}, {high:g}) veh/h per approach"
-    plot_training_curve(log_path, out / "training_curve.png", title)
-    return checkpoint_path
+    plot_training_curve(log_path, out / "training_curve.png", title, config.reward)
+    return best_path if best_path.exists() else checkpoint_path
+
+
+def validate(save, out: Path, scenario: str) -> float:
+    """Mean delay per vehicle (s) of the current greedy policy over the scenario's periods."""
+    candidate = out / "validation.pt"
+    save(candidate)
+    result = signal_marl.evaluate("dqn", scenario, periods="all", seeds=VALIDATION_SEEDS, workers=1,
+                                  progress=False, checkpoint=candidate)  # fmt: skip
+    candidate.unlink()
+    if result.failures:
+        return math.inf
+    return sum(run["mean_delay_s"] for run in result.summary) / len(result.summary)
 
 
 def _gradient(loss: DQNLoss, sample) -> torch.Tensor:
@@ -319,8 +347,9 @@ def _tensorboard(out: Path):
     return SummaryWriter(str(out / "tensorboard"))
 
 
-def plot_training_curve(log_path: Path, png_path: Path, title: str) -> Path:
-    """Episode return and mean queue against episodes, with a 20-episode moving average."""
+def plot_training_curve(log_path: Path, png_path: Path, title: str, reward: str = "paper") -> Path:
+    """Episode return and mean queue against episodes (with a 20-episode moving average), and the
+    validation delay when the run validated."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -330,16 +359,29 @@ def plot_training_curve(log_path: Path, png_path: Path, title: str) -> Path:
     with open(log_path) as handle:
         rows = list(csv.DictReader(handle))
     episodes = np.array([int(r["episode"]) for r in rows])
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4), constrained_layout=True)
-    panels = (("return", "episode return (paper reward)"), ("mean_queue_veh", "mean detector queue (veh)"))
-    for ax, (key, label) in zip(axes, panels, strict=True):
+    validation = np.array([float(r.get("validation_delay_s") or "nan") for r in rows])
+    validated = ~np.isnan(validation)
+    panels = [
+        ("return", f"episode return ({reward} reward)"),
+        ("mean_queue_veh", "mean detector queue (veh)"),
+    ]
+    fig, axes = plt.subplots(1, 2 + bool(validated.any()), figsize=(16 if validated.any() else 11, 4),
+                             constrained_layout=True)  # fmt: skip
+    for ax, (key, label) in zip(axes, panels, strict=False):
         values = np.array([float(r[key]) for r in rows])
         ax.plot(episodes, values, color="0.75", lw=0.8, label="per episode")
         if len(values) >= 20:
             smooth = np.convolve(values, np.ones(20) / 20, mode="valid")
             ax.plot(episodes[19:], smooth, color="C0", lw=2, label="20-episode moving average")
-        ax.set_xlabel("training episode (1 simulated hour each)")
         ax.set_ylabel(label)
+    if validated.any():
+        ax = axes[2]
+        ax.plot(episodes[validated], validation[validated], "o-", color="C1", label="greedy policy")
+        best = np.nanargmin(validation)
+        ax.plot(episodes[best], validation[best], "*", color="C3", ms=14, label="kept (best.pt)")
+        ax.set_ylabel(f"validation mean delay (s), seeds {VALIDATION_SEEDS}")
+    for ax in axes:
+        ax.set_xlabel("training episode (1 simulated hour each)")
         ax.grid(alpha=0.3)
         ax.legend()
     fig.suptitle(title)

@@ -99,18 +99,26 @@ def rows(path: Path) -> list[dict]:
 def trained(tmp_path_factory):
     recipe = load_recipe()
     out = tmp_path_factory.mktemp("dqn")
-    checkpoint = recipe.train(tiny_config(recipe), out, progress=False)
+    checkpoint = recipe.train(tiny_config(recipe, validate_every=1), out, progress=False)
     return recipe, out, checkpoint
 
 
 def test_a_tiny_run_writes_a_checkpoint_that_loads_and_evaluates(trained):
     _, out, checkpoint = trained
-    payload = load_checkpoint(checkpoint, "douglas-70th-v0")
+    payload = load_checkpoint(out / "checkpoint.pt", "douglas-70th-v0")
     assert payload["counters"]["episodes"] == 2
     assert payload["counters"]["updates"] > 0
     assert (out / "training_curve.png").stat().st_size > 10_000
     log = rows(out / "training.csv")
     assert [int(r["episode"]) for r in log] == [1, 2]
+    # Validated after each episode on the real periods; the best policy is the one returned.
+    delays = [float(r["validation_delay_s"]) for r in log]
+    assert all(0 < d < 3600 for d in delays)
+    assert checkpoint == out / "best.pt"
+    best = load_checkpoint(checkpoint)
+    assert best["counters"]["best_validation_delay_s"] == min(delays)
+    assert best["counters"]["episodes"] == 1 + delays.index(min(delays))
+    assert not (out / "validation.pt").exists()
     record = run_one(DQNController(checkpoint, "douglas-70th-v0"), "douglas-70th-v0", "0800", seed=0)
     s = record.summary
     assert s["controller"] == "dqn" and s["vehicles"] == s["arrived"] + s["in_network"] + s["not_inserted"]
