@@ -66,6 +66,9 @@ class DQNConfig:
     collector_workers: int = 1
     seed: int = 0
     max_insertion_delay_s: int | None = 120
+    demand: str = "train"
+    """The training demand sampler: ``"train"`` (the paper's uniform draw per direction) or
+    ``"train-hours"`` (an hour of the volume table, each direction scaled by U(0.75, 1.25))."""
     network: str = "training"
     train_range_veh_h: tuple[float, float] | None = None
     reward: str = "paper"
@@ -145,6 +148,7 @@ def env_factory(config: DQNConfig, first_episode: int = 0) -> functools.partial:
     """A picklable constructor of the training environment (collector workers call it)."""
     return functools.partial(
         training_env, config.scenario, seed=config.seed * 1_000_003, first_episode=first_episode,
+        demand=config.demand,
         max_insertion_delay_s=config.max_insertion_delay_s, train_range_veh_h=config.train_range_veh_h,
         reward=config.reward, observation=config.observation, network=config.network,
     )  # fmt: skip
@@ -291,7 +295,9 @@ def train(config: DQNConfig, out: Path, resume: bool = False, progress: bool = T
         bar.close()
     save()
     low, high = config.train_range_veh_h or signal_marl.spec(config.scenario).train_range_veh_h
-    title = f"DQN training ({config.preset} preset) on random demand U({low:g}, {high:g}) veh/h per approach"
+    demand = (f"random demand U({low:g}, {high:g}) veh/h per approach" if config.demand == "train"
+              else "the volume table's hours, each approach scaled by U(0.75, 1.25)")  # fmt: skip
+    title = f"DQN training ({config.preset} preset) on {demand}"
     plot_training_curve(log_path, out / "training_curve.png", title, config.reward)
     return best_path if best_path.exists() else checkpoint_path
 

@@ -20,6 +20,9 @@ from signal_marl.errors import DemandError
 
 HOUR_S = 3600
 TRAIN = "train"
+TRAIN_HOURS = "train-hours"
+HOUR_SCALE_RANGE = (0.75, 1.25)
+"""``train-hours`` scales each route's volume of the drawn hour by a factor from this range."""
 
 
 @dataclass(frozen=True)
@@ -97,7 +100,7 @@ def load_volumes(path: Path, routes: Sequence[str]) -> VolumeTable:
 
 def demand_names(table: VolumeTable, periods: Mapping[str, Sequence[str]]) -> list[str]:
     """Every value the ``demand=`` override accepts."""
-    return [TRAIN, *periods, *table.hours]
+    return [TRAIN, TRAIN_HOURS, *periods, *table.hours]
 
 
 def resolve_demand(
@@ -108,11 +111,20 @@ def resolve_demand(
     rng: np.random.Generator,
     train_range_veh_h: tuple[float, float],
 ) -> DemandSchedule:
-    """The schedule for ``demand=name``: the training sampler, a named period, or one hour."""
+    """The schedule for ``demand=name``: a training sampler, a named period, or one hour.
+
+    ``train``: every route's volume drawn from ``U(*train_range_veh_h)``; ``train-hours``: one hour
+    of the table drawn at random, every route's volume scaled by a factor from
+    :data:`HOUR_SCALE_RANGE` (the real demand's patterns, on seeds of the training run's own)."""
     if name == TRAIN:
         low, high = train_range_veh_h
         rates = rng.uniform(low, high, size=len(routes))
         return DemandSchedule(TRAIN, ({r: float(v) for r, v in zip(routes, rates, strict=True)},))
+    if name == TRAIN_HOURS:
+        hour = table.hours[int(rng.integers(len(table.hours)))]
+        scales = rng.uniform(*HOUR_SCALE_RANGE, size=len(routes))
+        block = {r: float(table.rates[hour][r] * k) for r, k in zip(routes, scales, strict=True)}
+        return DemandSchedule(TRAIN_HOURS, (block,))
     if name in periods:
         hours = periods[name]
     elif name in table.rates:

@@ -47,7 +47,9 @@ class EnvConfig:
     """Overrides accepted by :func:`parallel_env` and :func:`env` (``None`` = the scenario's own)."""
 
     demand: str = TRAIN
-    """``"train"`` (each direction U(135, 2400) veh/h, drawn per episode from the seed), a period
+    """``"train"`` (each direction U(135, 2400) veh/h, drawn per episode from the seed),
+    ``"train-hours"`` (an hour of the volume table drawn per episode, each direction scaled by
+    U(0.75, 1.25)), a period
     (``"morning"``, ``"midday"``, ``"evening"``) or one hour of the volume table (``"1700"``)."""
     reward: str = "paper"
     observation: str = "paper"

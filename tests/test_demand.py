@@ -170,6 +170,24 @@ def test_train_uses_the_given_range(table):
     assert dict(s.blocks[0]) == dict.fromkeys(ROUTES, 500.0)
 
 
+def test_train_hours_scales_a_drawn_hour_of_the_table(table):
+    drawn_hours = set()
+    for seed in range(200):
+        block = resolve("train-hours", table, seed=seed).blocks[0]
+        ratios = {}
+        for hour, rates in table.rates.items():
+            ratios[hour] = [block[r] / rates[r] for r in ROUTES]
+        # Some hour of the table explains the block with every factor in [0.75, 1.25]
+        fits = [h for h, k in ratios.items() if all(0.75 <= x <= 1.25 for x in k)]
+        assert fits, block
+        drawn_hours.update(fits)
+    assert drawn_hours == set(table.hours)  # every hour gets drawn
+    s = resolve("train-hours", table, seed=5)
+    assert s.name == "train-hours" and s.duration_s == 3600
+    assert dict(s.blocks[0]) == dict(resolve("train-hours", table, seed=5).blocks[0])
+    assert dict(s.blocks[0]) != dict(resolve("train-hours", table, seed=6).blocks[0])
+
+
 def test_evening_period(table):
     s = resolve("evening", table)
     assert s.name == "evening"
