@@ -52,7 +52,8 @@ class DQNConfig:
     replay_start: int = 15_000
     target_update: int = 2_000
     buffer_size: int = 100_000
-    updates_per_frame: int = 1
+    updates_per_frame: float = 1.0
+    """Gradient steps per collected frame (fractions accumulate: 1/3 is one step every 3 frames)."""
     compile: bool = True
     """Compile the loss and its backward pass with ``torch.compile`` (same result, faster updates)."""
     double_dqn: bool = False
@@ -73,6 +74,8 @@ class DQNConfig:
     train_range_veh_h: tuple[float, float] | None = None
     reward: str = "paper"
     observation: str = "paper"
+    decision_s: int | None = None
+    """The agent's keep step in seconds (``None``: the scenario's, the paper's 3 s)."""
     checkpoint_every: int = 10
     validate_every: int = 0
     """Every so many episodes, evaluate the greedy policy on the real periods (seeds
@@ -88,6 +91,10 @@ class DQNConfig:
             raise ValueError(f"validate_every must be >= 0 (0: never), got {self.validate_every}")
         if self.collector_workers < 0:
             raise ValueError(f"collector_workers must be >= 0, got {self.collector_workers}")
+        if not self.updates_per_frame > 0:
+            raise ValueError(f"updates_per_frame must be > 0, got {self.updates_per_frame}")
+        if self.decision_s is not None and self.decision_s < 1:
+            raise ValueError(f"decision_s must be a whole number of seconds >= 1, got {self.decision_s}")
         if not 0 < self.gamma <= 1:
             raise ValueError(f"gamma must lie in (0, 1], got {self.gamma}")
 
@@ -146,11 +153,14 @@ def make_loss(policy: TensorDictSequential, config: DQNConfig) -> tuple[DQNLoss,
 
 def env_factory(config: DQNConfig, first_episode: int = 0) -> functools.partial:
     """A picklable constructor of the training environment (collector workers call it)."""
+    timings = signal_marl.spec(config.scenario).timings
+    if config.decision_s is not None:
+        timings = dataclasses.replace(timings, decision_s=config.decision_s)
     return functools.partial(
         training_env, config.scenario, seed=config.seed * 1_000_003, first_episode=first_episode,
         demand=config.demand,
         max_insertion_delay_s=config.max_insertion_delay_s, train_range_veh_h=config.train_range_veh_h,
-        reward=config.reward, observation=config.observation, network=config.network,
+        reward=config.reward, observation=config.observation, network=config.network, timings=timings,
     )  # fmt: skip
 
 
@@ -239,6 +249,7 @@ def train(config: DQNConfig, out: Path, resume: bool = False, progress: bool = T
     bar = tqdm(total=config.episodes, initial=counters["episodes"], unit="episode", disable=not progress)
     episode = {"return": 0.0, "queue": 0.0, "delay": 0.0, "steps": 0}
     losses: list[float] = []
+    updates_due = 0.0
     try:
         for batch in collector if counters["episodes"] < config.episodes else ():
             batch = batch.reshape(-1)
@@ -252,7 +263,9 @@ def train(config: DQNConfig, out: Path, resume: bool = False, progress: bool = T
             counters["frames"] += batch.numel()
             greedy.step(batch.numel())
             if len(buffer) >= config.replay_start:
-                for _ in range(batch.numel() * config.updates_per_frame):
+                updates_due += batch.numel() * config.updates_per_frame
+                for _ in range(int(updates_due)):
+                    updates_due -= 1
                     optimiser.zero_grad()
                     value = gradient(buffer.sample())
                     optimiser.step()

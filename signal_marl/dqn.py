@@ -109,13 +109,13 @@ class DQNController:
     """A trained checkpoint as a :class:`~signal_marl.controllers.Controller` (greedy, no exploration)."""
 
     name = "dqn"
-    decision_s = None
     program = "agent"
 
     def __init__(self, checkpoint: Path | str, scenario_id: str | None = None) -> None:
         self.checkpoint = Path(checkpoint)
         payload = load_checkpoint(self.checkpoint, scenario_id)  # fail early on a bad or foreign file
         self.observation = payload["config"].get("observation", "paper")
+        self.decision_s = payload["config"].get("decision_s")
         self._net: nn.Module | None = None
 
     def reset(self, context: ControllerContext) -> None:
