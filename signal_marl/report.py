@@ -24,6 +24,31 @@ EVALUATION_SEEDS = "10000-10004"
 """Held out: training episode ``k`` of a run with seed ``s`` uses seed ``s * 1000003 + k``."""
 
 
+PRESET_NOTE = """\
+The `paper` preset is Tan et al.'s recipe as published: plain DQN on the paper's observation and
+reward, 3 s keep steps, training demand U(135, 2400) veh/h per approach. The `default` preset changes
+what kept it from beating actuated control here:
+
+- observation `extended`: per lane also the vehicles on the 55 m presence detector and between the
+  advance loop and the stop bar (input-output count). With queues alone the agent cannot tell
+  whether traffic is still arriving on green, which is what actuated control acts on;
+- reward `halting-time`: minus the halting vehicle-seconds of the step (the stopped delay it added).
+  The paper's reward counts its queue terms once per decision whatever the step lasts, so a 15 s
+  change looks as cheap as a 3 s keep; the target is also discounted by simulated time
+  (gamma per 3 s, gamma**5 across a change);
+- keep steps of 1 s (a change still serves 4 s yellow, 1 s all-red and 10 s minimum green), with one
+  gradient step every 3 decisions, as many as the paper's 3 s steps give;
+- Double DQN, observations scaled to order one, rewards scaled by 0.01, Huber loss;
+- training demand `train-hours`: an hour of the volume table per episode, every approach scaled by
+  U(0.75, 1.25), on the run's own seeds (never the evaluation seeds);
+- every 25 episodes the greedy policy is run on seed 20000 of the three periods and the best one is
+  kept (`best.pt`, the checkpoint evaluated here).
+
+Both presets train on the scenario's training network (approaches start 250 m out instead of 750 m,
+beyond every detector, so the agent's readings are the same) and drop vehicles that wait 120 s to
+enter it."""
+
+
 def recipe_path() -> Path:
     """``recipes/dqn.py``: inside the installed package, or at the project root of a checkout."""
     here = Path(__file__).resolve().parent
@@ -124,10 +149,7 @@ def _report_text(
         lines += ["", "## Training curve", "", f"![training curve]({_relative(curve, out)})"]
     lines += [
         "", "## Configuration", "",
-        "The `paper` preset is Tan et al.'s recipe exactly (plain DQN on raw observations and rewards). "
-        "The `default` preset adds Double DQN, observations scaled to order one (travel times / 60 s, "
-        "queues / 10 veh, elapsed green / 60 s), rewards scaled by `reward_scale` and a Huber loss, "
-        "which make the learning problem well conditioned without changing what the agent sees or optimises.",
+        PRESET_NOTE,
         "", "```json", json.dumps(config, indent=2), "```", "",
         "## Wall time per stage", "", "| stage | wall time (s) |", "|---|---|",
         *[f"| {stage} | {seconds:.1f} |" for stage, seconds in stages.items()], "",

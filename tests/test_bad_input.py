@@ -21,7 +21,7 @@ def test_unknown_scenario_names_the_closest():
         ({"demnad": "1700"}, "unknown override 'demnad'. Did you mean 'demand'"),
         (
             {"demand": "noon"},
-            "unknown demand 'noon'; valid: \\['train', 'morning', 'midday', 'evening', '0700'",
+            "unknown demand 'noon'; valid: \\['train', 'train-hours', 'morning', 'midday', 'evening', '0700'",
         ),
         ({"demand": 1700}, "demand must be a string"),
         ({"reward": "speed"}, "unknown reward 'speed'; valid: \\['paper', 'queue'"),
