@@ -2,12 +2,14 @@
 
 Run: ``python benchmarks/train_speed.py [--frames 3000]``. Prints frames (decisions) per second for
 each part, in one process, on the training demand, and the ratios to SUMO's own cost for the same
-simulated time. The issue's target: 500 paper episodes (about 200k decisions) in 10 minutes.
+simulated time, on the training network and the paper's training demand. The issue's target: the
+500-episode paper recipe in 10 minutes.
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
 import tempfile
 import time
 from pathlib import Path
@@ -18,7 +20,6 @@ from tensordict.nn import TensorDictSequential
 from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, ReplayBuffer
 from torchrl.modules import EGreedyModule
-from torchrl.objectives import DQNLoss, HardUpdate
 
 import signal_marl
 from signal_marl.dqn import GROUP, build_policy
@@ -30,7 +31,7 @@ SCENARIO = "douglas-70th-v0"
 
 def collection(frames: int) -> tuple[float, list[torch.Tensor], float]:
     """Frames per second of the TorchRL collector (exploring policy) and SUMO's share of the time."""
-    env = SignalTorchEnv(SCENARIO, seed=0, max_insertion_delay_s=120)
+    env = SignalTorchEnv(SCENARIO, seed=0, max_insertion_delay_s=120, network="training")
     policy = build_policy(env.observation_spec[GROUP, "observation"].shape[-1], (32, 16), None)
     greedy = EGreedyModule(spec=env.full_action_spec[GROUP, "action"], action_key=(GROUP, "action"),
                            action_mask_key=(GROUP, "action_mask"))  # fmt: skip
@@ -60,26 +61,29 @@ def collection(frames: int) -> tuple[float, list[torch.Tensor], float]:
 
 
 def learning(batches: list, updates: int) -> float:
-    """Gradient steps per second of DQNLoss + Adam + HardUpdate at minibatch 16."""
-    policy = build_policy(batches[0][GROUP, "observation"].shape[-1], (32, 16), None)
-    loss = DQNLoss(policy, delay_value=True, action_space="categorical")
-    loss.set_keys(reward=(GROUP, "reward"), done=(GROUP, "done"), terminated=(GROUP, "terminated"),
-                  action=(GROUP, "action"), value=(GROUP, "chosen_action_value"),
-                  action_value=(GROUP, "action_value"))  # fmt: skip
-    loss.make_value_estimator(gamma=0.99)
-    optimiser = torch.optim.Adam(loss.parameters(), lr=1e-3)
-    target = HardUpdate(loss, value_network_update_interval=2000)
-    buffer = ReplayBuffer(storage=LazyTensorStorage(100_000), batch_size=16)
+    """Gradient steps per second of the recipe's update (compiled DQNLoss, fused Adam, HardUpdate) at
+    minibatch 16, after compiling."""
     recipe = load_recipe()
+    config = recipe.make_config("paper")
+    policy = build_policy(batches[0][GROUP, "observation"].shape[-1], (32, 16), None)
+    loss, target = recipe.make_loss(policy, config)
+    optimiser = torch.optim.Adam(loss.parameters(), lr=1e-3, fused=True)
+    gradient = torch.compile(functools.partial(recipe._gradient, loss))
+    buffer = ReplayBuffer(storage=LazyTensorStorage(100_000), batch_size=16)
     for batch in batches:
+        batch["next", GROUP, "steps_to_next_obs"] = torch.ones_like(batch["next", GROUP, "reward"])
         buffer.extend(batch.select(*recipe.REPLAY_KEYS))
-    start = time.perf_counter()
-    for _ in range(updates):
-        value = loss(buffer.sample())["loss"]
+
+    def step() -> None:
         optimiser.zero_grad()
-        value.backward()
+        gradient(buffer.sample())
         optimiser.step()
         target.step()
+
+    step()  # compiles
+    start = time.perf_counter()
+    for _ in range(updates):
+        step()
     return updates / (time.perf_counter() - start)
 
 

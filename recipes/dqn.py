@@ -64,7 +64,7 @@ class DQNConfig:
     reward_scale: float = 1.0
     loss_function: str = "l2"
     frames_per_batch: int = 128
-    collector_workers: int = 1
+    collector_workers: int = 2
     seed: int = 0
     max_insertion_delay_s: int | None = 120
     demand: str = "train"
