@@ -111,21 +111,22 @@ REPLAY_KEYS = [
 PRESETS = {
     # The paper's recipe, exactly: plain DQN on raw observations and rewards.
     "paper": {},
-    # What reaches the targets: the agent also sees the presence detector and the vehicles between
-    # the loops (whether traffic still comes on green: what actuated control acts on), the reward is
-    # the stopped delay of the interval (so a 15 s change and five 3 s keeps are charged alike),
-    # Double DQN, observations scaled to order one, rewards scaled down, a Huber loss, and training
-    # volumes U(50, 1000) veh/h that cover the real ones (86-862 veh/h) instead of mostly exceeding
-    # what one lane can carry.
+    # What beats actuated control (see signal_marl.report.PRESET_NOTE for why each change): the agent
+    # also sees the presence detector and the vehicles between the loops, the reward is the stopped
+    # delay of the interval, discounted by simulated time, with 1 s keep steps (one gradient step
+    # every 3 decisions), Double DQN, observations scaled to order one, rewards scaled down, a Huber
+    # loss, training demand from the volume table's hours, and the best validated policy kept.
     "default": {
         "observation": "extended",
         "reward": "halting-time",
-        "double_dqn": True,
         "time_discount": True,
+        "decision_s": 1,
+        "updates_per_frame": 1 / 3,
+        "double_dqn": True,
         "normalise": True,
         "reward_scale": 0.01,
         "loss_function": "smooth_l1",
-        "train_range_veh_h": (50.0, 1000.0),
+        "demand": "train-hours",
         "validate_every": 25,
     },
 }
