@@ -17,6 +17,7 @@ import dataclasses
 import functools
 import json
 import math
+import shutil
 import sys
 import time
 from dataclasses import dataclass
@@ -209,7 +210,7 @@ def train(config: DQNConfig, out: Path, resume: bool = False, progress: bool = T
     # The loss and its backward pass, compiled once (about 10 s) into one graph: the paper's tiny
     # network makes each update pure Python overhead otherwise.
     gradient = functools.partial(_gradient, loss)
-    if config.compile:
+    if config.compile and _has_compiler():
         gradient = torch.compile(gradient)
 
     counters = {"frames": 0, "episodes": 0, "updates": 0, "best_validation_delay_s": math.inf}
@@ -326,6 +327,15 @@ def validate(save, out: Path, scenario: str) -> float:
     if result.failures:
         return math.inf
     return sum(run["mean_delay_s"] for run in result.summary) / len(result.summary)
+
+
+def _has_compiler() -> bool:
+    """Whether torch.compile's CPU backend finds a C++ compiler (it needs one); warn if not."""
+    if any(shutil.which(name) for name in ("c++", "g++", "clang++")):
+        return True
+    print("no C++ compiler found: updates run uncompiled (slower); install g++ or set compile=False",
+          file=sys.stderr)  # fmt: skip
+    return False
 
 
 def _gradient(loss: DQNLoss, sample) -> torch.Tensor:
