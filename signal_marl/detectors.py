@@ -163,6 +163,17 @@ def write_detector_file(folder: Path, topologies: Sequence[SignalTopology], layo
     return write_by_content(folder, "detectors", ".add.xml", "\n".join(lines) + "\n")
 
 
+def _entries(on_loops: dict[str, tuple[str, ...]], loop_id: str, now_on: tuple[str, ...]) -> int:
+    """Vehicles that reached the loop in the last second, given the vehicles on it now (a field loop
+    counts the rising edges of its presence signal; SUMO's interval count would count a vehicle
+    standing on the loop again in every 1 s interval, so queues over a loop would count many times)."""
+    before = on_loops[loop_id]
+    on_loops[loop_id] = now_on
+    if not before:
+        return len(now_on)
+    return sum(vehicle not in before for vehicle in now_on) if now_on else 0
+
+
 class SensorBank:
     """Samples every detector each simulated second and serves each agent its interval readings."""
 
@@ -213,7 +224,9 @@ class SensorBank:
         # Entry times at the advance detector of the vehicles still between it and the stop bar.
         # One lane is first-in first-out, so loop counts alone pair each crossing with its entry.
         self._in_zone: list[deque[int]] = [deque() for _ in range(n)]
-        self._on_loops: dict[str, tuple[str, ...]] = {}
+        self._on_loops: dict[str, tuple[str, ...]] = {
+            loop: () for ids in self._ids for loop in (ids[0], ids[2], ids[3])
+        }
         self._entered: dict[str, dict[str, int]] = {lane: {} for lane in self.lanes}
 
     def sample(self) -> None:
@@ -226,32 +239,23 @@ class SensorBank:
         e2, e1 = api.lanearea, api.inductionloop
         tt_sum, crossed_total, discharged, arrivals, halting_s = self._totals
         halting_now = self._halting
-        on_loops = self._on_loops
+        on_loops, entries = self._on_loops, _entries
+        ids_on = e1.getLastStepVehicleIDs
         for i, (sb_id, q_id, dis_id, adv_id) in enumerate(self._ids):
             zone = self._in_zone[i]
-            entering = self._count_entries(on_loops, adv_id, e1)
+            entering = entries(on_loops, adv_id, ids_on(adv_id))
             if entering:
                 arrivals[i] += entering
                 zone.extend([now] * entering)
-            crossed = self._count_entries(on_loops, sb_id, e1)
+            crossed = entries(on_loops, sb_id, ids_on(sb_id))
             if crossed:
                 crossed_total[i] += crossed
                 for _ in range(crossed):
                     tt_sum[i] += now - (zone.popleft() if zone else now)
-            discharged[i] += self._count_entries(on_loops, dis_id, e1)
+            discharged[i] += entries(on_loops, dis_id, ids_on(dis_id))
             halting = e2.getLastStepHaltingNumber(q_id)
             halting_now[i] = halting
             halting_s[i] += halting
-
-    @staticmethod
-    def _count_entries(on_loops: dict[str, tuple[str, ...]], loop_id: str, e1) -> int:
-        """Vehicles that reached the loop in the last second (a field loop counts the rising edges of
-        its presence signal; SUMO's interval count would count a vehicle standing on the loop again
-        in every 1 s interval, so queues over a loop would be counted many times)."""
-        now_on = e1.getLastStepVehicleIDs(loop_id)
-        before = on_loops.get(loop_id, ())
-        on_loops[loop_id] = now_on
-        return sum(vehicle not in before for vehicle in now_on)
 
     def _sample_oracle(self) -> None:
         api = self._sim.api

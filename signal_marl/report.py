@@ -44,9 +44,9 @@ what kept it from beating actuated control here:
 - every 25 episodes the greedy policy is run on seed 20000 of the three periods and the best one is
   kept (`best.pt`, the checkpoint evaluated here).
 
-Both presets train on the scenario's training network (approaches start 250 m out instead of 750 m,
-beyond every detector, so the agent's readings are the same) and drop vehicles that wait 120 s to
-enter it."""
+Both presets train on the scenario's training network (approaches start 180 m out instead of 750 m,
+exits end 100 m out instead of 250 m, beyond every detector, so the agent's readings are the same)
+and drop vehicles that wait 120 s to enter it."""
 
 
 def recipe_path() -> Path:
