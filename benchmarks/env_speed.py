@@ -56,15 +56,22 @@ def run_raw(env: signal_marl.SignalParallelEnv, sumo_seed: int, decisions: list[
     controller.reset(0)
     pending = iter(decisions)
     total = discharged = 0.0
+    loops = {lane: (f"adv_{lane}", f"sb_{lane}", f"dis_{lane}") for lane in lanes}
+    on_loop = {loop: () for ids in loops.values() for loop in ids}
     for t in range(3600):
         if controller.is_due(t):
             controller.decide(t, next(pending, 0))
         controller.apply(t, writer)
         libsumo.simulationStep()
         for lane in lanes:
-            total += e1.getLastIntervalVehicleNumber(f"adv_{lane}")
-            total += e1.getLastIntervalVehicleNumber(f"sb_{lane}")
-            discharged += e1.getLastIntervalVehicleNumber(f"dis_{lane}")
+            for loop in loops[lane]:  # vehicles that reached the loop in this second
+                now_on = e1.getLastStepVehicleIDs(loop)
+                entered = sum(v not in on_loop[loop] for v in now_on)
+                on_loop[loop] = now_on
+                if loop.startswith("dis_"):
+                    discharged += entered
+                else:
+                    total += entered
             total += e2.getLastStepHaltingNumber(f"q_{lane}")
     libsumo.close()
     return time.perf_counter() - start, discharged
