@@ -59,8 +59,8 @@ class DQNConfig:
     """Compile the loss and its backward pass with ``torch.compile`` (same result, faster updates)."""
     double_dqn: bool = False
     time_discount: bool = False
-    """Discount by simulated time (gamma per keep step of 3 s, so gamma**5 over a 15 s change)
-    instead of once per decision."""
+    """Discount by simulated time (gamma per scenario decision step, the paper's 3 s, so gamma**5
+    over a 15 s change) instead of once per decision."""
     normalise: bool = False
     reward_scale: float = 1.0
     loss_function: str = "l2"
@@ -110,7 +110,7 @@ REPLAY_KEYS = [
 ]  # fmt: skip
 
 PRESETS = {
-    # The paper's recipe, exactly: plain DQN on raw observations and rewards.
+    # The paper's recipe: plain DQN on its observation, reward and training demand, raw values.
     "paper": {},
     # What beats actuated control (see signal_marl.report.PRESET_NOTE for why each change): the agent
     # also sees the presence detector and the vehicles between the loops, the reward is the stopped
@@ -183,7 +183,7 @@ def train(config: DQNConfig, out: Path, resume: bool = False, progress: bool = T
     scenario = signal_marl.spec(config.scenario)
     num_lanes = len(probe.core.sensor_lanes[probe.agent_ids[0]])
     num_phases = len(scenario.plans[0].phases)
-    decision_s = float(scenario.timings.decision_s)
+    discount_unit_s = float(scenario.timings.decision_s)  # time_discount: gamma per this many seconds
     obs_dim = probe.observation_spec[GROUP, "observation"].shape[-1]
     action_spec = probe.full_action_spec[GROUP, "action"]
     agents = list(probe.agent_ids)
@@ -259,7 +259,7 @@ def train(config: DQNConfig, out: Path, resume: bool = False, progress: bool = T
                 batch["next", GROUP, "reward"] = batch["next", GROUP, "reward"] * config.reward_scale
             duration = batch["next", GROUP, "duration_s"]
             batch["next", GROUP, "steps_to_next_obs"] = (
-                duration / decision_s if config.time_discount else torch.ones_like(duration)
+                duration / discount_unit_s if config.time_discount else torch.ones_like(duration)
             )
             buffer.extend(batch.select(*REPLAY_KEYS))  # only what the loss reads: faster sampling
             counters["frames"] += batch.numel()

@@ -216,7 +216,7 @@ def test_training_network_trims_only_what_no_detector_sees(make_env):
     for lane in full.sensor_lanes["C"]:
         assert lengths["trimmed"][lane] == pytest.approx(lengths["full"][lane] - 570, abs=1)
         assert lengths["trimmed"][lane] > 137.9 + 30  # room to enter upstream of the advance loop
-    for lane, exit_lane in zip(full.sensor_lanes["C"], full._sensors.exit_lanes, strict=True):
+    for exit_lane in full._sensors.exit_lanes:
         assert lengths["trimmed"][exit_lane] == pytest.approx(lengths["full"][exit_lane] - 150, abs=1)
     steps = run_episode(trimmed, alternate_every(20), seed=1)
     assert sum(s[2]["C"]["discharged_veh"] for s in steps) > 900
