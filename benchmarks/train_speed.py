@@ -116,7 +116,8 @@ def main() -> None:
     print(f"  collection (env + policy)       : {collect_fps:8.0f} frames/s  "
           f"({sumo_share:.0%} of it in SUMO; ratio to SUMO {sumo_fps / collect_fps:.2f})")  # fmt: skip
     print(f"  learning alone (update steps)   : {learn_ups:8.0f} updates/s at minibatch 16")
-    print(f"  full loop, {args.workers} collector workers : {loop_fps:8.0f} frames/s "
+    print(f"  full loop, {args.workers} workers, {args.episodes} episodes (with compile, start-up): "
+          f"{loop_fps:6.0f} frames/s "
           f"(ratio to SUMO {sumo_fps / loop_fps:.2f})")  # fmt: skip
     episodes = max(1, sum(int(b["next", "done"].sum()) for b in batches))
     frames_500 = 500 * args.frames / episodes
