@@ -62,29 +62,26 @@ def collection(frames: int) -> tuple[float, list[torch.Tensor], float]:
 
 def learning(batches: list, updates: int) -> float:
     """Gradient steps per second of the recipe's update (compiled DQNLoss, fused Adam, HardUpdate) at
-    minibatch 16, after compiling."""
+    minibatch 16, after compiling, 128 at a time (one collector batch's worth, as in the recipe)."""
     recipe = load_recipe()
     config = recipe.make_config("paper")
     policy = build_policy(batches[0][GROUP, "observation"].shape[-1], (32, 16), None)
     loss, target = recipe.make_loss(policy, config)
     optimiser = torch.optim.Adam(loss.parameters(), lr=1e-3, fused=True)
     gradient = torch.compile(functools.partial(recipe._gradient, loss))
-    buffer = ReplayBuffer(storage=LazyTensorStorage(100_000), batch_size=16)
+    buffer = ReplayBuffer(storage=LazyTensorStorage(100_000))
     for batch in batches:
         batch["next", GROUP, "steps_to_next_obs"] = torch.ones_like(batch["next", GROUP, "reward"])
         buffer.extend(batch.select(*recipe.REPLAY_KEYS))
 
-    def step() -> None:
-        optimiser.zero_grad()
-        gradient(buffer.sample())
-        optimiser.step()
-        target.step()
+    def steps(n: int) -> None:
+        recipe.learn(buffer, n, 16, gradient, optimiser, target)
 
-    step()  # compiles
+    steps(1)  # compiles
     start = time.perf_counter()
-    for _ in range(updates):
-        step()
-    return updates / (time.perf_counter() - start)
+    for _ in range(updates // 128):  # as the recipe does: a collector batch's 128 updates at a time
+        steps(128)
+    return (updates // 128 * 128) / (time.perf_counter() - start)
 
 
 def full_loop(episodes: int, workers: int) -> float:

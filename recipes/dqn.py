@@ -200,7 +200,7 @@ def train(config: DQNConfig, out: Path, resume: bool = False, progress: bool = T
     explore = TensorDictSequential(policy, greedy)
 
     # -- buffer: uniform replay ------------------------------------------------------------------
-    buffer = ReplayBuffer(storage=LazyTensorStorage(config.buffer_size), batch_size=config.batch_size)
+    buffer = ReplayBuffer(storage=LazyTensorStorage(config.buffer_size))  # minibatches: see learn()
 
     # -- loss: DQN (or Double DQN) on the agent-level keys, hard target updates ----------------------
     loss, target_updater = make_loss(policy, config)
@@ -266,14 +266,9 @@ def train(config: DQNConfig, out: Path, resume: bool = False, progress: bool = T
             greedy.step(batch.numel())
             if len(buffer) >= config.replay_start:
                 updates_due += batch.numel() * config.updates_per_frame
-                for _ in range(int(updates_due)):
-                    updates_due -= 1
-                    optimiser.zero_grad()
-                    value = gradient(buffer.sample())
-                    optimiser.step()
-                    target_updater.step()
-                    counters["updates"] += 1
-                    losses.append(float(value))
+                updates, updates_due = int(updates_due), updates_due % 1
+                losses += learn(buffer, updates, config.batch_size, gradient, optimiser, target_updater)
+                counters["updates"] += updates
             collector.update_policy_weights_()
             finished = _episode_stats(batch, episode, config.reward_scale)
             for stats in finished:
@@ -327,6 +322,25 @@ def validate(save, out: Path, scenario: str) -> float:
     if result.failures:
         return math.inf
     return sum(run["mean_delay_s"] for run in result.summary) / len(result.summary)
+
+
+def learn(
+    buffer: ReplayBuffer, updates: int, batch_size: int, gradient, optimiser, target_updater
+) -> list[float]:
+    """``updates`` gradient steps on minibatches of ``batch_size``; return their losses.
+
+    Every minibatch comes from one draw: sampling is uniform with replacement from a buffer that does
+    not change in between, so this is the same as one draw per step, at a fraction of the cost."""
+    if updates < 1:
+        return []
+    losses = []
+    for minibatch in buffer.sample(updates * batch_size).split(batch_size):
+        optimiser.zero_grad()
+        value = gradient(minibatch)
+        optimiser.step()
+        target_updater.step()
+        losses.append(float(value))
+    return losses
 
 
 def _has_compiler() -> bool:

@@ -137,14 +137,25 @@ def resolve_demand(
     return DemandSchedule(name, tuple(dict(table.rates[h]) for h in hours))
 
 
-def routes_xml(schedule: DemandSchedule, routes: Sequence[Route]) -> str:
-    """SUMO route file text: one Poisson flow per route and hour (``period="exp(rate)"``)."""
+def routes_xml(
+    schedule: DemandSchedule, routes: Sequence[Route], lane_counts: Mapping[str, int] | None = None
+) -> str:
+    """SUMO route file text: one Poisson flow per route and hour (``period="exp(rate)"``).
+
+    Vehicles enter on the best lane for their route (``departLane="best"``), or, when ``lane_counts``
+    (lanes per edge) says the route starts on a one-lane edge, on that lane (``"first"``): the same
+    lane, without SUMO recomputing the best one at every insertion attempt, which is costly once a
+    queue blocks the entry."""
     lines = [
         "<routes>",
         '    <vType id="car" vClass="passenger"/>',
     ]
     for route in routes:
         lines.append(f"    <route id={quoteattr(route.name)} edges={quoteattr(' '.join(route.edges))}/>")
+    depart_lane = {
+        route.name: "first" if lane_counts is not None and lane_counts.get(route.edges[0]) == 1 else "best"
+        for route in routes
+    }
     flows = []
     for index, block in enumerate(schedule.blocks):
         begin = index * HOUR_S
@@ -155,7 +166,7 @@ def routes_xml(schedule: DemandSchedule, routes: Sequence[Route]) -> str:
             flows.append(
                 f'    <flow id={quoteattr(f"{route.name}.{index}")} type="car" route={quoteattr(route.name)} '
                 f'begin="{begin}" end="{begin + HOUR_S}" period="exp({rate_per_s:.9f})" '
-                'departLane="best" departSpeed="max"/>'
+                f'departLane="{depart_lane[route.name]}" departSpeed="max"/>'
             )
     lines += flows
     lines.append("</routes>")

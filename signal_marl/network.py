@@ -142,3 +142,11 @@ def read_topology(net_file: Path) -> dict[str, SignalTopology]:
             {lane: net.getLane(lane).getSpeed() for lane in sorted(lanes)},
         )
     return result
+
+
+def lane_counts(net_file: Path) -> dict[str, int]:
+    """Lanes of every (non-internal) edge of ``net_file``."""
+    import sumolib
+
+    net = sumolib.net.readNet(str(net_file), withInternal=False)
+    return {edge.getID(): edge.getLaneNumber() for edge in net.getEdges()}

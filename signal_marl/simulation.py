@@ -72,10 +72,13 @@ class Simulation:
             "-n", str(net_file), "-r", str(route_file), "-a", ",".join(map(str, additional_files)),
             "--seed", str(int(seed)), "--begin", "0", "--step-length", "1",
             "--time-to-teleport", "-1", "--no-step-log", "true", "--no-warnings", "true",
-            "--duration-log.disable", "true", "--collision.action", "warn",
+            "--duration-log.disable", "true",
         ]  # fmt: skip
         if max_insertion_delay_s is not None:
             args += ["--max-depart-delay", str(int(max_insertion_delay_s))]
+        # Collision checks change no vehicle's motion here (warnings are off); they only feed the
+        # statistics output's collision count, and cost several per cent of a congested step.
+        args += ["--collision.action", "warn" if output_dir is not None else "none"]
         if output_dir is not None:
             output_dir = Path(output_dir)
             output_dir.mkdir(parents=True, exist_ok=True)

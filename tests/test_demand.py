@@ -280,6 +280,21 @@ def test_routes_xml_skips_zero_rates():
     assert [r.get("id") for r in root.iter("route")] == ["a", "b"]
 
 
+def test_routes_xml_departs_on_the_only_lane_of_one_lane_edges():
+    schedule = DemandSchedule("x", ({"a": 100.0, "b": 100.0},))
+    routes = (Route("a", ("one", "x")), Route("b", ("two", "y")))
+    lanes = {"one": 1, "two": 2, "x": 1, "y": 1}
+    depart = {
+        f.get("route"): f.get("departLane")
+        for f in ET.fromstring(routes_xml(schedule, routes, lanes)).iter("flow")
+    }
+    assert depart == {"a": "first", "b": "best"}
+    unknown = {
+        f.get("route"): f.get("departLane") for f in ET.fromstring(routes_xml(schedule, routes)).iter("flow")
+    }
+    assert unknown == {"a": "best", "b": "best"}
+
+
 def test_routes_xml_period_text():
     text = routes_xml(DemandSchedule("x", ({"a": 900.0},)), (Route("a", ("e",)),))
     assert 'period="exp(0.250000000)"' in text

@@ -228,6 +228,33 @@ def test_training_network_trims_only_what_no_detector_sees(make_env):
         make_env(network="short")
 
 
+def test_cheaper_sumo_settings_leave_the_traffic_unchanged(make_env, monkeypatch, tmp_path):
+    """Entering one-lane edges on "the first" lane instead of "the best" one, and skipping collision
+    checks when no statistics are written, simulate the very same traffic (an oversaturated hour)."""
+
+    def trajectory(**overrides):
+        env = make_env(demand="train", train_range_veh_h=(1500, 2400), network="training",
+                       max_insertion_delay_s=120, **overrides)  # fmt: skip
+        steps = run_episode(env, alternate_every(30), seed=3)
+        pending = len(env.pending_vehicles())
+        env.close()
+        return [(s[0]["C"].tolist(), s[1].get("C")) for s in steps], pending
+
+    real_routes_xml = signal_marl.environment.routes_xml
+    written = []
+    monkeypatch.setattr(
+        signal_marl.environment, "routes_xml", lambda *a: written.append(real_routes_xml(*a)) or written[-1]
+    )
+    fast, pending = trajectory()
+    assert 'departLane="first"' in written[-1] and 'departLane="best"' not in written[-1]
+    assert pending > 20  # the entries are blocked: insertion is retried every second
+    with_collision_checks, _ = trajectory(output_dir=tmp_path)
+    assert (tmp_path / "statistics.xml").is_file()
+    monkeypatch.setattr(signal_marl.environment, "routes_xml", lambda s, r, lanes: real_routes_xml(s, r))
+    best_lane, _ = trajectory()
+    assert fast == with_collision_checks == best_lane
+
+
 def test_max_pressure_beats_keeping_one_phase(make_env):
     env = make_env(demand="1700")
     env.reset(seed=2)
