@@ -86,6 +86,10 @@ class LaneReadings:
     """Vehicles counted by the advance detector in the interval."""
     halting_s: np.ndarray
     """Halting vehicle-seconds in the detection zone over the interval."""
+    time_loss_s: np.ndarray
+    """Vehicle-seconds lost in the detection zone over the interval: every second, the vehicles on
+    the queue detector times one minus their mean speed over the speed limit (SUMO's time loss, as a
+    lane-area detector measures it)."""
     presence: np.ndarray
     """Vehicles on the 55 m stop-bar presence detector at the interval's end."""
     in_zone: np.ndarray
@@ -200,6 +204,9 @@ class SensorBank:
                 free_flow.append(layout.advance_m / topology.lane_speed_m_s[lane])
             self.slices[topology.tls_id] = slice(start, len(self.lanes))
         self.free_flow_travel_time_s = np.array(free_flow)
+        self._speed_limit = [
+            topology.lane_speed_m_s[lane] for topology in topologies for lane in topology.in_lanes
+        ]
         self._index = {lane: i for i, lane in enumerate(self.lanes)}
         self._ids = [(f"sb_{lane}", f"q_{lane}", f"dis_{lane}", f"adv_{lane}") for lane in self.lanes]
         self._advance_pos = {
@@ -215,10 +222,10 @@ class SensorBank:
         n = len(self.lanes)
         # Monotone per-lane totals since the start of the run, one list per quantity (plain lists:
         # they are updated every simulated second): travel-time sum, vehicles crossing the stop
-        # bar, discharged, arrivals, halting vehicle-seconds.
-        self._totals = [[0.0] * n for _ in range(5)]
+        # bar, discharged, arrivals, halting vehicle-seconds, lost vehicle-seconds.
+        self._totals = [[0.0] * n for _ in range(6)]
         self._halting = [0] * n
-        self._snapshots = {tls: np.zeros((5, n)) for tls in self.slices}
+        self._snapshots = {tls: np.zeros((6, n)) for tls in self.slices}
         self._previous_queue = np.zeros(n)
         self._last_decision_s = dict.fromkeys(self.slices, 0)
         # Entry times at the advance detector of the vehicles still between it and the stop bar.
@@ -237,8 +244,8 @@ class SensorBank:
         api = self._sim.api
         now = self._sim.time_s
         e2, e1 = api.lanearea, api.inductionloop
-        tt_sum, crossed_total, discharged, arrivals, halting_s = self._totals
-        halting_now = self._halting
+        tt_sum, crossed_total, discharged, arrivals, halting_s, time_loss_s = self._totals
+        halting_now, speed_limit = self._halting, self._speed_limit
         on_loops, entries = self._on_loops, _entries
         ids_on = e1.getLastStepVehicleIDs
         for i, (sb_id, q_id, dis_id, adv_id) in enumerate(self._ids):
@@ -256,6 +263,9 @@ class SensorBank:
             halting = e2.getLastStepHaltingNumber(q_id)
             halting_now[i] = halting
             halting_s[i] += halting
+            on_zone = e2.getLastStepVehicleNumber(q_id)
+            if on_zone:
+                time_loss_s[i] += on_zone * max(0.0, 1.0 - e2.getLastStepMeanSpeed(q_id) / speed_limit[i])
 
     def _sample_oracle(self) -> None:
         api = self._sim.api
@@ -265,18 +275,22 @@ class SensorBank:
             entered = self._entered[lane]
             ids = api.lane.getLastStepVehicleIDs(lane)
             present = set(ids)
-            halting = 0
+            halting, lost = 0, 0.0
             for vid in ids:
                 if vid not in entered and api.vehicle.getLanePosition(vid) >= self._advance_pos[lane]:
                     entered[vid] = now
                     totals[3][i] += 1
-                halting += api.vehicle.getSpeed(vid) < HALTING_SPEED_M_S
+                speed = api.vehicle.getSpeed(vid)
+                halting += speed < HALTING_SPEED_M_S
+                if vid in entered:  # in the detection zone, as the lane-area detector sees it
+                    lost += max(0.0, 1.0 - speed / self._speed_limit[i])
             for vid in [v for v in entered if v not in present]:
                 totals[0][i] += now - entered.pop(vid)
                 totals[1][i] += 1
                 totals[2][i] += 1
             self._halting[i] = halting
             totals[4][i] += halting
+            totals[5][i] += lost
             self._in_zone[i] = deque(entered.values())
 
     def current_queue(self, lanes: Sequence[str]) -> np.ndarray:
@@ -302,7 +316,7 @@ class SensorBank:
         totals = np.array(self._totals)
         delta = totals[:, lanes] - self._snapshots[tls_id][:, lanes]
         self._snapshots[tls_id] = totals
-        tt_sum, crossed, discharged, arrivals, halting_s = delta
+        tt_sum, crossed, discharged, arrivals, halting_s, time_loss_s = delta
         queue = np.array(self._halting[lanes], dtype=float)
         presence = self._presence(lanes)
         waiting = self._in_zone[lanes]
@@ -321,6 +335,7 @@ class SensorBank:
             stuck=stuck,
             arrivals=arrivals,
             halting_s=halting_s,
+            time_loss_s=time_loss_s,
             presence=presence,
             in_zone=in_zone,
             free_flow_travel_time_s=self.free_flow_travel_time_s[lanes],

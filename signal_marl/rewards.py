@@ -10,7 +10,8 @@ infos (:data:`TERM_KEYS`) so other combinations can be built from them. Also ava
 ``pressure`` (``-(sum(L) - downstream queue)``), ``paper-time-weighted`` (the paper's terms with
 L, D and S counted once per 3 s of the interval) and ``halting-time`` (minus the halting
 vehicle-seconds of the interval: the stopped delay it added, so a 15 s change step and five 3 s keep
-steps are charged alike). :func:`register_reward` adds custom ones.
+steps are charged alike) and ``time-loss`` (minus the vehicle-seconds lost in the detection zones:
+the delay, also of vehicles slowed but not stopped). :func:`register_reward` adds custom ones.
 """
 
 from __future__ import annotations
@@ -113,6 +114,11 @@ def halting_time_reward(inputs: RewardInputs) -> float:
     return -float(inputs.readings.halting_s.sum())
 
 
+def time_loss_reward(inputs: RewardInputs) -> float:
+    """Minus the vehicle-seconds lost in the detection zones over the interval (veh*s)."""
+    return -float(inputs.readings.time_loss_s.sum())
+
+
 def wait_change_reward(inputs: RewardInputs) -> float:
     """Drop in mean halting vehicles (halting vehicle-seconds per second) since the previous interval."""
 
@@ -135,6 +141,7 @@ _REWARDS: dict[str, RewardFn] = {
     "pressure": pressure_reward,
     "paper-time-weighted": paper_time_weighted_reward,
     "halting-time": halting_time_reward,
+    "time-loss": time_loss_reward,
 }
 
 

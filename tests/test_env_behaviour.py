@@ -188,6 +188,32 @@ def test_detectors_agree_with_oracle_on_light_demand(make_env):
         assert np.mean(d == o) > 0.85  # a vehicle on an edge of a zone: 1 s and 1 vehicle-length resolution
 
 
+def test_time_loss_reading_agrees_with_oracle_and_bounds_halting_time(make_env):
+    rewards = {}
+    for mode in ("detector", "oracle"):
+        env = make_env(demand="0800", sensors=mode, reward="time-loss")
+        rewards[mode] = np.array([-s[1]["C"] for s in run_episode(env, alternate_every(20), seed=5)[1:]])
+        env.close()
+    detector, oracle = rewards["detector"], rewards["oracle"]
+    assert detector.sum() > 3000  # vehicle-seconds lost in the zones over the hour
+    # The lane-area detector also sees a vehicle whose back is still in the zone as it leaves (about
+    # 4% more here).
+    assert oracle.sum() <= detector.sum() < 1.08 * oracle.sum()
+    assert np.corrcoef(detector, oracle)[0, 1] > 0.95
+    # A halting vehicle (< 5 km/h at a 56 km/h limit) loses at least 91% of each second.
+    env = make_env(demand="0800")
+    seen, policy = [], alternate_every(20)
+
+    def record(observations, infos):
+        seen.append(env._previous["C"])
+        return policy(observations, infos)
+
+    run_episode(env, record, seed=5)
+    lost, halting = (np.array([getattr(r, k).sum() for r in seen[1:]]) for k in ("time_loss_s", "halting_s"))
+    assert halting.sum() > 1000
+    assert np.all(lost >= (1 - (5 / 3.6) / 15.65) * halting - 1e-9)
+
+
 def test_extended_observation_appends_to_the_paper_one(make_env):
     runs = {}
     for kind in ("paper", "extended"):

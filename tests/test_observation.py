@@ -20,6 +20,7 @@ def readings(queue, travel_time, presence=None, in_zone=None) -> LaneReadings:
         stuck=zeros,
         arrivals=zeros,
         halting_s=zeros,
+        time_loss_s=zeros,
         presence=zeros if presence is None else np.array(presence, dtype=float),
         in_zone=zeros if in_zone is None else np.array(in_zone, dtype=float),
         free_flow_travel_time_s=np.full(n, 10.0),

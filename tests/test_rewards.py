@@ -32,6 +32,7 @@ def readings(
     halting=None,
     duration=3,
     arrivals=None,
+    time_loss=None,
 ) -> LaneReadings:
     n = len(queue)
     return LaneReadings(
@@ -41,6 +42,7 @@ def readings(
         stuck=np.array(stuck, dtype=float),
         arrivals=np.array(arrivals if arrivals is not None else [0] * n, dtype=float),
         halting_s=np.array(halting if halting is not None else [0] * n, dtype=float),
+        time_loss_s=np.array(time_loss if time_loss is not None else [0] * n, dtype=float),
         presence=np.zeros(n),
         in_zone=np.zeros(n),
         free_flow_travel_time_s=np.array(free_flow, dtype=float),
@@ -260,3 +262,12 @@ def test_halting_time_reward_charges_every_halting_second():
     empty = readings([0, 0], [0, 0], [0, 0], [0, 0], [1, 1], halting=[0, 0], duration=3)
     assert halting_time_reward(inputs(empty)) == 0.0
     assert "halting-time" in reward_names()
+
+
+def test_time_loss_reward_is_minus_the_lost_vehicle_seconds():
+    from signal_marl.rewards import time_loss_reward
+
+    # 4.5 + 2.25 lost vehicle-seconds; halting and queues do not enter.
+    r = readings([3, 5], [0, 0], [0, 0], [0, 0], [1, 1], halting=[9, 9], time_loss=[4.5, 2.25])
+    assert time_loss_reward(inputs(r)) == pytest.approx(-6.75)
+    assert "time-loss" in reward_names()
