@@ -2,8 +2,9 @@
 
 Run: ``python benchmarks/train_speed.py [--frames 3000]``. Prints frames (decisions) per second for
 each part, in one process, on the training demand, and the ratios to SUMO's own cost for the same
-simulated time, on the training network and the paper's training demand. The issue's target: the
-500-episode paper recipe in 10 minutes.
+simulated time, on the training network and the paper's training demand. The project's target, the
+500-episode paper recipe in 10 minutes, is measured by running it (``python recipes/dqn.py --preset
+paper``): a few episodes of the full loop mostly time compiling and starting the workers.
 """
 
 from __future__ import annotations
@@ -116,10 +117,8 @@ def main() -> None:
     print(f"  full loop, {args.workers} workers, {args.episodes} episodes (with compile, start-up): "
           f"{loop_fps:6.0f} frames/s "
           f"(ratio to SUMO {sumo_fps / loop_fps:.2f})")  # fmt: skip
-    episodes = max(1, sum(int(b["next", "done"].sum()) for b in batches))
-    frames_500 = 500 * args.frames / episodes
-    minutes = frames_500 / loop_fps / 60
-    print(f"  500 episodes (~{frames_500:,.0f} frames) at the full-loop rate: {minutes:.1f} min")
+    print("  (a short full loop is dominated by compiling and starting the workers: time the 500 episodes")
+    print("   themselves with `python recipes/dqn.py --preset paper`)")
 
 
 if __name__ == "__main__":
