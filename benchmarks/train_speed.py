@@ -76,7 +76,8 @@ def learning(batches: list, updates: int) -> float:
         buffer.extend(batch.select(*recipe.REPLAY_KEYS))
 
     def steps(n: int) -> None:
-        recipe.learn(buffer, n, 16, gradient, optimiser, target)
+        for _ in recipe.learn(buffer, n, 16, gradient, optimiser, target):
+            pass
 
     steps(1)  # compiles
     start = time.perf_counter()

@@ -20,6 +20,7 @@ import math
 import shutil
 import sys
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -267,8 +268,9 @@ def train(config: DQNConfig, out: Path, resume: bool = False, progress: bool = T
             if len(buffer) >= config.replay_start:
                 updates_due += batch.numel() * config.updates_per_frame
                 updates, updates_due = int(updates_due), updates_due % 1
-                losses += learn(buffer, updates, config.batch_size, gradient, optimiser, target_updater)
-                counters["updates"] += updates
+                for value in learn(buffer, updates, config.batch_size, gradient, optimiser, target_updater):
+                    counters["updates"] += 1
+                    losses.append(value)
             collector.update_policy_weights_()
             finished = _episode_stats(batch, episode, config.reward_scale)
             for stats in finished:
@@ -326,21 +328,20 @@ def validate(save, out: Path, scenario: str) -> float:
 
 def learn(
     buffer: ReplayBuffer, updates: int, batch_size: int, gradient, optimiser, target_updater
-) -> list[float]:
-    """``updates`` gradient steps on minibatches of ``batch_size``; return their losses.
+) -> Iterator[float]:
+    """Take ``updates`` gradient steps on minibatches of ``batch_size``, yielding each loss.
 
-    Every minibatch comes from one draw: sampling is uniform with replacement from a buffer that does
-    not change in between, so this is the same as one draw per step, at a fraction of the cost."""
+    Every minibatch comes from one draw: the buffer's default sampler is uniform with replacement and
+    the buffer does not change in between, so this is the same as one draw per step, at a fraction of
+    the cost."""
     if updates < 1:
-        return []
-    losses = []
+        return
     for minibatch in buffer.sample(updates * batch_size).split(batch_size):
         optimiser.zero_grad()
         value = gradient(minibatch)
         optimiser.step()
         target_updater.step()
-        losses.append(float(value))
-    return losses
+        yield float(value)
 
 
 def _has_compiler() -> bool:

@@ -87,9 +87,9 @@ class LaneReadings:
     halting_s: np.ndarray
     """Halting vehicle-seconds in the detection zone over the interval."""
     time_loss_s: np.ndarray
-    """Vehicle-seconds lost in the detection zone over the interval: every second, the vehicles on
-    the queue detector times one minus their mean speed over the speed limit (SUMO's time loss, as a
-    lane-area detector measures it)."""
+    """Vehicle-seconds lost on the queue detector over the interval, estimated every second from its
+    vehicle count and mean speed: ``count * (1 - mean speed / speed limit)``. The oracle sums each
+    vehicle's own time loss in the zone (``1 - speed / its allowed speed``, SUMO's definition)."""
     presence: np.ndarray
     """Vehicles on the 55 m stop-bar presence detector at the interval's end."""
     in_zone: np.ndarray
@@ -214,6 +214,11 @@ class SensorBank:
             for topology in topologies
             for lane in topology.in_lanes
         }
+        self._queue_zone_start = {
+            lane: topology.lane_length_m[lane] - layout.queue_zone_m
+            for topology in topologies
+            for lane in topology.in_lanes
+        }
         self.reset(None)
 
     def reset(self, sim: Simulation | None) -> None:
@@ -277,13 +282,14 @@ class SensorBank:
             present = set(ids)
             halting, lost = 0, 0.0
             for vid in ids:
-                if vid not in entered and api.vehicle.getLanePosition(vid) >= self._advance_pos[lane]:
+                position = api.vehicle.getLanePosition(vid)
+                if vid not in entered and position >= self._advance_pos[lane]:
                     entered[vid] = now
                     totals[3][i] += 1
                 speed = api.vehicle.getSpeed(vid)
                 halting += speed < HALTING_SPEED_M_S
-                if vid in entered:  # in the detection zone, as the lane-area detector sees it
-                    lost += max(0.0, 1.0 - speed / self._speed_limit[i])
+                if position >= self._queue_zone_start[lane]:  # on the queue detector
+                    lost += max(0.0, 1.0 - speed / api.vehicle.getAllowedSpeed(vid))
             for vid in [v for v in entered if v not in present]:
                 totals[0][i] += now - entered.pop(vid)
                 totals[1][i] += 1

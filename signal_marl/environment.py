@@ -154,8 +154,8 @@ class SignalParallelEnv(ParallelEnv):
     (``"oracle"``).
 
     **Reward.** ``reward="paper"`` (default): the paper's multi-goal reward; ``"queue"``,
-    ``"wait-change"``, ``"pressure"``, ``"paper-time-weighted"``, ``"halting-time"`` or any name
-    added by :func:`signal_marl.register_reward`. The paper's terms are in every info:
+    ``"wait-change"``, ``"pressure"``, ``"paper-time-weighted"``, ``"halting-time"``, ``"time-loss"``
+    or any name added by :func:`signal_marl.register_reward`. The paper's terms are in every info:
     ``queue_veh``, ``delay_ratio``, ``discharged_veh``, ``stuck_veh``, ``penalty``; with ``time_s``,
     ``due``, ``phase``, ``elapsed_green_s``, ``counter`` and ``action_mask``. Keys are fixed from
     ``reset`` on.

@@ -84,6 +84,36 @@ def test_td_target_discounts_by_simulated_time(time_discount):
     torch.testing.assert_close(target, expected)
 
 
+def test_learn_takes_one_step_per_minibatch_from_one_draw():
+    recipe = load_recipe()
+    buffer = recipe.ReplayBuffer(storage=recipe.LazyTensorStorage(100))
+    buffer.extend(TensorDict({"x": torch.arange(100.0)}, batch_size=[100]))
+    calls = {"zero_grad": 0, "step": 0, "target": 0}
+    seen = []
+
+    class Counter:
+        def __init__(self, name):
+            self.name = name
+
+        def __call__(self):
+            calls[self.name] += 1
+
+    optimiser = type("Optimiser", (), {"zero_grad": Counter("zero_grad"), "step": Counter("step")})()
+    target = type("Target", (), {"step": Counter("target")})()
+
+    def gradient(minibatch):
+        seen.append(minibatch["x"].clone())
+        return minibatch["x"].mean()
+
+    losses = list(recipe.learn(buffer, 5, 16, gradient, optimiser, target))
+    assert len(losses) == len(seen) == 5
+    assert calls == {"zero_grad": 5, "step": 5, "target": 5}
+    assert all(batch.shape == (16,) for batch in seen)
+    assert losses == pytest.approx([float(batch.mean()) for batch in seen])
+    assert len(torch.cat(seen).unique()) > 40  # 80 draws with replacement from 100: about 55 distinct
+    assert list(recipe.learn(buffer, 0, 16, gradient, optimiser, target)) == []
+
+
 def tiny_config(recipe, **overrides):
     base = {"episodes": 2, "replay_start": 200, "frames_per_batch": 64, "collector_workers": 0,
             "checkpoint_every": 1, "eps_steps": 500}  # fmt: skip

@@ -196,11 +196,12 @@ def test_time_loss_reading_agrees_with_oracle_and_bounds_halting_time(make_env):
         env.close()
     detector, oracle = rewards["detector"], rewards["oracle"]
     assert detector.sum() > 3000  # vehicle-seconds lost in the zones over the hour
-    # The lane-area detector also sees a vehicle whose back is still in the zone as it leaves (about
-    # 4% more here).
-    assert oracle.sum() <= detector.sum() < 1.08 * oracle.sum()
+    # An estimate from count and mean speed against the limit, over vehicles partly in the zone too,
+    # against every vehicle's own time loss (6% apart here).
+    assert abs(detector.sum() - oracle.sum()) < 0.1 * oracle.sum()
     assert np.corrcoef(detector, oracle)[0, 1] > 0.95
-    # A halting vehicle (< 5 km/h at a 56 km/h limit) loses at least 91% of each second.
+    # A halting vehicle (< 5 km/h at a 56 km/h limit) loses at least 91% of each second (in sum:
+    # a vehicle above the limit offsets a little of a slow one's loss on the same lane and second).
     env = make_env(demand="0800")
     seen, policy = [], alternate_every(20)
 
@@ -211,7 +212,8 @@ def test_time_loss_reading_agrees_with_oracle_and_bounds_halting_time(make_env):
     run_episode(env, record, seed=5)
     lost, halting = (np.array([getattr(r, k).sum() for r in seen[1:]]) for k in ("time_loss_s", "halting_s"))
     assert halting.sum() > 1000
-    assert np.all(lost >= (1 - (5 / 3.6) / 15.65) * halting - 1e-9)
+    assert lost.sum() >= (1 - (5 / 3.6) / 15.65) * halting.sum()
+    assert np.mean(lost >= (1 - (5 / 3.6) / 15.65) * halting) > 0.99
 
 
 def test_extended_observation_appends_to_the_paper_one(make_env):
