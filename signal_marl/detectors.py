@@ -194,19 +194,16 @@ class SensorBank:
         self.lanes: list[str] = []
         self.exit_lanes: list[str] = []
         self.slices: dict[str, slice] = {}
-        free_flow = []
+        self._speed_limit: list[float] = []
         for topology in topologies:
             check_layout(topology, layout)
             start = len(self.lanes)
             for lane in topology.in_lanes:
                 self.lanes.append(lane)
                 self.exit_lanes.append(_exit_lane(topology, lane))
-                free_flow.append(layout.advance_m / topology.lane_speed_m_s[lane])
+                self._speed_limit.append(topology.lane_speed_m_s[lane])
             self.slices[topology.tls_id] = slice(start, len(self.lanes))
-        self.free_flow_travel_time_s = np.array(free_flow)
-        self._speed_limit = [
-            topology.lane_speed_m_s[lane] for topology in topologies for lane in topology.in_lanes
-        ]
+        self.free_flow_travel_time_s = layout.advance_m / np.array(self._speed_limit)
         self._index = {lane: i for i, lane in enumerate(self.lanes)}
         self._ids = [(f"sb_{lane}", f"q_{lane}", f"dis_{lane}", f"adv_{lane}") for lane in self.lanes]
         self._advance_pos = {

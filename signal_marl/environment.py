@@ -23,7 +23,7 @@ from pettingzoo.utils.conversions import parallel_to_aec
 from signal_marl.demand import TRAIN, DemandSchedule, demand_names, load_volumes, resolve_demand, routes_xml
 from signal_marl.detectors import SENSOR_MODES, DetectorLayout, LaneReadings, SensorBank, write_detector_file
 from signal_marl.errors import ActionError, ConfigurationError, EnvStateError, SimulationError
-from signal_marl.network import build_network, lane_counts, networks_root, read_topology
+from signal_marl.network import build_network, lane_counts, networks_root, read_net, signal_topologies
 from signal_marl.observation import OBSERVATIONS, build_observation, observation_space
 from signal_marl.registry import Scenario, spec
 from signal_marl.rewards import TERM_KEYS, PaperWeights, RewardInputs, get_reward, reward_names, reward_terms
@@ -198,8 +198,9 @@ class SignalParallelEnv(ParallelEnv):
         valid_demand = demand_names(self._volumes, scenario.periods)
         if config.demand not in valid_demand:
             raise ConfigurationError(f"unknown demand {config.demand!r}; valid: {valid_demand}")
-        topology = read_topology(self._net_file)
-        self._lane_counts = lane_counts(self._net_file)
+        net = read_net(self._net_file)
+        topology = signal_topologies(net)
+        self._lane_counts = lane_counts(net)
         missing = [p.tls_id for p in scenario.plans if p.tls_id not in topology]
         if missing:
             raise ConfigurationError(f"signal plans name traffic lights {missing} absent from the network")

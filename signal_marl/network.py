@@ -14,6 +14,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
+from typing import Any
 
 from signal_marl.cache import cache_dir, file_lock
 from signal_marl.errors import NetworkBuildError
@@ -112,11 +113,20 @@ class SignalTopology:
         return tuple(dict.fromkeys(link.out_lane for link in self.links))
 
 
-def read_topology(net_file: Path) -> dict[str, SignalTopology]:
-    """Every traffic light of ``net_file`` with its links, conflict pairs and lane geometry."""
+def read_net(net_file: Path) -> Any:
+    """``net_file`` parsed by sumolib (without internal lanes): read once, query with the functions below."""
     import sumolib
 
-    net = sumolib.net.readNet(str(net_file), withInternal=False)
+    return sumolib.net.readNet(str(net_file), withInternal=False)
+
+
+def read_topology(net_file: Path) -> dict[str, SignalTopology]:
+    """Every traffic light of ``net_file`` with its links, conflict pairs and lane geometry."""
+    return signal_topologies(read_net(net_file))
+
+
+def signal_topologies(net: Any) -> dict[str, SignalTopology]:
+    """Every traffic light of a parsed network (:func:`read_net`); see :func:`read_topology`."""
     result = {}
     for tls in sorted(net.getTrafficLights(), key=lambda t: t.getID()):
         links, junction_index = [], {}
@@ -144,9 +154,6 @@ def read_topology(net_file: Path) -> dict[str, SignalTopology]:
     return result
 
 
-def lane_counts(net_file: Path) -> dict[str, int]:
-    """Lanes of every (non-internal) edge of ``net_file``."""
-    import sumolib
-
-    net = sumolib.net.readNet(str(net_file), withInternal=False)
+def lane_counts(net: Any) -> dict[str, int]:
+    """Lanes of every (non-internal) edge of a parsed network (:func:`read_net`)."""
     return {edge.getID(): edge.getLaneNumber() for edge in net.getEdges()}
