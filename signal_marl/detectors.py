@@ -95,11 +95,6 @@ class LaneReadings:
     in_zone: np.ndarray
     """Vehicles between the advance loop and the stop bar at the interval's end (advance count minus
     stop-bar count: input-output counting), moving or queued."""
-    advance_gap_s: np.ndarray
-    """Seconds since the advance loop last detected a vehicle (0 while one is on it), at the interval's
-    end: the gap timer of actuated control. Oracle: seconds since a vehicle last passed the point."""
-    stop_bar_gap_s: np.ndarray
-    """The same for the stop-bar loop."""
     free_flow_travel_time_s: np.ndarray
     """Advance -> stop-bar distance over the speed limit: the desired travel time."""
     duration_s: int
@@ -232,8 +227,6 @@ class SensorBank:
         # bar, discharged, arrivals, halting vehicle-seconds, lost vehicle-seconds.
         self._totals = [[0.0] * n for _ in range(6)]
         self._halting = [0] * n
-        # When the advance and stop-bar loops last saw a vehicle (the start of the run if never).
-        self._last_seen_s = [[0] * n, [0] * n]
         self._snapshots = {tls: np.zeros((6, n)) for tls in self.slices}
         self._previous_queue = np.zeros(n)
         self._last_decision_s = dict.fromkeys(self.slices, 0)
@@ -257,19 +250,13 @@ class SensorBank:
         halting_now, speed_limit = self._halting, self._speed_limit
         on_loops, entries = self._on_loops, _entries
         ids_on = e1.getLastStepVehicleIDs
-        seen_advance, seen_stop_bar = self._last_seen_s
         for i, (sb_id, q_id, dis_id, adv_id) in enumerate(self._ids):
             zone = self._in_zone[i]
-            on_advance, on_stop_bar = ids_on(adv_id), ids_on(sb_id)
-            if on_advance:
-                seen_advance[i] = now
-            if on_stop_bar:
-                seen_stop_bar[i] = now
-            entering = entries(on_loops, adv_id, on_advance)
+            entering = entries(on_loops, adv_id, ids_on(adv_id))
             if entering:
                 arrivals[i] += entering
                 zone.extend([now] * entering)
-            crossed = entries(on_loops, sb_id, on_stop_bar)
+            crossed = entries(on_loops, sb_id, ids_on(sb_id))
             if crossed:
                 crossed_total[i] += crossed
                 for _ in range(crossed):
@@ -296,13 +283,11 @@ class SensorBank:
                 if vid not in entered and position >= self._advance_pos[lane]:
                     entered[vid] = now
                     totals[3][i] += 1
-                    self._last_seen_s[0][i] = now
                 speed = api.vehicle.getSpeed(vid)
                 halting += speed < HALTING_SPEED_M_S
                 if position >= self._queue_zone_start[lane]:  # on the queue detector
                     lost += max(0.0, 1.0 - speed / api.vehicle.getAllowedSpeed(vid))
             for vid in [v for v in entered if v not in present]:
-                self._last_seen_s[1][i] = now
                 totals[0][i] += now - entered.pop(vid)
                 totals[1][i] += 1
                 totals[2][i] += 1
@@ -356,8 +341,6 @@ class SensorBank:
             time_loss_s=time_loss_s,
             presence=presence,
             in_zone=in_zone,
-            advance_gap_s=time_s - np.array(self._last_seen_s[0][lanes], dtype=float),
-            stop_bar_gap_s=time_s - np.array(self._last_seen_s[1][lanes], dtype=float),
             free_flow_travel_time_s=self.free_flow_travel_time_s[lanes],
             duration_s=duration,
         )

@@ -33,10 +33,8 @@ CHECKPOINT_FORMAT = "signal_marl.dqn/1"
 def observation_scale(num_lanes: int, num_phases: int, kind: str = "paper") -> torch.Tensor:
     """Per-entry divisor that brings every observation entry to order one (see :mod:`observation`)."""
     scale = [60.0] * num_lanes + [10.0] * num_lanes + [1.0] * num_phases + [60.0]
-    if kind != "paper":
+    if kind == "extended":
         scale += [5.0] * num_lanes + [10.0] * num_lanes
-    if kind == "gaps":
-        scale += [10.0] * (2 * num_lanes)
     return torch.tensor(scale)
 
 

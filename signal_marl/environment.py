@@ -53,8 +53,8 @@ class EnvConfig:
     (``"morning"``, ``"midday"``, ``"evening"``) or one hour of the volume table (``"1700"``)."""
     reward: str = "paper"
     observation: str = "paper"
-    """``"paper"`` (the paper's state), ``"extended"`` (also presence and vehicles in the zone per
-    lane) or ``"gaps"`` (also the loops' gap timers); see :mod:`signal_marl.observation`."""
+    """``"paper"`` (the paper's state) or ``"extended"`` (also presence and vehicles in the zone per
+    lane); see :mod:`signal_marl.observation`."""
     sensors: str = "detector"
     """``"detector"`` (loop / lane-area / multi-entry-exit detectors) or ``"oracle"`` (ground truth)."""
     backend: str = "libsumo"
@@ -150,8 +150,8 @@ class SignalParallelEnv(ParallelEnv):
     **Observation.** A ``Box`` per agent, see :mod:`signal_marl.observation`: per incoming lane the
     mean advance -> stop-bar travel time (s) and queue (veh), then the one-hot phase and the elapsed
     green (s); ``observation="extended"`` adds per lane the vehicles on the presence detector and
-    between the loops, ``"gaps"`` also the advance and stop-bar loops' gap timers (s). Readings come
-    from detectors (``sensors="detector"``) or ground truth (``"oracle"``).
+    between the loops. Readings come from detectors (``sensors="detector"``) or ground truth
+    (``"oracle"``).
 
     **Reward.** ``reward="paper"`` (default): the paper's multi-goal reward; ``"queue"``,
     ``"wait-change"``, ``"pressure"``, ``"paper-time-weighted"``, ``"halting-time"``, ``"time-loss"``

@@ -22,15 +22,6 @@ slice                          unit    meaning
 ``[3n + p + 1, 4n + p + 1)``   veh     vehicles between the advance loop and the stop bar per
                                        lane (input-output count: moving or queued)
 =============================  ======  ========================================================
-
-``"gaps"`` appends to ``"extended"`` the gap timers of the advance and stop-bar loops, as actuated
-controllers keep them: how long ago each loop last saw a vehicle (0 while one is on it), capped at
-:data:`GAP_CAP_S`. They tell how far the last arrival has come, which counts do not.
-
-=============================  ======  ========================================================
-``[4n + p + 1, 5n + p + 1)``   s       seconds since the advance loop last saw a vehicle
-``[5n + p + 1, 6n + p + 1)``   s       seconds since the stop-bar loop last saw a vehicle
-=============================  ======  ========================================================
 """
 
 from __future__ import annotations
@@ -41,17 +32,14 @@ from gymnasium import spaces
 from signal_marl.detectors import LaneReadings
 from signal_marl.errors import ConfigurationError
 
-OBSERVATIONS = ("paper", "extended", "gaps")
-GAP_CAP_S = 60.0
-"""Gap timers read at most this (a longer gap tells nothing more)."""
-_LANE_BLOCKS = {"paper": 2, "extended": 4, "gaps": 6}
+OBSERVATIONS = ("paper", "extended")
 
 
 def observation_size(num_lanes: int, num_phases: int, kind: str = "paper") -> int:
     """Number of entries of an agent's observation."""
     if kind not in OBSERVATIONS:
         raise ConfigurationError(f"observation must be one of {OBSERVATIONS}, got {kind!r}")
-    return _LANE_BLOCKS[kind] * num_lanes + num_phases + 1
+    return (2 if kind == "paper" else 4) * num_lanes + num_phases + 1
 
 
 def observation_space(num_lanes: int, num_phases: int, kind: str = "paper") -> spaces.Box:
@@ -63,15 +51,13 @@ def observation_space(num_lanes: int, num_phases: int, kind: str = "paper") -> s
 def build_observation(
     readings: LaneReadings, phase: int, num_phases: int, elapsed_green_s: float, kind: str = "paper"
 ) -> np.ndarray:
-    """Concatenate travel times, queues, the one-hot phase and the elapsed green (``extended``: and
-    presence and vehicles in the zone; ``gaps``: and the loops' gap timers)."""
-    if kind not in OBSERVATIONS:
-        raise ConfigurationError(f"observation must be one of {OBSERVATIONS}, got {kind!r}")
+    """Concatenate travel times, queues, the one-hot phase and the elapsed green (and, ``extended``,
+    presence and vehicles in the zone)."""
     one_hot = np.zeros(num_phases)
     one_hot[phase] = 1.0
     parts = [readings.travel_time_s, readings.queue, one_hot, [float(elapsed_green_s)]]
-    if kind != "paper":
+    if kind == "extended":
         parts += [readings.presence, readings.in_zone]
-    if kind == "gaps":
-        parts += [np.minimum(gap, GAP_CAP_S) for gap in (readings.advance_gap_s, readings.stop_bar_gap_s)]
+    elif kind != "paper":
+        raise ConfigurationError(f"observation must be one of {OBSERVATIONS}, got {kind!r}")
     return np.concatenate(parts).astype(np.float32)

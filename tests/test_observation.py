@@ -7,10 +7,10 @@ import pytest
 
 from signal_marl.detectors import LaneReadings
 from signal_marl.errors import ConfigurationError
-from signal_marl.observation import GAP_CAP_S, build_observation, observation_space
+from signal_marl.observation import build_observation, observation_space
 
 
-def readings(queue, travel_time, presence=None, in_zone=None, gaps=None) -> LaneReadings:
+def readings(queue, travel_time, presence=None, in_zone=None) -> LaneReadings:
     n = len(queue)
     zeros = np.zeros(n)
     return LaneReadings(
@@ -23,8 +23,6 @@ def readings(queue, travel_time, presence=None, in_zone=None, gaps=None) -> Lane
         time_loss_s=zeros,
         presence=zeros if presence is None else np.array(presence, dtype=float),
         in_zone=zeros if in_zone is None else np.array(in_zone, dtype=float),
-        advance_gap_s=zeros if gaps is None else np.array(gaps[0], dtype=float),
-        stop_bar_gap_s=zeros if gaps is None else np.array(gaps[1], dtype=float),
         free_flow_travel_time_s=np.full(n, 10.0),
         duration_s=3,
     )
@@ -87,16 +85,6 @@ def test_extended_observation_layout():
     np.testing.assert_array_equal(obs, np.array(expected, dtype=np.float32))
     assert observation_space(2, 2, "extended").contains(obs)
     assert observation_space(4, 2, "extended").shape == (19,)
-
-
-def test_gaps_observation_layout_caps_the_gap_timers():
-    r = readings(queue=[3, 0], travel_time=[12.5, 0.0], presence=[2, 1], in_zone=[4, 6],
-                 gaps=([0.0, 75.0], [3.0, 60.0]))  # fmt: skip
-    obs = build_observation(r, phase=1, num_phases=2, elapsed_green_s=5, kind="gaps")
-    expected = [12.5, 0.0, 3, 0, 0, 1, 5, 2, 1, 4, 6, 0, GAP_CAP_S, 3, GAP_CAP_S]
-    np.testing.assert_array_equal(obs, np.array(expected, dtype=np.float32))
-    assert observation_space(2, 2, "gaps").contains(obs)
-    assert observation_space(4, 2, "gaps").shape == (27,)
 
 
 def test_unknown_observation_kind():
