@@ -10,7 +10,6 @@ paper``): a few episodes of the full loop mostly time compiling and starting the
 from __future__ import annotations
 
 import argparse
-import functools
 import tempfile
 import time
 from pathlib import Path
@@ -69,7 +68,7 @@ def learning(batches: list, updates: int) -> float:
     policy = build_policy(batches[0][GROUP, "observation"].shape[-1], (32, 16), None)
     loss, target = recipe.make_loss(policy, config)
     optimiser = torch.optim.Adam(loss.parameters(), lr=1e-3, fused=True)
-    gradient = torch.compile(functools.partial(recipe._gradient, loss))
+    gradient = recipe.make_gradient(loss)
     buffer = ReplayBuffer(storage=LazyTensorStorage(100_000))
     for batch in batches:
         batch["next", GROUP, "steps_to_next_obs"] = torch.ones_like(batch["next", GROUP, "reward"])

@@ -20,11 +20,12 @@ import math
 import shutil
 import sys
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
 import torch
+from tensordict import TensorDictBase
 from tensordict.nn import TensorDictSequential
 from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, ReplayBuffer
@@ -208,11 +209,9 @@ def train(config: DQNConfig, out: Path, resume: bool = False, progress: bool = T
 
     # -- optimiser --------------------------------------------------------------------------------
     optimiser = torch.optim.Adam(loss.parameters(), lr=config.lr, fused=True)
-    # The loss and its backward pass, compiled once (about 10 s) into one graph: the paper's tiny
-    # network makes each update pure Python overhead otherwise.
-    gradient = functools.partial(_gradient, loss)
-    if config.compile and _has_compiler():
-        gradient = torch.compile(gradient)
+    # The loss compiled once (about 10 s) into one graph: the paper's tiny network makes each update
+    # pure Python overhead otherwise.
+    gradient = make_gradient(loss, compile=config.compile and _has_compiler())
 
     counters = {"frames": 0, "episodes": 0, "updates": 0, "best_validation_delay_s": math.inf}
     if state is not None:
@@ -353,11 +352,41 @@ def _has_compiler() -> bool:
     return False
 
 
-def _gradient(loss: DQNLoss, sample) -> torch.Tensor:
-    """Accumulate the gradient of the loss on ``sample``; return the loss value."""
-    value = loss(sample)["loss"]
-    value.backward()
-    return value.detach()
+def make_gradient(loss: DQNLoss, compile: bool = True) -> Callable[[TensorDictBase], torch.Tensor]:
+    """``gradient(sample)``: accumulate the gradient of the loss on ``sample``; return the loss value.
+
+    Compiled, the loss is one graph (``fullgraph``: no break) whose backward is compiled with it. The
+    first call compiles; later calls skip dynamo's guard checks, which cost about as much as the
+    graph itself: every minibatch has the same keys, shapes and dtypes and gradients are always on,
+    so the one graph is always the right one."""
+
+    def value_of(sample: TensorDictBase) -> torch.Tensor:
+        return loss(sample)["loss"]
+
+    if not compile:
+
+        def gradient(sample: TensorDictBase) -> torch.Tensor:
+            value = value_of(sample)
+            value.backward()
+            return value.detach()
+
+        return gradient
+
+    compiled = torch.compile(value_of, fullgraph=True)
+    compiled_once = False
+
+    def compiled_gradient(sample: TensorDictBase) -> torch.Tensor:
+        nonlocal compiled_once
+        if compiled_once:
+            with torch.compiler.set_stance("default", skip_guard_eval_unsafe=True):
+                value = compiled(sample)
+        else:
+            value = compiled(sample)
+            compiled_once = True
+        value.backward()
+        return value.detach()
+
+    return compiled_gradient
 
 
 def _episode_stats(batch, running: dict, reward_scale: float) -> list[dict]:

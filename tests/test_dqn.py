@@ -84,6 +84,43 @@ def test_td_target_discounts_by_simulated_time(time_discount):
     torch.testing.assert_close(target, expected)
 
 
+def test_compiled_gradient_matches_the_eager_one_step_by_step():
+    recipe = load_recipe()
+    config = recipe.make_config("paper", target_update=3)  # a target update inside the run
+    g = torch.Generator().manual_seed(0)
+    n = 96
+    data = TensorDict(
+        {GROUP: {"observation": torch.rand(n, 1, 11, generator=g) * 20,
+                 "action": torch.randint(0, 2, (n, 1), generator=g),
+                 "action_mask": torch.ones(n, 1, 2, dtype=torch.bool)},
+         "next": {GROUP: {"observation": torch.rand(n, 1, 11, generator=g) * 20,
+                          "action_mask": torch.ones(n, 1, 2, dtype=torch.bool),
+                          "reward": -torch.rand(n, 1, 1, generator=g) * 10,
+                          "done": torch.zeros(n, 1, 1, dtype=torch.bool),
+                          "terminated": torch.zeros(n, 1, 1, dtype=torch.bool),
+                          "steps_to_next_obs": torch.ones(n, 1, 1)}}},
+        batch_size=[n],
+    )  # fmt: skip
+    runs = []
+    for compiled in (False, True):
+        torch.manual_seed(1)
+        loss, target = recipe.make_loss(signal_marl.dqn.build_policy(11, (32, 16), None), config)
+        optimiser = torch.optim.Adam(loss.parameters(), lr=1e-2)
+        gradient = recipe.make_gradient(loss, compile=compiled)
+        values = []
+        for minibatch in data.split(16):  # six steps: weights and target weights change in between
+            optimiser.zero_grad()
+            values.append(float(gradient(minibatch)))
+            optimiser.step()
+            target.step()
+        runs.append((values, [p.detach().clone() for p in loss.parameters()]))
+    (eager, eager_params), (compiled, compiled_params) = runs
+    assert compiled == pytest.approx(eager, rel=1e-4)
+    assert len(set(eager)) == len(eager)  # the loss really moved
+    for a, b in zip(eager_params, compiled_params, strict=True):
+        torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-5)
+
+
 def test_learn_takes_one_step_per_minibatch_from_one_draw():
     recipe = load_recipe()
     buffer = recipe.ReplayBuffer(storage=recipe.LazyTensorStorage(100))
