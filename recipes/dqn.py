@@ -58,7 +58,7 @@ class DQNConfig:
     updates_per_frame: float = 1.0
     """Gradient steps per collected frame (fractions accumulate: 1/3 is one step every 3 frames)."""
     compile: bool = True
-    """Compile the loss and its backward pass with ``torch.compile`` (same result, faster updates)."""
+    """Compile the loss with ``torch.compile`` (see :func:`make_gradient`; same result, faster updates)."""
     double_dqn: bool = False
     time_discount: bool = False
     """Discount by simulated time (gamma per scenario decision step, the paper's 3 s, so gamma**5
@@ -356,37 +356,37 @@ def make_gradient(loss: DQNLoss, compile: bool = True) -> Callable[[TensorDictBa
     """``gradient(sample)``: accumulate the gradient of the loss on ``sample``; return the loss value.
 
     Compiled, the loss is one graph (``fullgraph``: no break) whose backward is compiled with it. The
-    first call compiles; later calls skip dynamo's guard checks, which cost about as much as the
-    graph itself: every minibatch has the same keys, shapes and dtypes and gradients are always on,
-    so the one graph is always the right one."""
+    first call compiles; later calls skip dynamo's guard checks (about a sixth of an update): every
+    minibatch has the same keys, shapes and dtypes and gradients are always on, so the one graph is
+    always the right one."""
 
     def value_of(sample: TensorDictBase) -> torch.Tensor:
         return loss(sample)["loss"]
 
-    if not compile:
+    if compile:
+        value_of = _guards_checked_once(torch.compile(value_of, fullgraph=True))
 
-        def gradient(sample: TensorDictBase) -> torch.Tensor:
-            value = value_of(sample)
-            value.backward()
-            return value.detach()
-
-        return gradient
-
-    compiled = torch.compile(value_of, fullgraph=True)
-    compiled_once = False
-
-    def compiled_gradient(sample: TensorDictBase) -> torch.Tensor:
-        nonlocal compiled_once
-        if compiled_once:
-            with torch.compiler.set_stance("default", skip_guard_eval_unsafe=True):
-                value = compiled(sample)
-        else:
-            value = compiled(sample)
-            compiled_once = True
+    def gradient(sample: TensorDictBase) -> torch.Tensor:
+        value = value_of(sample)
         value.backward()
         return value.detach()
 
-    return compiled_gradient
+    return gradient
+
+
+def _guards_checked_once(compiled: Callable) -> Callable:
+    """``compiled`` whose first call compiles and checks guards, and whose later calls skip them."""
+    calls = 0
+
+    def call(*args):
+        nonlocal calls
+        calls += 1
+        if calls == 1:
+            return compiled(*args)
+        with torch.compiler.set_stance("default", skip_guard_eval_unsafe=True):
+            return compiled(*args)
+
+    return call
 
 
 def _episode_stats(batch, running: dict, reward_scale: float) -> list[dict]:
