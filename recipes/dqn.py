@@ -376,12 +376,12 @@ def make_gradient(loss: DQNLoss, compile: bool = True) -> Callable[[TensorDictBa
 
 def _guards_checked_once(compiled: Callable) -> Callable:
     """``compiled`` whose first call compiles and checks guards, and whose later calls skip them."""
-    calls = 0
+    compiled_once = False
 
     def call(*args):
-        nonlocal calls
-        calls += 1
-        if calls == 1:
+        nonlocal compiled_once
+        if not compiled_once:
+            compiled_once = True
             return compiled(*args)
         with torch.compiler.set_stance("default", skip_guard_eval_unsafe=True):
             return compiled(*args)

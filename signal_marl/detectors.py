@@ -195,6 +195,8 @@ class SensorBank:
         self.exit_lanes: list[str] = []
         self.slices: dict[str, slice] = {}
         self._speed_limit: list[float] = []
+        self._advance_pos: dict[str, float] = {}
+        self._queue_zone_start: dict[str, float] = {}
         for topology in topologies:
             check_layout(topology, layout)
             start = len(self.lanes)
@@ -202,20 +204,12 @@ class SensorBank:
                 self.lanes.append(lane)
                 self.exit_lanes.append(_exit_lane(topology, lane))
                 self._speed_limit.append(topology.lane_speed_m_s[lane])
+                self._advance_pos[lane] = topology.lane_length_m[lane] - layout.advance_m
+                self._queue_zone_start[lane] = topology.lane_length_m[lane] - layout.queue_zone_m
             self.slices[topology.tls_id] = slice(start, len(self.lanes))
         self.free_flow_travel_time_s = layout.advance_m / np.array(self._speed_limit)
         self._index = {lane: i for i, lane in enumerate(self.lanes)}
         self._ids = [(f"sb_{lane}", f"q_{lane}", f"dis_{lane}", f"adv_{lane}") for lane in self.lanes]
-        self._advance_pos = {
-            lane: topology.lane_length_m[lane] - layout.advance_m
-            for topology in topologies
-            for lane in topology.in_lanes
-        }
-        self._queue_zone_start = {
-            lane: topology.lane_length_m[lane] - layout.queue_zone_m
-            for topology in topologies
-            for lane in topology.in_lanes
-        }
         self.reset(None)
 
     def reset(self, sim: Simulation | None) -> None:

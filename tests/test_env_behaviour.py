@@ -12,6 +12,7 @@ import pytest
 
 import signal_marl
 from signal_marl.controllers import MaxPressureController
+from signal_marl.detectors import HALTING_SPEED_M_S
 from signal_marl.evaluation import controller_context
 from tests.conftest import run_episode
 
@@ -211,9 +212,10 @@ def test_time_loss_reading_agrees_with_oracle_and_bounds_halting_time(make_env):
 
     run_episode(env, record, seed=5)
     lost, halting = (np.array([getattr(r, k).sum() for r in seen[1:]]) for k in ("time_loss_s", "halting_s"))
+    least_lost = 1 - HALTING_SPEED_M_S / 15.65  # per halting vehicle-second, at the 56 km/h limit
     assert halting.sum() > 1000
-    assert lost.sum() >= (1 - (5 / 3.6) / 15.65) * halting.sum()
-    assert np.mean(lost >= (1 - (5 / 3.6) / 15.65) * halting) > 0.99
+    assert lost.sum() >= least_lost * halting.sum()
+    assert np.mean(lost >= least_lost * halting) > 0.99
 
 
 def test_extended_observation_appends_to_the_paper_one(make_env):
