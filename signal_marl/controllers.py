@@ -21,7 +21,7 @@ name                      rule
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Protocol, runtime_checkable
 
 import numpy as np
@@ -47,6 +47,8 @@ class ControllerContext:
     """Per agent and incoming lane, the ``(agent, lane index)`` its exit lane leads to, if any."""
     seed: int | None = None
     """The episode's seed, for controllers with randomness of their own."""
+    phase_groups: Mapping[str, tuple[str, ...]] = field(default_factory=dict)
+    """Per agent, the direction group of each phase (``("WE", "NS")`` for the reference plan)."""
 
 
 @runtime_checkable
@@ -241,6 +243,25 @@ class MaxPressureController(_Base):
             phase = int(info["phase"])
             next_phase = (phase + 1) % len(pressure)
             actions[agent] = CHANGE if pressure[next_phase] > pressure[phase] else KEEP
+        return actions
+
+
+class HoldGroupController(_Base):
+    """Holds one direction group's green at every signal for the whole episode (changing once, at the
+    first decision, where another group starts green). Not a baseline: under it, that group's vehicles
+    never meet a red, which is how :func:`~signal_marl.evaluation.delay_floor` measures the delay no
+    signal timing can remove."""
+
+    def __init__(self, group: str) -> None:
+        self.group = group
+        self.name = f"hold-{group}"
+
+    def act(self, observations, infos):
+        actions = {}
+        for agent, info in infos.items():
+            groups = self.context.phase_groups[agent]
+            elsewhere = self.group in groups and groups[int(info["phase"])] != self.group
+            actions[agent] = CHANGE if info["due"] and elsewhere else KEEP
         return actions
 
 

@@ -35,9 +35,15 @@ from typing import Any
 
 import numpy as np
 
-from signal_marl.controllers import BASELINES, Controller, ControllerContext, make_controller
+from signal_marl.controllers import (
+    BASELINES,
+    Controller,
+    ControllerContext,
+    HoldGroupController,
+    make_controller,
+)
 from signal_marl.environment import parallel_env
-from signal_marl.errors import ConfigurationError
+from signal_marl.errors import ConfigurationError, SimulationError
 from signal_marl.registry import spec
 
 SUMMARY_FIELDS = (
@@ -124,6 +130,7 @@ def controller_context(env, seed: int | None = None) -> ControllerContext:
         lane_volumes_veh_h=env.lane_volumes_veh_h(),
         downstream=env.downstream_lanes,
         seed=seed,
+        phase_groups=env.phase_groups,
     )
 
 
@@ -338,6 +345,43 @@ def evaluate(
     return evaluation
 
 
+FLOOR_FIELDS = ("period", "seed", "floor_delay_s", "vehicles")
+"""Columns of ``floor.csv`` (see :func:`delay_floor`)."""
+
+
+def delay_floor(
+    scenario: str = "douglas-70th-v0",
+    periods: str | Sequence[str] = "evening",
+    seeds: str | Iterable[int] = "0-9",
+    workers: int | None = None,
+    progress: bool = True,
+) -> list[dict[str, Any]]:
+    """The delay no signal timing can remove: per (period, seed), the mean delay per vehicle when no
+    vehicle meets a red.
+
+    Each period is run once per direction group with that group held green at every signal
+    (:class:`~signal_marl.controllers.HoldGroupController`, same seed, so the same vehicles); a
+    vehicle's floor is its lowest delay over those runs, the one where its own movement never turned
+    red. What is left is car following on the approaches (slower drivers ahead, driver imperfection)
+    and crossing the junction. Subtracting it from a controller's mean delay gives the delay the
+    signal causes."""
+    groups = sorted({phase.group or phase.name for plan in spec(scenario).plans for phase in plan.phases})
+    holds = [HoldGroupController(group) for group in groups]
+    result = evaluate(holds, scenario, periods, seeds, workers=workers, progress=progress)
+    if result.failures:
+        controller, period, seed, error = result.failures[0]
+        raise SimulationError(f"the {controller} run of {period} seed {seed} failed: {error}")
+    lowest: dict[tuple[str, int], dict[str, float]] = {}
+    for run in result.runs:
+        for vehicle in run.vehicles:
+            delays = lowest.setdefault((vehicle["period"], vehicle["seed"]), {})
+            delays[vehicle["vehicle"]] = min(delays.get(vehicle["vehicle"], math.inf), vehicle["delay_s"])
+    return [
+        {"period": period, "seed": seed, "floor_delay_s": _mean(delays.values()), "vehicles": len(delays)}
+        for (period, seed), delays in lowest.items()
+    ]
+
+
 def _describe(exc: BaseException) -> str:
     return traceback.format_exception_only(type(exc), exc)[-1].strip()
 
@@ -351,20 +395,21 @@ def _progress(total: int, enabled: bool):
 def write_results(evaluation: Evaluation, out: Path) -> None:
     """Write the CSV and Markdown result files into ``out``."""
     out.mkdir(parents=True, exist_ok=True)
-    _write_csv(out / "summary.csv", SUMMARY_FIELDS, evaluation.summary)
+    write_csv(out / "summary.csv", SUMMARY_FIELDS, evaluation.summary)
     steps = [row for run in evaluation.runs for row in run.steps]
     step_fields = list(dict.fromkeys(key for row in steps for key in row)) or ["controller"]
-    _write_csv(out / "steps.csv", step_fields, steps)
-    _write_csv(out / "greens.csv", GREEN_FIELDS, [g for run in evaluation.runs for g in run.greens])
-    _write_csv(out / "vehicles.csv", VEHICLE_FIELDS, [v for run in evaluation.runs for v in run.vehicles])
-    _write_csv(
+    write_csv(out / "steps.csv", step_fields, steps)
+    write_csv(out / "greens.csv", GREEN_FIELDS, [g for run in evaluation.runs for g in run.greens])
+    write_csv(out / "vehicles.csv", VEHICLE_FIELDS, [v for run in evaluation.runs for v in run.vehicles])
+    write_csv(
         out / "failures.csv", ("controller", "period", "seed", "error"),
         [dict(zip(("controller", "period", "seed", "error"), f, strict=True)) for f in evaluation.failures],
     )  # fmt: skip
     (out / "summary.md").write_text(summary_markdown(evaluation.summary))
 
 
-def _write_csv(path: Path, fields: Sequence[str], rows: Iterable[Mapping[str, Any]]) -> None:
+def write_csv(path: Path, fields: Sequence[str], rows: Iterable[Mapping[str, Any]]) -> None:
+    """Write ``rows`` under the header ``fields`` (floats to 6 significant digits, NaN as empty)."""
     with open(path, "w", newline="") as handle:
         writer = csv.DictWriter(handle, fieldnames=list(fields), extrasaction="ignore")
         writer.writeheader()

@@ -1,8 +1,9 @@
 """``signal-marl reproduce``: train the paper's agent, evaluate it beside every baseline, write a report.
 
 Stages (each timed in the report): train with ``recipes/dqn.py`` (or take ``checkpoint``), evaluate
-``dqn`` and the five baselines on the three periods over seeds the agent never trained on, draw the
-paper's figures, and write ``OUT/report.md``.
+``dqn`` and the five baselines on the three periods over seeds the agent never trained on, measure
+the no-signal delay floor on the same seeds (:func:`~signal_marl.evaluation.delay_floor`,
+``OUT/floor.csv``), draw the paper's figures, and write ``OUT/report.md``.
 """
 
 from __future__ import annotations
@@ -18,7 +19,14 @@ from types import ModuleType
 
 from signal_marl.controllers import BASELINES
 from signal_marl.errors import ConfigurationError
-from signal_marl.evaluation import confidence_interval, evaluate, summary_markdown
+from signal_marl.evaluation import (
+    FLOOR_FIELDS,
+    confidence_interval,
+    delay_floor,
+    evaluate,
+    summary_markdown,
+    write_csv,
+)
 
 EVALUATION_SEEDS = "10000-10004"
 """Held out: training episode ``k`` of a run with seed ``s`` uses seed ``s * 1000003 + k``."""
@@ -94,17 +102,26 @@ def reproduce(
                       workers=workers, progress=progress, checkpoint=checkpoint)  # fmt: skip
     stages["evaluation"] = time.perf_counter() - start
     start = time.perf_counter()
+    floor = delay_floor(scenario, "all", seeds, workers=workers, progress=progress)
+    write_csv(out / "floor.csv", FLOOR_FIELDS, floor)
+    stages["no-signal floor"] = time.perf_counter() - start
+    start = time.perf_counter()
     from signal_marl.figures import plot_results
 
     figures = plot_results(out / "evaluation", out / "figures")
     stages["figures"] = time.perf_counter() - start
     report = out / "report.md"
-    report.write_text(_report_text(out, Path(checkpoint), result, figures, stages))
+    report.write_text(_report_text(out, Path(checkpoint), result, floor, figures, stages))
     return report
 
 
 def _report_text(
-    out: Path, checkpoint: Path, result, figures: Sequence[Path], stages: dict[str, float]
+    out: Path,
+    checkpoint: Path,
+    result,
+    floor: Sequence[dict],
+    figures: Sequence[Path],
+    stages: dict[str, float],
 ) -> str:
     from signal_marl.dqn import load_checkpoint
 
@@ -130,14 +147,30 @@ def _report_text(
         "dqn < actuated | pretimed (s) | dqn / pretimed (target <= 0.5) |",
         "|---|---|---|---|---|---|---|---|",
     ]
+    floors = {}
     for period in periods:
         dqn, sumo, act, pre = (
             mean_delay(c, period) for c in ("dqn", "sumo-actuated", "actuated", "pretimed")
         )
+        floors[period] = confidence_interval([f["floor_delay_s"] for f in floor if f["period"] == period])[0]
         lines.append(
             f"| {period} | {dqn:.2f} | {sumo:.2f} | {dqn / sumo:.2f} {_mark(dqn / sumo <= 0.85)} "
             f"| {act:.2f} | {_mark(dqn < act)} | {pre:.2f} | {dqn / pre:.2f} {_mark(dqn / pre <= 0.5)} |"
         )
+    lines += [
+        "", "## Delay the signal causes", "",
+        "Part of every vehicle's delay is not the signal's: slower drivers ahead on the one-lane approaches,",
+        "driver imperfection and crossing the junction. The no-signal floor is the mean delay per vehicle",
+        "when no vehicle meets a red (each period run once per direction group with that group held green,",
+        "each vehicle taken from the run where its movement never turned red; `floor.csv`). What is above",
+        "it is the delay the signal causes.", "",
+        "| period | no-signal floor (s) | dqn - floor (s) | sumo-actuated - floor (s) | actuated - floor (s) "
+        "| dqn / sumo-actuated, above the floor |",
+        "|---|---|---|---|---|---|",
+    ]  # fmt: skip
+    for period, base in floors.items():
+        dqn, sumo, act = (mean_delay(c, period) - base for c in ("dqn", "sumo-actuated", "actuated"))
+        lines.append(f"| {period} | {base:.2f} | {dqn:.2f} | {sumo:.2f} | {act:.2f} | {dqn / sumo:.2f} |")
     if result.failures:
         lines += ["", "Failed runs:", ""] + [f"- {c} {p} seed {s}: {e}" for c, p, s, e in result.failures]
     summary = summary_markdown(rows).split("\n", 2)[2]  # drop its title

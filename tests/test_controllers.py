@@ -11,6 +11,7 @@ from signal_marl.controllers import (
     ActuatedController,
     ControllerContext,
     FixedTimeController,
+    HoldGroupController,
     MaxPressureController,
     WebsterController,
     controller_names,
@@ -30,6 +31,7 @@ def context(volumes=None, agents=("C",), phase_lanes=None, downstream=None) -> C
         phase_lanes=phase_lanes,
         lane_volumes_veh_h={a: np.array(volumes if volumes is not None else [[0.0] * 4]) for a in agents},
         downstream=downstream or {a: (None,) * 4 for a in agents},
+        phase_groups=dict.fromkeys(agents, ("WE", "NS")),
     )
 
 
@@ -150,3 +152,16 @@ def test_registry_of_controllers():
     assert make_controller("actuated").name == "actuated"
     with pytest.raises(ConfigurationError, match="unknown controller 'actuatd'; valid: \\['pretimed'"):
         make_controller("actuatd")
+
+
+def test_hold_group_changes_only_to_reach_its_group_and_then_keeps():
+    hold_ns, hold_we, hold_other = (HoldGroupController(group) for group in ("NS", "WE", "EW"))
+    for controller in (hold_ns, hold_we, hold_other):
+        controller.reset(context())
+    act = lambda c, i: c.act({"C": observation([5] * 4)}, {"C": i})["C"]  # noqa: E731
+    assert act(hold_ns, info(10, phase=0)) == 1  # due on the other group's green: change
+    assert act(hold_ns, info(10, phase=0, due=False)) == 0  # not due: nothing to decide
+    assert act(hold_ns, info(500, phase=1, presence=(9, 9, 9, 9))) == 0  # its own green: keep forever
+    assert act(hold_we, info(500, phase=0, presence=(9, 9, 9, 9))) == 0
+    assert act(hold_other, info(10, phase=0)) == 0  # a group the plan does not have: never change
+    assert hold_ns.name == "hold-NS"

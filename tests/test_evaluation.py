@@ -8,8 +8,8 @@ import pytest
 
 from signal_marl import ConfigurationError
 from signal_marl.cli import main
-from signal_marl.controllers import make_controller
-from signal_marl.evaluation import evaluate, parse_seeds, run_one
+from signal_marl.controllers import HoldGroupController, make_controller
+from signal_marl.evaluation import delay_floor, evaluate, parse_seeds, run_one
 
 
 class KeepPhaseZero:
@@ -64,6 +64,25 @@ def test_records_of_one_run():
     assert all(r["queue_veh"] == pytest.approx(r["queue_WE"] + r["queue_NS"], abs=1e-4) for r in steps)
     weighted = sum(r["queue_veh"] * r["step_s"] for r in steps) / 3600
     assert s["mean_queue_veh"] == pytest.approx(weighted)
+
+
+def test_a_held_group_never_meets_red_and_the_other_never_gets_green():
+    record = run_one(HoldGroupController("WE"), "douglas-70th-v0", "0800", seed=0)
+    assert record.greens == []  # the west-east green of t = 0 never ends
+    served = [v for v in record.vehicles if v["vehicle"][0] in "WE"]
+    starved = [v for v in record.vehicles if v["vehicle"][0] in "NS"]
+    assert all(v["status"] == "arrived" for v in served[: len(served) // 2])
+    assert all(v["status"] != "arrived" for v in starved)
+    assert sum(v["stops"] for v in served) / len(served) < 0.05
+
+
+def test_the_no_signal_floor_lies_below_every_controller_and_counts_every_vehicle():
+    (floor,) = delay_floor(periods="morning", seeds="0", progress=False)
+    result = evaluate(["actuated", "webster"], periods="morning", seeds="0", progress=False)
+    assert floor["period"] == "morning" and floor["seed"] == 0
+    assert floor["vehicles"] == result.summary[0]["vehicles"]  # every demanded vehicle, once
+    # Car following alone costs seconds per vehicle; the signal adds more on top under any timing.
+    assert 3.0 < floor["floor_delay_s"] < min(r["mean_delay_s"] for r in result.summary) - 3.0
 
 
 def test_actuated_and_max_pressure_beat_pretimed_in_every_period(tmp_path):
