@@ -12,10 +12,12 @@ into one folder (one scenario, several controllers, periods and seeds) and write
 ========================================  =====================================================
 
 plus ``delay_by_controller.png`` (mean delay per controller and period with 95 % Student-t intervals
-over seeds). Every PNG has a CSV of the plotted numbers with the same stem beside it. Direction groups
-are read from the ``queue_<GROUP>`` columns of ``steps.csv`` and the ``group`` column of ``greens.csv``.
-Axis ranges are shared across controllers (histograms' x range, timelines' and moving averages' y range)
-so that the figures of different controllers can be compared side by side.
+over seeds, and the no-signal floor as a dashed line when the folder holds a ``floor.csv`` from
+:func:`~signal_marl.evaluation.delay_floor`). Every PNG has a CSV of the plotted numbers with the same
+stem beside it. Direction groups are read from the ``queue_<GROUP>`` columns of ``steps.csv`` and the
+``group`` column of ``greens.csv``. Axis ranges are shared across controllers (histograms' x range,
+timelines' and moving averages' y range) so that the figures of different controllers can be compared
+side by side.
 
 matplotlib is imported when the function is called (it is an optional dependency), through its
 object-oriented API only: no pyplot, no global backend switch.
@@ -26,6 +28,7 @@ from __future__ import annotations
 import csv
 import math
 import re
+import statistics
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -191,6 +194,7 @@ class _Results:
     steps: dict[tuple[str, str, str, str], _Series]  # (controller, period, seed, agent)
     greens: _Table
     max_green_s: float | None
+    floor_s: dict[str, list[float]]  # period -> no-signal floor per seed (empty without floor.csv)
 
 
 def _load(results_dir: Path) -> _Results:
@@ -230,7 +234,12 @@ def _load(results_dir: Path) -> _Results:
 
     implied = greens.numbers("green_s") + greens.numbers(GREENS_COUNTDOWN)
     max_green = float(np.median(implied)) if np.allclose(implied, np.median(implied), atol=0.05) else None
-    return _Results(controllers, periods, groups, summary, series, greens, max_green)
+    floor_s: dict[str, list[float]] = {}
+    if (results_dir / "floor.csv").is_file():
+        floor = _read(results_dir / "floor.csv", ("period", "floor_delay_s"))
+        for period, value in zip(floor.text("period"), floor.numbers("floor_delay_s"), strict=True):
+            floor_s.setdefault(period, []).append(float(value))
+    return _Results(controllers, periods, groups, summary, series, greens, max_green, floor_s)
 
 
 # ----------------------------------------------------------------------------------------------------
@@ -685,6 +694,14 @@ def _delay_figure(results: _Results, out_dir: Path) -> list[Path]:
                         ha="center",
                         fontsize=8,
                     )
+    floor_label = "no-signal floor (no vehicle meets a red)"
+    for xi, period in zip(x, periods, strict=True):
+        floors = results.floor_s.get(period.name)
+        if floors:
+            ax.hlines(statistics.fmean(floors), xi - 0.45, xi + 0.45, colors="black", linestyles="--",
+                      linewidth=1.2, label=floor_label)  # fmt: skip
+            floor_label = None
+            rows.append([period.name, "no-signal floor", len(floors), statistics.fmean(floors)] + [""] * 5)
     ax.set_xticks(x, [p.label.replace(" (", "\n(") for p in periods])
     ax.set_xlabel("evaluation period")
     ax.set_ylabel("mean delay per vehicle (s)")

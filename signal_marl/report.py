@@ -3,7 +3,7 @@
 Stages (each timed in the report): train with ``recipes/dqn.py`` (or take ``checkpoint``), evaluate
 ``dqn`` and the five baselines on the three periods over seeds the agent never trained on, measure
 the no-signal delay floor on the same seeds (:func:`~signal_marl.evaluation.delay_floor`,
-``OUT/floor.csv``), draw the paper's figures, and write ``OUT/report.md``.
+``OUT/evaluation/floor.csv``), draw the paper's figures, and write ``OUT/report.md``.
 """
 
 from __future__ import annotations
@@ -103,7 +103,7 @@ def reproduce(
     stages["evaluation"] = time.perf_counter() - start
     start = time.perf_counter()
     floor = delay_floor(scenario, "all", seeds, workers=workers, progress=progress)
-    write_csv(out / "floor.csv", FLOOR_FIELDS, floor)
+    write_csv(out / "evaluation" / "floor.csv", FLOOR_FIELDS, floor)  # drawn on the delay figure
     stages["no-signal floor"] = time.perf_counter() - start
     start = time.perf_counter()
     from signal_marl.figures import plot_results
@@ -162,8 +162,9 @@ def _report_text(
         "Part of every vehicle's delay is not the signal's: slower drivers ahead on the one-lane approaches,",
         "driver imperfection and crossing the junction. The no-signal floor is the mean delay per vehicle",
         "when no vehicle meets a red (each period run once per direction group with that group held green,",
-        "each vehicle taken from the run where its movement never turned red; `floor.csv`). What is above",
-        "it is the delay the signal causes.", "",
+        "each vehicle taken from the run where its movement never turned red; `evaluation/floor.csv`,",
+        "the dashed line of `delay_by_controller.png`). What is above it is the delay the signal causes.",
+        "",
         "| period | no-signal floor (s) | dqn - floor (s) | sumo-actuated - floor (s) | actuated - floor (s) "
         "| dqn / sumo-actuated, above the floor |",
         "|---|---|---|---|---|---|",

@@ -248,7 +248,7 @@ def test_reproduce_with_a_checkpoint_writes_the_report(trained, tmp_path):
         assert f"| {period} |" in text
     assert "delay_by_controller.png" in text and "## Wall time per stage" in text
     assert "## Delay the signal causes" in text
-    (floor,) = [r for r in rows(tmp_path / "rep" / "floor.csv") if r["period"] == "evening"]
+    (floor,) = [r for r in rows(tmp_path / "rep" / "evaluation" / "floor.csv") if r["period"] == "evening"]
     assert 0 < float(floor["floor_delay_s"]) < 15
     controllers = {r["controller"] for r in rows(tmp_path / "rep" / "evaluation" / "summary.csv")}
     assert controllers == {"dqn", "pretimed", "webster", "actuated", "sumo-actuated", "max-pressure"}

@@ -236,6 +236,17 @@ def test_delay_means_and_student_t_intervals(figures):
     assert float(rows[("fixed", "evening")]["ci95_half_width_s"]) == 0.0  # identical seeds
 
 
+def test_the_no_signal_floor_is_drawn_when_the_folder_has_one(tmp_path):
+    results = _make_results(tmp_path / "results")
+    _write(results / "floor.csv", ["period", "seed", "floor_delay_s", "vehicles"],
+           [["morning", 9, 5.0, 100], ["morning", 10, 7.0, 100]])  # fmt: skip
+    plot_results(results)
+    rows = {(r["controller"], r["period"]): r for r in _rows(results / "figures" / "delay_by_controller.csv")}
+    floor = rows.pop(("no-signal floor", "morning"))
+    assert int(floor["seeds"]) == 2 and float(floor["mean_delay_s"]) == pytest.approx(6.0)
+    assert set(rows) == set(DELAYS)  # no floor for the evening, which floor.csv does not cover
+
+
 def test_t_table_is_used_without_scipy(monkeypatch):
     from signal_marl import figures
 
