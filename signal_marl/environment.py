@@ -404,7 +404,7 @@ class SignalParallelEnv(ParallelEnv):
     @property
     def phase_groups(self) -> dict[str, tuple[str, ...]]:
         """Per agent, the direction group of each phase (``("WE", "NS")`` for the reference plan)."""
-        return {a: tuple(p.group or p.name for p in c.plan.phases) for a, c in self._controllers.items()}
+        return {a: c.plan.groups for a, c in self._controllers.items()}
 
     def _require_simulation(self) -> None:
         if not self._sim.running:

@@ -365,7 +365,7 @@ def delay_floor(
     red. What is left is car following on the approaches (slower drivers ahead, driver imperfection)
     and crossing the junction. Subtracting it from a controller's mean delay gives the delay the
     signal causes."""
-    groups = sorted({phase.group or phase.name for plan in spec(scenario).plans for phase in plan.phases})
+    groups = sorted({group for plan in spec(scenario).plans for group in plan.groups})
     holds = [HoldGroupController(group) for group in groups]
     result = evaluate(holds, scenario, periods, seeds, workers=workers, progress=progress)
     if result.failures:

@@ -698,10 +698,11 @@ def _delay_figure(results: _Results, out_dir: Path) -> list[Path]:
     for xi, period in zip(x, periods, strict=True):
         floors = results.floor_s.get(period.name)
         if floors:
-            ax.hlines(statistics.fmean(floors), xi - 0.45, xi + 0.45, colors="black", linestyles="--",
-                      linewidth=1.2, label=floor_label)  # fmt: skip
+            floor = statistics.fmean(floors)
+            ax.hlines(floor, xi - 0.45, xi + 0.45, colors="black", linestyles="--", linewidth=1.2,
+                      label=floor_label)  # fmt: skip
             floor_label = None
-            rows.append([period.name, "no-signal floor", len(floors), statistics.fmean(floors)] + [""] * 5)
+            rows.append([period.name, "no-signal floor", len(floors), floor] + [""] * 5)
     ax.set_xticks(x, [p.label.replace(" (", "\n(") for p in periods])
     ax.set_xlabel("evaluation period")
     ax.set_ylabel("mean delay per vehicle (s)")

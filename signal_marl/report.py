@@ -147,12 +147,10 @@ def _report_text(
         "dqn < actuated | pretimed (s) | dqn / pretimed (target <= 0.5) |",
         "|---|---|---|---|---|---|---|---|",
     ]
-    floors = {}
     for period in periods:
         dqn, sumo, act, pre = (
             mean_delay(c, period) for c in ("dqn", "sumo-actuated", "actuated", "pretimed")
         )
-        floors[period] = confidence_interval([f["floor_delay_s"] for f in floor if f["period"] == period])[0]
         lines.append(
             f"| {period} | {dqn:.2f} | {sumo:.2f} | {dqn / sumo:.2f} {_mark(dqn / sumo <= 0.85)} "
             f"| {act:.2f} | {_mark(dqn < act)} | {pre:.2f} | {dqn / pre:.2f} {_mark(dqn / pre <= 0.5)} |"
@@ -169,7 +167,8 @@ def _report_text(
         "| dqn / sumo-actuated, above the floor |",
         "|---|---|---|---|---|---|",
     ]  # fmt: skip
-    for period, base in floors.items():
+    for period in periods:
+        base = confidence_interval([f["floor_delay_s"] for f in floor if f["period"] == period])[0]
         dqn, sumo, act = (mean_delay(c, period) - base for c in ("dqn", "sumo-actuated", "actuated"))
         lines.append(f"| {period} | {base:.2f} | {dqn:.2f} | {sumo:.2f} | {act:.2f} | {dqn / sumo:.2f} |")
     if result.failures:

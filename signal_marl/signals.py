@@ -99,6 +99,11 @@ class SignalPlan:
         if len(set(names)) != len(names):
             raise ConfigurationError(f"signal {self.tls_id!r} has duplicate phase names: {names}")
 
+    @property
+    def groups(self) -> tuple[str, ...]:
+        """The direction group of each phase (its name when it has none)."""
+        return tuple(p.group or p.name for p in self.phases)
+
 
 PROGRAMS = ("agent", "sumo-actuated")
 """Who drives the signals: the agents (through :class:`SignalController`) or SUMO's own actuated
