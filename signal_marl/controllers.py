@@ -195,10 +195,15 @@ class ActuatedController(_OneSecondSteps):
             if not info["due"]:
                 actions[agent] = KEEP
                 continue
+            if "presence_veh" not in info:
+                raise ConfigurationError(
+                    "the actuated controller reads the presence detector: the environment needs "
+                    "presence_detector=True"
+                )
             phases = self.context.phase_lanes[agent]
             served = list(phases[int(info["phase"])])
-            others = [i for i in range(len(info["presence_veh"])) if i not in served]
             presence = info["presence_veh"]
+            others = [i for i in range(len(presence)) if i not in served]
             call = bool(np.any(presence[others] > 0))
             if call:
                 self._timer[agent] += elapsed - self._last_elapsed[agent]

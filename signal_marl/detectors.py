@@ -3,7 +3,8 @@
 Per incoming lane of a signal:
 
 - ``adv_<lane>``: induction loop 137.9 m upstream of the stop bar (advance detector);
-- ``pres_<lane>``: 55 m lane-area (presence) detector ending at the stop bar;
+- ``pres_<lane>``: 55 m lane-area (presence) detector ending at the stop bar (it can be left out
+  where nothing reads it: SUMO updates every lane-area detector each step);
 - ``sb_<lane>``: induction loop at the stop bar;
 - ``q_<lane>``: lane-area detector from the advance detector to the stop bar, giving the halting
   (queued) vehicles;
@@ -90,8 +91,8 @@ class LaneReadings:
     """Vehicle-seconds lost on the queue detector over the interval, estimated every second from its
     vehicle count and mean speed: ``count * (1 - mean speed / speed limit)``. The oracle sums each
     vehicle's own time loss in the zone (``1 - speed / its allowed speed``, SUMO's definition)."""
-    presence: np.ndarray
-    """Vehicles on the 55 m stop-bar presence detector at the interval's end."""
+    presence: np.ndarray | None
+    """Vehicles on the 55 m stop-bar presence detector at the interval's end (``None`` without one)."""
     in_zone: np.ndarray
     """Vehicles between the advance loop and the stop bar at the interval's end (advance count minus
     stop-bar count: input-output counting), moving or queued."""
@@ -140,8 +141,11 @@ def _exit_lane(topology: SignalTopology, in_lane: str) -> str:
     return outs[0]
 
 
-def write_detector_file(folder: Path, topologies: Sequence[SignalTopology], layout: DetectorLayout) -> Path:
-    """Write (once, named by its content) the SUMO additional file declaring every detector."""
+def write_detector_file(
+    folder: Path, topologies: Sequence[SignalTopology], layout: DetectorLayout, presence: bool = True
+) -> Path:
+    """Write (once, named by its content) the SUMO additional file declaring every detector (the
+    presence detectors only with ``presence``)."""
     lines = ["<additional>"]
     for topology in topologies:
         check_layout(topology, layout)
@@ -150,11 +154,16 @@ def write_detector_file(folder: Path, topologies: Sequence[SignalTopology], layo
             advance = end - layout.advance_m
             stop_bar = end - 0.1
             out = _exit_lane(topology, lane)
-            lines += [
+            lines.append(
                 f'    <inductionLoop id="adv_{lane}" lane="{lane}" pos="{advance:.2f}" '
-                'period="1" file="NUL"/>',
-                f'    <laneAreaDetector id="pres_{lane}" lane="{lane}" endPos="{end:.2f}" '
-                f'length="{layout.presence_m:.2f}" period="1" file="NUL"/>',
+                'period="1" file="NUL"/>'
+            )
+            if presence:
+                lines.append(
+                    f'    <laneAreaDetector id="pres_{lane}" lane="{lane}" endPos="{end:.2f}" '
+                    f'length="{layout.presence_m:.2f}" period="1" file="NUL"/>'
+                )
+            lines += [
                 f'    <laneAreaDetector id="q_{lane}" lane="{lane}" endPos="{end:.2f}" '
                 f'length="{layout.queue_zone_m:.2f}" period="1" file="NUL" timeThreshold="0" '
                 f'speedThreshold="{HALTING_SPEED_M_S:.4f}"/>',
@@ -179,17 +188,20 @@ def _entries(on_loops: dict[str, tuple[str, ...]], loop_id: str, now_on: tuple[s
 
 
 class SensorBank:
-    """Samples every detector each simulated second and serves each agent its interval readings."""
+    """Samples every detector each simulated second and serves each agent its interval readings
+    (the presence readings only with ``presence``; the detector file must match)."""
 
     def __init__(
         self,
         topologies: Sequence[SignalTopology],
         layout: DetectorLayout,
         mode: str = "detector",
+        presence: bool = True,
     ) -> None:
         if mode not in SENSOR_MODES:
             raise ConfigurationError(f"sensors must be one of {SENSOR_MODES}, got {mode!r}")
         self.mode = mode
+        self.presence = presence
         self.layout = layout
         self.lanes: list[str] = []
         self.exit_lanes: list[str] = []
@@ -315,7 +327,7 @@ class SensorBank:
         self._snapshots[tls_id] = totals
         tt_sum, crossed, discharged, arrivals, halting_s, time_loss_s = delta
         queue = np.array(self._halting[lanes], dtype=float)
-        presence = self._presence(lanes)
+        presence = self._presence(lanes) if self.presence else None
         waiting = self._in_zone[lanes]
         waited_s = np.array([sum(time_s - entry for entry in zone) for zone in waiting], dtype=float)
         in_zone = np.array([len(zone) for zone in waiting], dtype=float)

@@ -76,6 +76,10 @@ class EnvConfig:
     """Drop vehicles that wait this long to enter the network (it is full to its edge). ``None`` keeps
     them all, as evaluation must; training may set it, since such vehicles are beyond every sensor
     and simulating their insertion attempts is costly under heavy demand."""
+    presence_detector: bool = True
+    """Declare the 55 m stop-bar presence detectors. Without them infos carry no ``presence_veh``
+    (which the actuated controllers and the ``extended`` observation read) and SUMO's step is a few
+    per cent cheaper; nothing else changes (detectors never move a vehicle)."""
     measure: bool = False
     """Also read the true queue of every incoming lane each second (for evaluation, slower): infos then
     carry ``true_queue_veh``, the per-lane mean over the step just taken."""
@@ -110,6 +114,10 @@ class EnvConfig:
         ):
             raise ConfigurationError(
                 f"max_insertion_delay_s must be a whole number >= 0 or None, got {delay!r}"
+            )
+        if self.observation == "extended" and not self.presence_detector:
+            raise ConfigurationError(
+                "the extended observation reads the presence detector: it needs presence_detector=True"
             )
         if self.program not in PROGRAMS:
             raise ConfigurationError(f"program must be one of {PROGRAMS}, got {self.program!r}")
@@ -157,8 +165,8 @@ class SignalParallelEnv(ParallelEnv):
     ``"wait-change"``, ``"pressure"``, ``"paper-time-weighted"``, ``"halting-time"``, ``"time-loss"``
     or any name added by :func:`signal_marl.register_reward`. The paper's terms are in every info:
     ``queue_veh``, ``delay_ratio``, ``discharged_veh``, ``stuck_veh``, ``penalty``; with ``time_s``,
-    ``due``, ``phase``, ``elapsed_green_s``, ``counter`` and ``action_mask``. Keys are fixed from
-    ``reset`` on.
+    ``due``, ``phase``, ``elapsed_green_s``, ``counter``, ``action_mask`` and (unless
+    ``presence_detector=False``) ``presence_veh``. Keys are fixed from ``reset`` on.
 
     **Episode end.** The demand's duration (one hour per volume-table hour); all agents are then
     truncated. No termination otherwise. SUMO stays open (for :meth:`lane_queues` and
@@ -211,8 +219,10 @@ class SignalParallelEnv(ParallelEnv):
             links = [(link.in_edge, link.out_edge) for link in topo.links]
             self._controllers[plan.tls_id] = controller_type(plan, self.timings, links)
             _check_no_conflicts(plan, topo, links)
-        self._sensors = SensorBank(self._topologies, layout, config.sensors)
-        self._detector_file = write_detector_file(self._net_file.parent, self._topologies, layout)
+        self._sensors = SensorBank(self._topologies, layout, config.sensors, config.presence_detector)
+        self._detector_file = write_detector_file(
+            self._net_file.parent, self._topologies, layout, config.presence_detector
+        )
         self._additional_files = [self._detector_file]
         if config.program == "sumo-actuated":
             speed = min(s for t in self._topologies for s in t.lane_speed_m_s.values())
@@ -310,9 +320,11 @@ class SignalParallelEnv(ParallelEnv):
         for controller in self._controllers.values():
             controller.reset(0)
         self._previous: dict[str, LaneReadings | None] = dict.fromkeys(self.possible_agents)
-        self._last_presence = {
-            a: np.zeros(len(self._sensor_lanes(a)), dtype=np.float32) for a in self.possible_agents
-        }
+        self._last_presence = (
+            {a: np.zeros(len(self._sensor_lanes(a)), dtype=np.float32) for a in self.possible_agents}
+            if self.config.presence_detector
+            else {}
+        )
         self._end_s = self.schedule.duration_s
         self.agents = list(self.possible_agents)
         self._advance_to(self._next_decision_s())
@@ -470,7 +482,7 @@ class SignalParallelEnv(ParallelEnv):
             info = {"time_s": float(now), "due": 0.0, "phase": float(controller.phase),
                     "elapsed_green_s": float(controller.elapsed_green_s(now)),
                     "counter": float(controller.counter), **dict.fromkeys(TERM_KEYS, 0.0),
-                    "presence_veh": self._last_presence[agent], **self._truth(agent)}  # fmt: skip
+                    **self._presence(agent), **self._truth(agent)}  # fmt: skip
             reward = 0.0
             readings = taken.get(agent)
             if readings is None:
@@ -486,7 +498,8 @@ class SignalParallelEnv(ParallelEnv):
                 info["counter"] = float(counter)
                 info["due"] = float(controller.is_due(now) and not final)
                 self._previous[agent] = readings
-                self._last_presence[agent] = info["presence_veh"] = readings.presence.astype(np.float32)
+                if readings.presence is not None:
+                    self._last_presence[agent] = info["presence_veh"] = readings.presence.astype(np.float32)
                 observations[agent] = build_observation(
                     readings,
                     controller.phase,
@@ -502,6 +515,10 @@ class SignalParallelEnv(ParallelEnv):
     def _clear_truth(self) -> None:
         if self._truth_queue_s is not None:
             self._truth_queue_s = [0] * len(self._sensors.lanes)
+
+    def _presence(self, agent: str) -> dict[str, np.ndarray]:
+        """With the presence detector: the vehicles on it per lane at the agent's last decision."""
+        return {"presence_veh": self._last_presence[agent]} if agent in self._last_presence else {}
 
     def _truth(self, agent: str) -> dict[str, np.ndarray]:
         """With ``measure=True``: the true queue per lane, averaged over the step just simulated."""

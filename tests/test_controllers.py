@@ -62,6 +62,15 @@ def test_actuated_gaps_out_when_the_presence_detector_empties_and_a_call_waits()
     assert drive(controller, served_then_empty) == 15
 
 
+def test_actuated_refuses_an_environment_without_the_presence_detector():
+    controller = ActuatedController()
+    controller.reset(context())
+    blind = info(20)
+    del blind["presence_veh"]
+    with pytest.raises(ConfigurationError, match="needs presence_detector=True"):
+        controller.act({"C": observation([0] * 4)}, {"C": blind})
+
+
 def test_actuated_rests_in_green_without_a_call():
     controller = ActuatedController()
     controller.reset(context())

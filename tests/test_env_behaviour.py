@@ -285,6 +285,30 @@ def test_cheaper_sumo_settings_leave_the_traffic_unchanged(make_env, monkeypatch
     assert fast == with_collision_checks == best_lane
 
 
+def test_leaving_out_the_presence_detector_changes_nothing_but_presence(make_env):
+    """Detectors never move a vehicle: without the presence detectors the paper observation, the
+    reward and every other info are the same step for step; only ``presence_veh`` is gone."""
+    runs = {}
+    for presence in (True, False):
+        env = make_env(demand="1700", presence_detector=presence)
+        detectors = env.detector_file.read_text()
+        assert ('id="pres_' in detectors) is presence
+        runs[presence] = run_episode(env, alternate_every(20), seed=5, max_steps=250)
+        env.close()
+    assert len(runs[True]) == len(runs[False]) == 251
+    for (obs_a, rew_a, info_a), (obs_b, rew_b, info_b) in zip(runs[True], runs[False], strict=True):
+        np.testing.assert_array_equal(obs_a["C"], obs_b["C"])
+        assert rew_a == rew_b
+        assert "presence_veh" in info_a["C"] and "presence_veh" not in info_b["C"]
+        rest = {k: v for k, v in info_a["C"].items() if k != "presence_veh"}
+        assert rest.keys() == info_b["C"].keys()
+        for key, value in rest.items():
+            np.testing.assert_array_equal(value, info_b["C"][key], err_msg=key)
+    assert max(info["C"]["presence_veh"].max() for _, _, info in runs[True]) >= 3  # it did see queues
+    with pytest.raises(signal_marl.ConfigurationError, match="extended observation reads the presence"):
+        make_env(observation="extended", presence_detector=False)
+
+
 def test_max_pressure_beats_keeping_one_phase(make_env):
     env = make_env(demand="1700")
     env.reset(seed=2)
