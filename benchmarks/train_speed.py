@@ -24,14 +24,15 @@ from torchrl.modules import EGreedyModule
 import signal_marl
 from signal_marl.dqn import GROUP, build_policy
 from signal_marl.report import load_recipe
-from signal_marl.torchrl_env import SignalTorchEnv
 
 SCENARIO = "douglas-70th-v0"
 
 
 def collection(frames: int) -> tuple[float, list[torch.Tensor], float]:
-    """Frames per second of the TorchRL collector (exploring policy) and SUMO's share of the time."""
-    env = SignalTorchEnv(SCENARIO, seed=0, max_insertion_delay_s=120, network="training")
+    """Frames per second of the TorchRL collector (exploring policy) and SUMO's share of the time, on
+    the paper recipe's training environment."""
+    recipe = load_recipe()
+    env = recipe.env_factory(recipe.make_config("paper", scenario=SCENARIO))()
     policy = build_policy(env.observation_spec[GROUP, "observation"].shape[-1], (32, 16), None)
     greedy = EGreedyModule(spec=env.full_action_spec[GROUP, "action"], action_key=(GROUP, "action"),
                            action_mask_key=(GROUP, "action_mask"))  # fmt: skip
