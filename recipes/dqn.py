@@ -60,6 +60,9 @@ class DQNConfig:
     compile: bool = True
     """Compile the loss with ``torch.compile`` (see :func:`make_gradient`; same result, faster updates)."""
     double_dqn: bool = False
+    n_step: int = 1
+    """Decisions summed into each TD target's reward before bootstrapping (1: one-step TD). Windows
+    stop at an episode's end and at the end of a collected batch (shorter there, still exact)."""
     time_discount: bool = False
     """Discount by simulated time (gamma per scenario decision step, the paper's 3 s, so gamma**5
     over a 15 s change) instead of once per decision."""
@@ -86,7 +89,7 @@ class DQNConfig:
     preset: str = "paper"
 
     def __post_init__(self) -> None:
-        for name in ("episodes", "batch_size", "eps_steps", "target_update", "buffer_size",
+        for name in ("episodes", "batch_size", "eps_steps", "n_step", "target_update", "buffer_size",
                      "frames_per_batch", "checkpoint_every"):  # fmt: skip
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
@@ -262,7 +265,8 @@ def train(config: DQNConfig, out: Path, resume: bool = False, progress: bool = T
             batch["next", GROUP, "steps_to_next_obs"] = (
                 duration / discount_unit_s if config.time_discount else torch.ones_like(duration)
             )
-            buffer.extend(batch.select(*REPLAY_KEYS))  # only what the loss reads: faster sampling
+            # only what the loss reads: faster sampling
+            buffer.extend(n_step_returns(batch, config.n_step, config.gamma).select(*REPLAY_KEYS))
             counters["frames"] += batch.numel()
             greedy.step(batch.numel())
             if len(buffer) >= config.replay_start:
@@ -312,6 +316,38 @@ def train(config: DQNConfig, out: Path, resume: bool = False, progress: bool = T
     title = f"DQN training ({config.preset} preset) on {demand}"
     plot_training_curve(log_path, out / "training_curve.png", title, config.reward)
     return best_path if best_path.exists() else checkpoint_path
+
+
+def n_step_returns(batch: TensorDictBase, n: int, gamma: float) -> TensorDictBase:
+    """``batch`` (one trajectory's frames in time order) with each frame's reward replaced by its
+    discounted return over the next ``n`` decisions and its next state by the one ``n`` decisions on,
+    so that ``DQNLoss``'s one-step target becomes an n-step one.
+
+    Each frame's discount exponent is its ``steps_to_next_obs`` (1 per decision, or the simulated
+    time with ``time_discount``); the window's exponents add up into the bootstrap's. A window stops
+    at the frame where the episode ends and at the end of the batch. ``n = 1`` returns ``batch``."""
+    if n == 1:
+        return batch
+    size = batch.shape[0]
+    agents = batch["next", GROUP]
+    reward, steps = agents["reward"], agents["steps_to_next_obs"]
+    episode_ends = batch["next", "done"].reshape(size)
+    frames = torch.arange(size)
+    returns, exponent, last = reward.clone(), steps.clone(), frames.clone()
+    extends = ~episode_ends
+    for k in range(1, n):
+        later = (frames + k).clamp(max=size - 1)
+        extends = extends & (frames + k < size)
+        grow = extends.reshape(size, *([1] * (reward.ndim - 1)))
+        returns = torch.where(grow, returns + gamma**exponent * reward[later], returns)
+        exponent = torch.where(grow, exponent + steps[later], exponent)
+        last = torch.where(extends, later, last)
+        extends = extends & ~episode_ends[later]
+    out = batch.select(*REPLAY_KEYS)
+    out["next", GROUP] = agents.select(*(key[-1] for key in REPLAY_KEYS if key[0] == "next"))[last]
+    out["next", GROUP, "reward"] = returns
+    out["next", GROUP, "steps_to_next_obs"] = exponent
+    return out
 
 
 def validate(save, out: Path, scenario: str) -> float:

@@ -84,6 +84,35 @@ def test_td_target_discounts_by_simulated_time(time_discount):
     torch.testing.assert_close(target, expected)
 
 
+def test_n_step_returns_by_hand():
+    """Five frames, the episode ending at the third: windows of 3 stop there and at the batch's end."""
+    recipe = load_recipe()
+    size = 5
+    ends = torch.tensor([False, False, True, False, False]).reshape(size, 1)
+    markers = torch.arange(size, dtype=torch.float).reshape(size, 1, 1).expand(size, 1, 3).clone()
+    batch = TensorDict(
+        {GROUP: {"observation": markers, "action": torch.zeros(size, 1, dtype=torch.long),
+                 "action_mask": torch.ones(size, 1, 2, dtype=torch.bool)},
+         "next": {"done": ends,
+                  GROUP: {"observation": markers + 10,
+                          "action_mask": torch.ones(size, 1, 2, dtype=torch.bool),
+                          "reward": torch.tensor([1.0, 2, 3, 4, 5]).reshape(size, 1, 1),
+                          "done": ends.reshape(size, 1, 1), "terminated": ends.reshape(size, 1, 1),
+                          "steps_to_next_obs": torch.tensor([1.0, 1, 2, 1, 1]).reshape(size, 1, 1)}}},
+        batch_size=[size],
+    )  # fmt: skip
+    out = recipe.n_step_returns(batch, 3, 0.5)
+    # frame 0: 1 + 0.5**1 * 2 + 0.5**2 * 3; frame 1: 2 + 0.5 * 3; frame 3: 4 + 0.5 * 5 (the batch ends)
+    assert out["next", GROUP, "reward"].flatten().tolist() == [2.75, 3.5, 3.0, 6.5, 5.0]
+    assert out["next", GROUP, "steps_to_next_obs"].flatten().tolist() == [4.0, 3, 2, 2, 1]
+    assert out["next", GROUP, "observation"][:, 0, 0].tolist() == [12.0, 12.0, 12.0, 14.0, 14.0]
+    assert out["next", GROUP, "done"].flatten().tolist() == [True, True, True, False, False]
+    assert batch["next", GROUP, "reward"].flatten().tolist() == [1.0, 2, 3, 4, 5]  # the batch is untouched
+    assert recipe.n_step_returns(batch, 1, 0.5) is batch
+    with pytest.raises(ValueError, match="n_step"):
+        recipe.make_config("paper", n_step=0)
+
+
 def test_compiled_gradient_matches_the_eager_one_step_by_step():
     recipe = load_recipe()
     config = recipe.make_config("paper", target_update=3)  # a target update inside the run
