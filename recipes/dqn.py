@@ -344,7 +344,7 @@ def n_step_returns(batch: TensorDictBase, n: int, gamma: float) -> TensorDictBas
     reward, steps = agents["reward"], agents["steps_to_next_obs"]
     episode_ends = batch["next", "done"].reshape(size)
     frames = torch.arange(size)
-    returns, exponent, last = reward.clone(), steps.clone(), frames.clone()
+    returns, exponent, last = reward, steps, frames
     extends = ~episode_ends
     for k in range(1, n):
         later = (frames + k).clamp(max=size - 1)
