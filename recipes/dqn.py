@@ -31,7 +31,6 @@ from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, ReplayBuffer
 from torchrl.modules import EGreedyModule
 from torchrl.objectives import DQNLoss, HardUpdate
-from torchrl.weight_update import SharedMemWeightSyncScheme
 from tqdm.auto import tqdm
 
 import signal_marl
@@ -159,22 +158,6 @@ def make_loss(policy: TensorDictSequential, config: DQNConfig) -> tuple[DQNLoss,
     return loss, HardUpdate(loss, value_network_update_interval=config.target_update)
 
 
-def make_collector(config: DQNConfig, env_fn: Callable, policy: TensorDictSequential) -> Collector:
-    """Endless batches of ``frames_per_batch`` frames, each one environment's trajectory in time order.
-
-    With ``collector_workers``, that many processes step their own environment asynchronously. Each
-    keeps a private copy of the weights, replaced by ``update_policy_weights_()`` (after each batch's
-    updates), so no policy call reads weights halfway through an optimiser step."""
-    common = {"policy": policy, "frames_per_batch": config.frames_per_batch, "total_frames": -1,
-              "auto_register_policy_transforms": False}  # fmt: skip
-    if not config.collector_workers:
-        return Collector(create_env_fn=env_fn(), **common)
-    return Collector(
-        create_env_fn=env_fn, num_collectors=config.collector_workers, sync=False,
-        weight_sync_schemes={"policy": SharedMemWeightSyncScheme(atomic=True)}, **common,
-    )  # fmt: skip
-
-
 def env_factory(config: DQNConfig, first_episode: int = 0) -> functools.partial:
     """A picklable constructor of the training environment (collector workers call it)."""
     timings = signal_marl.spec(config.scenario).timings
@@ -260,7 +243,13 @@ def train(config: DQNConfig, out: Path, resume: bool = False, progress: bool = T
 
     # -- collector: the environment runs in its own process(es), concurrently with learning -------
     # (collector_workers=0 collects in this process, in turn with learning: slower, deterministic)
-    collector = make_collector(config, env_factory(config, counters["episodes"]), explore)
+    env_fn = env_factory(config, counters["episodes"])
+    workers = {"num_collectors": config.collector_workers, "sync": False} if config.collector_workers else {}
+    collector = Collector(
+        create_env_fn=env_fn if workers else env_fn(), policy=explore,
+        frames_per_batch=config.frames_per_batch, total_frames=-1, auto_register_policy_transforms=False,
+        **workers,
+    )  # fmt: skip
 
     # -- loop ---------------------------------------------------------------------------------------
     bar = tqdm(total=config.episodes, initial=counters["episodes"], unit="episode", disable=not progress)

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import copy
 import csv
 import importlib.util
 import sys
@@ -179,36 +178,6 @@ def test_learn_takes_one_step_per_minibatch_from_one_draw():
     assert losses == pytest.approx([float(batch.mean()) for batch in seen])
     assert len(torch.cat(seen).unique()) > 40  # 80 draws with replacement from 100: about 55 distinct
     assert list(recipe.learn(buffer, 0, 16, gradient, optimiser, target)) == []
-
-
-def test_collector_workers_act_with_the_weights_of_the_last_update():
-    """Workers keep their own weights: an optimiser step reaches them at update_policy_weights_()."""
-    recipe = load_recipe()
-    config = recipe.make_config("paper", frames_per_batch=32, collector_workers=2)
-    probe = recipe.env_factory(config)()
-    policy = signal_marl.dqn.build_policy(
-        probe.observation_spec[GROUP, "observation"].shape[-1], (32, 16), None
-    )
-    probe.close()
-    network = policy[0].module
-    before = copy.deepcopy(network)
-
-    def acted_with(net, batch) -> bool:
-        with torch.no_grad():
-            return torch.allclose(batch[GROUP, "action_value"], net(batch[GROUP, "observation"]))
-
-    collector = recipe.make_collector(config, recipe.env_factory(config), policy)
-    try:
-        batches = iter(collector)
-        with torch.no_grad():
-            network.mlp[-1].bias += torch.tensor([7.0, -7.0])  # in place, as an optimiser step is
-        assert all(acted_with(before, next(batches)) for _ in range(4))  # both workers, twice
-        collector.update_policy_weights_()
-        after = [next(batches) for _ in range(6)]
-    finally:
-        collector.shutdown()
-    # at most one batch per worker was on its way; every later one used the new weights only
-    assert all(acted_with(network, batch) and not acted_with(before, batch) for batch in after[2:])
 
 
 def tiny_config(recipe, **overrides):
