@@ -265,8 +265,8 @@ def train(config: DQNConfig, out: Path, resume: bool = False, progress: bool = T
             batch["next", GROUP, "steps_to_next_obs"] = (
                 duration / discount_unit_s if config.time_discount else torch.ones_like(duration)
             )
-            # only what the loss reads: faster sampling
-            buffer.extend(n_step_returns(batch, config.n_step, config.gamma).select(*REPLAY_KEYS))
+            replay = batch.select(*REPLAY_KEYS)  # only what the loss reads: faster sampling
+            buffer.extend(n_step_returns(replay, config.n_step, config.gamma))
             counters["frames"] += batch.numel()
             greedy.step(batch.numel())
             if len(buffer) >= config.replay_start:
@@ -319,9 +319,9 @@ def train(config: DQNConfig, out: Path, resume: bool = False, progress: bool = T
 
 
 def n_step_returns(batch: TensorDictBase, n: int, gamma: float) -> TensorDictBase:
-    """``batch`` (one trajectory's frames in time order) with each frame's reward replaced by its
-    discounted return over the next ``n`` decisions and its next state by the one ``n`` decisions on,
-    so that ``DQNLoss``'s one-step target becomes an n-step one.
+    """A copy of ``batch`` (one trajectory's transitions in time order) with each frame's reward
+    replaced by its discounted return over the next ``n`` decisions and its next state by the one
+    ``n`` decisions on, so that ``DQNLoss``'s one-step target becomes an n-step one.
 
     Each frame's discount exponent is its ``steps_to_next_obs`` (1 per decision, or the simulated
     time with ``time_discount``); the window's exponents add up into the bootstrap's. A window stops
@@ -331,7 +331,7 @@ def n_step_returns(batch: TensorDictBase, n: int, gamma: float) -> TensorDictBas
     size = batch.shape[0]
     agents = batch["next", GROUP]
     reward, steps = agents["reward"], agents["steps_to_next_obs"]
-    episode_ends = batch["next", "done"].reshape(size)
+    episode_ends = agents["done"].reshape(size, -1).any(-1)
     frames = torch.arange(size)
     returns, exponent, last = reward, steps, frames
     extends = ~episode_ends
@@ -343,8 +343,8 @@ def n_step_returns(batch: TensorDictBase, n: int, gamma: float) -> TensorDictBas
         exponent = torch.where(grow, exponent + steps[later], exponent)
         last = torch.where(extends, later, last)
         extends = extends & ~episode_ends[later]
-    out = batch.select(*REPLAY_KEYS)
-    out["next", GROUP] = agents.select(*(key[-1] for key in REPLAY_KEYS if key[0] == "next"))[last]
+    out = batch.copy()
+    out["next", GROUP] = agents[last]
     out["next", GROUP, "reward"] = returns
     out["next", GROUP, "steps_to_next_obs"] = exponent
     return out

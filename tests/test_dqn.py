@@ -88,16 +88,15 @@ def test_n_step_returns_by_hand():
     """Five frames, the episode ending at the third: windows of 3 stop there and at the batch's end."""
     recipe = load_recipe()
     size = 5
-    ends = torch.tensor([False, False, True, False, False]).reshape(size, 1)
+    ends = torch.tensor([False, False, True, False, False]).reshape(size, 1, 1)
     markers = torch.arange(size, dtype=torch.float).reshape(size, 1, 1).expand(size, 1, 3).clone()
     batch = TensorDict(
         {GROUP: {"observation": markers, "action": torch.zeros(size, 1, dtype=torch.long),
                  "action_mask": torch.ones(size, 1, 2, dtype=torch.bool)},
-         "next": {"done": ends,
-                  GROUP: {"observation": markers + 10,
+         "next": {GROUP: {"observation": markers + 10,
                           "action_mask": torch.ones(size, 1, 2, dtype=torch.bool),
                           "reward": torch.tensor([1.0, 2, 3, 4, 5]).reshape(size, 1, 1),
-                          "done": ends.reshape(size, 1, 1), "terminated": ends.reshape(size, 1, 1),
+                          "done": ends, "terminated": ends,
                           "steps_to_next_obs": torch.tensor([1.0, 1, 2, 1, 1]).reshape(size, 1, 1)}}},
         batch_size=[size],
     )  # fmt: skip
