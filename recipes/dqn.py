@@ -168,7 +168,7 @@ def env_factory(config: DQNConfig, first_episode: int = 0) -> functools.partial:
         demand=config.demand,
         max_insertion_delay_s=config.max_insertion_delay_s, train_range_veh_h=config.train_range_veh_h,
         reward=config.reward, observation=config.observation, network=config.network, timings=timings,
-        presence_detector=config.observation == "extended",  # only that observation reads it
+        presence_detector=config.observation != "paper",  # the paper's observation does not read it
     )  # fmt: skip
 
 

@@ -36,6 +36,8 @@ from signal_marl.simulation import Simulation
 SENSOR_MODES = ("detector", "oracle")
 HALTING_SPEED_M_S = 5 / 3.6
 """A vehicle slower than this (SUMO's lane-area default, 5 km/h) counts as queued."""
+GAP_CAP_S = 60.0
+"""``LaneReadings.since_arrival_s`` stops growing here (and starts here: no vehicle yet)."""
 
 
 @dataclass(frozen=True)
@@ -96,6 +98,12 @@ class LaneReadings:
     in_zone: np.ndarray
     """Vehicles between the advance loop and the stop bar at the interval's end (advance count minus
     stop-bar count: input-output counting), moving or queued."""
+    since_arrival_s: np.ndarray
+    """Seconds since the advance loop last counted a vehicle, at most :data:`GAP_CAP_S` (the gap a
+    fully actuated controller times on the green approach)."""
+    oldest_wait_s: np.ndarray
+    """Seconds since the oldest vehicle still between the loops passed the advance loop (0 when none):
+    on a red approach, how long its first vehicle has been kept."""
     free_flow_travel_time_s: np.ndarray
     """Advance -> stop-bar distance over the speed limit: the desired travel time."""
     duration_s: int
@@ -239,6 +247,7 @@ class SensorBank:
         # Entry times at the advance detector of the vehicles still between it and the stop bar.
         # One lane is first-in first-out, so loop counts alone pair each crossing with its entry.
         self._in_zone: list[deque[int]] = [deque() for _ in range(n)]
+        self._last_arrival_s = [-GAP_CAP_S] * n
         self._on_loops: dict[str, tuple[str, ...]] = {
             loop: () for ids in self._ids for loop in (ids[0], ids[2], ids[3])
         }
@@ -262,6 +271,7 @@ class SensorBank:
             if entering:
                 arrivals[i] += entering
                 zone.extend([now] * entering)
+                self._last_arrival_s[i] = now
             crossed = entries(on_loops, sb_id, ids_on(sb_id))
             if crossed:
                 crossed_total[i] += crossed
@@ -289,6 +299,7 @@ class SensorBank:
                 if vid not in entered and position >= self._advance_pos[lane]:
                     entered[vid] = now
                     totals[3][i] += 1
+                    self._last_arrival_s[i] = now
                 speed = api.vehicle.getSpeed(vid)
                 halting += speed < HALTING_SPEED_M_S
                 if position >= self._queue_zone_start[lane]:  # on the queue detector
@@ -331,6 +342,8 @@ class SensorBank:
         waiting = self._in_zone[lanes]
         waited_s = np.array([sum(time_s - entry for entry in zone) for zone in waiting], dtype=float)
         in_zone = np.array([len(zone) for zone in waiting], dtype=float)
+        oldest_wait = np.array([time_s - zone[0] if zone else 0.0 for zone in waiting], dtype=float)
+        since_arrival = np.minimum(time_s - np.array(self._last_arrival_s[lanes], dtype=float), GAP_CAP_S)
         counted = crossed + in_zone
         travel_time = np.where(counted > 0, (tt_sum + waited_s) / np.maximum(counted, 1), 0.0)
         stuck = stuck_vehicles(self._previous_queue[lanes], discharged, queue)
@@ -347,6 +360,8 @@ class SensorBank:
             time_loss_s=time_loss_s,
             presence=presence,
             in_zone=in_zone,
+            since_arrival_s=since_arrival,
+            oldest_wait_s=oldest_wait,
             free_flow_travel_time_s=self.free_flow_travel_time_s[lanes],
             duration_s=duration,
         )

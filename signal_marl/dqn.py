@@ -2,7 +2,8 @@
 
 Needs the ``train`` extra (torch, torchrl, tensordict). The network reads ``("agents",
 "observation")``, scales it by fixed physical units when ``normalise`` is on (travel times / 60 s,
-queues / 10 veh, elapsed green / 60 s, presence / 5 veh, vehicles in the zone / 10 veh), and
+queues / 10 veh, elapsed green / 60 s, presence / 5 veh, vehicles in the zone / 10 veh, the
+advance loop's gap / 10 s, the oldest wait / 60 s), and
 outputs ``("agents", "action_value")``: one MLP shared by every agent of the group (parameter
 sharing, decentralised execution).
 """
@@ -33,8 +34,10 @@ CHECKPOINT_FORMAT = "signal_marl.dqn/1"
 def observation_scale(num_lanes: int, num_phases: int, kind: str = "paper") -> torch.Tensor:
     """Per-entry divisor that brings every observation entry to order one (see :mod:`observation`)."""
     scale = [60.0] * num_lanes + [10.0] * num_lanes + [1.0] * num_phases + [60.0]
-    if kind == "extended":
+    if kind != "paper":
         scale += [5.0] * num_lanes + [10.0] * num_lanes
+    if kind == "timed":
+        scale += [10.0] * num_lanes + [60.0] * num_lanes
     return torch.tensor(scale)
 
 

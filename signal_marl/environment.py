@@ -53,8 +53,9 @@ class EnvConfig:
     (``"morning"``, ``"midday"``, ``"evening"``) or one hour of the volume table (``"1700"``)."""
     reward: str = "paper"
     observation: str = "paper"
-    """``"paper"`` (the paper's state) or ``"extended"`` (also presence and vehicles in the zone per
-    lane); see :mod:`signal_marl.observation`."""
+    """``"paper"`` (the paper's state), ``"extended"`` (also presence and vehicles in the zone per
+    lane) or ``"timed"`` (also the advance loop's gap and the oldest wait per lane); see
+    :mod:`signal_marl.observation`."""
     sensors: str = "detector"
     """``"detector"`` (loop / lane-area / multi-entry-exit detectors) or ``"oracle"`` (ground truth)."""
     backend: str = "libsumo"
@@ -115,9 +116,10 @@ class EnvConfig:
             raise ConfigurationError(
                 f"max_insertion_delay_s must be a whole number >= 0 or None, got {delay!r}"
             )
-        if self.observation == "extended" and not self.presence_detector:
+        if self.observation != "paper" and not self.presence_detector:
             raise ConfigurationError(
-                "the extended observation reads the presence detector: it needs presence_detector=True"
+                f"the {self.observation} observation reads the presence detector: it needs "
+                "presence_detector=True"
             )
         if self.program not in PROGRAMS:
             raise ConfigurationError(f"program must be one of {PROGRAMS}, got {self.program!r}")
@@ -158,8 +160,9 @@ class SignalParallelEnv(ParallelEnv):
     **Observation.** A ``Box`` per agent, see :mod:`signal_marl.observation`: per incoming lane the
     mean advance -> stop-bar travel time (s) and queue (veh), then the one-hot phase and the elapsed
     green (s); ``observation="extended"`` adds per lane the vehicles on the presence detector and
-    between the loops. Readings come from detectors (``sensors="detector"``) or ground truth
-    (``"oracle"``).
+    between the loops, ``"timed"`` also the seconds since the advance loop last counted a vehicle and
+    since the oldest vehicle between the loops passed it. Readings come from detectors
+    (``sensors="detector"``) or ground truth (``"oracle"``).
 
     **Reward.** ``reward="paper"`` (default): the paper's multi-goal reward; ``"queue"``,
     ``"wait-change"``, ``"pressure"``, ``"paper-time-weighted"``, ``"halting-time"``, ``"time-loss"``

@@ -22,6 +22,17 @@ slice                          unit    meaning
 ``[3n + p + 1, 4n + p + 1)``   veh     vehicles between the advance loop and the stop bar per
                                        lane (input-output count: moving or queued)
 =============================  ======  ========================================================
+
+``"timed"`` appends to ``"extended"`` when the same loops last counted: the gap a fully actuated
+controller times, and how long the first vehicle of a red approach has waited.
+
+=============================  ======  ========================================================
+slice                          unit    meaning
+=============================  ======  ========================================================
+``[4n + p + 1, 5n + p + 1)``   s       since the advance loop last counted a vehicle (at most 60)
+``[5n + p + 1, 6n + p + 1)``   s       since the oldest vehicle between the loops passed the
+                                       advance loop (0 when none)
+=============================  ======  ========================================================
 """
 
 from __future__ import annotations
@@ -32,14 +43,16 @@ from gymnasium import spaces
 from signal_marl.detectors import LaneReadings
 from signal_marl.errors import ConfigurationError
 
-OBSERVATIONS = ("paper", "extended")
+OBSERVATIONS = ("paper", "extended", "timed")
+_LANE_ENTRIES = {"paper": 2, "extended": 4, "timed": 6}
+"""Entries per incoming lane of each layout."""
 
 
 def observation_size(num_lanes: int, num_phases: int, kind: str = "paper") -> int:
     """Number of entries of an agent's observation."""
     if kind not in OBSERVATIONS:
         raise ConfigurationError(f"observation must be one of {OBSERVATIONS}, got {kind!r}")
-    return (2 if kind == "paper" else 4) * num_lanes + num_phases + 1
+    return _LANE_ENTRIES[kind] * num_lanes + num_phases + 1
 
 
 def observation_space(num_lanes: int, num_phases: int, kind: str = "paper") -> spaces.Box:
@@ -52,12 +65,14 @@ def build_observation(
     readings: LaneReadings, phase: int, num_phases: int, elapsed_green_s: float, kind: str = "paper"
 ) -> np.ndarray:
     """Concatenate travel times, queues, the one-hot phase and the elapsed green (and, ``extended``,
-    presence and vehicles in the zone)."""
+    presence and vehicles in the zone; ``timed``, also the two loop timers)."""
     one_hot = np.zeros(num_phases)
     one_hot[phase] = 1.0
     parts = [readings.travel_time_s, readings.queue, one_hot, [float(elapsed_green_s)]]
-    if kind == "extended":
-        parts += [readings.presence, readings.in_zone]
-    elif kind != "paper":
+    if kind not in OBSERVATIONS:
         raise ConfigurationError(f"observation must be one of {OBSERVATIONS}, got {kind!r}")
+    if kind != "paper":
+        parts += [readings.presence, readings.in_zone]
+    if kind == "timed":
+        parts += [readings.since_arrival_s, readings.oldest_wait_s]
     return np.concatenate(parts).astype(np.float32)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import json
 import subprocess
 import sys
@@ -159,7 +160,7 @@ def test_multi_agent_decisions_out_of_step(make_env):
 def test_detectors_agree_with_oracle_on_light_demand(make_env):
     results = {}
     for mode in ("detector", "oracle"):
-        env = make_env(demand="0800", sensors=mode, observation="extended")
+        env = make_env(demand="0800", sensors=mode, observation="timed")
         steps = run_episode(env, alternate_every(20), seed=5)[1:]
         results[mode] = steps
         env.close()
@@ -187,6 +188,13 @@ def test_detectors_agree_with_oracle_on_light_demand(make_env):
         assert d.sum() > 1000
         assert np.abs(d - o).max() <= 2
         assert np.mean(d == o) > 0.85  # a vehicle on an edge of a zone: 1 s and 1 vehicle-length resolution
+    # Timed observation: the advance loop's gap and the oldest wait between the loops.
+    for entries in (slice(19, 23), slice(23, 27)):
+        d = np.array([s[0]["C"][entries] for s in detector])
+        o = np.array([s[0]["C"][entries] for s in oracle])
+        assert d.mean() > 5
+        assert np.abs(d - o).max() <= 1  # both time the same crossings of the advance position
+        assert np.mean(d == o) > 0.99
 
 
 def test_time_loss_reading_agrees_with_oracle_and_bounds_halting_time(make_env):
@@ -218,21 +226,47 @@ def test_time_loss_reading_agrees_with_oracle_and_bounds_halting_time(make_env):
     assert np.mean(lost >= least_lost * halting) > 0.99
 
 
-def test_extended_observation_appends_to_the_paper_one(make_env):
+def test_each_observation_appends_to_the_simpler_one(make_env):
     runs = {}
-    for kind in ("paper", "extended"):
+    for kind in ("paper", "extended", "timed"):
         env = make_env(demand="1700", observation=kind)
         runs[kind] = run_episode(env, alternate_every(20), seed=4, max_steps=200)
         env.close()
-    paper, extended = runs["paper"], runs["extended"]
-    for (obs_p, _, _), (obs_e, _, _) in zip(paper, extended, strict=True):
-        assert obs_e["C"].shape == (19,)
-        np.testing.assert_array_equal(obs_e["C"][:11], obs_p["C"])
-        presence, in_zone = obs_e["C"][11:15], obs_e["C"][15:19]
+    for (obs_p, _, _), (obs_e, _, _), (obs_t, _, _) in zip(*runs.values(), strict=True):
+        paper, extended, timed = obs_p["C"], obs_e["C"], obs_t["C"]
+        assert (paper.shape, extended.shape, timed.shape) == ((11,), (19,), (27,))
+        np.testing.assert_array_equal(extended[:11], paper)
+        np.testing.assert_array_equal(timed[:19], extended)
+        presence, in_zone = extended[11:15], extended[15:19]
         # The zones lie inside the loops' zone; a lane-area detector also counts a vehicle standing over
         # a loop, which the loop counts only once it has left it (one per loop).
         assert np.all(presence <= in_zone + 1)
-        assert np.all(obs_e["C"][4:8] <= in_zone + 2)
+        assert np.all(extended[4:8] <= in_zone + 2)
+        since, oldest = timed[19:23], timed[23:27]
+        assert np.all((since >= 0) & (since <= 60))
+        assert np.all(oldest[in_zone == 0] == 0)
+        # The oldest vehicle between the loops passed the advance loop no later than the newest one.
+        assert np.all(oldest[in_zone > 0] >= since[in_zone > 0])
+
+
+def test_loop_timers_of_a_lane_held_at_red(make_env):
+    env = make_env(demand="1700", observation="timed")
+    env.reset(seed=0)
+    north = env.sensor_lanes["C"].index("N2C_0")
+    steps = []
+    for _ in range(80):  # keep phase 0 (west-east) green: nothing leaves the north zone
+        obs, *_ = env.step({"C": 0})
+        steps.append((obs["C"][15 + north], obs["C"][19 + north], obs["C"][23 + north]))
+    first = next(k for k, (in_zone, _, _) in enumerate(steps) if in_zone > 0)
+    oldest = [o for _, _, o in steps[first:]]
+    # The first vehicle waits at the stop bar: its wait grows by the 3 s of every step.
+    np.testing.assert_array_equal(np.diff(oldest), 3.0)
+    # The gap timer restarts (at most 3 s) exactly when the zone gains vehicles, else grows by 3 s.
+    for (zone_before, since_before, _), (zone_now, since_now, _) in itertools.pairwise(steps):
+        if zone_now > zone_before:
+            assert since_now < 3
+        else:
+            assert since_now == min(since_before + 3, 60)
 
 
 def test_training_network_trims_only_what_no_detector_sees(make_env):

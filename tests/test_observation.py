@@ -10,7 +10,9 @@ from signal_marl.errors import ConfigurationError
 from signal_marl.observation import build_observation, observation_space
 
 
-def readings(queue, travel_time, presence=None, in_zone=None) -> LaneReadings:
+def readings(
+    queue, travel_time, presence=None, in_zone=None, since_arrival=None, oldest_wait=None
+) -> LaneReadings:
     n = len(queue)
     zeros = np.zeros(n)
     return LaneReadings(
@@ -23,6 +25,8 @@ def readings(queue, travel_time, presence=None, in_zone=None) -> LaneReadings:
         time_loss_s=zeros,
         presence=zeros if presence is None else np.array(presence, dtype=float),
         in_zone=zeros if in_zone is None else np.array(in_zone, dtype=float),
+        since_arrival_s=zeros if since_arrival is None else np.array(since_arrival, dtype=float),
+        oldest_wait_s=zeros if oldest_wait is None else np.array(oldest_wait, dtype=float),
         free_flow_travel_time_s=np.full(n, 10.0),
         duration_s=3,
     )
@@ -85,6 +89,16 @@ def test_extended_observation_layout():
     np.testing.assert_array_equal(obs, np.array(expected, dtype=np.float32))
     assert observation_space(2, 2, "extended").contains(obs)
     assert observation_space(4, 2, "extended").shape == (19,)
+
+
+def test_timed_observation_layout():
+    r = readings(queue=[3, 0], travel_time=[12.5, 0.0], presence=[2, 1], in_zone=[4, 6],
+                 since_arrival=[1, 60], oldest_wait=[31, 0])  # fmt: skip
+    obs = build_observation(r, phase=1, num_phases=2, elapsed_green_s=0, kind="timed")
+    expected = [12.5, 0.0, 3, 0, 0, 1, 0, 2, 1, 4, 6, 1, 60, 31, 0]
+    np.testing.assert_array_equal(obs, np.array(expected, dtype=np.float32))
+    assert observation_space(2, 2, "timed").contains(obs)
+    assert observation_space(4, 2, "timed").shape == (27,)
 
 
 def test_unknown_observation_kind():

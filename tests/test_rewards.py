@@ -45,6 +45,8 @@ def readings(
         time_loss_s=np.array(time_loss if time_loss is not None else [0] * n, dtype=float),
         presence=np.zeros(n),
         in_zone=np.zeros(n),
+        since_arrival_s=np.zeros(n),
+        oldest_wait_s=np.zeros(n),
         free_flow_travel_time_s=np.array(free_flow, dtype=float),
         duration_s=duration,
     )
