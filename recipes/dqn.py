@@ -35,6 +35,7 @@ from tqdm.auto import tqdm
 
 import signal_marl
 from signal_marl.dqn import GROUP, build_policy, load_checkpoint, observation_scale, save_checkpoint
+from signal_marl.observation import reads_presence
 from signal_marl.torchrl_env import training_env
 
 
@@ -168,7 +169,7 @@ def env_factory(config: DQNConfig, first_episode: int = 0) -> functools.partial:
         demand=config.demand,
         max_insertion_delay_s=config.max_insertion_delay_s, train_range_veh_h=config.train_range_veh_h,
         reward=config.reward, observation=config.observation, network=config.network, timings=timings,
-        presence_detector=config.observation != "paper",  # the paper's observation does not read it
+        presence_detector=reads_presence(config.observation),  # SUMO updates every lane-area detector
     )  # fmt: skip
 
 

@@ -25,19 +25,22 @@ from torchrl.modules import MLP, QValueModule
 
 from signal_marl.controllers import ControllerContext
 from signal_marl.errors import ConfigurationError
+from signal_marl.observation import extra_lane_readings
 from signal_marl.signals import KEEP
 
 GROUP = "agents"
 CHECKPOINT_FORMAT = "signal_marl.dqn/1"
 
 
+_READING_SCALE = {"presence": 5.0, "in_zone": 10.0, "since_arrival_s": 10.0, "oldest_wait_s": 60.0}
+"""Divisor of each appended per-lane reading (see :data:`~signal_marl.observation.EXTRA_LANE_READINGS`)."""
+
+
 def observation_scale(num_lanes: int, num_phases: int, kind: str = "paper") -> torch.Tensor:
     """Per-entry divisor that brings every observation entry to order one (see :mod:`observation`)."""
     scale = [60.0] * num_lanes + [10.0] * num_lanes + [1.0] * num_phases + [60.0]
-    if kind != "paper":
-        scale += [5.0] * num_lanes + [10.0] * num_lanes
-    if kind == "timed":
-        scale += [10.0] * num_lanes + [60.0] * num_lanes
+    for name in extra_lane_readings(kind):
+        scale += [_READING_SCALE[name]] * num_lanes
     return torch.tensor(scale)
 
 

@@ -24,7 +24,7 @@ from signal_marl.demand import TRAIN, DemandSchedule, demand_names, load_volumes
 from signal_marl.detectors import SENSOR_MODES, DetectorLayout, LaneReadings, SensorBank, write_detector_file
 from signal_marl.errors import ActionError, ConfigurationError, EnvStateError, SimulationError
 from signal_marl.network import build_network, lane_counts, networks_root, read_net, signal_topologies
-from signal_marl.observation import OBSERVATIONS, build_observation, observation_space
+from signal_marl.observation import OBSERVATIONS, build_observation, observation_space, reads_presence
 from signal_marl.registry import Scenario, spec
 from signal_marl.rewards import TERM_KEYS, PaperWeights, RewardInputs, get_reward, reward_names, reward_terms
 from signal_marl.signals import (
@@ -116,7 +116,7 @@ class EnvConfig:
             raise ConfigurationError(
                 f"max_insertion_delay_s must be a whole number >= 0 or None, got {delay!r}"
             )
-        if self.observation != "paper" and not self.presence_detector:
+        if reads_presence(self.observation) and not self.presence_detector:
             raise ConfigurationError(
                 f"the {self.observation} observation reads the presence detector: it needs "
                 "presence_detector=True"

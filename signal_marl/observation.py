@@ -43,16 +43,30 @@ from gymnasium import spaces
 from signal_marl.detectors import LaneReadings
 from signal_marl.errors import ConfigurationError
 
-OBSERVATIONS = ("paper", "extended", "timed")
-_LANE_ENTRIES = {"paper": 2, "extended": 4, "timed": 6}
-"""Entries per incoming lane of each layout."""
+EXTRA_LANE_READINGS: dict[str, tuple[str, ...]] = {
+    "paper": (),
+    "extended": ("presence", "in_zone"),
+    "timed": ("presence", "in_zone", "since_arrival_s", "oldest_wait_s"),
+}
+"""Per layout, the :class:`LaneReadings` fields appended per lane after the elapsed green, in order."""
+OBSERVATIONS = tuple(EXTRA_LANE_READINGS)
+
+
+def extra_lane_readings(kind: str) -> tuple[str, ...]:
+    """The readings layout ``kind`` appends to the paper's observation (see the tables above)."""
+    if kind not in EXTRA_LANE_READINGS:
+        raise ConfigurationError(f"observation must be one of {OBSERVATIONS}, got {kind!r}")
+    return EXTRA_LANE_READINGS[kind]
+
+
+def reads_presence(kind: str) -> bool:
+    """Whether layout ``kind`` reads the 55 m presence detector."""
+    return "presence" in extra_lane_readings(kind)
 
 
 def observation_size(num_lanes: int, num_phases: int, kind: str = "paper") -> int:
     """Number of entries of an agent's observation."""
-    if kind not in OBSERVATIONS:
-        raise ConfigurationError(f"observation must be one of {OBSERVATIONS}, got {kind!r}")
-    return _LANE_ENTRIES[kind] * num_lanes + num_phases + 1
+    return (2 + len(extra_lane_readings(kind))) * num_lanes + num_phases + 1
 
 
 def observation_space(num_lanes: int, num_phases: int, kind: str = "paper") -> spaces.Box:
@@ -69,10 +83,5 @@ def build_observation(
     one_hot = np.zeros(num_phases)
     one_hot[phase] = 1.0
     parts = [readings.travel_time_s, readings.queue, one_hot, [float(elapsed_green_s)]]
-    if kind not in OBSERVATIONS:
-        raise ConfigurationError(f"observation must be one of {OBSERVATIONS}, got {kind!r}")
-    if kind != "paper":
-        parts += [readings.presence, readings.in_zone]
-    if kind == "timed":
-        parts += [readings.since_arrival_s, readings.oldest_wait_s]
+    parts += [getattr(readings, name) for name in extra_lane_readings(kind)]
     return np.concatenate(parts).astype(np.float32)
