@@ -11,6 +11,7 @@ import math
 import numbers
 import shutil
 import tempfile
+import weakref
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any, ClassVar
@@ -312,6 +313,8 @@ class SignalParallelEnv(ParallelEnv):
         self.sumo_seed = sumo_seed = int(self._rng.integers(0, 2**31 - 1))
         if self._tmpdir is None:
             self._tmpdir = Path(tempfile.mkdtemp(prefix="signal_marl-routes-"))
+            # removed by close(), or when the env is garbage-collected or the interpreter exits unclosed
+            self._remove_tmpdir = weakref.finalize(self, shutil.rmtree, self._tmpdir, ignore_errors=True)
         route_file = self._tmpdir / "routes.rou.xml"
         route_file.write_text(routes_xml(self.schedule, scenario.routes, self._lane_counts))
         self._ready = self._failed = False
@@ -370,7 +373,7 @@ class SignalParallelEnv(ParallelEnv):
         self._ready = False
         self.agents = []
         if self._tmpdir is not None:
-            shutil.rmtree(self._tmpdir, ignore_errors=True)
+            self._remove_tmpdir()
             self._tmpdir = None
 
     @property

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gc
 import itertools
 import json
 import subprocess
@@ -379,6 +380,17 @@ def test_generated_files_live_outside_the_package(make_env):
     folder = env._tmpdir
     env.close()
     assert not folder.exists()
+
+
+def test_an_unclosed_environment_removes_its_files_when_collected():
+    env = signal_marl.parallel_env("douglas-70th-v0", demand="1700")
+    env.reset(seed=0)
+    env.step({"C": 0})
+    files = [env._tmpdir, env._sim._error_log]
+    assert all(path.exists() for path in files)
+    del env
+    gc.collect()
+    assert not any(path.exists() for path in files)
 
 
 def test_travel_time_of_a_lane_held_at_red_is_positive_and_grows(make_env):
