@@ -12,6 +12,7 @@ and ``OUT/training_curve.png``.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import csv
 import dataclasses
 import functools
@@ -373,7 +374,7 @@ def learn(
     the cost."""
     if updates < 1:
         return
-    for minibatch in buffer.sample(updates * batch_size).split(batch_size):
+    for minibatch in buffer.sample(updates * batch_size).reshape(updates, batch_size).unbind(0):
         optimiser.zero_grad()
         value = gradient(minibatch)
         optimiser.step()
@@ -391,36 +392,48 @@ def _has_compiler() -> bool:
 
 
 def make_gradient(loss: DQNLoss, compile: bool = True) -> Callable[[TensorDictBase], torch.Tensor]:
-    """``gradient(sample)``: accumulate the gradient of the loss on ``sample``; return the loss value.
+    """``gradient(sample)``: accumulate the gradient of the loss on ``sample`` into the parameters'
+    ``.grad``, as ``loss(sample)["loss"].backward()`` does; return the loss value.
 
-    Compiled, the loss is one graph (``fullgraph``: no break) whose backward is compiled with it. The
-    first call compiles; later calls skip dynamo's guard checks (about a sixth of an update): every
-    minibatch has the same keys, shapes and dtypes and gradients are always on, so the one graph is
-    always the right one."""
+    Compiled, the loss and its gradient (``torch.autograd.grad``, traced into the graph) are one
+    forward-only graph (``fullgraph``: no break), so an update runs no autograd engine: for the
+    paper's tiny network that is about half the cost of compiling the loss and calling
+    ``backward()``, with the same values. The first call compiles; later calls skip dynamo's guard
+    checks: every minibatch has the same keys, shapes and dtypes and gradients are always on, so
+    the one graph is always the right one."""
+    params = [p for p in loss.parameters() if p.requires_grad]
 
-    def value_of(sample: TensorDictBase) -> torch.Tensor:
-        return loss(sample)["loss"]
+    def value_and_grads(sample: TensorDictBase) -> tuple[torch.Tensor, tuple[torch.Tensor, ...]]:
+        value = loss(sample)["loss"]
+        return value.detach(), torch.autograd.grad(value, params)
 
     if compile:
-        value_of = _guards_checked_once(torch.compile(value_of, fullgraph=True))
+        trace_gradient = torch._dynamo.config.patch(trace_autograd_ops=True)
+        value_and_grads = _guards_checked_once(torch.compile(value_and_grads, fullgraph=True), trace_gradient)
 
     def gradient(sample: TensorDictBase) -> torch.Tensor:
-        value = value_of(sample)
-        value.backward()
-        return value.detach()
+        value, grads = value_and_grads(sample)
+        for param, grad in zip(params, grads, strict=True):
+            if param.grad is None:
+                param.grad = grad
+            else:
+                param.grad += grad
+        return value
 
     return gradient
 
 
-def _guards_checked_once(compiled: Callable) -> Callable:
-    """``compiled`` whose first call compiles and checks guards, and whose later calls skip them."""
+def _guards_checked_once(compiled: Callable, compile_context: contextlib.AbstractContextManager) -> Callable:
+    """``compiled`` whose first call compiles (inside ``compile_context``) and checks guards, and whose
+    later calls skip them."""
     compiled_once = False
 
     def call(*args):
         nonlocal compiled_once
         if not compiled_once:
             compiled_once = True
-            return compiled(*args)
+            with compile_context:
+                return compiled(*args)
         with torch.compiler.set_stance("default", skip_guard_eval_unsafe=True):
             return compiled(*args)
 

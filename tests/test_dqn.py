@@ -112,7 +112,7 @@ def test_n_step_returns_by_hand():
         recipe.make_config("paper", n_step=0)
 
 
-def test_compiled_gradient_matches_the_eager_one_step_by_step():
+def test_gradient_matches_backward_step_by_step_eager_and_compiled():
     recipe = load_recipe()
     config = recipe.make_config("paper", target_update=3)  # a target update inside the run
     g = torch.Generator().manual_seed(0)
@@ -129,24 +129,48 @@ def test_compiled_gradient_matches_the_eager_one_step_by_step():
                           "steps_to_next_obs": torch.ones(n, 1, 1)}}},
         batch_size=[n],
     )  # fmt: skip
+
+    def backward(loss):  # the textbook path the recipe's gradient must reproduce
+        def gradient(minibatch):
+            value = loss(minibatch)["loss"]
+            value.backward()
+            return value.detach()
+
+        return gradient
+
     runs = []
-    for compiled in (False, True):
+    for make in (backward, lambda loss: recipe.make_gradient(loss, compile=False),
+                 lambda loss: recipe.make_gradient(loss, compile=True)):  # fmt: skip
         torch.manual_seed(1)
         loss, target = recipe.make_loss(signal_marl.dqn.build_policy(11, (32, 16), None), config)
         optimiser = torch.optim.Adam(loss.parameters(), lr=1e-2)
-        gradient = recipe.make_gradient(loss, compile=compiled)
-        values = []
+        gradient = make(loss)
+        values, grads = [], []
         for minibatch in data.split(16):  # six steps: weights and target weights change in between
             optimiser.zero_grad()
             values.append(float(gradient(minibatch)))
+            grads.append([p.grad.clone() for p in loss.parameters() if p.requires_grad])
             optimiser.step()
             target.step()
-        runs.append((values, [p.detach().clone() for p in loss.parameters()]))
-    (eager, eager_params), (compiled, compiled_params) = runs
-    assert compiled == pytest.approx(eager, rel=1e-4)
-    assert len(set(eager)) == len(eager)  # the loss really moved
-    for a, b in zip(eager_params, compiled_params, strict=True):
-        torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-5)
+        runs.append((values, grads, [p.detach().clone() for p in loss.parameters()]))
+    reference = runs[0]
+    assert len(set(reference[0])) == len(reference[0])  # the loss really moved
+    for values, grads, params in runs[1:]:
+        assert values == pytest.approx(reference[0], rel=1e-4)
+        for step, ref_step in zip(grads, reference[1], strict=True):
+            for a, b in zip(step, ref_step, strict=True):
+                torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-6)
+        for a, b in zip(params, reference[2], strict=True):
+            torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-5)
+    # like backward(), the gradient accumulates into .grad until zero_grad()
+    loss, _ = recipe.make_loss(signal_marl.dqn.build_policy(11, (32, 16), None), config)
+    gradient = recipe.make_gradient(loss, compile=False)
+    first = data[:16]
+    gradient(first)
+    once = [p.grad.clone() for p in loss.parameters() if p.requires_grad]
+    gradient(first)
+    for a, b in zip([p.grad for p in loss.parameters() if p.requires_grad], once, strict=True):
+        torch.testing.assert_close(a, 2 * b)
 
 
 def test_learn_takes_one_step_per_minibatch_from_one_draw():
