@@ -42,7 +42,7 @@ def run_env(seed: int) -> tuple[float, list[int], int, float]:
 
 def run_raw(env: signal_marl.SignalParallelEnv, sumo_seed: int, decisions: list[int]) -> tuple[float, float]:
     """The same hour as a bare loop: libsumo, the same detector reads, the same signal decisions."""
-    route_file = env._tmpdir / "routes.rou.xml"
+    route_file = env.route_file
     lanes = env.sensor_lanes["C"]
     controller: SignalController = env._controllers["C"]
     writer = _Writer()

@@ -9,9 +9,7 @@ from __future__ import annotations
 import difflib
 import math
 import numbers
-import shutil
 import tempfile
-import weakref
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any, ClassVar
@@ -250,7 +248,9 @@ class SignalParallelEnv(ParallelEnv):
         self._truth_queue_s: list[int] | None = [0] * len(self._sensors.lanes) if config.measure else None
         self._step_start_s = 0
         self._rng: np.random.Generator | None = None
-        self._tmpdir: Path | None = None
+        # the route folder; TemporaryDirectory also removes it if the env is collected or the
+        # interpreter exits unclosed
+        self._routes: tempfile.TemporaryDirectory | None = None
         self.agents: list[str] = []
         self._ready = self._failed = False
         self.schedule: DemandSchedule | None = None
@@ -273,6 +273,13 @@ class SignalParallelEnv(ParallelEnv):
     def detector_file(self) -> Path:
         """The SUMO additional file declaring this environment's detectors."""
         return self._detector_file
+
+    @property
+    def route_file(self) -> Path:
+        """The episode's SUMO route file, in a temporary folder that ``close()`` removes."""
+        if self._routes is None:
+            raise EnvStateError("call reset() first: the routes are written at reset")
+        return Path(self._routes.name) / "routes.rou.xml"
 
     @property
     def sensor_lanes(self) -> dict[str, list[str]]:
@@ -311,11 +318,11 @@ class SignalParallelEnv(ParallelEnv):
             self._rng, self.config.train_range_veh_h or scenario.train_range_veh_h,
         )  # fmt: skip
         self.sumo_seed = sumo_seed = int(self._rng.integers(0, 2**31 - 1))
-        if self._tmpdir is None:
-            self._tmpdir = Path(tempfile.mkdtemp(prefix="signal_marl-routes-"))
-            # removed by close(), or when the env is garbage-collected or the interpreter exits unclosed
-            self._remove_tmpdir = weakref.finalize(self, shutil.rmtree, self._tmpdir, ignore_errors=True)
-        route_file = self._tmpdir / "routes.rou.xml"
+        if self._routes is None:
+            self._routes = tempfile.TemporaryDirectory(
+                prefix="signal_marl-routes-", ignore_cleanup_errors=True
+            )
+        route_file = self.route_file
         route_file.write_text(routes_xml(self.schedule, scenario.routes, self._lane_counts))
         self._ready = self._failed = False
         self._sim.start(
@@ -372,9 +379,9 @@ class SignalParallelEnv(ParallelEnv):
         self._sim.close()
         self._ready = False
         self.agents = []
-        if self._tmpdir is not None:
-            self._remove_tmpdir()
-            self._tmpdir = None
+        if self._routes is not None:
+            self._routes.cleanup()
+            self._routes = None
 
     @property
     def downstream_lanes(self) -> dict[str, tuple[tuple[str, int] | None, ...]]:

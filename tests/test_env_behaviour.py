@@ -375,9 +375,9 @@ def test_generated_files_live_outside_the_package(make_env):
     env.reset(seed=0)
     package = Path(signal_marl.__file__).resolve().parent
     project = package.parent
-    for path in (env.net_file, env.detector_file, *env._tmpdir.iterdir()):
+    for path in (env.net_file, env.detector_file, *env.route_file.parent.iterdir()):
         assert not path.resolve().is_relative_to(project), path
-    folder = env._tmpdir
+    folder = env.route_file.parent
     env.close()
     assert not folder.exists()
 
@@ -386,7 +386,7 @@ def test_an_unclosed_environment_removes_its_files_when_collected():
     env = signal_marl.parallel_env("douglas-70th-v0", demand="1700")
     env.reset(seed=0)
     env.step({"C": 0})
-    files = [env._tmpdir, env._sim._error_log]
+    files = [env.route_file.parent, env._sim._error_log]
     assert all(path.exists() for path in files)
     del env
     gc.collect()
