@@ -474,7 +474,7 @@ def _tensorboard(out: Path):
 
 def plot_training_curve(log_path: Path, png_path: Path, title: str, reward: str = "paper") -> Path:
     """Episode return and mean queue against episodes (with a 20-episode moving average), and the
-    validation delay when the run validated."""
+    validation delay when the run validated (collapsed policies marked at the top edge)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -501,14 +501,27 @@ def plot_training_curve(log_path: Path, png_path: Path, title: str, reward: str 
         ax.set_ylabel(label)
     if validated.any():
         ax = axes[2]
-        ax.plot(episodes[validated], validation[validated], "o-", color="C1", label="greedy policy")
         best = np.nanargmin(validation)
-        ax.plot(episodes[best], validation[best], "*", color="C3", ms=14, label="kept (best.pt)")
+        # The scale shows the good policies apart; a collapsed one (often 100 times the delay) or a
+        # failed validation (inf) is drawn at the top edge as a triangle instead of squashing them flat.
+        low = validation[best] if np.isfinite(validation[best]) else 1.0
+        top = 1.3 * low
+        shown = np.minimum(validation[validated], top)
+        ax.plot(episodes[validated], shown, "o-", color="C1", label="greedy policy")
+        off = validation[validated] > top
+        if off.any():
+            ax.plot(episodes[validated][off], shown[off], "^", color="C3", ms=9,
+                    label=f"> {top:.1f} s or failed")  # fmt: skip
+        if np.isfinite(validation[best]):  # a run whose validations all failed keeps no best.pt
+            ax.plot(episodes[best], validation[best], "*", color="C3", ms=14, label="kept (best.pt)")
+        ax.set_ylim(0.97 * low, 1.15 * top)  # room for the legend above the top edge
         ax.set_ylabel(f"validation mean delay (s), seeds {VALIDATION_SEEDS}")
     for ax in axes:
         ax.set_xlabel("training episode (1 simulated hour each)")
         ax.grid(alpha=0.3)
         ax.legend()
+    if validated.any():
+        axes[2].legend(loc="upper center", ncols=3, fontsize="small")
     fig.suptitle(title)
     fig.savefig(png_path, dpi=130)
     plt.close(fig)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import importlib.util
+import math
 import sys
 from pathlib import Path
 
@@ -201,6 +202,34 @@ def test_learn_takes_one_step_per_minibatch_from_one_draw():
     assert losses == pytest.approx([float(batch.mean()) for batch in seen])
     assert len(torch.cat(seen).unique()) > 40  # 80 draws with replacement from 100: about 55 distinct
     assert list(recipe.learn(buffer, 0, 16, gradient, optimiser, target)) == []
+
+
+def test_training_curve_reads_good_validations_beside_a_collapse(tmp_path, monkeypatch):
+    import matplotlib.figure
+
+    recipe = load_recipe()
+    fields = ["episode", "frames", "updates", "return", "mean_queue_veh", "mean_delay_ratio", "epsilon",
+              "loss", "validation_delay_s", "wall_s"]  # fmt: skip
+    validations = {25: 1800.0, 50: 15.0, 75: math.inf, 100: 14.0}  # a collapse and a failed run
+    with open(tmp_path / "training.csv", "w", newline="") as handle:
+        writer = csv.writer(handle)
+        writer.writerow(fields)
+        for episode in range(1, 101):
+            writer.writerow([episode, 100 * episode, 90 * episode, -1000.0, 3.0, 1.5, 0.1, 2.0,
+                             validations.get(episode, math.nan), float(episode)])  # fmt: skip
+    figures = []
+    save = matplotlib.figure.Figure.savefig
+    monkeypatch.setattr(
+        matplotlib.figure.Figure, "savefig", lambda fig, *a, **k: (figures.append(fig), save(fig, *a, **k))
+    )
+    recipe.plot_training_curve(tmp_path / "training.csv", tmp_path / "curve.png", "test")
+    ax = figures[0].axes[2]
+    low, high = ax.get_ylim()
+    assert low < 14.0 < 15.0 < 1.3 * 14.0 < high < 25.0  # 14 and 15 s stay apart, not squashed by 1800 s
+    lines = {line.get_label(): line.get_ydata() for line in ax.get_lines()}
+    assert list(lines["greedy policy"]) == pytest.approx([1.3 * 14.0, 15.0, 1.3 * 14.0, 14.0])
+    assert list(lines["> 18.2 s or failed"]) == pytest.approx([1.3 * 14.0] * 2)
+    assert list(lines["kept (best.pt)"]) == [14.0]
 
 
 def tiny_config(recipe, **overrides):
