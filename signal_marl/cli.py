@@ -77,7 +77,10 @@ def _reproduce(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="signal-marl", description=__doc__)
+    parser = argparse.ArgumentParser(
+        prog="signal-marl",
+        description="Train, run, evaluate and plot signal controllers on registered scenarios.",
+    )
     commands = parser.add_subparsers(dest="command", required=True)
     scenario_help = f"one of {registered_ids()}"
 
