@@ -26,7 +26,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import torch
-from tensordict import TensorDictBase
+from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictSequential
 from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, ReplayBuffer
@@ -115,6 +115,7 @@ REPLAY_KEYS = [
     ("next", GROUP, "action_mask"), ("next", GROUP, "reward"), ("next", GROUP, "done"),
     ("next", GROUP, "terminated"), ("next", GROUP, "steps_to_next_obs"),
 ]  # fmt: skip
+"""What the loss reads of each transition (and so what the replay buffer keeps)."""
 
 PRESETS = {
     # The paper's recipe: plain DQN on its observation, reward and training demand, raw values.
@@ -267,8 +268,9 @@ def train(config: DQNConfig, out: Path, resume: bool = False, progress: bool = T
             batch["next", GROUP, "steps_to_next_obs"] = (
                 duration / discount_unit_s if config.time_discount else torch.ones_like(duration)
             )
-            replay = batch.select(*REPLAY_KEYS)  # only what the loss reads: faster sampling
-            buffer.extend(n_step_returns(replay, config.n_step, config.gamma))
+            replay = batch.select(*REPLAY_KEYS, (GROUP, "due"), ("next", GROUP, "due"))
+            per_agent = decision_transitions(replay)  # only what the loss reads: faster sampling
+            buffer.extend(torch.cat([n_step_returns(t, config.n_step, config.gamma) for t in per_agent]))
             counters["frames"] += batch.numel()
             greedy.step(batch.numel())
             if len(buffer) >= config.replay_start:
@@ -318,6 +320,45 @@ def train(config: DQNConfig, out: Path, resume: bool = False, progress: bool = T
     title = f"DQN training ({config.preset} preset) on {demand}"
     plot_training_curve(log_path, out / "training_curve.png", title, config.reward)
     return best_path if best_path.exists() else checkpoint_path
+
+
+def decision_transitions(batch: TensorDictBase) -> list[TensorDictBase]:
+    """Each agent's decisions in ``batch`` (one trajectory's steps in time order), one transition each.
+
+    The environment steps whenever any agent is due. An agent that is not due (mid-change or
+    mid-keep) takes no decision: it gets reward 0, its last observation and a forced keep. So an
+    agent's transition runs from the step where it decided to the one where it is due again, or
+    where the episode ends: the rewards and ``steps_to_next_obs`` of those steps add up, and the next
+    state is the last one's. A decision whose transition runs past the batch's end is dropped.
+
+    Returns one TensorDict per agent, its decisions in time order, each with a group of one agent
+    (the agents share one network), without the ``due`` keys. With one agent every step is a
+    decision and the one TensorDict holds the same values as ``batch``."""
+    group, after = batch[GROUP], batch["next", GROUP]
+    size, agents = group.batch_size
+    decided = group["due"].reshape(size, agents) > 0
+    ends = (after["due"].reshape(size, agents) > 0) | after["done"].reshape(size, agents)
+    reward, steps = after["reward"], after["steps_to_next_obs"]
+    keep = [key for key in group.keys() if key != "due"], [key for key in after.keys() if key != "due"]
+    transitions = []
+    for agent in range(agents):
+        own = slice(agent, agent + 1)
+        starts = decided[:, agent].nonzero().flatten()
+        end_frames = ends[:, agent].nonzero().flatten()
+        position = torch.searchsorted(end_frames, starts)  # the first end at or after each decision
+        complete = position < len(end_frames)
+        starts, last = starts[complete], end_frames[position[complete]]
+        total_reward, total_steps = reward[starts, own], steps[starts, own]
+        for k in range(1, int((last - starts).max()) + 1 if len(starts) else 1):
+            later = (starts + k).clamp(max=size - 1)
+            within = (starts + k <= last).reshape(-1, 1, 1)
+            total_reward = torch.where(within, total_reward + reward[later, own], total_reward)
+            total_steps = torch.where(within, total_steps + steps[later, own], total_steps)
+        following = after.select(*keep[1])[last, own]
+        following["reward"], following["steps_to_next_obs"] = total_reward, total_steps
+        decision = {GROUP: group.select(*keep[0])[starts, own], "next": {GROUP: following}}
+        transitions.append(TensorDict(decision, batch_size=[len(starts)]))
+    return transitions
 
 
 def n_step_returns(batch: TensorDictBase, n: int, gamma: float) -> TensorDictBase:

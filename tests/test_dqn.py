@@ -113,6 +113,72 @@ def test_n_step_returns_by_hand():
         recipe.make_config("paper", n_step=0)
 
 
+def agent_steps(due, next_due, done, reward, steps):
+    """A batch of environment steps (lists per frame, per agent); the observations number the frames
+    (plus 100 per agent) and the actions count through frames and agents."""
+    size, agents = len(due), len(due[0])
+    frames = torch.arange(size, dtype=torch.float).reshape(size, 1, 1) + 100 * torch.arange(agents).reshape(
+        1, -1, 1
+    )
+
+    def per_agent(values):
+        return torch.tensor(values, dtype=torch.float).reshape(size, agents, 1)
+
+    done = torch.tensor(done).reshape(size, 1, 1).expand(size, agents, 1).clone()
+    mask = torch.ones(size, agents, 2, dtype=torch.bool)
+    group = TensorDict(
+        {"observation": frames.expand(size, agents, 3).clone(), "due": per_agent(due),
+         "action": torch.arange(agents * size).reshape(size, agents), "action_mask": mask},
+        batch_size=[size, agents],
+    )  # fmt: skip
+    following = TensorDict(
+        {"observation": frames.expand(size, agents, 3) + 0.5, "due": per_agent(next_due),
+         "action_mask": mask.clone(), "reward": per_agent(reward), "steps_to_next_obs": per_agent(steps),
+         "done": done, "terminated": done.clone()},
+        batch_size=[size, agents],
+    )  # fmt: skip
+    return TensorDict({GROUP: group, "next": {GROUP: following}}, batch_size=[size])
+
+
+def test_decision_transitions_span_the_steps_an_agent_is_not_due():
+    """Agent 0 decides at every step. Agent 1 changes at frame 0 and is due again after frame 2
+    (its reward for the change arrives there); it decides at frame 3, which the episode's end at
+    frame 4 closes; its decision at frame 5 runs past the batch and is dropped."""
+    recipe = load_recipe()
+    batch = agent_steps(
+        due=[[1, 1], [1, 0], [1, 0], [1, 1], [1, 0], [1, 1]],
+        next_due=[[1, 0], [1, 0], [1, 1], [1, 0], [0, 0], [1, 0]],
+        done=[False, False, False, False, True, False],
+        reward=[[-1, 0], [-2, 0], [-3, -9], [-4, 0], [-5, -6], [-7, 0]],
+        steps=[[1, 1], [1, 1], [3, 3], [1, 1], [2, 2], [1, 1]],
+    )
+    first, second = recipe.decision_transitions(batch)
+    assert (first.batch_size, first[GROUP].batch_size, second.batch_size) == ((6,), (6, 1), (2,))
+    # Agent 0: its own column, step for step.
+    keys = [(GROUP, "observation"), (GROUP, "action")]
+    keys += [("next", GROUP, key) for key in ("observation", "reward", "steps_to_next_obs", "done")]
+    for key in keys:
+        torch.testing.assert_close(first[key], batch[key][:, :1])
+    # Agent 1: frame 0 -> next state of frame 2 (reward -9 over 1 + 1 + 3 steps); frame 3 -> frame 4.
+    assert second[GROUP, "observation"][:, 0, 0].tolist() == [100.0, 103.0]
+    assert second[GROUP, "action"].flatten().tolist() == [1, 7]
+    assert second["next", GROUP, "observation"][:, 0, 0].tolist() == [102.5, 104.5]
+    assert second["next", GROUP, "reward"].flatten().tolist() == [-9.0, -6.0]
+    assert second["next", GROUP, "steps_to_next_obs"].flatten().tolist() == [5.0, 3.0]
+    assert second["next", GROUP, "done"].flatten().tolist() == [False, True]
+    assert "due" not in second[GROUP].keys() and "due" not in second["next", GROUP].keys()
+
+
+def test_decision_transitions_of_one_agent_are_its_steps():
+    recipe = load_recipe()
+    batch = agent_steps(
+        due=[[1]] * 4, next_due=[[1], [1], [0], [1]], done=[False, False, True, False],
+        reward=[[-1], [-2], [-3], [-4]], steps=[[1], [5], [1], [1]],
+    )  # fmt: skip
+    (only,) = recipe.decision_transitions(batch)
+    assert (only == batch.exclude((GROUP, "due"), ("next", GROUP, "due"))).all()
+
+
 def test_gradient_matches_backward_step_by_step_eager_and_compiled():
     recipe = load_recipe()
     config = recipe.make_config("paper", target_update=3)  # a target update inside the run
@@ -270,6 +336,17 @@ def test_a_tiny_run_writes_a_checkpoint_that_loads_and_evaluates(trained):
     record = run_one(DQNController(checkpoint, "douglas-70th-v0"), "douglas-70th-v0", "0800", seed=0)
     s = record.summary
     assert s["controller"] == "dqn" and s["vehicles"] == s["arrived"] + s["in_network"] + s["not_inserted"]
+
+
+def test_a_tiny_run_trains_the_shared_policy_of_a_corridor(tmp_path):
+    recipe = load_recipe()
+    config = tiny_config(recipe, scenario="arterial-3-v0", episodes=1, replay_start=300)
+    checkpoint = recipe.train(config, tmp_path, progress=False)
+    payload = load_checkpoint(checkpoint, "arterial-3-v0")
+    assert payload["agents"] == ["J1", "J2", "J3"] and payload["counters"]["updates"] > 0
+    record = run_one(DQNController(checkpoint, "arterial-3-v0"), "arterial-3-v0", "0800", seed=0)
+    s = record.summary
+    assert s["vehicles"] == s["arrived"] + s["in_network"] + s["not_inserted"] and s["arrived"] > 0
 
 
 def test_the_same_seed_gives_the_same_losses(trained, tmp_path):
