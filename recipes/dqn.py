@@ -268,8 +268,9 @@ def train(config: DQNConfig, out: Path, resume: bool = False, progress: bool = T
             batch["next", GROUP, "steps_to_next_obs"] = (
                 duration / discount_unit_s if config.time_discount else torch.ones_like(duration)
             )
+            # only what the loss reads (faster sampling), and the flags that delimit each agent's decisions
             replay = batch.select(*REPLAY_KEYS, (GROUP, "due"), ("next", GROUP, "due"))
-            per_agent = decision_transitions(replay)  # only what the loss reads: faster sampling
+            per_agent = decision_transitions(replay)
             buffer.extend(torch.cat([n_step_returns(t, config.n_step, config.gamma) for t in per_agent]))
             counters["frames"] += batch.numel()
             greedy.step(batch.numel())
@@ -339,7 +340,7 @@ def decision_transitions(batch: TensorDictBase) -> list[TensorDictBase]:
     decided = group["due"].reshape(size, agents) > 0
     ends = (after["due"].reshape(size, agents) > 0) | after["done"].reshape(size, agents)
     reward, steps = after["reward"], after["steps_to_next_obs"]
-    keep = [key for key in group.keys() if key != "due"], [key for key in after.keys() if key != "due"]
+    now_keys, next_keys = ([key for key in td.keys() if key != "due"] for td in (group, after))
     transitions = []
     for agent in range(agents):
         own = slice(agent, agent + 1)
@@ -354,9 +355,9 @@ def decision_transitions(batch: TensorDictBase) -> list[TensorDictBase]:
             within = (starts + k <= last).reshape(-1, 1, 1)
             total_reward = torch.where(within, total_reward + reward[later, own], total_reward)
             total_steps = torch.where(within, total_steps + steps[later, own], total_steps)
-        following = after.select(*keep[1])[last, own]
+        following = after.select(*next_keys)[last, own]
         following["reward"], following["steps_to_next_obs"] = total_reward, total_steps
-        decision = {GROUP: group.select(*keep[0])[starts, own], "next": {GROUP: following}}
+        decision = {GROUP: group.select(*now_keys)[starts, own], "next": {GROUP: following}}
         transitions.append(TensorDict(decision, batch_size=[len(starts)]))
     return transitions
 
@@ -540,6 +541,7 @@ def plot_training_curve(log_path: Path, png_path: Path, title: str, reward: str 
             smooth = np.convolve(values, np.ones(20) / 20, mode="valid")
             ax.plot(episodes[19:], smooth, color="C0", lw=2, label="20-episode moving average")
         ax.set_ylabel(label)
+        ax.legend()
     if validated.any():
         ax = axes[2]
         best = np.nanargmin(validation)
@@ -557,12 +559,10 @@ def plot_training_curve(log_path: Path, png_path: Path, title: str, reward: str 
             ax.plot(episodes[best], validation[best], "*", color="C3", ms=14, label="kept (best.pt)")
         ax.set_ylim(0.97 * low, 1.15 * top)  # room for the legend above the top edge
         ax.set_ylabel(f"validation mean delay (s), seeds {VALIDATION_SEEDS}")
+        ax.legend(loc="upper center", ncols=3, fontsize="small")
     for ax in axes:
         ax.set_xlabel("training episode (1 simulated hour each)")
         ax.grid(alpha=0.3)
-        ax.legend()
-    if validated.any():
-        axes[2].legend(loc="upper center", ncols=3, fontsize="small")
     fig.suptitle(title)
     fig.savefig(png_path, dpi=130)
     plt.close(fig)
