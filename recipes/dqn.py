@@ -369,8 +369,9 @@ def n_step_returns(batch: TensorDictBase, n: int, gamma: float) -> TensorDictBas
 
     Each frame's discount exponent is its ``steps_to_next_obs`` (1 per decision, or the simulated
     time with ``time_discount``); the window's exponents add up into the bootstrap's. A window stops
-    at the frame where the episode ends and at the end of the batch. ``n = 1`` returns ``batch``."""
-    if n == 1:
+    at the frame where the episode ends and at the end of the batch. ``n = 1`` (or an empty batch)
+    returns ``batch``."""
+    if n == 1 or batch.shape[0] == 0:
         return batch
     size = batch.shape[0]
     agents = batch["next", GROUP]

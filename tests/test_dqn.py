@@ -169,6 +169,23 @@ def test_decision_transitions_span_the_steps_an_agent_is_not_due():
     assert "due" not in second[GROUP].keys() and "due" not in second["next", GROUP].keys()
 
 
+def test_decision_transitions_of_a_batch_that_starts_mid_window():
+    """Agent 0 is mid-change when the batch starts: the end of that change (frame 0) closes a decision
+    taken in the previous batch and is skipped; it decides at frame 1. Agent 1 decides at frame 0
+    and is not due again within the batch: no complete decision, an empty sequence, for n-step too."""
+    recipe = load_recipe()
+    batch = agent_steps(
+        due=[[0, 1], [1, 0], [1, 0]], next_due=[[1, 0], [1, 0], [1, 0]], done=[False] * 3,
+        reward=[[-5, 0], [-1, 0], [-2, 0]], steps=[[1, 1], [1, 1], [1, 1]],
+    )  # fmt: skip
+    first, second = recipe.decision_transitions(batch)
+    assert first[GROUP, "observation"][:, 0, 0].tolist() == [1.0, 2.0]
+    assert first["next", GROUP, "reward"].flatten().tolist() == [-1.0, -2.0]
+    assert second.batch_size == (0,) and second[GROUP].batch_size == (0, 1)
+    stored = torch.cat([recipe.n_step_returns(t, 3, 0.5) for t in (first, second)])
+    assert stored["next", GROUP, "reward"].flatten().tolist() == [-1.0 + 0.5 * -2.0, -2.0]
+
+
 def test_decision_transitions_of_one_agent_are_its_steps():
     recipe = load_recipe()
     batch = agent_steps(
