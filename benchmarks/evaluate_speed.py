@@ -31,7 +31,7 @@ def raw_sumo(period: str, seed: int) -> float:
 
     env = signal_marl.parallel_env(SCENARIO, demand=period)
     env.reset(seed=seed)
-    route_text = (env.route_file).read_text()
+    route_text = env.route_file.read_text()
     net_file, sumo_seed, duration = env.net_file, env.sumo_seed, env.schedule.duration_s
     env.close()
     with tempfile.TemporaryDirectory() as folder:

@@ -340,7 +340,6 @@ def decision_transitions(batch: TensorDictBase) -> list[TensorDictBase]:
     decided = group["due"].reshape(size, agents) > 0
     ends = (after["due"].reshape(size, agents) > 0) | after["done"].reshape(size, agents)
     reward, steps = after["reward"], after["steps_to_next_obs"]
-    now_keys, next_keys = ([key for key in td.keys() if key != "due"] for td in (group, after))
     transitions = []
     for agent in range(agents):
         own = slice(agent, agent + 1)
@@ -355,9 +354,9 @@ def decision_transitions(batch: TensorDictBase) -> list[TensorDictBase]:
             within = (starts + k <= last).reshape(-1, 1, 1)
             total_reward = torch.where(within, total_reward + reward[later, own], total_reward)
             total_steps = torch.where(within, total_steps + steps[later, own], total_steps)
-        following = after.select(*next_keys)[last, own]
+        following = after.exclude("due")[last, own]
         following["reward"], following["steps_to_next_obs"] = total_reward, total_steps
-        decision = {GROUP: group.select(*now_keys)[starts, own], "next": {GROUP: following}}
+        decision = {GROUP: group.exclude("due")[starts, own], "next": {GROUP: following}}
         transitions.append(TensorDict(decision, batch_size=[len(starts)]))
     return transitions
 
@@ -548,7 +547,8 @@ def plot_training_curve(log_path: Path, png_path: Path, title: str, reward: str 
         best = np.nanargmin(validation)
         # The scale shows the good policies apart; a collapsed one (often 100 times the delay) or a
         # failed validation (inf) is drawn at the top edge as a triangle instead of squashing them flat.
-        low = validation[best] if np.isfinite(validation[best]) else 1.0
+        found = np.isfinite(validation[best])  # a run whose validations all failed keeps no best.pt
+        low = validation[best] if found else 1.0
         top = 1.3 * low
         shown = np.minimum(validation[validated], top)
         ax.plot(episodes[validated], shown, "o-", color="C1", label="greedy policy")
@@ -556,7 +556,7 @@ def plot_training_curve(log_path: Path, png_path: Path, title: str, reward: str 
         if off.any():
             ax.plot(episodes[validated][off], shown[off], "^", color="C3", ms=9,
                     label=f"> {top:.1f} s or failed")  # fmt: skip
-        if np.isfinite(validation[best]):  # a run whose validations all failed keeps no best.pt
+        if found:
             ax.plot(episodes[best], validation[best], "*", color="C3", ms=14, label="kept (best.pt)")
         ax.set_ylim(0.97 * low, 1.15 * top)  # room for the legend above the top edge
         ax.set_ylabel(f"validation mean delay (s), seeds {VALIDATION_SEEDS}")
