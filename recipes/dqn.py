@@ -259,6 +259,7 @@ def train(config: DQNConfig, out: Path, resume: bool = False, progress: bool = T
     episode = {"return": 0.0, "queue": 0.0, "delay": 0.0, "steps": 0}
     losses: list[float] = []
     updates_due = 0.0
+    open_tails: dict[int, TensorDictBase] = {}  # by trajectory id: frames of decisions still open
     try:
         for batch in collector if counters["episodes"] < config.episodes else ():
             batch = batch.reshape(-1)
@@ -268,10 +269,16 @@ def train(config: DQNConfig, out: Path, resume: bool = False, progress: bool = T
             batch["next", GROUP, "steps_to_next_obs"] = (
                 duration / discount_unit_s if config.time_discount else torch.ones_like(duration)
             )
-            # only what the loss reads (faster sampling), and the flags that delimit each agent's decisions
+            # only what the loss reads (faster sampling), and the flags that delimit each agent's decisions;
+            # a decision still open at a batch's end is completed by its trajectory's next batch
             replay = batch.select(*REPLAY_KEYS, (GROUP, "due"), ("next", GROUP, "due"))
+            trajectory = batch["collector", "traj_ids"]
+            if (carried := open_tails.pop(int(trajectory[0]), None)) is not None:
+                replay = torch.cat([carried, replay])
             per_agent = decision_transitions(replay)
             buffer.extend(torch.cat([n_step_returns(t, config.n_step, config.gamma) for t in per_agent]))
+            if len(tail := open_decisions(replay)):
+                open_tails[int(trajectory[-1])] = tail
             counters["frames"] += batch.numel()
             greedy.step(batch.numel())
             if len(buffer) >= config.replay_start:
@@ -330,15 +337,15 @@ def decision_transitions(batch: TensorDictBase) -> list[TensorDictBase]:
     mid-keep) takes no decision: it gets reward 0, its last observation and a forced keep. So an
     agent's transition runs from the step where it decided to the one where it is due again, or
     where the episode ends: the rewards and ``steps_to_next_obs`` of those steps add up, and the next
-    state is the last one's. A decision whose transition runs past the batch's end is dropped.
+    state is the last one's. A decision whose transition runs past the batch's end is left out
+    (:func:`open_decisions` carries it over to the trajectory's next batch).
 
     Returns one TensorDict per agent, its decisions in time order, each with a group of one agent
     (the agents share one network), without the ``due`` keys. With one agent every step is a
     decision and the one TensorDict holds the same values as ``batch``."""
     group, after = batch[GROUP], batch["next", GROUP]
     size, agents = group.batch_size
-    decided = group["due"].reshape(size, agents) > 0
-    ends = (after["due"].reshape(size, agents) > 0) | after["done"].reshape(size, agents)
+    decided, ends = _decisions_and_ends(batch)
     reward, steps = after["reward"], after["steps_to_next_obs"]
     transitions = []
     for agent in range(agents):
@@ -359,6 +366,35 @@ def decision_transitions(batch: TensorDictBase) -> list[TensorDictBase]:
         decision = {GROUP: group.exclude("due")[starts, own], "next": {GROUP: following}}
         transitions.append(TensorDict(decision, batch_size=[len(starts)]))
     return transitions
+
+
+def open_decisions(batch: TensorDictBase) -> TensorDictBase:
+    """The frames of ``batch`` from its first decision still open at its end (the agent is not due
+    again before the batch ends, and the episode goes on), to put before the same trajectory's next
+    batch. Only the open decisions keep their ``due`` flag, so that :func:`decision_transitions`
+    takes every other decision once. Empty when every decision in ``batch`` is closed (always with
+    one agent)."""
+    decided, ends = _decisions_and_ends(batch)
+    frames = torch.arange(decided.shape[0]).reshape(-1, 1)
+    last_end = torch.where(ends, frames, -1).amax(0)  # per agent; -1: no end in the batch
+    still_open = decided & (frames > last_end)  # at most one decision per agent
+    if not still_open.any():
+        return batch[:0]
+    first = int(still_open.any(1).nonzero()[0])
+    tail = batch[first:].clone()
+    due = tail[GROUP, "due"]
+    tail[GROUP, "due"] = still_open[first:].reshape(due.shape).to(due.dtype)
+    return tail
+
+
+def _decisions_and_ends(batch: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor]:
+    """Per frame and agent (``[frames, agents]``): whether the agent decided, and whether its
+    decision's transition ends there (it is due at the next step, or the episode ends)."""
+    group, after = batch[GROUP], batch["next", GROUP]
+    size, agents = group.batch_size
+    decided = group["due"].reshape(size, agents) > 0
+    ends = (after["due"].reshape(size, agents) > 0) | after["done"].reshape(size, agents)
+    return decided, ends
 
 
 def n_step_returns(batch: TensorDictBase, n: int, gamma: float) -> TensorDictBase:

@@ -140,18 +140,23 @@ def agent_steps(due, next_due, done, reward, steps):
     return TensorDict({GROUP: group, "next": {GROUP: following}}, batch_size=[size])
 
 
-def test_decision_transitions_span_the_steps_an_agent_is_not_due():
+def two_agents_one_changing():
     """Agent 0 decides at every step. Agent 1 changes at frame 0 and is due again after frame 2
     (its reward for the change arrives there); it decides at frame 3, which the episode's end at
-    frame 4 closes; its decision at frame 5 runs past the batch and is dropped."""
-    recipe = load_recipe()
-    batch = agent_steps(
+    frame 4 closes; its decision at frame 5 runs past the batch."""
+    return agent_steps(
         due=[[1, 1], [1, 0], [1, 0], [1, 1], [1, 0], [1, 1]],
         next_due=[[1, 0], [1, 0], [1, 1], [1, 0], [0, 0], [1, 0]],
         done=[False, False, False, False, True, False],
         reward=[[-1, 0], [-2, 0], [-3, -9], [-4, 0], [-5, -6], [-7, 0]],
         steps=[[1, 1], [1, 1], [3, 3], [1, 1], [2, 2], [1, 1]],
     )
+
+
+def test_decision_transitions_span_the_steps_an_agent_is_not_due():
+    """The batch above: agent 1's decision at frame 5 is left out (it stays open)."""
+    recipe = load_recipe()
+    batch = two_agents_one_changing()
     first, second = recipe.decision_transitions(batch)
     assert (first.batch_size, first[GROUP].batch_size, second.batch_size) == ((6,), (6, 1), (2,))
     # Agent 0: its own column, step for step.
@@ -167,6 +172,61 @@ def test_decision_transitions_span_the_steps_an_agent_is_not_due():
     assert second["next", GROUP, "steps_to_next_obs"].flatten().tolist() == [5.0, 3.0]
     assert second["next", GROUP, "done"].flatten().tolist() == [False, True]
     assert "due" not in second[GROUP].keys() and "due" not in second["next", GROUP].keys()
+
+
+def test_a_decision_open_at_a_batch_end_is_completed_by_the_next_batch():
+    """The batch above, cut after frame 1: agent 1's change (frame 0) is still open
+    there. The first part's open tail goes before the second part (agent 0's decisions in it no
+    longer due), and the two parts give the whole batch's transitions, each decision once."""
+    recipe = load_recipe()
+    whole = two_agents_one_changing()
+    head, rest = whole[:2], whole[2:]
+    tail = recipe.open_decisions(head)
+    assert tail[GROUP, "due"][:, :, 0].tolist() == [[0.0, 1.0], [0.0, 0.0]]
+    assert head[GROUP, "due"][:, :, 0].tolist() == [[1.0, 1.0], [1.0, 0.0]]  # the batch is untouched
+    parts = zip(
+        recipe.decision_transitions(head), recipe.decision_transitions(torch.cat([tail, rest])),
+        recipe.decision_transitions(whole), strict=True,
+    )  # fmt: skip
+    for agent, (first, second, own) in enumerate(parts):
+        assert (torch.cat([first, second]) == own).all(), f"agent {agent}"
+    # The whole batch leaves agent 1's decision at frame 5 open; an episode's end closes every one.
+    last = recipe.open_decisions(whole)
+    assert last[GROUP, "observation"][:, :, 0].tolist() == [[5.0, 105.0]]
+    assert last[GROUP, "due"][:, :, 0].tolist() == [[0.0, 1.0]]
+    assert len(recipe.open_decisions(whole[:5])) == 0
+
+
+def test_every_decision_of_a_corridor_enters_the_replay_once():
+    """Real collector batches of three signals, stitched as the recipe does: the transitions made,
+    plus the decisions still open at the end, are the agents' decisions, one for one."""
+    from tensordict.nn import TensorDictSequential
+    from torchrl.collectors import Collector
+    from torchrl.modules import EGreedyModule
+
+    recipe = load_recipe()
+    torch.manual_seed(0)
+    env = recipe.env_factory(recipe.make_config("default", scenario="arterial-3-v0"))()
+    policy = signal_marl.dqn.build_policy(env.observation_spec[GROUP, "observation"].shape[-1], (8,), None)
+    explore = TensorDictSequential(policy, EGreedyModule(
+        spec=env.full_action_spec[GROUP, "action"], eps_init=1.0, action_key=(GROUP, "action"),
+        action_mask_key=(GROUP, "action_mask"),
+    ))  # fmt: skip
+    collector = Collector(create_env_fn=env, policy=explore, frames_per_batch=64, total_frames=64 * 12,
+                          auto_register_policy_transforms=False)  # fmt: skip
+    decisions, made, crossings, carried = torch.zeros(3), torch.zeros(3), 0.0, None
+    for batch in collector:
+        batch["next", GROUP, "steps_to_next_obs"] = batch["next", GROUP, "duration_s"]
+        replay = batch.select(*recipe.REPLAY_KEYS, (GROUP, "due"), ("next", GROUP, "due"))
+        decisions += replay[GROUP, "due"].sum((0, 2))
+        replay = replay if carried is None else torch.cat([carried, replay])
+        made += torch.tensor([len(t) for t in recipe.decision_transitions(replay)], dtype=torch.float)
+        carried = recipe.open_decisions(replay)
+        crossings += float(carried[GROUP, "due"].sum())
+    collector.shutdown()
+    still_open = carried[GROUP, "due"].sum((0, 2))
+    assert (made + still_open == decisions).all()
+    assert crossings > still_open.sum() and made.min() > 100  # decisions did cross batch ends
 
 
 def test_decision_transitions_of_a_batch_that_starts_mid_window():
