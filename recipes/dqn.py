@@ -21,6 +21,7 @@ import math
 import shutil
 import sys
 import time
+import warnings
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -248,11 +249,15 @@ def train(config: DQNConfig, out: Path, resume: bool = False, progress: bool = T
     # (collector_workers=0 collects in this process, in turn with learning: slower, deterministic)
     env_fn = env_factory(config, counters["episodes"])
     workers = {"num_collectors": config.collector_workers, "sync": False} if config.collector_workers else {}
-    collector = Collector(
-        create_env_fn=env_fn if workers else env_fn(), policy=explore,
-        frames_per_batch=config.frames_per_batch, total_frames=-1, auto_register_policy_transforms=False,
-        **workers,
-    )  # fmt: skip
+    with warnings.catch_warnings():
+        # TorchRL 0.15 warns that its workers read the learner's weights in place until 0.16, which
+        # gives them private copies instead; the loop below syncs them after every batch either way.
+        warnings.filterwarnings("ignore", "SharedMemWeightSyncScheme was created without", FutureWarning)
+        collector = Collector(
+            create_env_fn=env_fn if workers else env_fn(), policy=explore,
+            frames_per_batch=config.frames_per_batch, total_frames=-1, auto_register_policy_transforms=False,
+            **workers,
+        )  # fmt: skip
 
     # -- loop ---------------------------------------------------------------------------------------
     bar = tqdm(total=config.episodes, initial=counters["episodes"], unit="episode", disable=not progress)
@@ -272,13 +277,8 @@ def train(config: DQNConfig, out: Path, resume: bool = False, progress: bool = T
             # only what the loss reads (faster sampling), and the flags that delimit each agent's decisions;
             # a decision still open at a batch's end is completed by its trajectory's next batch
             replay = batch.select(*REPLAY_KEYS, (GROUP, "due"), ("next", GROUP, "due"))
-            trajectory = batch["collector", "traj_ids"]
-            if (carried := open_tails.pop(int(trajectory[0]), None)) is not None:
-                replay = torch.cat([carried, replay])
-            per_agent = decision_transitions(replay)
+            per_agent = stitched_decisions(replay, batch["collector", "traj_ids"], open_tails)
             buffer.extend(torch.cat([n_step_returns(t, config.n_step, config.gamma) for t in per_agent]))
-            if len(tail := open_decisions(replay)):
-                open_tails[int(trajectory[-1])] = tail
             counters["frames"] += batch.numel()
             greedy.step(batch.numel())
             if len(buffer) >= config.replay_start:
@@ -338,7 +338,7 @@ def decision_transitions(batch: TensorDictBase) -> list[TensorDictBase]:
     agent's transition runs from the step where it decided to the one where it is due again, or
     where the episode ends: the rewards and ``steps_to_next_obs`` of those steps add up, and the next
     state is the last one's. A decision whose transition runs past the batch's end is left out
-    (:func:`open_decisions` carries it over to the trajectory's next batch).
+    (:func:`stitched_decisions` carries it over to the trajectory's next batch).
 
     Returns one TensorDict per agent, its decisions in time order, each with a group of one agent
     (the agents share one network), without the ``due`` keys. With one agent every step is a
@@ -368,6 +368,20 @@ def decision_transitions(batch: TensorDictBase) -> list[TensorDictBase]:
     return transitions
 
 
+def stitched_decisions(
+    batch: TensorDictBase, trajectory: torch.Tensor, open_tails: dict[int, TensorDictBase]
+) -> list[TensorDictBase]:
+    """:func:`decision_transitions` of a collected batch (``trajectory``: its frames' trajectory
+    ids), after the decisions its trajectory left open at the end of its previous batch, which
+    ``open_tails`` holds by trajectory id. The decisions still open at this batch's end go into
+    ``open_tails`` in turn, so that every decision is taken once, whichever worker's batch comes next."""
+    if (carried := open_tails.pop(int(trajectory[0]), None)) is not None:
+        batch = torch.cat([carried, batch])
+    if len(tail := open_decisions(batch)):
+        open_tails[int(trajectory[-1])] = tail
+    return decision_transitions(batch)
+
+
 def open_decisions(batch: TensorDictBase) -> TensorDictBase:
     """The frames of ``batch`` from its first decision still open at its end (the agent is not due
     again before the batch ends, and the episode goes on), to put before the same trajectory's next
@@ -381,9 +395,8 @@ def open_decisions(batch: TensorDictBase) -> TensorDictBase:
     if not still_open.any():
         return batch[:0]
     first = int(still_open.any(1).nonzero()[0])
-    tail = batch[first:].clone()
-    due = tail[GROUP, "due"]
-    tail[GROUP, "due"] = still_open[first:].reshape(due.shape).to(due.dtype)
+    tail = batch[first:]  # a new TensorDict: setting its flags leaves ``batch``'s alone
+    tail[GROUP, "due"] = still_open[first:].reshape(tail[GROUP, "due"].shape).to(tail[GROUP, "due"].dtype)
     return tail
 
 

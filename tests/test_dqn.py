@@ -198,8 +198,8 @@ def test_a_decision_open_at_a_batch_end_is_completed_by_the_next_batch():
 
 
 def test_every_decision_of_a_corridor_enters_the_replay_once():
-    """Real collector batches of three signals, stitched as the recipe does: the transitions made,
-    plus the decisions still open at the end, are the agents' decisions, one for one."""
+    """Real collector batches of three signals, an episode's end among them, stitched as the recipe
+    does: each agent's transitions are those of all the batches taken as one."""
     from tensordict.nn import TensorDictSequential
     from torchrl.collectors import Collector
     from torchrl.modules import EGreedyModule
@@ -212,21 +212,20 @@ def test_every_decision_of_a_corridor_enters_the_replay_once():
         spec=env.full_action_spec[GROUP, "action"], eps_init=1.0, action_key=(GROUP, "action"),
         action_mask_key=(GROUP, "action_mask"),
     ))  # fmt: skip
-    collector = Collector(create_env_fn=env, policy=explore, frames_per_batch=64, total_frames=64 * 12,
+    collector = Collector(create_env_fn=env, policy=explore, frames_per_batch=64, total_frames=64 * 20,
                           auto_register_policy_transforms=False)  # fmt: skip
-    decisions, made, crossings, carried = torch.zeros(3), torch.zeros(3), 0.0, None
+    batches, stitched, open_tails, carried = [], [], {}, 0
     for batch in collector:
         batch["next", GROUP, "steps_to_next_obs"] = batch["next", GROUP, "duration_s"]
         replay = batch.select(*recipe.REPLAY_KEYS, (GROUP, "due"), ("next", GROUP, "due"))
-        decisions += replay[GROUP, "due"].sum((0, 2))
-        replay = replay if carried is None else torch.cat([carried, replay])
-        made += torch.tensor([len(t) for t in recipe.decision_transitions(replay)], dtype=torch.float)
-        carried = recipe.open_decisions(replay)
-        crossings += float(carried[GROUP, "due"].sum())
+        batches.append(replay)
+        stitched.append(recipe.stitched_decisions(replay, batch["collector", "traj_ids"], open_tails))
+        carried += sum(float(tail[GROUP, "due"].sum()) for tail in open_tails.values())
     collector.shutdown()
-    still_open = carried[GROUP, "due"].sum((0, 2))
-    assert (made + still_open == decisions).all()
-    assert crossings > still_open.sum() and made.min() > 100  # decisions did cross batch ends
+    whole = torch.cat(batches)
+    assert whole["next", GROUP, "done"].any() and carried > 10  # episodes end; decisions cross batch ends
+    for agent, own in enumerate(recipe.decision_transitions(whole)):
+        assert (torch.cat([per_agent[agent] for per_agent in stitched]) == own).all(), f"agent {agent}"
 
 
 def test_decision_transitions_of_a_batch_that_starts_mid_window():
