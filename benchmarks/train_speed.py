@@ -49,7 +49,8 @@ def collection(frames: int) -> tuple[float, list[torch.Tensor], float]:
         return result
 
     sim.step = timed_step
-    collector = Collector(create_env_fn=env, policy=explore, frames_per_batch=128, total_frames=frames,
+    whole_batches = -(-frames // 128) * 128  # the collector collects whole batches
+    collector = Collector(create_env_fn=env, policy=explore, frames_per_batch=128, total_frames=whole_batches,
                           auto_register_policy_transforms=False)  # fmt: skip
     batches = []
     start = time.perf_counter()
@@ -58,7 +59,7 @@ def collection(frames: int) -> tuple[float, list[torch.Tensor], float]:
     wall = time.perf_counter() - start
     collector.shutdown()
     env.close()
-    return frames / wall, batches, sumo_s / wall
+    return sum(len(batch) for batch in batches) / wall, batches, sumo_s / wall
 
 
 def learning(batches: list, updates: int) -> float:
