@@ -85,6 +85,9 @@ class DQNConfig:
     observation: str = "paper"
     decision_s: int | None = None
     """The agent's keep step in seconds (``None``: the scenario's, the paper's 3 s)."""
+    max_out: bool = False
+    """End every green at the scenario's ``max_green_s`` (60 s), as a field controller's max-out does
+    (``Timings.max_out``): the agent's keep is masked there, in training and in evaluation."""
     checkpoint_every: int = 10
     validate_every: int = 0
     """Every so many episodes, evaluate the greedy policy on the real periods (seeds
@@ -167,6 +170,7 @@ def env_factory(config: DQNConfig, first_episode: int = 0) -> functools.partial:
     timings = signal_marl.spec(config.scenario).timings
     if config.decision_s is not None:
         timings = dataclasses.replace(timings, decision_s=config.decision_s)
+    timings = dataclasses.replace(timings, max_out=config.max_out)
     return functools.partial(
         training_env, config.scenario, seed=config.seed * 1_000_003, first_episode=first_episode,
         demand=config.demand,

@@ -58,6 +58,8 @@ class Controller(Protocol):
     name: str
     decision_s: int | None
     """Keep step the controller needs (``None``: the scenario's, 3 s)."""
+    max_out: bool
+    """Whether greens end at ``max_green_s`` whatever the controller says (``Timings.max_out``)."""
     program: str
     """``"agent"`` (acts through the signal controller) or ``"sumo-actuated"``."""
     observation: str
@@ -86,6 +88,7 @@ class _Base:
 
     name = "base"
     decision_s: int | None = None
+    max_out = False
     program = "agent"
     observation = "paper"
 

@@ -122,6 +122,7 @@ class DQNController:
         payload = load_checkpoint(self.checkpoint, scenario_id)  # fail early on a bad or foreign file
         self.observation = payload["config"].get("observation", "paper")
         self.decision_s = payload["config"].get("decision_s")
+        self.max_out = payload["config"].get("max_out", False)
         self._net: nn.Module | None = None
 
     def reset(self, context: ControllerContext) -> None:

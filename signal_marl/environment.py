@@ -152,9 +152,10 @@ class SignalParallelEnv(ParallelEnv):
     **Timing of decisions.** The environment advances to the next second at which any agent is due.
     Agents that are not due (mid-transition or mid-keep) get ``infos[a]["action_mask"] == [1, 0]``,
     ``infos[a]["due"] == 0``, a reward of 0 and their observation from their last decision; whatever
-    action they are sent is taken as *keep* (no effect). A due agent's reward covers its whole
-    interval since its own previous decision. With one agent every step is exactly 3 s or 15 s (the
-    last one may be cut short by the episode's end).
+    action they are sent is taken as *keep* (no effect). With ``Timings(max_out=True)`` a due agent
+    whose green has run ``max_green_s`` gets ``[0, 1]``: a keep is taken as a change. A due agent's
+    reward covers its whole interval since its own previous decision. With one agent every step is
+    exactly 3 s or 15 s (the last one may be cut short by the episode's end).
 
     **Observation.** A ``Box`` per agent, see :mod:`signal_marl.observation`: per incoming lane the
     mean advance -> stop-bar travel time (s) and queue (veh), then the one-hot phase and the elapsed
@@ -520,7 +521,11 @@ class SignalParallelEnv(ParallelEnv):
                     controller.elapsed_green_s(now),
                     self.config.observation,
                 )
-            info["action_mask"] = np.array([1, int(info["due"] and controller.can_change)], dtype=np.int8)
+            due = bool(info["due"])
+            info["action_mask"] = np.array(
+                [int(not (due and controller.must_change(now))), int(due and controller.can_change)],
+                dtype=np.int8,
+            )
             rewards[agent] = reward
             infos[agent] = info
         return observations, rewards, infos

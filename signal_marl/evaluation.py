@@ -84,6 +84,7 @@ class PolicyController:
     """Wraps a plain ``policy(observations, infos) -> actions`` callable as a :class:`Controller`."""
 
     decision_s = None
+    max_out = False
     program = "agent"
     observation = "paper"
 
@@ -140,6 +141,7 @@ def run_one(controller: Controller, scenario_id: str, period: str, seed: int) ->
     timings = scenario.timings
     if controller.decision_s is not None:
         timings = dataclasses.replace(timings, decision_s=controller.decision_s)
+    timings = dataclasses.replace(timings, max_out=controller.max_out)
     start = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="signal_marl-eval-") as folder:
         env = parallel_env(

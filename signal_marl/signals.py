@@ -45,12 +45,18 @@ class Timings:
     yellow_s: int = 4
     all_red_s: int = 1
     max_green_s: int = 60
-    """Recommended maximum green (10 s minimum + 50 s max-out). The agent may exceed it; the
-    paper's reward discounts discharges beyond it by ``C**counter``."""
+    """Recommended maximum green (10 s minimum + 50 s max-out). The agent may exceed it (unless
+    ``max_out``); the paper's reward discounts discharges beyond it by ``C**counter``."""
     decision_s: int = 3
     """Duration of a *keep* step."""
+    max_out: bool = False
+    """End every green at its first decision at or after ``max_green_s``, as a field controller's
+    max-out does: a *keep* is then taken as a change (and the action mask allows change only).
+    Off by default: the paper's agent may hold a green as long as it likes."""
 
     def __post_init__(self) -> None:
+        if not isinstance(self.max_out, bool | np.bool_):
+            raise ConfigurationError(f"max_out must be True or False, got {self.max_out!r}")
         _whole_seconds("min_green_s", self.min_green_s, 1)
         _whole_seconds("yellow_s", self.yellow_s, 1)
         _whole_seconds("all_red_s", self.all_red_s, 0)
@@ -177,11 +183,17 @@ class SignalController:
         """Seconds the current green has been shown (0 during yellow / all-red)."""
         return max(0, time_s - self.green_start_s)
 
+    def must_change(self, time_s: int) -> bool:
+        """Whether a decision at ``time_s`` can only be a change (the green has maxed out, ``max_out``)."""
+        t = self.timings
+        return t.max_out and self.can_change and self.elapsed_green_s(time_s) >= t.max_green_s
+
     def decide(self, time_s: int, action: int) -> None:
-        """Apply a keep (0) or change (1) decision taken at ``time_s``; the agent must be due."""
+        """Apply a keep (0) or change (1) decision taken at ``time_s``; the agent must be due. A keep
+        past a maxed-out green (:meth:`must_change`) is taken as a change."""
         assert self.is_due(time_s), "decide() called for an agent that is not due"
         t = self.timings
-        if action == CHANGE:
+        if action == CHANGE or self.must_change(time_s):
             current = self.phase
             self.greens.append((current, self.green_start_s, time_s))
             self.phase = (current + 1) % self.num_phases

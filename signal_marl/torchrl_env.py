@@ -8,7 +8,7 @@ multi-agent modules and losses expect. Keys (``n`` agents, ``d`` observation ent
 key                                 shape      meaning
 ==================================  =========  ====================================================
 ``("agents", "observation")``       (n, d)     the agents' observations (see :mod:`observation`)
-``("agents", "action_mask")``       (n, 2)     keep is always allowed; change only when due
+``("agents", "action_mask")``       (n, 2)     keep allowed (unless a green maxes out); change only when due
 ``("agents", "due")``               (n, 1)     whether the agent decided at this step
 ``("agents", "duration_s")``        (n, 1)     simulated seconds the step just taken lasted (0 at reset)
 ``("agents", "queue_veh")``         (n, 1)     the paper's reward terms, for logging

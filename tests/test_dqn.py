@@ -15,7 +15,7 @@ from tensordict import TensorDict
 
 import signal_marl
 from signal_marl import ConfigurationError
-from signal_marl.dqn import DQNController, load_checkpoint
+from signal_marl.dqn import DQNController, load_checkpoint, save_checkpoint
 from signal_marl.evaluation import run_one
 from signal_marl.torchrl_env import GROUP, SignalTorchEnv
 
@@ -412,6 +412,15 @@ def test_a_tiny_run_writes_a_checkpoint_that_loads_and_evaluates(trained):
     record = run_one(DQNController(checkpoint, "douglas-70th-v0"), "douglas-70th-v0", "0800", seed=0)
     s = record.summary
     assert s["controller"] == "dqn" and s["vehicles"] == s["arrived"] + s["in_network"] + s["not_inserted"]
+
+
+def test_the_dqn_controller_takes_max_out_from_its_checkpoint(trained, tmp_path):
+    _, _, checkpoint = trained
+    payload = load_checkpoint(checkpoint)
+    assert DQNController(checkpoint).max_out is False
+    payload["config"]["max_out"] = True
+    save_checkpoint(tmp_path / "max_out.pt", payload)
+    assert DQNController(tmp_path / "max_out.pt").max_out is True
 
 
 def test_a_tiny_run_trains_the_shared_policy_of_a_corridor(tmp_path):

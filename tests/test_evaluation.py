@@ -9,7 +9,8 @@ import pytest
 from signal_marl import ConfigurationError
 from signal_marl.cli import main
 from signal_marl.controllers import HoldGroupController, make_controller
-from signal_marl.evaluation import delay_floor, evaluate, parse_seeds, run_one
+from signal_marl.evaluation import PolicyController, delay_floor, evaluate, parse_seeds, run_one
+from signal_marl.signals import KEEP
 
 
 class KeepPhaseZero:
@@ -17,6 +18,7 @@ class KeepPhaseZero:
 
     name = "keep"
     decision_s = None
+    max_out = False
     program = "agent"
     observation = "paper"
 
@@ -64,6 +66,14 @@ def test_records_of_one_run():
     assert all(r["queue_veh"] == pytest.approx(r["queue_WE"] + r["queue_NS"], abs=1e-4) for r in steps)
     weighted = sum(r["queue_veh"] * r["step_s"] for r in steps) / 3600
     assert s["mean_queue_veh"] == pytest.approx(weighted)
+
+
+def test_a_controller_with_max_out_has_its_greens_ended_at_max_green():
+    keep = PolicyController(lambda observations, infos: dict.fromkeys(observations, KEEP), name="keep")
+    keep.max_out = True
+    record = run_one(keep, "douglas-70th-v0", "0800", seed=0)
+    assert {g["green_s"] for g in record.greens} == {61}  # the first 3 s decision at or after 60 s
+    assert len(record.greens) == 3600 // (61 + 5)
 
 
 def test_a_held_group_never_meets_red_and_the_other_never_gets_green():

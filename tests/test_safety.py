@@ -2,10 +2,14 @@
 
 from __future__ import annotations
 
+import dataclasses
+
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import signal_marl
+from signal_marl.signals import KEEP
 
 
 def record_signal_states(env) -> dict[str, list[str]]:
@@ -55,6 +59,8 @@ def check_rules(states: list[str], conflicts, timings: signal_marl.Timings) -> N
             assert "G" in state
             if not last:
                 assert length >= timings.min_green_s, f"green lasted {length} s < min green"
+            if timings.max_out:  # it ends at the first decision at or after max green
+                assert length < timings.max_green_s + timings.decision_s, f"green lasted {length} s"
 
 
 @settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
@@ -76,6 +82,33 @@ def test_no_conflicting_green_yellow_and_all_red_served_min_green_held(scenario_
             assert len(states[agent]) == env.time_s
     finally:
         env.close()
+
+
+@pytest.mark.parametrize("scenario_id", signal_marl.registered_ids())
+def test_a_green_ends_at_its_max_out_whatever_the_agents_say(scenario_id):
+    timings = dataclasses.replace(signal_marl.spec(scenario_id).timings, max_out=True)
+    env = signal_marl.parallel_env(scenario_id, demand="1700", timings=timings)
+    try:
+        states = record_signal_states(env)
+        _, infos = env.reset(seed=0)
+        masks = set()
+        while env.time_s < 400:
+            masks |= {tuple(infos[a]["action_mask"]) for a in env.agents if infos[a]["due"]}
+            _, _, _, _, infos = env.step(dict.fromkeys(env.agents, KEEP))
+        assert masks == {(1, 1), (0, 1)}  # keep is masked when a green maxes out
+        for agent, topology in zip(env.possible_agents, env._topologies, strict=True):
+            check_rules(states[agent], topology.conflicts, env.timings)
+            greens = [end - start for _, start, end in env._controllers[agent].greens]
+            assert set(greens) == {10 + 17 * 3}, agent  # 61 s: the first 3 s decision past 60 s
+    finally:
+        env.close()
+
+
+def test_checker_catches_a_green_past_its_max_out():
+    states = ["GrGr"] * 63 + ["yryr"] * 4 + ["rrrr"] + ["rGrG"] * 12 + ["ryry"] * 4
+    with pytest.raises(AssertionError, match="green lasted 63 s"):
+        check_rules(states, frozenset({(0, 1)}), signal_marl.Timings(max_out=True))
+    check_rules(states, frozenset({(0, 1)}), signal_marl.Timings())
 
 
 def test_checker_catches_a_short_yellow():

@@ -121,6 +121,12 @@ def test_timings_reject_non_numbers(value):
         Timings(min_green_s=value)
 
 
+@pytest.mark.parametrize("value", ["yes", 1, None])
+def test_timings_reject_a_max_out_that_is_not_a_bool(value):
+    with pytest.raises(ConfigurationError, match="max_out must be True or False"):
+        Timings(max_out=value)
+
+
 def test_timings_reject_max_green_below_min_green():
     with pytest.raises(ConfigurationError, match=r"max_green_s \(9\) must be >= min_green_s \(10\)"):
         Timings(min_green_s=10, max_green_s=9)
@@ -201,6 +207,24 @@ def test_decide_when_not_due_is_refused():
     c = SignalController(two_phase_plan(), Timings(), LINKS)
     with pytest.raises(AssertionError):
         c.decide(9, KEEP)
+
+
+def test_max_out_ends_a_green_at_max_green_whatever_the_agent_says():
+    c = SignalController(two_phase_plan(), Timings(decision_s=1, max_out=True), LINKS)
+    assert not c.must_change(59) and c.must_change(60)
+    _, decisions, shown = run(c, [KEEP] * 100, horizon_s=80)
+    assert decisions[:2] == [(10, KEEP), (11, KEEP)] and decisions[50] == (60, KEEP)
+    assert c.greens == [(0, 0, 60)]  # the keep at 60 s was taken as a change
+    assert shown[59] == GREEN_A and shown[60:64] == [YELLOW_A] * 4 and shown[64] == ALL_RED
+    assert shown[65] == GREEN_B and not c.must_change(decisions[51][0])
+    # 3 s keeps: the first decision at or after 60 s is at 61 s (10 + 17 x 3).
+    c = SignalController(two_phase_plan(), Timings(max_out=True), LINKS)
+    run(c, [KEEP] * 100, horizon_s=80)
+    assert c.greens == [(0, 0, 61)]
+    # Without max_out the same keeps hold the green.
+    c = SignalController(two_phase_plan(), Timings(decision_s=1), LINKS)
+    run(c, [KEEP] * 100, horizon_s=80)
+    assert c.greens == [] and c.phase == 0 and not c.must_change(79)
 
 
 def test_keep_sequence_writes_nothing_and_moves_decision_3s():
