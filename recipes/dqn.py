@@ -15,6 +15,7 @@ import argparse
 import contextlib
 import csv
 import dataclasses
+import difflib
 import functools
 import json
 import math
@@ -181,13 +182,20 @@ def env_factory(config: DQNConfig, first_episode: int = 0) -> functools.partial:
 
 
 def train(config: DQNConfig, out: Path, resume: bool = False, progress: bool = True) -> Path:
-    """Run the recipe; return the checkpoint to evaluate (``best.pt`` when validating, else the last)."""
-    out.mkdir(parents=True, exist_ok=True)
+    """Run the recipe; return the checkpoint to evaluate (``best.pt`` when validating, else the last).
+    A folder that holds a run already is refused unless ``resume``."""
     checkpoint_path, best_path = out / "checkpoint.pt", out / "best.pt"
+    signal_marl.spec(config.scenario)  # an unknown scenario fails before anything is written
+    if not resume and checkpoint_path.exists():
+        raise signal_marl.ConfigurationError(
+            f"{out} holds a training run already ({checkpoint_path.name}); continue it with --resume, "
+            "or choose another folder"
+        )
+    state = load_checkpoint(checkpoint_path, config.scenario) if resume else None
+    out.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(config.seed)
     torch.set_num_threads(1)  # the paper's tiny network learns fastest single-threaded
     start = time.perf_counter()
-    state = load_checkpoint(checkpoint_path, config.scenario) if resume else None
     if state is not None:
         config = DQNConfig(**{**state["config"], "hidden": tuple(state["config"]["hidden"]),
                               "episodes": config.episodes})  # fmt: skip
@@ -633,18 +641,44 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--scenario", default="douglas-70th-v0")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--resume", action="store_true")
-    parser.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="override config fields")
+    parser.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
+                        help="override DQNConfig fields (JSON values; a bare word is a string)")  # fmt: skip
     args = parser.parse_args(argv)
-    overrides = {k: json.loads(v) for k, v in (item.split("=", 1) for item in args.set)}
-    if args.episodes is not None:
-        overrides["episodes"] = args.episodes
-    config = make_config(args.preset, scenario=args.scenario, seed=args.seed, **overrides)
+    try:
+        overrides = parse_settings(args.set)
+        if args.episodes is not None:
+            overrides["episodes"] = args.episodes
+        config = make_config(args.preset, scenario=args.scenario, seed=args.seed, **overrides)
+    except ValueError as exc:
+        parser.error(str(exc))
     try:
         path = train(config, args.out, resume=args.resume)
+    except (signal_marl.ConfigurationError, signal_marl.UnknownScenarioError) as exc:
+        parser.error(exc.args[0])  # e.g. a bad scenario, an occupied folder, a foreign checkpoint
     except KeyboardInterrupt:
         return 130
     print(f"checkpoint: {path}")
     return 0
+
+
+def parse_settings(items: list[str]) -> dict:
+    """``--set KEY=VALUE`` items as overrides of :class:`DQNConfig`; an unknown key or an item
+    without ``=`` is refused with the closest valid keys."""
+    fields = [field.name for field in dataclasses.fields(DQNConfig)]
+    overrides = {}
+    for item in items:
+        key, equals, text = item.partition("=")
+        if not equals:
+            raise ValueError(f"--set takes KEY=VALUE items, got {item!r}")
+        if key not in fields:
+            close = difflib.get_close_matches(key, fields, n=3)
+            hint = f"did you mean {' or '.join(close)}? " if close else ""
+            raise ValueError(f"--set: unknown setting {key!r}; {hint}valid: {', '.join(fields)}")
+        try:
+            overrides[key] = json.loads(text)
+        except json.JSONDecodeError:
+            overrides[key] = text
+    return overrides
 
 
 if __name__ == "__main__":

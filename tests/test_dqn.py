@@ -445,6 +445,33 @@ def test_the_same_seed_gives_the_same_losses(trained, tmp_path):
     assert [r["return"] for r in rows(other / "training.csv")] != [r["return"] for r in first]
 
 
+def test_a_folder_that_holds_a_run_is_refused_without_resume(trained, capsys):
+    recipe, out, _ = trained
+    before = {path.name: path.read_bytes() for path in out.iterdir() if path.is_file()}
+    with pytest.raises(SystemExit) as exit_info:
+        recipe.main(["--out", str(out), "--episodes", "1"])
+    assert exit_info.value.code == 2 and "holds a training run already" in capsys.readouterr().err
+    assert {path.name: path.read_bytes() for path in out.iterdir() if path.is_file()} == before
+
+
+@pytest.mark.parametrize(
+    ("setting", "message"),
+    [("lrate=0.1", "unknown setting 'lrate'"), ("gama=0.9", "did you mean gamma"),
+     ("reward", "KEY=VALUE"), ("gamma=2", "gamma must lie in")],
+)  # fmt: skip
+def test_the_recipe_refuses_a_bad_setting_in_plain_words(setting, message, capsys, tmp_path):
+    with pytest.raises(SystemExit) as exit_info:
+        load_recipe().main(["--out", str(tmp_path / "run"), "--set", setting])
+    assert exit_info.value.code == 2 and message in capsys.readouterr().err
+    assert not (tmp_path / "run").exists()
+
+
+def test_a_bare_word_setting_is_a_string():
+    assert load_recipe().parse_settings(["reward=time-loss", "hidden=[64,64]"]) == {
+        "reward": "time-loss", "hidden": [64, 64],
+    }  # fmt: skip
+
+
 def test_resume_continues_with_identical_counters_and_weights(trained, tmp_path):
     recipe, out, _ = trained
     copy = tmp_path / "run"
