@@ -26,6 +26,7 @@ object-oriented API only: no pyplot, no global backend switch.
 from __future__ import annotations
 
 import csv
+import itertools
 import math
 import re
 import statistics
@@ -60,10 +61,12 @@ _T975 = (
 )  # fmt: skip
 
 _GROUP_COLOURS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown")
-_CONTROLLER_COLOURS = (
-    "tab:gray", "tab:blue", "tab:green", "tab:red", "tab:purple", "tab:orange", "tab:brown", "tab:pink",
-    "tab:olive", "tab:cyan",
-)  # fmt: skip
+_CONTROLLER_COLOURS = {
+    "dqn": "tab:red", "pretimed": "tab:gray", "webster": "tab:brown", "actuated": "tab:blue",
+    "sumo-actuated": "tab:green", "max-pressure": "tab:purple",
+}  # fmt: skip
+"""Each known controller keeps its colour in every figure of every run (so figures sit side by side)."""
+_OTHER_CONTROLLER_COLOURS = ("tab:orange", "tab:pink", "tab:olive", "tab:cyan")
 
 
 # ----------------------------------------------------------------------------------------------------
@@ -653,6 +656,7 @@ def _delay_figure(results: _Results, out_dir: Path) -> list[Path]:
     x = np.arange(len(periods))
     seed_counts = {len(v) for v in values.values() if v}
     lowest, highest = 0.0, 1.0
+    others = itertools.cycle(_OTHER_CONTROLLER_COLOURS)
     for j, controller in enumerate(controllers):
         means, halves, counts = [], [], []
         for period in periods:
@@ -666,7 +670,7 @@ def _delay_figure(results: _Results, out_dir: Path) -> list[Path]:
             means.append(mean)
             halves.append(half)
             rows.append([period.name, controller, n, mean, std, t, half, mean - half, mean + half])
-        colour = _CONTROLLER_COLOURS[j % len(_CONTROLLER_COLOURS)]
+        colour = _CONTROLLER_COLOURS.get(controller) or next(others)
         xs = x + (j - (len(controllers) - 1) / 2) * width
         ax.bar(xs, means, width=width, color=colour, label=controller)
         errors = np.nan_to_num(np.array(halves), nan=0.0)

@@ -138,8 +138,9 @@ def _report_text(
         "# signal_marl: the paper's DQN agent against pre-timed and actuated control",
         "",
         f"Scenario `{payload['scenario']}`; DQN checkpoint `{_relative(checkpoint, out)}` "
-        f"({payload['counters']['episodes']} training episodes, {payload['counters']['frames']} decisions, "
-        f"preset `{config['preset']}`). Evaluation seeds were never used in training.",
+        f"(the policy after {payload['counters']['episodes']} of {config['episodes']} training episodes, "
+        f"{payload['counters']['frames']} decisions; preset `{config['preset']}`). Evaluation seeds were "
+        "never used in training.",
         "",
         "## Targets (mean delay per vehicle)",
         "",

@@ -247,6 +247,29 @@ def test_the_no_signal_floor_is_drawn_when_the_folder_has_one(tmp_path):
     assert set(rows) == set(DELAYS)  # no floor for the evening, which floor.csv does not cover
 
 
+def test_a_controller_keeps_its_colour_whichever_others_are_plotted(tmp_path, monkeypatch):
+    import matplotlib.axes
+
+    drawn = set()
+    original = matplotlib.axes.Axes.bar
+
+    def bar(self, *args, **kwargs):
+        drawn.add((kwargs.get("label"), kwargs.get("color")))
+        return original(self, *args, **kwargs)
+
+    monkeypatch.setattr(matplotlib.axes.Axes, "bar", bar)
+    for run, names in {"one": ("pretimed", "dqn"), "two": ("my-rule", "dqn")}.items():
+        folder = _make_results(tmp_path / run)
+        for table in folder.glob("*.csv"):
+            text = table.read_text()
+            for old, new in zip(CONTROLLERS, names, strict=True):
+                text = text.replace(f"\n{old},", f"\n{new},")
+            table.write_text(text)
+        plot_results(folder)
+    controllers = {(label, colour) for label, colour in drawn if label in {"pretimed", "dqn", "my-rule"}}
+    assert controllers == {("pretimed", "tab:gray"), ("dqn", "tab:red"), ("my-rule", "tab:orange")}
+
+
 def test_t_table_is_used_without_scipy(monkeypatch):
     from signal_marl import figures
 
