@@ -128,13 +128,15 @@ PRESETS = {
     # What beats actuated control (see signal_marl.report.PRESET_NOTE for why each change): the agent
     # also sees the presence detector and the vehicles between the loops, the reward is the stopped
     # delay of the interval, discounted by simulated time, with 1 s keep steps (one gradient step
-    # every 3 decisions), Double DQN, observations scaled to order one, rewards scaled down, a Huber
-    # loss, training demand from the volume table's hours, and the best validated policy kept.
+    # every 3 decisions), greens that max out at 60 s, Double DQN, observations scaled to order one,
+    # rewards scaled down, a Huber loss, training demand from the volume table's hours, and the best
+    # validated policy kept.
     "default": {
         "observation": "extended",
         "reward": "halting-time",
         "time_discount": True,
         "decision_s": 1,
+        "max_out": True,
         "updates_per_frame": 1 / 3,
         "double_dqn": True,
         "normalise": True,

@@ -46,6 +46,10 @@ what kept it from beating actuated control here:
   (gamma per 3 s, gamma**5 across a change);
 - keep steps of 1 s (a change still serves 4 s yellow, 1 s all-red and 10 s minimum green), with one
   gradient step every 3 decisions, as many as the paper's 3 s steps give;
+- greens max out at 60 s (`max_out`), in training and here, as in a field controller (and in the
+  `actuated`, `sumo-actuated` and `pretimed` baselines): the agent's keep is masked there. Without it
+  a policy can hold one approach red for good, and the validations of training now and then caught
+  such a collapse (hundreds of seconds of delay);
 - Double DQN, observations scaled to order one, rewards scaled by 0.01, Huber loss;
 - training demand `train-hours`: an hour of the volume table per episode, every approach scaled by
   U(0.75, 1.25), on the run's own seeds (never the evaluation seeds);

@@ -417,10 +417,13 @@ def test_a_tiny_run_writes_a_checkpoint_that_loads_and_evaluates(trained):
 def test_the_dqn_controller_takes_max_out_from_its_checkpoint(trained, tmp_path):
     _, _, checkpoint = trained
     payload = load_checkpoint(checkpoint)
-    assert DQNController(checkpoint).max_out is False
-    payload["config"]["max_out"] = True
-    save_checkpoint(tmp_path / "max_out.pt", payload)
-    assert DQNController(tmp_path / "max_out.pt").max_out is True
+    assert DQNController(checkpoint).max_out is True  # the default preset's
+    payload["config"]["max_out"] = False
+    save_checkpoint(tmp_path / "no_max_out.pt", payload)
+    assert DQNController(tmp_path / "no_max_out.pt").max_out is False
+    del payload["config"]["max_out"]  # a checkpoint from before the setting: no max-out
+    save_checkpoint(tmp_path / "older.pt", payload)
+    assert DQNController(tmp_path / "older.pt").max_out is False
 
 
 def test_a_tiny_run_trains_the_shared_policy_of_a_corridor(tmp_path):
