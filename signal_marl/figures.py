@@ -713,13 +713,13 @@ def _delay_figure(results: _Results, out_dir: Path) -> list[Path]:
     ax.set_ylim(1.05 * lowest, 1.1 * highest)
     ax.axhline(0.0, color="black", linewidth=0.8)
     ax.grid(axis="y", alpha=0.3)
-    fig.legend(*ax.get_legend_handles_labels(), title="controller", loc="outside right upper", fontsize=9)
+    fig.legend(*ax.get_legend_handles_labels(), title="controller", loc="outside right center", fontsize=9)
     if len(seed_counts) <= 1:
         n = max(seed_counts, default=0)
         n_text = f"{n} seed" + ("s" if n != 1 else " (too few for a confidence interval)")
     else:
         n_text = f"{min(seed_counts)}-{max(seed_counts)} seeds (n on each bar)"
-    ax.set_title(
+    fig.suptitle(  # over the whole figure, above the legend: a one-period plot is narrow
         f"Mean delay per controller and period over {n_text}\n"
         "whiskers = 95% confidence interval of the mean (Student t over seeds)",
         fontsize=11,
