@@ -60,6 +60,28 @@ _T975 = (
     2.080, 2.074, 2.069, 2.064, 2.060, 2.056, 2.052, 2.048, 2.045, 2.042,
 )  # fmt: skip
 
+FIGURE_CAPTIONS = {
+    "maxout_timeline": "max-out countdown (50 s minus the green's extension; negative past the "
+    "recommended max green) of every green over the period, smallest seed, one panel per period",
+    "maxout_histogram": "histogram of the max-out countdown, 5 s bins, all seeds and periods",
+    "queue_histogram": "time-weighted histogram of the queue length per direction group, all seeds",
+    "queue_moving_average": "100-sample moving average of the queue length on a 5 s grid, per period",
+    "delay_by_controller": "mean delay per vehicle by controller and period, 95% confidence intervals "
+    "over seeds; dashed: the no-signal floor",
+}
+"""What each figure shows, by file-name stem (the controller follows: ``queue_histogram_dqn``)."""
+
+
+def caption(png: Path) -> str:
+    """A one-line caption for a figure :func:`plot_results` wrote (by its file name)."""
+    for kind, text in FIGURE_CAPTIONS.items():
+        if png.stem == kind:
+            return text[0].upper() + text[1:] + "."
+        if png.stem.startswith(kind + "_"):
+            return f"{png.stem[len(kind) + 1 :]}: {text}."
+    return png.stem
+
+
 _GROUP_COLOURS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown")
 _CONTROLLER_COLOURS = {
     "dqn": "tab:red", "pretimed": "tab:gray", "webster": "tab:brown", "actuated": "tab:blue",

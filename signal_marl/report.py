@@ -27,6 +27,7 @@ from signal_marl.evaluation import (
     summary_markdown,
     write_csv,
 )
+from signal_marl.figures import caption
 
 EVALUATION_SEEDS = "10000-10004"
 """Held out: training episode ``k`` of a run with seed ``s`` uses seed ``s * 1000003 + k``."""
@@ -178,10 +179,11 @@ def _report_text(
         lines.append(f"| {period} | {base:.2f} | {dqn:.2f} | {sumo:.2f} | {act:.2f} | {dqn / sumo:.2f} |")
     if result.failures:
         lines += ["", "Failed runs:", ""] + [f"- {c} {p} seed {s}: {e}" for c, p, s, e in result.failures]
-    summary = summary_markdown(rows).split("\n", 2)[2]  # drop its title
+    summary = summary_markdown(rows).split("\n", 2)[2].replace("\n## ", "\n### ")  # its title dropped
     lines += ["", "## Comparison (means over seeds, 95% confidence intervals)", "", summary]
     lines += ["## Figures", ""]
-    lines += [f"![{p.stem}]({_relative(p, out)})" for p in figures if p.suffix == ".png"]
+    for png in (p for p in figures if p.suffix == ".png"):
+        lines += [f"![{png.stem}]({_relative(png, out)})", "", f"*{caption(png)}*", ""]
     curve = checkpoint.parent / "training_curve.png"
     if curve.exists():
         lines += ["", "## Training curve", "", f"![training curve]({_relative(curve, out)})"]

@@ -520,6 +520,8 @@ def test_reproduce_with_a_checkpoint_writes_the_report(trained, tmp_path):
     for period in ("morning", "midday", "evening"):
         assert f"| {period} |" in text
     assert "delay_by_controller.png" in text and "## Wall time per stage" in text
+    assert "*dqn: time-weighted histogram of the queue length per direction group, all seeds.*" in text
+    assert "\n### Mean delay per vehicle (s)\n" in text  # the comparison's tables sit under its heading
     assert "## Delay the signal causes" in text
     (floor,) = [r for r in rows(tmp_path / "rep" / "evaluation" / "floor.csv") if r["period"] == "evening"]
     assert 0 < float(floor["floor_delay_s"]) < 15
