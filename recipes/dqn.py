@@ -15,7 +15,6 @@ import argparse
 import contextlib
 import csv
 import dataclasses
-import difflib
 import functools
 import json
 import math
@@ -38,6 +37,7 @@ from tqdm.auto import tqdm
 
 import signal_marl
 from signal_marl.dqn import GROUP, build_policy, load_checkpoint, observation_scale, save_checkpoint
+from signal_marl.errors import closest_hint
 from signal_marl.observation import reads_presence
 from signal_marl.torchrl_env import training_env
 
@@ -187,7 +187,7 @@ def train(config: DQNConfig, out: Path, resume: bool = False, progress: bool = T
     """Run the recipe; return the checkpoint to evaluate (``best.pt`` when validating, else the last).
     A folder that holds a run already is refused unless ``resume``."""
     checkpoint_path, best_path = out / "checkpoint.pt", out / "best.pt"
-    signal_marl.spec(config.scenario)  # an unknown scenario fails before anything is written
+    scenario = signal_marl.spec(config.scenario)  # an unknown scenario fails before anything is written
     if not resume and checkpoint_path.exists():
         raise signal_marl.ConfigurationError(
             f"{out} holds a training run already ({checkpoint_path.name}); continue it with --resume, "
@@ -204,7 +204,6 @@ def train(config: DQNConfig, out: Path, resume: bool = False, progress: bool = T
 
     # -- model: MLP 32-16 ReLU -> 2 Q-values, shared by every agent, greedy over the action mask ----
     probe = env_factory(config)()
-    scenario = signal_marl.spec(config.scenario)
     num_lanes = len(probe.core.sensor_lanes[probe.agent_ids[0]])
     num_phases = len(scenario.plans[0].phases)
     discount_unit_s = float(scenario.timings.decision_s)  # time_discount: gamma per this many seconds
@@ -336,7 +335,7 @@ def train(config: DQNConfig, out: Path, resume: bool = False, progress: bool = T
         collector.shutdown()
         bar.close()
     save()
-    low, high = config.train_range_veh_h or signal_marl.spec(config.scenario).train_range_veh_h
+    low, high = config.train_range_veh_h or scenario.train_range_veh_h
     demand = (f"random demand U({low:g}, {high:g}) veh/h per approach" if config.demand == "train"
               else "the volume table's hours, each approach scaled by U(0.75, 1.25)")  # fmt: skip
     title = f"DQN training ({config.preset} preset) on {demand}"
@@ -664,8 +663,8 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def parse_settings(items: list[str]) -> dict:
-    """``--set KEY=VALUE`` items as overrides of :class:`DQNConfig`; an unknown key or an item
-    without ``=`` is refused with the closest valid keys."""
+    """``--set KEY=VALUE`` items as overrides of :class:`DQNConfig`; an unknown key (named with the
+    closest valid one) or an item without ``=`` is refused."""
     fields = [field.name for field in dataclasses.fields(DQNConfig)]
     overrides = {}
     for item in items:
@@ -673,9 +672,9 @@ def parse_settings(items: list[str]) -> dict:
         if not equals:
             raise ValueError(f"--set takes KEY=VALUE items, got {item!r}")
         if key not in fields:
-            close = difflib.get_close_matches(key, fields, n=3)
-            hint = f"did you mean {' or '.join(close)}? " if close else ""
-            raise ValueError(f"--set: unknown setting {key!r}; {hint}valid: {', '.join(fields)}")
+            raise ValueError(
+                f"--set: unknown setting {key!r}.{closest_hint(key, fields)} Valid settings: {fields}"
+            )
         try:
             overrides[key] = json.loads(text)
         except json.JSONDecodeError:

@@ -6,7 +6,6 @@ observation / reward -> signal controller); see :class:`SignalParallelEnv` for t
 
 from __future__ import annotations
 
-import difflib
 import math
 import numbers
 import tempfile
@@ -21,7 +20,7 @@ from pettingzoo.utils.conversions import parallel_to_aec
 
 from signal_marl.demand import TRAIN, DemandSchedule, demand_names, load_volumes, resolve_demand, routes_xml
 from signal_marl.detectors import SENSOR_MODES, DetectorLayout, LaneReadings, SensorBank, write_detector_file
-from signal_marl.errors import ActionError, ConfigurationError, EnvStateError, SimulationError
+from signal_marl.errors import ActionError, ConfigurationError, EnvStateError, SimulationError, closest_hint
 from signal_marl.network import build_network, lane_counts, networks_root, read_net, signal_topologies
 from signal_marl.observation import OBSERVATIONS, build_observation, observation_space, reads_presence
 from signal_marl.registry import Scenario, spec
@@ -134,8 +133,7 @@ class EnvConfig:
         valid = [f.name for f in fields(cls)]
         for name in overrides:
             if name not in valid:
-                close = difflib.get_close_matches(name, valid, n=1)
-                hint = f" Did you mean {close[0]!r}?" if close else ""
+                hint = closest_hint(name, valid)
                 raise ConfigurationError(f"unknown override {name!r}.{hint} Valid overrides: {valid}")
         return cls(**overrides)
 

@@ -6,6 +6,15 @@ the builtin they refine (``ValueError``, ``KeyError``, ``RuntimeError``) so gene
 
 from __future__ import annotations
 
+import difflib
+from collections.abc import Sequence
+
+
+def closest_hint(name: str, valid: Sequence[str], cutoff: float = 0.6) -> str:
+    """``" Did you mean 'x'?"`` for the valid name closest to ``name`` (``""`` when none is close)."""
+    close = difflib.get_close_matches(str(name), list(valid), n=1, cutoff=cutoff)
+    return f" Did you mean {close[0]!r}?" if close else ""
+
 
 class SignalMarlError(Exception):
     """Base class of every error raised by signal_marl."""

@@ -6,7 +6,6 @@ detector layout, timings and demand. Bump the ``-vN`` suffix whenever any of it 
 
 from __future__ import annotations
 
-import difflib
 import re
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -14,7 +13,7 @@ from types import MappingProxyType
 
 from signal_marl.demand import Route
 from signal_marl.detectors import DetectorLayout
-from signal_marl.errors import ConfigurationError, UnknownScenarioError
+from signal_marl.errors import ConfigurationError, UnknownScenarioError, closest_hint
 from signal_marl.signals import SignalPlan, Timings
 
 _ID = re.compile(r"^[a-z0-9][a-z0-9-]*-v\d+$")
@@ -83,8 +82,7 @@ def spec(scenario_id: str) -> Scenario:
         return _REGISTRY[scenario_id]
     except KeyError:
         pass
-    close = difflib.get_close_matches(str(scenario_id), registered_ids(), n=1, cutoff=0.0)
-    hint = f" Did you mean {close[0]!r}?" if close else ""
+    hint = closest_hint(scenario_id, registered_ids(), cutoff=0.0)
     raise UnknownScenarioError(
         f"no scenario {scenario_id!r} is registered.{hint} Registered: {registered_ids()}"
     )

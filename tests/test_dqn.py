@@ -459,7 +459,7 @@ def test_a_folder_that_holds_a_run_is_refused_without_resume(trained, capsys):
 
 @pytest.mark.parametrize(
     ("setting", "message"),
-    [("lrate=0.1", "unknown setting 'lrate'"), ("gama=0.9", "did you mean gamma"),
+    [("lrate=0.1", "unknown setting 'lrate'"), ("gama=0.9", "Did you mean 'gamma'?"),
      ("reward", "KEY=VALUE"), ("gamma=2", "gamma must lie in")],
 )  # fmt: skip
 def test_the_recipe_refuses_a_bad_setting_in_plain_words(setting, message, capsys, tmp_path):
