@@ -7,15 +7,16 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from signal_marl.controllers import BASELINES, controller_names, make_controller
+from signal_marl.controllers import BASELINES, controller_names
 from signal_marl.errors import SignalMarlError
-from signal_marl.evaluation import evaluate, run_one
+from signal_marl.evaluation import evaluate, resolve_controllers, run_one
 from signal_marl.registry import registered_ids
 from signal_marl.report import EVALUATION_SEEDS
 
 
 def _run(args: argparse.Namespace) -> int:
-    record = run_one(make_controller(args.controller), args.scenario, args.demand, args.seed)
+    [controller] = resolve_controllers(args.controller, args.checkpoint, args.scenario)
+    record = run_one(controller, args.scenario, args.demand, args.seed)
     s = record.summary
     print(f"{args.scenario}  demand={args.demand}  controller={args.controller}  seed={args.seed}")
     print(f"  vehicles demanded      {s['vehicles']:>10d}")
@@ -86,7 +87,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     run = commands.add_parser("run", help="simulate one episode under a controller and print its statistics")
     run.add_argument("--scenario", default="douglas-70th-v0", help=scenario_help)
-    run.add_argument("--controller", default="max-pressure", choices=controller_names())
+    run.add_argument(
+        "--controller", default="max-pressure", choices=[*controller_names(), "dqn", "clairvoyant"]
+    )
+    run.add_argument("--checkpoint", default=None, help="trained DQN checkpoint, for --controller dqn")
     run.add_argument("--demand", default="1700", help="a period (morning/midday/evening), an hour, or train")
     run.add_argument("--seed", type=int, default=0)
     run.set_defaults(handler=_run)
@@ -95,8 +99,8 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--scenario", default="douglas-70th-v0", help=scenario_help)
     ev.add_argument(
         "--controller", action="append", required=True,
-        help=f"{', '.join(controller_names())}, dqn (needs --checkpoint) or all (= {', '.join(BASELINES)}); "
-        "repeat or comma-separate",
+        help=f"{', '.join(controller_names())}, dqn (needs --checkpoint), clairvoyant (a bound that knows "
+        f"the future; slow) or all (= {', '.join(BASELINES)}); repeat or comma-separate",
     )  # fmt: skip
     ev.add_argument(
         "--period", action="append", default=None, help="morning, midday, evening or all (default evening)"

@@ -49,6 +49,8 @@ class ControllerContext:
     """The episode's seed, for controllers with randomness of their own."""
     phase_groups: Mapping[str, tuple[str, ...]] = field(default_factory=dict)
     """Per agent, the direction group of each phase (``("WE", "NS")`` for the reference plan)."""
+    duration_s: float | None = None
+    """The episode's simulated length (``None``: not known)."""
 
 
 @runtime_checkable
@@ -293,5 +295,5 @@ def make_controller(name: str) -> Controller:
     try:
         return _CONTROLLERS[name]()
     except KeyError:
-        valid = [*controller_names(), "dqn"]
+        valid = [*controller_names(), "dqn", "clairvoyant"]
         raise ConfigurationError(f"unknown controller {name!r}; valid: {valid}") from None

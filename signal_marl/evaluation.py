@@ -132,6 +132,7 @@ def controller_context(env, seed: int | None = None) -> ControllerContext:
         downstream=env.downstream_lanes,
         seed=seed,
         phase_groups=env.phase_groups,
+        duration_s=float(env.schedule.duration_s),
     )
 
 
@@ -238,11 +239,14 @@ def _statistics(path: Path) -> dict[str, int]:
     return {"loaded": int(vehicles.get("loaded")), "teleports": int(teleports.get("total"))}
 
 
-def _resolve(
+def resolve_controllers(
     controllers: str | Controller | Policy | Sequence[Any],
     checkpoint: Path | str | None = None,
     scenario: str | None = None,
 ) -> list[Controller]:
+    """Controllers from names (``"all"``: the baselines; ``"dqn"``: the policy in ``checkpoint``,
+    checked against ``scenario``; ``"clairvoyant"``: the rollout planner's bound, see
+    :mod:`signal_marl.planning`), controller objects or plain policies."""
     items = (
         [controllers]
         if isinstance(controllers, str) or not isinstance(controllers, Sequence)
@@ -258,6 +262,10 @@ def _resolve(
             from signal_marl.dqn import DQNController
 
             resolved.append(DQNController(checkpoint, scenario))
+        elif item == "clairvoyant":
+            from signal_marl.planning import ClairvoyantController
+
+            resolved.append(ClairvoyantController())
         elif isinstance(item, str):
             resolved.append(make_controller(item))
         elif isinstance(item, Controller):
@@ -295,7 +303,7 @@ def evaluate(
     (default: one per core); controllers that cannot be pickled run in this process.
     """
     scenario_spec = spec(scenario)
-    resolved = _resolve(controllers, checkpoint, scenario)
+    resolved = resolve_controllers(controllers, checkpoint, scenario)
     period_list = list(scenario_spec.periods) if periods == "all" else (
         [periods] if isinstance(periods, str) else list(periods))  # fmt: skip
     for period in period_list:

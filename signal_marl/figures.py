@@ -85,7 +85,7 @@ def caption(png: Path) -> str:
 _GROUP_COLOURS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown")
 _CONTROLLER_COLOURS = {
     "dqn": "tab:red", "pretimed": "tab:gray", "webster": "tab:brown", "actuated": "tab:blue",
-    "sumo-actuated": "tab:green", "max-pressure": "tab:purple",
+    "sumo-actuated": "tab:green", "max-pressure": "tab:purple", "clairvoyant": "black",
 }  # fmt: skip
 """Each known controller keeps its colour in every figure of every run (so figures sit side by side)."""
 _OTHER_CONTROLLER_COLOURS = ("tab:orange", "tab:pink", "tab:olive", "tab:cyan")

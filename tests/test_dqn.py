@@ -15,6 +15,7 @@ from tensordict import TensorDict
 
 import signal_marl
 from signal_marl import ConfigurationError
+from signal_marl.cli import main
 from signal_marl.dqn import DQNController, load_checkpoint, save_checkpoint
 from signal_marl.evaluation import run_one
 from signal_marl.torchrl_env import GROUP, SignalTorchEnv
@@ -412,6 +413,15 @@ def test_a_tiny_run_writes_a_checkpoint_that_loads_and_evaluates(trained):
     record = run_one(DQNController(checkpoint, "douglas-70th-v0"), "douglas-70th-v0", "0800", seed=0)
     s = record.summary
     assert s["controller"] == "dqn" and s["vehicles"] == s["arrived"] + s["in_network"] + s["not_inserted"]
+
+
+def test_cli_run_simulates_an_hour_under_a_checkpoint(trained, capsys):
+    _, _, checkpoint = trained
+    assert main(["run", "--controller", "dqn", "--checkpoint", str(checkpoint), "--demand", "0800"]) == 0
+    printed = capsys.readouterr().out
+    assert "controller=dqn" in printed and "mean delay" in printed
+    assert main(["run", "--controller", "dqn", "--demand", "0800"]) == 2
+    assert "controller 'dqn' needs a checkpoint" in capsys.readouterr().err
 
 
 def test_the_dqn_controller_takes_max_out_from_its_checkpoint(trained, tmp_path):

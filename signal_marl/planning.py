@@ -1,0 +1,196 @@
+"""A clairvoyant rollout planner: how low a keep / change controller's delay goes when it knows the
+future. A reference bound to measure controllers against, not a baseline: no field controller can
+see what it sees.
+
+At every second where its signal may either keep or change, :class:`ClairvoyantController` forks
+the whole process once per candidate plan. Each child continues the identical simulation (the same
+future arrivals, the same random numbers) for ``horizon_s`` under its plan, adds up the halting
+vehicles on the signal's incoming lanes over that window (vehicle-seconds of stopped delay, from
+the true queues of ``measure=True`` infos, which :func:`~signal_marl.evaluation.run_one` turns on),
+sends the sum to the parent through a pipe and exits. The parent takes the first action of the
+plan with the least stopped delay (the base's on a tie). The plans: the base controller's actions
+(by default the paper's fully actuated control); change now; keep, and change at the first decision
+``change_after_s`` seconds on, then follow the base controller.
+
+It sees every future arrival and every vehicle beyond the loops, and obeys min green, yellow and
+all-red like every controller (greens do not max out). One signal only; needs Linux (``os.fork``
+and ``/proc``) and the in-process libsumo backend. Slow: about a minute of wall time per simulated hour and
+plan on two cores.
+"""
+
+from __future__ import annotations
+
+import fcntl
+import os
+import stat
+import struct
+import warnings
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from signal_marl.controllers import ActuatedController, Controller, ControllerContext
+from signal_marl.errors import ConfigurationError, SimulationError
+from signal_marl.signals import CHANGE, KEEP
+
+_COST = struct.Struct("d")
+_OPEN_FILES = "/proc/self/fd"
+
+
+@dataclass
+class _Rollout:
+    """A child's plan and the stopped delay it has added up since the fork."""
+
+    change_after_s: float | None  # None: the base controller's actions from the start
+    start_s: float
+    end_s: float
+    pipe: int
+    last_s: float
+    cost_veh_s: float = 0.0
+    changed: bool = False
+
+    def action(self, info: Mapping, base_action: int) -> int:
+        now = float(info["time_s"])
+        if self.changed or self.change_after_s is None:
+            return base_action
+        if info["due"] and info["action_mask"][CHANGE] and now - self.start_s >= self.change_after_s:
+            self.changed = True
+            return CHANGE
+        return KEEP
+
+    def add_step(self, info: Mapping) -> bool:
+        """Add the step just simulated (its mean true queue times its length, within the window);
+        whether the window is over."""
+        now = float(info["time_s"])
+        self.cost_veh_s += float(np.sum(info["true_queue_veh"])) * (min(now, self.end_s) - self.last_s)
+        self.last_s = now
+        return now >= self.end_s
+
+
+class ClairvoyantController:
+    """Forked rollouts of every plan at every free decision (see the module docstring)."""
+
+    name = "clairvoyant"
+    decision_s = 1
+    max_out = False
+    program = "agent"
+    observation = "paper"
+
+    def __init__(
+        self,
+        horizon_s: float = 75.0,
+        change_after_s: Sequence[float] = (0, 3, 7, 12, 20),
+        base: Controller | None = None,
+    ) -> None:
+        if not horizon_s > 0:
+            raise ConfigurationError(f"horizon_s must be > 0, got {horizon_s}")
+        if any(not 0 <= after < horizon_s for after in change_after_s):
+            raise ConfigurationError(f"change_after_s must lie in [0, horizon_s), got {list(change_after_s)}")
+        self.horizon_s = float(horizon_s)
+        self.base = base if base is not None else ActuatedController()
+        if self.base.decision_s != self.decision_s or self.base.program != "agent":
+            raise ConfigurationError(
+                f"the base controller must decide every second through the agent; got {self.base.name!r}"
+            )
+        self.plans: tuple[float | None, ...] = (None, *sorted(set(change_after_s)))
+        """``None``: the base controller's actions; a number: keep, change that many seconds on. On a
+        tie the earlier plan wins (the base first)."""
+        self._rollout: _Rollout | None = None
+
+    def reset(self, context: ControllerContext) -> None:
+        if len(context.agents) != 1:
+            raise ConfigurationError(
+                f"the clairvoyant planner controls one signal; this scenario has {len(context.agents)}"
+            )
+        if not (hasattr(os, "fork") and os.path.isdir(_OPEN_FILES)):
+            raise ConfigurationError("the clairvoyant planner forks the simulation: it needs Linux")
+        if context.duration_s is None:
+            raise ConfigurationError("the clairvoyant planner needs the episode's duration_s in its context")
+        self.context = context
+        self.base.reset(context)
+        timings = context.timings
+        self._longest_step_s = max(
+            timings.yellow_s + timings.all_red_s + timings.min_green_s, self.decision_s
+        )
+        self._rollout = None
+        self.plans_made = 0
+
+    def act(self, observations, infos):
+        base_actions = self.base.act(observations, infos)  # every step, so its timers stay current
+        [(agent, info)] = infos.items()
+        if self._rollout is not None:  # a child: follow the plan until the window is over
+            if self._rollout.add_step(info):
+                self._report()
+            return {agent: self._rollout.action(info, base_actions[agent])}
+        mask = info["action_mask"]
+        if not (info["due"] and mask[KEEP] and mask[CHANGE]):
+            return {agent: CHANGE if info["due"] and mask[CHANGE] and not mask[KEEP] else KEEP}
+        # the window must end before the episode's last step, so that no child reaches the episode's end
+        now = float(info["time_s"])
+        horizon_s = min(self.horizon_s, self.context.duration_s - now - self._longest_step_s - 1)
+        if horizon_s < self._longest_step_s:
+            return {agent: base_actions[agent]}
+        costs = self._fork_rollouts(now, now + horizon_s)
+        if self._rollout is not None:  # this is a child, just forked
+            return {agent: self._rollout.action(info, base_actions[agent])}
+        self.plans_made += 1
+        best = self.plans[int(np.argmin(costs))]
+        return {agent: CHANGE if best == 0 else base_actions[agent] if best is None else KEEP}
+
+    def _fork_rollouts(self, start_s: float, end_s: float) -> list[float]:
+        children: list[tuple[int, int]] = []
+        for plan in self.plans:
+            read, write = os.pipe()
+            with warnings.catch_warnings():
+                warnings.filterwarnings("ignore", "This process .* is multi-threaded", DeprecationWarning)
+                pid = os.fork()
+            if pid == 0:
+                os.close(read)
+                for _, other in children:
+                    os.close(other)
+                _detach_open_files()
+                self._rollout = _Rollout(plan, start_s, end_s, write, last_s=start_s)
+                return []
+            os.close(write)
+            children.append((pid, read))
+        costs = []
+        for pid, read in children:
+            with os.fdopen(read, "rb") as pipe:
+                data = pipe.read()
+            _, status = os.waitpid(pid, 0)
+            if status != 0 or len(data) != _COST.size:
+                raise SimulationError(
+                    f"a rollout of the clairvoyant planner failed at {start_s:g} s (wait status {status})"
+                )
+            costs.append(_COST.unpack(data)[0])
+        return costs
+
+    def _report(self) -> None:
+        try:
+            os.write(self._rollout.pipe, _COST.pack(self._rollout.cost_veh_s))
+        finally:
+            os._exit(0)  # never return into the episode: its end would close the parent's simulation files
+
+
+def _detach_open_files() -> None:
+    """In a forked child: give every open regular file a description of its own, so that the child
+    neither moves the parent's read offsets (SUMO reads its route file as the simulation goes) nor
+    writes into the parent's output files (those go to ``os.devnull``)."""
+    for name in os.listdir(_OPEN_FILES):
+        fd = int(name)
+        if fd <= 2:
+            continue
+        try:
+            if not stat.S_ISREG(os.fstat(fd).st_mode):
+                continue
+            flags = fcntl.fcntl(fd, fcntl.F_GETFL)
+            if flags & os.O_ACCMODE == os.O_RDONLY:
+                own = os.open(os.readlink(f"{_OPEN_FILES}/{fd}"), os.O_RDONLY)
+                os.lseek(own, os.lseek(fd, 0, os.SEEK_CUR), os.SEEK_SET)
+            else:
+                own = os.open(os.devnull, os.O_WRONLY)
+        except OSError:
+            continue  # closed meanwhile (the listing's own descriptor) or not reopenable
+        os.dup2(own, fd)
+        os.close(own)
