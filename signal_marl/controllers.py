@@ -188,13 +188,15 @@ class ActuatedController(_OneSecondSteps):
         super().reset(context)
         self._timer = dict.fromkeys(context.agents, 0.0)
         self._last_elapsed = dict.fromkeys(context.agents, 0.0)
+        self._phase = dict.fromkeys(context.agents, 0.0)  # every episode starts in phase 0's green
 
     def act(self, observations, infos):
         actions = {}
         t = self.context.timings
         for agent, info in infos.items():
             elapsed = info["elapsed_green_s"]
-            if elapsed < self._last_elapsed[agent]:  # a new green began since the last look
+            if info["phase"] != self._phase[agent]:  # a new green began since the last look
+                self._phase[agent] = info["phase"]
                 self._timer[agent] = 0.0
                 self._last_elapsed[agent] = 0.0
             if not info["due"]:

@@ -143,7 +143,7 @@ def run_one(controller: Controller, scenario_id: str, period: str, seed: int) ->
     if controller.decision_s is not None:
         timings = dataclasses.replace(timings, decision_s=controller.decision_s)
     timings = dataclasses.replace(timings, max_out=controller.max_out)
-    start = time.perf_counter()
+    start, owner = time.perf_counter(), os.getpid()
     with tempfile.TemporaryDirectory(prefix="signal_marl-eval-") as folder:
         env = parallel_env(
             scenario_id, demand=period, timings=timings, program=controller.program,
@@ -185,6 +185,8 @@ def run_one(controller: Controller, scenario_id: str, period: str, seed: int) ->
             ]  # fmt: skip
             num_agents = len(env.possible_agents)
         finally:
+            if os.getpid() != owner:  # a controller's forked child (signal_marl.planning) failed:
+                os._exit(1)  # closing here would end the parent's run and delete its files
             env.close()  # SUMO writes its trip and statistics files here
         vehicles = _vehicle_rows(Path(folder) / "tripinfo.xml", pending, label)
         counts = _statistics(Path(folder) / "statistics.xml")

@@ -13,15 +13,25 @@ plan with the least stopped delay (the base's on a tie). The plans: the base con
 ``change_after_s`` seconds on, then follow the base controller.
 
 It sees every future arrival and every vehicle beyond the loops, and obeys min green, yellow and
-all-red like every controller (greens do not max out). One signal only; needs Linux (``os.fork``
-and ``/proc``) and the in-process libsumo backend. Slow: about a minute of wall time per simulated hour and
-plan on two cores.
+all-red like every controller (greens do not max out). In the episode's last half minute, where a
+window would run past the end, the base controller decides alone. A step that crosses the window's
+end (a change's yellow, all-red and min green are one 15 s step) counts its mean queue for the part
+inside the window.
+
+One signal only; needs Linux (``os.fork`` and ``/proc``) and the in-process libsumo backend. A
+child that fails ends at once, without unwinding into the episode, and the run fails with a
+:class:`~signal_marl.errors.SimulationError`. Slow: with the default six plans, about 5 min of wall
+time per simulated evening hour on two cores.
 """
 
 from __future__ import annotations
 
+import contextlib
 import fcntl
+import functools
 import os
+import select
+import signal
 import stat
 import struct
 import warnings
@@ -82,18 +92,26 @@ class ClairvoyantController:
         horizon_s: float = 75.0,
         change_after_s: Sequence[float] = (0, 3, 7, 12, 20),
         base: Controller | None = None,
+        rollout_timeout_s: float = 300.0,
     ) -> None:
+        """``base`` must decide from its observations and infos alone (as the built-in controllers
+        do), so that it acts the same in the parent and in every child; ``rollout_timeout_s`` bounds
+        the wait for one child (a rollout that hangs fails the run instead)."""
+        after = tuple(change_after_s)
         if not horizon_s > 0:
             raise ConfigurationError(f"horizon_s must be > 0, got {horizon_s}")
-        if any(not 0 <= after < horizon_s for after in change_after_s):
-            raise ConfigurationError(f"change_after_s must lie in [0, horizon_s), got {list(change_after_s)}")
+        if not all(isinstance(a, (int, float)) and 0 <= a < horizon_s for a in after):
+            raise ConfigurationError(f"change_after_s must be seconds in [0, horizon_s), got {list(after)}")
+        if not rollout_timeout_s > 0:
+            raise ConfigurationError(f"rollout_timeout_s must be > 0, got {rollout_timeout_s}")
         self.horizon_s = float(horizon_s)
+        self.rollout_timeout_s = float(rollout_timeout_s)
         self.base = base if base is not None else ActuatedController()
         if self.base.decision_s != self.decision_s or self.base.program != "agent":
             raise ConfigurationError(
                 f"the base controller must decide every second through the agent; got {self.base.name!r}"
             )
-        self.plans: tuple[float | None, ...] = (None, *sorted(set(change_after_s)))
+        self.plans: tuple[float | None, ...] = (None, *sorted(set(after)))
         """``None``: the base controller's actions; a number: keep, change that many seconds on. On a
         tie the earlier plan wins (the base first)."""
         self._rollout: _Rollout | None = None
@@ -117,16 +135,17 @@ class ClairvoyantController:
         self.plans_made = 0
 
     def act(self, observations, infos):
+        if self._rollout is not None:  # a child: follow the plan until the window is over
+            return _in_child(lambda: self._rollout_step(observations, infos))
         base_actions = self.base.act(observations, infos)  # every step, so its timers stay current
         [(agent, info)] = infos.items()
-        if self._rollout is not None:  # a child: follow the plan until the window is over
-            if self._rollout.add_step(info):
-                self._report()
-            return {agent: self._rollout.action(info, base_actions[agent])}
         mask = info["action_mask"]
         if not (info["due"] and mask[KEEP] and mask[CHANGE]):
             return {agent: CHANGE if info["due"] and mask[CHANGE] and not mask[KEEP] else KEEP}
-        # the window must end before the episode's last step, so that no child reaches the episode's end
+        if "true_queue_veh" not in info:
+            raise ConfigurationError("the clairvoyant planner reads true queues: run it with measure=True")
+        # Each window ends before the episode's last step, so that no child reaches the episode's end;
+        # in the episode's last seconds (a horizon shorter than a change) the base controller decides.
         now = float(info["time_s"])
         horizon_s = min(self.horizon_s, self.context.duration_s - now - self._longest_step_s - 1)
         if horizon_s < self._longest_step_s:
@@ -138,39 +157,78 @@ class ClairvoyantController:
         best = self.plans[int(np.argmin(costs))]
         return {agent: CHANGE if best == 0 else base_actions[agent] if best is None else KEEP}
 
+    def _rollout_step(self, observations, infos) -> dict[str, int]:
+        base_actions = self.base.act(observations, infos)
+        [(agent, info)] = infos.items()
+        if self._rollout.add_step(info):
+            os.write(self._rollout.pipe, _COST.pack(self._rollout.cost_veh_s))
+            os._exit(0)  # never return into the episode: its end would close the parent's files
+        return {agent: self._rollout.action(info, base_actions[agent])}
+
     def _fork_rollouts(self, start_s: float, end_s: float) -> list[float]:
         children: list[tuple[int, int]] = []
-        for plan in self.plans:
-            read, write = os.pipe()
-            with warnings.catch_warnings():
-                warnings.filterwarnings("ignore", "This process .* is multi-threaded", DeprecationWarning)
-                pid = os.fork()
-            if pid == 0:
-                os.close(read)
-                for _, other in children:
-                    os.close(other)
-                _detach_open_files()
-                self._rollout = _Rollout(plan, start_s, end_s, write, last_s=start_s)
-                return []
-            os.close(write)
-            children.append((pid, read))
-        costs = []
+        try:
+            for plan in self.plans:
+                read, write = os.pipe()
+                with warnings.catch_warnings():
+                    warnings.filterwarnings("ignore", "This process .* is multi-threaded", DeprecationWarning)
+                    pid = os.fork()
+                if pid == 0:
+                    _in_child(
+                        functools.partial(self._become_child, plan, start_s, end_s, read, write, children)
+                    )
+                    return []
+                os.close(write)
+                children.append((pid, read))
+            costs = [self._cost_of(read, start_s) for _, read in children]
+        except BaseException:
+            for pid, read in children:  # no child outlives a failed plan
+                _end_child(pid, read, kill=True)
+            raise
         for pid, read in children:
-            with os.fdopen(read, "rb") as pipe:
-                data = pipe.read()
-            _, status = os.waitpid(pid, 0)
-            if status != 0 or len(data) != _COST.size:
-                raise SimulationError(
-                    f"a rollout of the clairvoyant planner failed at {start_s:g} s (wait status {status})"
-                )
-            costs.append(_COST.unpack(data)[0])
+            _end_child(pid, read, kill=False)
         return costs
 
-    def _report(self) -> None:
-        try:
-            os.write(self._rollout.pipe, _COST.pack(self._rollout.cost_veh_s))
-        finally:
-            os._exit(0)  # never return into the episode: its end would close the parent's simulation files
+    def _become_child(self, plan, start_s, end_s, read, write, siblings) -> None:
+        signal.signal(signal.SIGINT, signal.SIG_DFL)  # Ctrl-C ends a child at once, without clean-up
+        os.close(read)
+        for _, other in siblings:
+            os.close(other)
+        _detach_open_files()
+        self._rollout = _Rollout(plan, start_s, end_s, write, last_s=start_s)
+
+    def _cost_of(self, read: int, start_s: float) -> float:
+        data = b""
+        while len(data) < _COST.size:
+            ready, _, _ = select.select([read], [], [], self.rollout_timeout_s)
+            chunk = os.read(read, _COST.size) if ready else b""
+            if not chunk:
+                break
+            data += chunk
+        if len(data) != _COST.size:
+            raise SimulationError(
+                f"a rollout of the clairvoyant planner from {start_s:g} s failed or took longer than "
+                f"{self.rollout_timeout_s:g} s"
+            )
+        return _COST.unpack(data)[0]
+
+
+def _in_child(step):
+    """Run ``step`` in a forked child; any error ends the child (exit status 1, no clean-up), so that it
+    never unwinds into the episode that the parent still runs."""
+    try:
+        return step()
+    except BaseException:  # noqa: BLE001 - the parent reports the failed rollout
+        os._exit(1)
+
+
+def _end_child(pid: int, read: int, kill: bool) -> None:
+    """Close a child's pipe and reap it (``kill``: end it first, if it still runs)."""
+    os.close(read)
+    if kill:
+        with contextlib.suppress(ProcessLookupError):
+            os.kill(pid, signal.SIGKILL)
+    os.waitpid(pid, 0)
 
 
 def _detach_open_files() -> None:
@@ -185,12 +243,12 @@ def _detach_open_files() -> None:
             if not stat.S_ISREG(os.fstat(fd).st_mode):
                 continue
             flags = fcntl.fcntl(fd, fcntl.F_GETFL)
-            if flags & os.O_ACCMODE == os.O_RDONLY:
-                own = os.open(os.readlink(f"{_OPEN_FILES}/{fd}"), os.O_RDONLY)
-                os.lseek(own, os.lseek(fd, 0, os.SEEK_CUR), os.SEEK_SET)
-            else:
-                own = os.open(os.devnull, os.O_WRONLY)
         except OSError:
-            continue  # closed meanwhile (the listing's own descriptor) or not reopenable
+            continue  # the listing's own descriptor, closed meanwhile
+        if flags & os.O_ACCMODE == os.O_RDONLY:  # may raise: the caller ends the child, the parent fails
+            own = os.open(os.readlink(f"{_OPEN_FILES}/{fd}"), os.O_RDONLY)
+            os.lseek(own, os.lseek(fd, 0, os.SEEK_CUR), os.SEEK_SET)
+        else:
+            own = os.open(os.devnull, os.O_WRONLY)
         os.dup2(own, fd)
         os.close(own)

@@ -90,6 +90,7 @@ class Simulation:
         fd, log = tempfile.mkstemp(prefix="signal_marl-sumo-", suffix=".log")
         os.close(fd)
         self._error_log = Path(log)
+        self._owner_pid = os.getpid()
         # removed by close(), or when this object is garbage-collected or the interpreter exits unclosed
         self._remove_error_log = weakref.finalize(self, self._error_log.unlink, missing_ok=True)
         args += ["--error-log", log]
@@ -199,7 +200,8 @@ class Simulation:
             _libsumo_owner = None
         _close_quietly(api)
         if self._error_log is not None:
-            self._remove_error_log()
+            if os.getpid() == self._owner_pid:  # a forked copy (signal_marl.planning) leaves it alone
+                self._remove_error_log()
             self._error_log = None
         if self._process is not None:
             with contextlib.suppress(subprocess.TimeoutExpired):

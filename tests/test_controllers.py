@@ -102,6 +102,16 @@ def test_actuated_timer_restarts_with_each_green():
     assert drive(controller, nxt) == 60
 
 
+def test_actuated_timer_restarts_after_a_green_that_ended_at_min_green():
+    controller = ActuatedController()
+    controller.reset(context())
+    # Phase 0 gaps out at its min green with a call on N (10 s on its timer); the next green is
+    # first seen at 10 s too, its served lanes N and S always occupied, and a call on W from 30 s.
+    assert drive(controller, [info(10, presence=(1, 0, 0, 0))]) == 10
+    nxt = [info(e, presence=(1, 0, 1, 1 if e >= 30 else 0), phase=1) for e in range(10, 150)]
+    assert drive(controller, nxt) == 89  # not 79: the first green's 10 s are not carried over
+
+
 def test_actuated_ignores_agents_that_are_not_due():
     controller = ActuatedController()
     controller.reset(context())
