@@ -20,8 +20,8 @@ inside the window.
 
 One signal only; needs Linux (``os.fork`` and ``/proc``) and the in-process libsumo backend. A
 child that fails ends at once, without unwinding into the episode, and the run fails with a
-:class:`~signal_marl.errors.SimulationError`. Slow: with the default six plans, about 5 min of wall
-time per simulated evening hour on two cores.
+:class:`~signal_marl.errors.SimulationError`. Slow: with the default six plans, about 3.4 min of wall
+time per simulated hour on two cores.
 """
 
 from __future__ import annotations
