@@ -7,7 +7,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from signal_marl.controllers import BASELINES, controller_names
+from signal_marl.controllers import BASELINES, LOADED_CONTROLLERS, controller_names
 from signal_marl.errors import SignalMarlError
 from signal_marl.evaluation import evaluate, resolve_controllers, run_one
 from signal_marl.registry import registered_ids
@@ -88,7 +88,7 @@ def build_parser() -> argparse.ArgumentParser:
     run = commands.add_parser("run", help="simulate one episode under a controller and print its statistics")
     run.add_argument("--scenario", default="douglas-70th-v0", help=scenario_help)
     run.add_argument(
-        "--controller", default="max-pressure", choices=[*controller_names(), "dqn", "clairvoyant"]
+        "--controller", default="max-pressure", choices=[*controller_names(), *LOADED_CONTROLLERS]
     )
     run.add_argument("--checkpoint", default=None, help="trained DQN checkpoint, for --controller dqn")
     run.add_argument("--demand", default="1700", help="a period (morning/midday/evening), an hour, or train")

@@ -286,6 +286,9 @@ _CONTROLLERS: dict[str, type] = {
 }
 BASELINES = ("pretimed", "webster", "actuated", "sumo-actuated", "max-pressure")
 """What ``--controller all`` evaluates."""
+LOADED_CONTROLLERS = ("dqn", "clairvoyant")
+"""Names :func:`signal_marl.evaluation.resolve_controllers` builds from other modules: a trained
+checkpoint (:mod:`signal_marl.dqn`) and the clairvoyant bound (:mod:`signal_marl.planning`)."""
 
 
 def controller_names() -> list[str]:
@@ -297,5 +300,5 @@ def make_controller(name: str) -> Controller:
     try:
         return _CONTROLLERS[name]()
     except KeyError:
-        valid = [*controller_names(), "dqn", "clairvoyant"]
+        valid = [*controller_names(), *LOADED_CONTROLLERS]
         raise ConfigurationError(f"unknown controller {name!r}; valid: {valid}") from None

@@ -36,7 +36,7 @@ import stat
 import struct
 import warnings
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -56,9 +56,12 @@ class _Rollout:
     start_s: float
     end_s: float
     pipe: int
-    last_s: float
+    last_s: float = field(init=False)  # the end of the last step counted
     cost_veh_s: float = 0.0
     changed: bool = False
+
+    def __post_init__(self) -> None:
+        self.last_s = self.start_s
 
     def action(self, info: Mapping, base_action: int) -> int:
         now = float(info["time_s"])
@@ -195,16 +198,12 @@ class ClairvoyantController:
         for _, other in siblings:
             os.close(other)
         _detach_open_files()
-        self._rollout = _Rollout(plan, start_s, end_s, write, last_s=start_s)
+        self._rollout = _Rollout(plan, start_s, end_s, write)
 
     def _cost_of(self, read: int, start_s: float) -> float:
-        data = b""
-        while len(data) < _COST.size:
-            ready, _, _ = select.select([read], [], [], self.rollout_timeout_s)
-            chunk = os.read(read, _COST.size) if ready else b""
-            if not chunk:
-                break
-            data += chunk
+        # the child writes its cost in one write of 8 bytes (at most PIPE_BUF: atomic), or none
+        ready, _, _ = select.select([read], [], [], self.rollout_timeout_s)
+        data = os.read(read, _COST.size) if ready else b""
         if len(data) != _COST.size:
             raise SimulationError(
                 f"a rollout of the clairvoyant planner from {start_s:g} s failed or took longer than "
