@@ -88,8 +88,9 @@ def build_parser() -> argparse.ArgumentParser:
     run = commands.add_parser("run", help="simulate one episode under a controller and print its statistics")
     run.add_argument("--scenario", default="douglas-70th-v0", help=scenario_help)
     run.add_argument(
-        "--controller", default="max-pressure", choices=[*controller_names(), *LOADED_CONTROLLERS]
-    )
+        "--controller", default="max-pressure",
+        help=f"{', '.join([*controller_names(), *LOADED_CONTROLLERS])} (default max-pressure)",
+    )  # fmt: skip
     run.add_argument("--checkpoint", default=None, help="trained DQN checkpoint, for --controller dqn")
     run.add_argument("--demand", default="1700", help="a period (morning/midday/evening), an hour, or train")
     run.add_argument("--seed", type=int, default=0)
@@ -100,7 +101,8 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument(
         "--controller", action="append", required=True,
         help=f"{', '.join(controller_names())}, dqn (needs --checkpoint), clairvoyant (a bound that knows "
-        f"the future; slow) or all (= {', '.join(BASELINES)}); repeat or comma-separate",
+        "the future; slow; variants clairvoyant[-time-loss][-sight-<metres>m]) or all "
+        f"(= {', '.join(BASELINES)}); repeat or comma-separate",
     )  # fmt: skip
     ev.add_argument(
         "--period", action="append", default=None, help="morning, midday, evening or all (default evening)"

@@ -247,8 +247,9 @@ def resolve_controllers(
     scenario: str | None = None,
 ) -> list[Controller]:
     """Controllers from names (``"all"``: the baselines; ``"dqn"``: the policy in ``checkpoint``,
-    checked against ``scenario``; ``"clairvoyant"``: the rollout planner's bound, see
-    :mod:`signal_marl.planning`), controller objects or plain policies."""
+    checked against ``scenario``; ``"clairvoyant"``: the rollout planner's bound, and its variants
+    such as ``"clairvoyant-time-loss-sight-137.9m"``, see :mod:`signal_marl.planning`), controller
+    objects or plain policies."""
     items = (
         [controllers]
         if isinstance(controllers, str) or not isinstance(controllers, Sequence)
@@ -264,10 +265,10 @@ def resolve_controllers(
             from signal_marl.dqn import DQNController
 
             resolved.append(DQNController(checkpoint, scenario))
-        elif item == "clairvoyant":
+        elif isinstance(item, str) and item.startswith("clairvoyant"):
             from signal_marl.planning import ClairvoyantController
 
-            resolved.append(ClairvoyantController())
+            resolved.append(ClairvoyantController.from_name(item))
         elif isinstance(item, str):
             resolved.append(make_controller(item))
         elif isinstance(item, Controller):

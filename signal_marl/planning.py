@@ -4,22 +4,34 @@ see what it sees.
 
 At every second where its signal may either keep or change, :class:`ClairvoyantController` forks
 the whole process once per candidate plan. Each child continues the identical simulation (the same
-future arrivals, the same random numbers) for ``horizon_s`` under its plan, adds up the halting
-vehicles on the signal's incoming lanes over that window (vehicle-seconds of stopped delay, from
-the true queues of ``measure=True`` infos, which :func:`~signal_marl.evaluation.run_one` turns on),
-sends the sum to the parent through a pipe and exits. The parent takes the first action of the
-plan with the least stopped delay (the base's on a tie). The plans: the base controller's actions
-(by default the paper's fully actuated control); change now; keep, and change at the first decision
+future arrivals, the same random numbers) for ``horizon_s`` under its plan, adds up its cost over
+that window, sends it to the parent through a pipe and exits. The parent takes the first action of
+the cheapest plan (the base's on a tie). The plans: the base controller's actions (by default the
+paper's fully actuated control); change now; keep, and change at the first decision
 ``change_after_s`` seconds on, then follow the base controller.
 
-It sees every future arrival and every vehicle beyond the loops, and obeys min green, yellow and
-all-red like every controller (greens do not max out). In the episode's last half minute, where a
-window would run past the end, the base controller decides alone. A step that crosses the window's
-end (a change's yellow, all-red and min green are one 15 s step) counts its mean queue for the part
-inside the window.
+The cost (``objective``):
 
-One signal only; needs Linux (``os.fork`` and ``/proc``) and the in-process libsumo backend. A
-child that fails ends at once, without unwinding into the episode, and the run fails with a
+- ``"stopped-delay"``: the halting vehicles on the signal's incoming lanes, from the true queues of
+  ``measure=True`` infos (which :func:`~signal_marl.evaluation.run_one` turns on), over the window:
+  vehicle-seconds of stopped delay. A step that crosses the window's end (a change's yellow,
+  all-red and min green are one 15 s step) counts its mean queue for the part inside the window.
+- ``"time-loss"``: the evaluation's own measure, read from SUMO: the time every vehicle loses in the
+  window (slowed as well as stopped, in braking and in pulling away), plus the seconds vehicles wait
+  to enter the network.
+
+By default it sees every future arrival and every vehicle beyond the loops. With ``sight_m``, each
+rollout keeps only the vehicles on the signal's incoming lanes within ``sight_m`` of the stop bar
+(and those past it) at the fork, and removes every later arrival at each of its steps: a planner
+that knows exactly what loops reaching that far upstream could see, and nothing of the future.
+
+It obeys min green, yellow and all-red like every controller (greens do not max out). In the
+episode's last half minute, where a window would run past the end, the base controller decides
+alone.
+
+One signal only; needs Linux (``os.fork`` and ``/proc``) and the in-process libsumo backend (the
+default; ``time-loss`` and ``sight_m`` read and edit that simulation). A child that fails ends at
+once, without unwinding into the episode, and the run fails with a
 :class:`~signal_marl.errors.SimulationError`. Slow: with the default six plans, about 3.4 min of wall
 time per simulated hour on two cores.
 """
@@ -30,6 +42,7 @@ import contextlib
 import fcntl
 import functools
 import os
+import re
 import select
 import signal
 import stat
@@ -38,24 +51,73 @@ import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
+import libsumo
 import numpy as np
 
 from signal_marl.controllers import ActuatedController, Controller, ControllerContext
 from signal_marl.errors import ConfigurationError, SimulationError
 from signal_marl.signals import CHANGE, KEEP
 
+OBJECTIVES = ("stopped-delay", "time-loss")
+"""The rollouts' costs; the first is the default."""
+_NAME = re.compile(r"clairvoyant(?:-(stopped-delay|time-loss))?(?:-sight-(\d+(?:\.\d+)?)m)?")
 _COST = struct.Struct("d")
 _OPEN_FILES = "/proc/self/fd"
 
 
+class TimeLossMeter:
+    """The time vehicles lose from its start on, as SUMO counts it for each trip (``timeLoss``: slowed
+    as well as stopped, braking and pulling away), read after every step through one context
+    subscription on the signal's junction. A vehicle that leaves the network within a step (a change
+    is one 15 s step) keeps its loss as last read: the loss of its last seconds, pulling away on its
+    exit lane, is not counted (about 5% of all the time lost under actuated control).
+
+    ``known``: count only these vehicles (a sighted rollout removes the others)."""
+
+    _EVERYWHERE_M = 1e7
+
+    def __init__(self, tls_id: str, known: frozenset[str] | None = None) -> None:
+        [self.junction, *others] = libsumo.trafficlight.getControlledJunctions(tls_id)
+        if others:
+            raise ConfigurationError(
+                f"signal {tls_id} controls several junctions: {[self.junction, *others]}"
+            )
+        self.known = known
+        libsumo.junction.subscribeContext(
+            self.junction, libsumo.CMD_GET_VEHICLE_VARIABLE, self._EVERYWHERE_M, (libsumo.VAR_TIMELOSS,)
+        )
+        self.start_s = self._read()
+        """Each vehicle's time loss at the start."""
+        self.last_s = dict(self.start_s)
+        """Each vehicle's time loss when last read (at its last step, for those that left)."""
+
+    def _read(self) -> dict[str, float]:
+        states = libsumo.junction.getContextSubscriptionResults(self.junction)
+        known = self.known
+        return {v: state[libsumo.VAR_TIMELOSS] for v, state in states.items() if known is None or v in known}
+
+    def update(self) -> None:
+        """Read the step just simulated."""
+        self.last_s.update(self._read())
+
+    def total_s(self) -> float:
+        """Vehicle-seconds lost since the start."""
+        start = self.start_s
+        return sum(loss - start.get(v, 0.0) for v, loss in self.last_s.items())
+
+
 @dataclass
 class _Rollout:
-    """A child's plan and the stopped delay it has added up since the fork."""
+    """A child's plan and the cost it has added up since the fork."""
 
     change_after_s: float | None  # None: the base controller's actions from the start
     start_s: float
     end_s: float
     pipe: int
+    known: frozenset[str] | None = None
+    """With a limited sight: the vehicles the rollout keeps (every other one is removed)."""
+    meter: TimeLossMeter | None = None
+    """The ``time-loss`` objective's (``None``: stopped delay)."""
     last_s: float = field(init=False)  # the end of the last step counted
     cost_veh_s: float = 0.0
     changed: bool = False
@@ -73,18 +135,27 @@ class _Rollout:
         return KEEP
 
     def add_step(self, info: Mapping) -> bool:
-        """Add the step just simulated (its mean true queue times its length, within the window);
-        whether the window is over."""
+        """Add the step just simulated (within the window); whether the window is over."""
         now = float(info["time_s"])
-        self.cost_veh_s += float(np.sum(info["true_queue_veh"])) * (min(now, self.end_s) - self.last_s)
+        if self.known is not None:
+            _keep_only(self.known)  # the arrivals of the step just simulated
+        seconds = min(now, self.end_s) - self.last_s
+        if self.meter is None:
+            self.cost_veh_s += float(np.sum(info["true_queue_veh"])) * seconds
+        else:
+            self.meter.update()
+            self.cost_veh_s += len(libsumo.simulation.getPendingVehicles()) * seconds
         self.last_s = now
         return now >= self.end_s
+
+    def cost(self) -> float:
+        """The window's cost (call when it is over)."""
+        return self.cost_veh_s + (self.meter.total_s() if self.meter is not None else 0.0)
 
 
 class ClairvoyantController:
     """Forked rollouts of every plan at every free decision (see the module docstring)."""
 
-    name = "clairvoyant"
     decision_s = 1
     max_out = False
     program = "agent"
@@ -96,10 +167,13 @@ class ClairvoyantController:
         change_after_s: Sequence[float] = (0, 3, 7, 12, 20),
         base: Controller | None = None,
         rollout_timeout_s: float = 300.0,
+        objective: str = "stopped-delay",
+        sight_m: float | None = None,
     ) -> None:
         """``base`` must decide from its observations and infos alone (as the built-in controllers
         do), so that it acts the same in the parent and in every child; ``rollout_timeout_s`` bounds
-        the wait for one child (a rollout that hangs fails the run instead)."""
+        the wait for one child (a rollout that hangs fails the run instead); ``objective`` and
+        ``sight_m`` as in the module docstring."""
         after = tuple(change_after_s)
         if not horizon_s > 0:
             raise ConfigurationError(f"horizon_s must be > 0, got {horizon_s}")
@@ -107,6 +181,22 @@ class ClairvoyantController:
             raise ConfigurationError(f"change_after_s must be seconds in [0, horizon_s), got {list(after)}")
         if not rollout_timeout_s > 0:
             raise ConfigurationError(f"rollout_timeout_s must be > 0, got {rollout_timeout_s}")
+        if objective not in OBJECTIVES:
+            raise ConfigurationError(f"objective must be one of {OBJECTIVES}, got {objective!r}")
+        if sight_m is not None and (
+            isinstance(sight_m, bool) or not (isinstance(sight_m, int | float) and sight_m > 0)
+        ):
+            raise ConfigurationError(
+                f"sight_m must be a distance > 0 in metres (or None: all), got {sight_m!r}"
+            )
+        self.objective, self.sight_m = objective, None if sight_m is None else float(sight_m)
+        self.name = (
+            "clairvoyant"
+            + (f"-{objective}" if objective != OBJECTIVES[0] else "")
+            + (f"-sight-{self.sight_m:g}m" if self.sight_m is not None else "")
+        )
+        """``clairvoyant``, with the objective and the sight when not the defaults
+        (``clairvoyant-time-loss-sight-137.9m``), so that variants can share one evaluation."""
         self.horizon_s = float(horizon_s)
         self.rollout_timeout_s = float(rollout_timeout_s)
         self.base = base if base is not None else ActuatedController()
@@ -119,6 +209,18 @@ class ClairvoyantController:
         tie the earlier plan wins (the base first)."""
         self._rollout: _Rollout | None = None
 
+    @classmethod
+    def from_name(cls, name: str) -> ClairvoyantController:
+        """The planner a :attr:`name` stands for (``"clairvoyant-time-loss-sight-137.9m"``)."""
+        match = _NAME.fullmatch(name)
+        if match is None:
+            raise ConfigurationError(
+                f"unknown clairvoyant planner {name!r}: use clairvoyant[-time-loss][-sight-<metres>m], "
+                "e.g. clairvoyant-time-loss-sight-137.9m"
+            )
+        objective, sight = match.groups()
+        return cls(objective=objective or OBJECTIVES[0], sight_m=None if sight is None else float(sight))
+
     def reset(self, context: ControllerContext) -> None:
         if len(context.agents) != 1:
             raise ConfigurationError(
@@ -129,6 +231,9 @@ class ClairvoyantController:
         if context.duration_s is None:
             raise ConfigurationError("the clairvoyant planner needs the episode's duration_s in its context")
         self.context = context
+        self._in_sight = self._sight_lanes(context.agents[0]) if self.sight_m is not None else None
+        if self.objective == "time-loss":
+            self._require_sumo()  # fail here, not in every rollout
         self.base.reset(context)
         timings = context.timings
         self._longest_step_s = max(
@@ -160,11 +265,45 @@ class ClairvoyantController:
         best = self.plans[int(np.argmin(costs))]
         return {agent: CHANGE if best == 0 else base_actions[agent] if best is None else KEEP}
 
+    def _require_sumo(self) -> None:
+        try:
+            libsumo.simulation.getTime()
+        except Exception as exc:  # noqa: BLE001 - libsumo raises its own kinds when nothing runs
+            raise ConfigurationError(
+                "the clairvoyant planner's time-loss objective and sight_m read the simulation "
+                f"in-process: run it on the libsumo backend ({exc})"
+            ) from None
+
+    def _sight_lanes(self, tls_id: str) -> tuple[dict[str, float], frozenset[str]]:
+        """Per incoming lane, the position from which a vehicle is in sight; the lanes past the stop bar."""
+        self._require_sumo()
+        links = [link for links in libsumo.trafficlight.getControlledLinks(tls_id) for link in links]
+        start = {}
+        for lane in dict.fromkeys(incoming for incoming, _, _ in links):
+            length = libsumo.lane.getLength(lane)
+            if self.sight_m > length:
+                raise ConfigurationError(
+                    f"sight_m ({self.sight_m:g}) reaches beyond incoming lane {lane} of signal {tls_id} "
+                    f"({length:.1f} m long)"
+                )
+            start[lane] = length - self.sight_m
+        return start, frozenset(lane for _, out, via in links for lane in (out, via))
+
+    def _vehicles_in_sight(self) -> frozenset[str]:
+        start, past = self._in_sight
+        vehicle = libsumo.vehicle
+
+        def in_sight(v: str) -> bool:
+            lane = vehicle.getLaneID(v)
+            return lane in past or (lane in start and vehicle.getLanePosition(v) >= start[lane])
+
+        return frozenset(filter(in_sight, vehicle.getIDList()))
+
     def _rollout_step(self, observations, infos) -> dict[str, int]:
         base_actions = self.base.act(observations, infos)
         [(agent, info)] = infos.items()
         if self._rollout.add_step(info):
-            os.write(self._rollout.pipe, _COST.pack(self._rollout.cost_veh_s))
+            os.write(self._rollout.pipe, _COST.pack(self._rollout.cost()))
             os._exit(0)  # never return into the episode: its end would close the parent's files
         return {agent: self._rollout.action(info, base_actions[agent])}
 
@@ -198,7 +337,12 @@ class ClairvoyantController:
         for _, other in siblings:
             os.close(other)
         _detach_open_files()
-        self._rollout = _Rollout(plan, start_s, end_s, write)
+        known = None
+        if self._in_sight is not None:
+            known = self._vehicles_in_sight()
+            _keep_only(known)
+        meter = TimeLossMeter(self.context.agents[0], known) if self.objective == "time-loss" else None
+        self._rollout = _Rollout(plan, start_s, end_s, write, known, meter)
 
     def _cost_of(self, read: int, start_s: float) -> float:
         # the child writes its cost in one write of 8 bytes (at most PIPE_BUF: atomic), or none
@@ -210,6 +354,13 @@ class ClairvoyantController:
                 f"{self.rollout_timeout_s:g} s"
             )
         return _COST.unpack(data)[0]
+
+
+def _keep_only(known: frozenset[str]) -> None:
+    """Remove every vehicle, inserted or waiting to be, that is not in ``known``."""
+    for v in (*libsumo.vehicle.getIDList(), *libsumo.simulation.getPendingVehicles()):
+        if v not in known:
+            libsumo.vehicle.remove(v)
 
 
 def _in_child(step):

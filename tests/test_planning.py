@@ -1,5 +1,6 @@
-"""The clairvoyant rollout planner: its forks leave the real run alone, it plans, a failing rollout
-fails the run alone, bad input."""
+"""The clairvoyant rollout planner: its forks leave the real run alone (also when they remove
+vehicles), it plans, its time-loss objective is the evaluation's delay, a failing rollout fails the
+run alone, bad input."""
 
 from __future__ import annotations
 
@@ -7,14 +8,15 @@ import multiprocessing
 import os
 from concurrent.futures import ProcessPoolExecutor
 
+import libsumo
 import numpy as np
 import pytest
 
 from signal_marl import ConfigurationError, SimulationError, Timings
 from signal_marl.cli import main
 from signal_marl.controllers import ActuatedController, ControllerContext, MaxPressureController
-from signal_marl.evaluation import run_one
-from signal_marl.planning import ClairvoyantController
+from signal_marl.evaluation import resolve_controllers, run_one
+from signal_marl.planning import ClairvoyantController, TimeLossMeter
 
 
 def _without_labels(rows):
@@ -32,9 +34,19 @@ def runs():
         # one plan, the base controller's own actions: every free second forks a child that runs 20 s
         # on (SUMO reads its route file and writes its trip file meanwhile): the run must be the base's
         "base_only": (ClairvoyantController(horizon_s=20, change_after_s=()), 0),
+        # the same with rollouts that remove every vehicle out of sight and read time losses
+        "base_only_sighted": (
+            ClairvoyantController(horizon_s=20, change_after_s=(), objective="time-loss", sight_m=50),
+            0,
+        ),
         "base_0": (ActuatedController(), 0),
         "planner": (ClairvoyantController(horizon_s=30, change_after_s=(0,)), 1),
+        "sighted_planner": (
+            ClairvoyantController(horizon_s=30, change_after_s=(0,), objective="time-loss", sight_m=137.9),
+            1,
+        ),
         "base_1": (ActuatedController(), 1),
+        "counting": (CountsItsTimeLoss(), 2),
     }
     with ProcessPoolExecutor(2, mp_context=multiprocessing.get_context("spawn")) as pool:
         futures = {name: pool.submit(_run, controller, seed) for name, (controller, seed) in jobs.items()}
@@ -42,13 +54,42 @@ def runs():
 
 
 def _run(controller, seed):
-    return run_one(controller, "douglas-70th-v0", "0800", seed), getattr(controller, "plans_made", 0)
+    record = run_one(controller, "douglas-70th-v0", "0800", seed)
+    if isinstance(controller, CountsItsTimeLoss):
+        record.losses = controller.losses()
+    return record, getattr(controller, "plans_made", 0)
+
+
+class CountsItsTimeLoss(ActuatedController):
+    """The paper's actuated control that meters every vehicle's time loss over its episode."""
+
+    def reset(self, context):
+        super().reset(context)
+        self.meter, self.depart_delay_s, self.last_seen_s = None, {}, {}
+
+    def act(self, observations, infos):
+        if self.meter is None:
+            self.meter = TimeLossMeter("C")
+        self.meter.update()
+        now = libsumo.simulation.getTime()
+        for vehicle in libsumo.vehicle.getIDList():
+            self.depart_delay_s.setdefault(vehicle, libsumo.vehicle.getDepartDelay(vehicle))
+            self.last_seen_s[vehicle] = now
+        return super().act(observations, infos)
+
+    def losses(self):
+        """Per vehicle seen: its metered time loss from its departure on, its insertion delay, and when
+        it was last read."""
+        loss = self.meter.last_s
+        return {v: (loss[v], self.depart_delay_s[v], self.last_seen_s[v]) for v in self.depart_delay_s}
 
 
 @pytest.mark.sumo
-def test_forked_rollouts_leave_the_real_run_unchanged(runs):
-    # Children that shared the parent's file offsets lost vehicles and wrote 9,537 trips into its file.
-    (planned, plans_made), (base, _) = runs["base_only"], runs["base_0"]
+@pytest.mark.parametrize("planner", ["base_only", "base_only_sighted"])
+def test_forked_rollouts_leave_the_real_run_unchanged(runs, planner):
+    # Children that shared the parent's file offsets lost vehicles and wrote 9,537 trips into its file;
+    # a sighted rollout removes most vehicles from its copy of the simulation.
+    (planned, plans_made), (base, _) = runs[planner], runs["base_0"]
     assert plans_made > 1000
     assert _without_labels(planned.vehicles) == _without_labels(base.vehicles)
     assert _without_labels(planned.greens) == _without_labels(base.greens)
@@ -56,12 +97,35 @@ def test_forked_rollouts_leave_the_real_run_unchanged(runs):
 
 
 @pytest.mark.sumo
-def test_planning_with_the_future_beats_its_base(runs):
-    (planned, _), (base, _) = runs["planner"], runs["base_1"]
+@pytest.mark.parametrize("planner", ["planner", "sighted_planner"])
+def test_planning_beats_its_base(runs, planner):
+    # with the future, or seeing only what loops 137.9 m upstream could see
+    (planned, _), (base, _) = runs[planner], runs["base_1"]
     s = planned.summary
-    assert s["controller"] == "clairvoyant"
+    assert (
+        s["controller"]
+        == {"planner": "clairvoyant", "sighted_planner": "clairvoyant-time-loss-sight-137.9m"}[planner]
+    )
     assert s["vehicles"] == base.summary["vehicles"] == s["arrived"] + s["in_network"]
     assert s["mean_delay_s"] < base.summary["mean_delay_s"] - 0.5
+
+
+@pytest.mark.sumo
+def test_the_time_loss_meter_reads_what_the_evaluation_counts(runs):
+    # Each arrived vehicle's metered time loss is its trip's timeLoss (the evaluation's delay less the
+    # insertion delay), but for the loss between its last reading and its arrival: most of a second
+    # for those read a second before, up to what a 15 s change step hides (pulling away on the exit).
+    (record, _) = runs["counting"]
+    read_to_the_end, short = [], []
+    for vehicle in record.vehicles:
+        if vehicle["status"] == "arrived":
+            metered, depart_delay, last_read_s = record.losses[vehicle["vehicle"]]
+            error = metered - (vehicle["delay_s"] - depart_delay)
+            (read_to_the_end if vehicle["arrival_s"] - last_read_s <= 1 else short).append(error)
+    assert len(read_to_the_end) > 200 and len(short) > 200
+    assert np.median(np.abs(read_to_the_end)) < 0.1 and np.abs(read_to_the_end).max() < 1
+    assert max(short) < 0.05 and min(short) > -10  # never more (trip output rounds to 0.01 s)
+    assert 0 > sum(read_to_the_end) + sum(short) > -0.06 * sum(v["delay_s"] for v in record.vehicles)
 
 
 class RaisesInChildren(ActuatedController):
@@ -114,6 +178,9 @@ def test_a_failing_rollout_fails_the_run_and_leaves_the_process_whole():
         ),
         ({"rollout_timeout_s": 0}, "rollout_timeout_s must be > 0, got 0"),
         ({"base": MaxPressureController()}, "the base controller must decide every second"),
+        ({"objective": "delay"}, r"objective must be one of \('stopped-delay', 'time-loss'\), got 'delay'"),
+        ({"sight_m": 0}, r"sight_m must be a distance > 0 in metres \(or None: all\), got 0"),
+        ({"sight_m": "far"}, "sight_m must be a distance > 0 in metres"),
     ],
 )
 def test_bad_settings_are_refused(kwargs, message):
@@ -131,6 +198,51 @@ def test_an_environment_without_true_queues_is_refused():
             "action_mask": np.array([1, 1]), "presence_veh": np.zeros(4)}  # fmt: skip
     with pytest.raises(ConfigurationError, match="reads true queues: run it with measure=True"):
         planner.act({"C": np.zeros(11)}, {"C": info})
+
+
+@pytest.mark.parametrize(
+    ("name", "objective", "sight_m"),
+    [
+        ("clairvoyant", "stopped-delay", None),
+        ("clairvoyant-time-loss", "time-loss", None),
+        ("clairvoyant-sight-300m", "stopped-delay", 300.0),
+        ("clairvoyant-time-loss-sight-137.9m", "time-loss", 137.9),
+    ],
+)
+def test_a_planner_is_named_by_its_settings(name, objective, sight_m):
+    [planner] = resolve_controllers(name)
+    assert (planner.name, planner.objective, planner.sight_m) == (name, objective, sight_m)
+    assert ClairvoyantController(objective=objective, sight_m=sight_m).name == name
+
+
+def test_a_malformed_planner_name_is_refused():
+    with pytest.raises(ConfigurationError, match=r"use clairvoyant\[-time-loss\]\[-sight-<metres>m\]"):
+        resolve_controllers("clairvoyant-sight-far")
+
+
+@pytest.mark.sumo
+def test_a_sight_beyond_the_approach_is_refused():
+    with pytest.raises(
+        ConfigurationError, match=r"sight_m \(800\) reaches beyond incoming lane .* \(742.7 m long\)"
+    ):
+        run_one(ClairvoyantController(sight_m=800), "douglas-70th-v0", "0800", seed=0)
+
+
+def _reset_without_simulation(objective: str) -> str:
+    planner = ClairvoyantController(objective=objective)
+    planner.reset(ControllerContext(
+        agents=("C",), timings=Timings(decision_s=1), phase_lanes={"C": ((1, 3), (0, 2))},
+        lane_volumes_veh_h={"C": np.zeros((1, 4))}, downstream={"C": (None,) * 4}, duration_s=3600.0,
+    ))  # fmt: skip
+    return "reset"
+
+
+def test_the_time_loss_objective_needs_an_in_process_simulation():
+    # in a fresh process, where no libsumo simulation runs
+    with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn")) as pool:
+        assert pool.submit(_reset_without_simulation, "stopped-delay").result() == "reset"
+        with pytest.raises(ConfigurationError, match="read the simulation in-process: run it on the libsumo"):
+            pool.submit(_reset_without_simulation, "time-loss").result()
 
 
 @pytest.mark.sumo
