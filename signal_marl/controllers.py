@@ -26,7 +26,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from signal_marl.errors import ConfigurationError
+from signal_marl.errors import ConfigurationError, closest_hint
 from signal_marl.signals import CHANGE, KEEP, Timings
 
 SATURATION_FLOW_VEH_H = 1800.0
@@ -301,4 +301,6 @@ def make_controller(name: str) -> Controller:
         return _CONTROLLERS[name]()
     except KeyError:
         valid = [*controller_names(), *LOADED_CONTROLLERS]
-        raise ConfigurationError(f"unknown controller {name!r}; valid: {valid}") from None
+        raise ConfigurationError(
+            f"unknown controller {name!r}; valid: {valid}.{closest_hint(name, valid)}"
+        ) from None

@@ -147,6 +147,13 @@ def test_cli_evaluate_writes_results_and_refuses_to_overwrite(tmp_path, capsys):
     assert (out / "summary.csv").read_bytes() == before
 
 
+def test_cli_run_names_the_valid_controllers(capsys):
+    assert main(["run", "--controller", "actuatd"]) == 2
+    error = capsys.readouterr().err
+    assert "unknown controller 'actuatd'" in error and "'clairvoyant'" in error
+    assert "Did you mean 'actuated'?" in error
+
+
 class BreaksOnSeedOne(KeepPhaseZero):
     """Raises inside the run for seed 1 only."""
 
