@@ -231,9 +231,9 @@ class ClairvoyantController:
         if context.duration_s is None:
             raise ConfigurationError("the clairvoyant planner needs the episode's duration_s in its context")
         self.context = context
-        self._in_sight = self._sight_lanes(context.agents[0]) if self.sight_m is not None else None
-        if self.objective == "time-loss":
+        if self.objective == "time-loss" or self.sight_m is not None:
             self._require_sumo()  # fail here, not in every rollout
+        self._in_sight = self._sight_lanes(context.agents[0]) if self.sight_m is not None else None
         self.base.reset(context)
         timings = context.timings
         self._longest_step_s = max(
@@ -276,7 +276,6 @@ class ClairvoyantController:
 
     def _sight_lanes(self, tls_id: str) -> tuple[dict[str, float], frozenset[str]]:
         """Per incoming lane, the position from which a vehicle is in sight; the lanes past the stop bar."""
-        self._require_sumo()
         links = [link for links in libsumo.trafficlight.getControlledLinks(tls_id) for link in links]
         start = {}
         for lane in dict.fromkeys(incoming for incoming, _, _ in links):
