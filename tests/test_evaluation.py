@@ -3,6 +3,11 @@
 from __future__ import annotations
 
 import csv
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
 
 import pytest
 
@@ -145,6 +150,37 @@ def test_cli_evaluate_writes_results_and_refuses_to_overwrite(tmp_path, capsys):
     assert main(["evaluate", "--controller", "pretimed", "--seeds", "0", "--out", str(out), "--quiet"]) == 2
     assert "already holds results" in capsys.readouterr().err
     assert (out / "summary.csv").read_bytes() == before
+
+
+def _children(pid: int) -> list[int]:
+    return [int(c) for c in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
+
+
+def _running(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except FileNotFoundError:
+        return False
+
+
+@pytest.mark.skipif(not Path("/proc/self/task").is_dir(), reason="reads child processes from /proc")
+def test_sigterm_to_evaluate_ends_its_worker_processes_too(tmp_path):
+    command = [sys.executable, "-m", "signal_marl.cli", "evaluate", "--controller", "pretimed", "--period",
+               "evening", "--seeds", "0-1", "--workers", "2", "--out", str(tmp_path), "--quiet"]  # fmt: skip
+    parent = subprocess.Popen(command, stderr=subprocess.PIPE)
+    deadline = time.monotonic() + 60
+    while len(workers := _children(parent.pid)) < 2 and time.monotonic() < deadline:
+        time.sleep(0.2)  # the pool's two workers (and the spawn resource tracker) start
+    assert len(workers) >= 2, "the evaluation's worker processes never started"
+    time.sleep(3)  # the workers are in the middle of their runs
+    parent.send_signal(signal.SIGTERM)
+    code = parent.wait(timeout=30)
+    deadline = time.monotonic() + 10
+    while any(map(_running, workers)) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert not any(map(_running, workers)), "a worker outlived the evaluation it ran for"
+    assert code == 128 + signal.SIGTERM
+    assert not (tmp_path / "summary.csv").exists()
 
 
 def test_cli_run_names_the_valid_controllers(capsys):
