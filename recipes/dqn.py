@@ -64,6 +64,8 @@ class DQNConfig:
     compile: bool = True
     """Compile the loss with ``torch.compile`` (see :func:`make_gradient`; same result, faster updates)."""
     double_dqn: bool = False
+    dueling: bool = False
+    """A dueling head (state value plus the actions' advantages; see :class:`signal_marl.dqn.ScaledMLP`)."""
     n_step: int = 1
     """Decisions summed into each TD target's reward before bootstrapping (1: one-step TD). Windows
     stop at an episode's end and at the end of a collected batch (shorter there, still exact)."""
@@ -108,6 +110,10 @@ class DQNConfig:
             raise ValueError(f"updates_per_frame must be > 0, got {self.updates_per_frame}")
         if self.decision_s is not None and self.decision_s < 1:
             raise ValueError(f"decision_s must be a whole number of seconds >= 1, got {self.decision_s}")
+        if self.dueling and len(self.hidden) < 2:
+            raise ValueError(
+                f"dueling needs at least two hidden layers (shared, then the streams), got {self.hidden}"
+            )
         if not 0 < self.gamma <= 1:
             raise ValueError(f"gamma must lie in (0, 1], got {self.gamma}")
 
@@ -212,7 +218,7 @@ def train(config: DQNConfig, out: Path, resume: bool = False, progress: bool = T
     agents = list(probe.agent_ids)
     probe.close()
     scale = observation_scale(num_lanes, num_phases, config.observation) if config.normalise else None
-    policy = build_policy(obs_dim, config.hidden, scale)
+    policy = build_policy(obs_dim, config.hidden, scale, config.dueling)
 
     # -- exploration: epsilon-greedy, 1 -> 0.005 over 20,000 frames --------------------------------
     greedy = EGreedyModule(

@@ -45,21 +45,51 @@ def observation_scale(num_lanes: int, num_phases: int, kind: str = "paper") -> t
 
 
 class ScaledMLP(nn.Module):
-    """``MLP(observation / scale)``; ``scale`` is a buffer, saved with the weights."""
+    """``MLP(observation / scale)``; ``scale`` is a buffer, saved with the weights.
 
-    def __init__(self, obs_dim: int, hidden: Sequence[int], scale: torch.Tensor | None) -> None:
+    ``dueling`` (Wang et al. 2016): the hidden layers but the last are shared, and the last one is
+    doubled into two streams, one giving the state value ``V`` and one the actions' advantages ``A``;
+    ``Q = V + A - mean(A)``. The value of a state, which dwarfs the difference between keeping and
+    changing, is then learnt by every update, whichever action it took.
+    """
+
+    def __init__(
+        self, obs_dim: int, hidden: Sequence[int], scale: torch.Tensor | None, dueling: bool = False
+    ) -> None:
         super().__init__()
         self.register_buffer("scale", torch.ones(obs_dim) if scale is None else scale.clone().float())
-        self.mlp = MLP(in_features=obs_dim, out_features=2, num_cells=list(hidden), activation_class=nn.ReLU)
+        self.dueling = dueling
+        if not dueling:
+            self.mlp = MLP(
+                in_features=obs_dim, out_features=2, num_cells=list(hidden), activation_class=nn.ReLU
+            )
+            return
+        if len(hidden) < 2:
+            raise ConfigurationError(
+                f"a dueling network needs at least two hidden layers, got {list(hidden)}"
+            )
+        *shared, stream = hidden
+        self.mlp = MLP(in_features=obs_dim, out_features=shared[-1], num_cells=shared[:-1],
+                       activation_class=nn.ReLU, activate_last_layer=True)  # fmt: skip
+        self.value = MLP(in_features=shared[-1], out_features=1, num_cells=[stream], activation_class=nn.ReLU)
+        self.advantage = MLP(
+            in_features=shared[-1], out_features=2, num_cells=[stream], activation_class=nn.ReLU
+        )
 
     def forward(self, observation: torch.Tensor) -> torch.Tensor:
-        return self.mlp(observation / self.scale)
+        features = self.mlp(observation / self.scale)
+        if not self.dueling:
+            return features
+        advantage = self.advantage(features)
+        return self.value(features) + advantage - advantage.mean(-1, keepdim=True)
 
 
-def build_policy(obs_dim: int, hidden: Sequence[int], scale: torch.Tensor | None) -> TensorDictSequential:
+def build_policy(
+    obs_dim: int, hidden: Sequence[int], scale: torch.Tensor | None, dueling: bool = False
+) -> TensorDictSequential:
     """Q-network followed by TorchRL's greedy ``QValueModule`` (masked by the action mask)."""
     q_net = TensorDictModule(
-        ScaledMLP(obs_dim, hidden, scale),
+        ScaledMLP(obs_dim, hidden, scale, dueling),
         in_keys=[(GROUP, "observation")],
         out_keys=[(GROUP, "action_value")],
     )
@@ -106,7 +136,9 @@ def load_checkpoint(path: Path, scenario_id: str | None = None) -> dict[str, Any
 
 def policy_from_checkpoint(payload: Mapping[str, Any]) -> TensorDictSequential:
     """The greedy policy stored in a checkpoint."""
-    policy = build_policy(payload["obs_dim"], payload["hidden"], None)
+    policy = build_policy(
+        payload["obs_dim"], payload["hidden"], None, payload["config"].get("dueling", False)
+    )
     policy.load_state_dict(payload["policy"])
     return policy.eval()
 

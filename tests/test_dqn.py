@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import dataclasses
 import importlib.util
 import math
 import sys
@@ -84,6 +85,27 @@ def test_td_target_discounts_by_simulated_time(time_discount):
     expected = torch.tensor([-1.0, -5.0]) + 0.9**steps * q_next_best.reshape(2)
     target = loss.value_estimator.value_estimate(sample.clone()).reshape(2)
     torch.testing.assert_close(target, expected)
+
+
+def test_dueling_head_by_hand_and_through_a_checkpoint(tmp_path):
+    """Q = V + A - mean(A): with the streams' last weights zero, their biases alone set the values."""
+    recipe = load_recipe()
+    policy = signal_marl.dqn.build_policy(3, (4, 2), None, dueling=True)
+    net = policy[0].module
+    with torch.no_grad():
+        for stream, bias in ((net.value, [2.0]), (net.advantage, [1.0, 5.0])):
+            stream[-1].weight.zero_()
+            stream[-1].bias.copy_(torch.tensor(bias))
+    torch.testing.assert_close(net(torch.randn(5, 1, 3)), torch.tensor([0.0, 4.0]).expand(5, 1, 2))
+    config = recipe.make_config("default", dueling=True, hidden=(4, 2))
+    path = tmp_path / "dueling.pt"
+    save_checkpoint(path, {"scenario": "douglas-70th-v0", "obs_dim": 3, "hidden": [4, 2],
+                           "config": dataclasses.asdict(config), "policy": policy.state_dict()})  # fmt: skip
+    loaded = signal_marl.dqn.policy_from_checkpoint(load_checkpoint(path))[0].module
+    obs = torch.randn(7, 1, 3)
+    torch.testing.assert_close(loaded(obs), net(obs))
+    with pytest.raises(ValueError, match="dueling needs at least two hidden layers"):
+        recipe.make_config("default", dueling=True, hidden=(32,))
 
 
 def test_n_step_returns_by_hand():
