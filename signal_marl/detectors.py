@@ -8,7 +8,10 @@ Per incoming lane of a signal:
 - ``sb_<lane>``: induction loop at the stop bar;
 - ``q_<lane>``: lane-area detector from the advance detector to the stop bar, giving the halting
   (queued) vehicles;
-- ``dis_<lane>``: induction loop at the start of the lane's exit lane (discharge detector).
+- ``dis_<lane>``: induction loop at the start of the lane's exit lane (discharge detector);
+- ``cell<k>_<lane>``: with ``cells``, :data:`CELLS` lane-area detectors of equal length tiling the
+  zone from the advance detector to the stop bar (``k = 0`` at the stop bar), the vehicles by distance
+  that a radar or video detector reports.
 
 Readings come only through SUMO's detector APIs, sampled every simulated second and summed into
 monotone counters (loops count the vehicles that reach them, as a loop's rising edges do); an
@@ -36,6 +39,9 @@ from signal_marl.simulation import Simulation
 SENSOR_MODES = ("detector", "oracle")
 HALTING_SPEED_M_S = 5 / 3.6
 """A vehicle slower than this (SUMO's lane-area default, 5 km/h) counts as queued."""
+CELLS = 6
+"""Zones of equal length (23 m for the paper's 137.9 m) between the advance detector and the stop bar
+that the ``cells`` readings count vehicles in."""
 GAP_CAP_S = 60.0
 """``LaneReadings.since_arrival_s`` stops growing here (and starts here: no vehicle yet)."""
 
@@ -108,6 +114,10 @@ class LaneReadings:
     """Advance -> stop-bar distance over the speed limit: the desired travel time."""
     duration_s: int
     """Length of the interval."""
+    cells: np.ndarray | None = None
+    """Vehicles on each of the :data:`CELLS` zones between the stop bar and the advance detector at the
+    interval's end, shape ``(lanes, CELLS)``, the stop bar's zone first (``None`` without them). A
+    zone counts every vehicle on it, so one that straddles two zones counts in both."""
 
 
 def stuck_vehicles(previous_queue: np.ndarray, discharged: np.ndarray, queue: np.ndarray) -> np.ndarray:
@@ -150,10 +160,14 @@ def _exit_lane(topology: SignalTopology, in_lane: str) -> str:
 
 
 def write_detector_file(
-    folder: Path, topologies: Sequence[SignalTopology], layout: DetectorLayout, presence: bool = True
+    folder: Path,
+    topologies: Sequence[SignalTopology],
+    layout: DetectorLayout,
+    presence: bool = True,
+    cells: bool = False,
 ) -> Path:
     """Write (once, named by its content) the SUMO additional file declaring every detector (the
-    presence detectors only with ``presence``)."""
+    presence detectors only with ``presence``, the cells only with ``cells``)."""
     lines = ["<additional>"]
     for topology in topologies:
         check_layout(topology, layout)
@@ -171,6 +185,13 @@ def write_detector_file(
                     f'    <laneAreaDetector id="pres_{lane}" lane="{lane}" endPos="{end:.2f}" '
                     f'length="{layout.presence_m:.2f}" period="1" file="NUL"/>'
                 )
+            if cells:
+                cell_m = layout.advance_m / CELLS
+                lines += [
+                    f'    <laneAreaDetector id="cell{k}_{lane}" lane="{lane}" '
+                    f'endPos="{end - k * cell_m:.2f}" length="{cell_m:.2f}" period="1" file="NUL"/>'
+                    for k in range(CELLS)
+                ]
             lines += [
                 f'    <laneAreaDetector id="q_{lane}" lane="{lane}" endPos="{end:.2f}" '
                 f'length="{layout.queue_zone_m:.2f}" period="1" file="NUL" timeThreshold="0" '
@@ -197,7 +218,8 @@ def _entries(on_loops: dict[str, tuple[str, ...]], loop_id: str, now_on: tuple[s
 
 class SensorBank:
     """Samples every detector each simulated second and serves each agent its interval readings
-    (the presence readings only with ``presence``; the detector file must match)."""
+    (the presence readings only with ``presence``, the cells only with ``cells``; the detector file
+    must match)."""
 
     def __init__(
         self,
@@ -205,11 +227,13 @@ class SensorBank:
         layout: DetectorLayout,
         mode: str = "detector",
         presence: bool = True,
+        cells: bool = False,
     ) -> None:
         if mode not in SENSOR_MODES:
             raise ConfigurationError(f"sensors must be one of {SENSOR_MODES}, got {mode!r}")
         self.mode = mode
         self.presence = presence
+        self.cells = cells
         self.layout = layout
         self.lanes: list[str] = []
         self.exit_lanes: list[str] = []
@@ -330,6 +354,23 @@ class SensorBank:
             [api.lanearea.getLastStepVehicleNumber(f"pres_{lane}") for lane in self.lanes[lanes]], dtype=float
         )
 
+    def _cells(self, lanes: slice) -> np.ndarray:
+        api = self._sim.api
+        if self.mode == "oracle":  # each vehicle in the zone its front is on
+            cell_m = self.layout.advance_m / CELLS
+            counts = np.zeros((len(self.lanes[lanes]), CELLS))
+            for row, lane in enumerate(self.lanes[lanes]):
+                end = self._advance_pos[lane] + self.layout.advance_m
+                for v in api.lane.getLastStepVehicleIDs(lane):
+                    k = int((end - api.vehicle.getLanePosition(v)) // cell_m)
+                    if 0 <= k < CELLS:
+                        counts[row, k] += 1
+            return counts
+        count = api.lanearea.getLastStepVehicleNumber
+        return np.array(
+            [[count(f"cell{k}_{lane}") for k in range(CELLS)] for lane in self.lanes[lanes]], dtype=float
+        )
+
     def take(self, tls_id: str, time_s: int) -> LaneReadings:
         """Readings of ``tls_id``'s lanes since its previous ``take``; starts its next interval."""
         lanes = self.slices[tls_id]
@@ -364,4 +405,5 @@ class SensorBank:
             oldest_wait_s=oldest_wait,
             free_flow_travel_time_s=self.free_flow_travel_time_s[lanes],
             duration_s=duration,
+            cells=self._cells(lanes) if self.cells else None,
         )

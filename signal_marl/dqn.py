@@ -3,8 +3,8 @@
 Needs the ``train`` extra (torch, torchrl, tensordict). The network reads ``("agents",
 "observation")``, scales it by fixed physical units when ``normalise`` is on (travel times / 60 s,
 queues / 10 veh, elapsed green / 60 s, presence / 5 veh, vehicles in the zone / 10 veh, the
-advance loop's gap / 10 s, the oldest wait / 60 s), and
-outputs ``("agents", "action_value")``: one MLP shared by every agent of the group (parameter
+advance loop's gap / 10 s, the oldest wait / 60 s, the vehicles on each of the radar's zones / 3 veh),
+and outputs ``("agents", "action_value")``: one MLP shared by every agent of the group (parameter
 sharing, decentralised execution).
 """
 
@@ -25,14 +25,20 @@ from torchrl.modules import MLP, QValueModule
 
 from signal_marl.controllers import ControllerContext
 from signal_marl.errors import ConfigurationError
-from signal_marl.observation import extra_lane_readings
+from signal_marl.observation import extra_lane_readings, reading_width
 from signal_marl.signals import KEEP
 
 GROUP = "agents"
 CHECKPOINT_FORMAT = "signal_marl.dqn/1"
 
 
-_READING_SCALE = {"presence": 5.0, "in_zone": 10.0, "since_arrival_s": 10.0, "oldest_wait_s": 60.0}
+_READING_SCALE = {
+    "presence": 5.0,
+    "in_zone": 10.0,
+    "since_arrival_s": 10.0,
+    "oldest_wait_s": 60.0,
+    "cells": 3.0,
+}
 """Divisor of each appended per-lane reading (see :data:`~signal_marl.observation.EXTRA_LANE_READINGS`)."""
 
 
@@ -40,7 +46,7 @@ def observation_scale(num_lanes: int, num_phases: int, kind: str = "paper") -> t
     """Per-entry divisor that brings every observation entry to order one (see :mod:`observation`)."""
     scale = [60.0] * num_lanes + [10.0] * num_lanes + [1.0] * num_phases + [60.0]
     for name in extra_lane_readings(kind):
-        scale += [_READING_SCALE[name]] * num_lanes
+        scale += [_READING_SCALE[name]] * (num_lanes * reading_width(name))
     return torch.tensor(scale)
 
 

@@ -22,7 +22,13 @@ from signal_marl.demand import TRAIN, DemandSchedule, demand_names, load_volumes
 from signal_marl.detectors import SENSOR_MODES, DetectorLayout, LaneReadings, SensorBank, write_detector_file
 from signal_marl.errors import ActionError, ConfigurationError, EnvStateError, SimulationError, closest_hint
 from signal_marl.network import build_network, lane_counts, networks_root, read_net, signal_topologies
-from signal_marl.observation import OBSERVATIONS, build_observation, observation_space, reads_presence
+from signal_marl.observation import (
+    OBSERVATIONS,
+    build_observation,
+    observation_space,
+    reads_cells,
+    reads_presence,
+)
 from signal_marl.registry import Scenario, spec
 from signal_marl.rewards import TERM_KEYS, PaperWeights, RewardInputs, get_reward, reward_names, reward_terms
 from signal_marl.signals import (
@@ -52,7 +58,8 @@ class EnvConfig:
     reward: str = "paper"
     observation: str = "paper"
     """``"paper"`` (the paper's state), ``"extended"`` (also presence and vehicles in the zone per
-    lane) or ``"timed"`` (also the advance loop's gap and the oldest wait per lane); see
+    lane), ``"timed"`` (also the advance loop's gap and the oldest wait per lane) or ``"radar"``
+    (``extended`` and the vehicles on six zones between the loops per lane); see
     :mod:`signal_marl.observation`."""
     sensors: str = "detector"
     """``"detector"`` (loop / lane-area / multi-entry-exit detectors) or ``"oracle"`` (ground truth)."""
@@ -159,7 +166,8 @@ class SignalParallelEnv(ParallelEnv):
     mean advance -> stop-bar travel time (s) and queue (veh), then the one-hot phase and the elapsed
     green (s); ``observation="extended"`` adds per lane the vehicles on the presence detector and
     between the loops, ``"timed"`` also the seconds since the advance loop last counted a vehicle and
-    since the oldest vehicle between the loops passed it. Readings come from detectors
+    since the oldest vehicle between the loops passed it, ``"radar"`` (after ``"extended"``'s) the
+    vehicles on each of six 23 m zones from the stop bar to the advance loop. Readings come from detectors
     (``sensors="detector"``) or ground truth (``"oracle"``).
 
     **Reward.** ``reward="paper"`` (default): the paper's multi-goal reward; ``"queue"``,
@@ -220,9 +228,10 @@ class SignalParallelEnv(ParallelEnv):
             links = [(link.in_edge, link.out_edge) for link in topo.links]
             self._controllers[plan.tls_id] = controller_type(plan, self.timings, links)
             _check_no_conflicts(plan, topo, links)
-        self._sensors = SensorBank(self._topologies, layout, config.sensors, config.presence_detector)
+        cells = reads_cells(config.observation)  # declared only where read: SUMO updates each one every step
+        self._sensors = SensorBank(self._topologies, layout, config.sensors, config.presence_detector, cells)
         self._detector_file = write_detector_file(
-            self._net_file.parent, self._topologies, layout, config.presence_detector
+            self._net_file.parent, self._topologies, layout, config.presence_detector, cells
         )
         self._additional_files = [self._detector_file]
         if config.program == "sumo-actuated":

@@ -33,6 +33,17 @@ slice                          unit    meaning
 ``[5n + p + 1, 6n + p + 1)``   s       since the oldest vehicle between the loops passed the
                                        advance loop (0 when none)
 =============================  ======  ========================================================
+
+``"radar"`` appends to ``"extended"`` where the vehicles between the loops are: the vehicles on each
+of :data:`~signal_marl.detectors.CELLS` zones of equal length (23 m) from the stop bar to the advance
+detector, as a radar or video detector reports them by distance (lane-area detectors in SUMO).
+
+=========================================  ======  ============================================
+slice                                      unit    meaning
+=========================================  ======  ============================================
+``[4n + p + 1, 4n + p + 1 + 6n)``          veh     per lane (lane by lane), the vehicles on each
+                                                   zone, the stop bar's first
+=========================================  ======  ============================================
 """
 
 from __future__ import annotations
@@ -40,13 +51,14 @@ from __future__ import annotations
 import numpy as np
 from gymnasium import spaces
 
-from signal_marl.detectors import LaneReadings
+from signal_marl.detectors import CELLS, LaneReadings
 from signal_marl.errors import ConfigurationError
 
 EXTRA_LANE_READINGS: dict[str, tuple[str, ...]] = {
     "paper": (),
     "extended": ("presence", "in_zone"),
     "timed": ("presence", "in_zone", "since_arrival_s", "oldest_wait_s"),
+    "radar": ("presence", "in_zone", "cells"),
 }
 """Per layout, the :class:`LaneReadings` fields appended per lane after the elapsed green, in order."""
 OBSERVATIONS = tuple(EXTRA_LANE_READINGS)
@@ -64,9 +76,20 @@ def reads_presence(kind: str) -> bool:
     return "presence" in extra_lane_readings(kind)
 
 
+def reads_cells(kind: str) -> bool:
+    """Whether layout ``kind`` reads the zones between the loops (see ``"radar"``)."""
+    return "cells" in extra_lane_readings(kind)
+
+
+def reading_width(name: str) -> int:
+    """Entries per lane of an appended reading."""
+    return CELLS if name == "cells" else 1
+
+
 def observation_size(num_lanes: int, num_phases: int, kind: str = "paper") -> int:
     """Number of entries of an agent's observation."""
-    return (2 + len(extra_lane_readings(kind))) * num_lanes + num_phases + 1
+    per_lane = 2 + sum(map(reading_width, extra_lane_readings(kind)))
+    return per_lane * num_lanes + num_phases + 1
 
 
 def observation_space(num_lanes: int, num_phases: int, kind: str = "paper") -> spaces.Box:
@@ -79,9 +102,9 @@ def build_observation(
     readings: LaneReadings, phase: int, num_phases: int, elapsed_green_s: float, kind: str = "paper"
 ) -> np.ndarray:
     """Concatenate travel times, queues, the one-hot phase and the elapsed green (and, ``extended``,
-    presence and vehicles in the zone; ``timed``, also the two loop timers)."""
+    presence and vehicles in the zone; ``timed``, also the two loop timers; ``radar``, the zones)."""
     one_hot = np.zeros(num_phases)
     one_hot[phase] = 1.0
     parts = [readings.travel_time_s, readings.queue, one_hot, [float(elapsed_green_s)]]
-    parts += [getattr(readings, name) for name in extra_lane_readings(kind)]
+    parts += [np.ravel(getattr(readings, name)) for name in extra_lane_readings(kind)]
     return np.concatenate(parts).astype(np.float32)

@@ -19,6 +19,7 @@ from signal_marl import ConfigurationError
 from signal_marl.cli import main
 from signal_marl.dqn import DQNController, load_checkpoint, save_checkpoint
 from signal_marl.evaluation import run_one
+from signal_marl.observation import OBSERVATIONS, observation_size
 from signal_marl.torchrl_env import GROUP, SignalTorchEnv
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -85,6 +86,15 @@ def test_td_target_discounts_by_simulated_time(time_discount):
     expected = torch.tensor([-1.0, -5.0]) + 0.9**steps * q_next_best.reshape(2)
     target = loss.value_estimator.value_estimate(sample.clone()).reshape(2)
     torch.testing.assert_close(target, expected)
+
+
+@pytest.mark.parametrize("kind", OBSERVATIONS)
+def test_observation_scale_matches_each_layout(kind):
+    scale = signal_marl.dqn.observation_scale(4, 2, kind)
+    assert scale.shape == (observation_size(4, 2, kind),)
+    assert torch.all(scale[:8] == torch.tensor([60.0] * 4 + [10.0] * 4))  # travel times, queues
+    if kind == "radar":  # presence, vehicles in the zone, then six zones per lane
+        torch.testing.assert_close(scale[11:], torch.tensor([5.0] * 4 + [10.0] * 4 + [3.0] * 24))
 
 
 def test_dueling_head_by_hand_and_through_a_checkpoint(tmp_path):

@@ -14,7 +14,7 @@ import pytest
 
 import signal_marl
 from signal_marl.controllers import MaxPressureController
-from signal_marl.detectors import HALTING_SPEED_M_S
+from signal_marl.detectors import CELLS, HALTING_SPEED_M_S
 from signal_marl.evaluation import controller_context
 from tests.conftest import run_episode
 
@@ -248,6 +248,46 @@ def test_each_observation_appends_to_the_simpler_one(make_env):
         assert np.all(oldest[in_zone == 0] == 0)
         # The oldest vehicle between the loops passed the advance loop no later than the newest one.
         assert np.all(oldest[in_zone > 0] >= since[in_zone > 0])
+
+
+@pytest.mark.parametrize("sensors", ["detector", "oracle"])
+def test_radar_zones_tile_the_loops_zone(make_env, sensors):
+    runs = []
+    for kind in ("radar", "extended"):
+        env = make_env(demand="1700", observation=kind, sensors=sensors)
+        runs.append(run_episode(env, alternate_every(20), seed=4, max_steps=200))
+        env.close()
+    steps, extended_steps = runs
+    busy = 0
+    for (obs, _, _), (extended, _, _) in zip(steps, extended_steps, strict=True):
+        radar = obs["C"]
+        assert radar.shape == (19 + 4 * CELLS,)
+        np.testing.assert_array_equal(radar[:19], extended["C"])
+        in_zone, cells = radar[15:19], radar[19:].reshape(4, CELLS)
+        presence = radar[11:15]
+        busy += int(cells.sum())
+        if sensors == "oracle":  # every vehicle between the loops in the zone its front is on
+            np.testing.assert_array_equal(cells.sum(axis=1), in_zone)
+        else:  # a zone counts a vehicle that straddles it and the next one, or stands on a loop
+            assert np.all(cells.sum(axis=1) >= in_zone - 1)
+            assert np.all(cells.sum(axis=1) <= in_zone + CELLS + 1)
+        # The 55 m presence detector covers the first two zones and part of the third (46 m).
+        assert np.all(cells[:, :2].sum(axis=1) <= presence + 2)
+    assert busy > 1000
+
+
+def test_radar_zones_fill_from_the_stop_bar_on_a_lane_held_at_red(make_env):
+    env = make_env(demand="1700", observation="radar")
+    env.reset(seed=0)
+    north = env.sensor_lanes["C"].index("N2C_0")
+    for _ in range(60):  # keep phase 0 (west-east) green: the north queue grows from its stop bar
+        obs, *_ = env.step({"C": 0})
+    cells = obs["C"][19:].reshape(4, CELLS)[north]
+    queue = obs["C"][4 + north]
+    assert queue >= 6
+    filled = int(np.ceil(queue / 3))  # a 23 m zone holds three queued cars (5 m long, 2.5 m gaps)
+    assert np.all(cells[:filled] >= 2), cells
+    assert np.all(cells[filled + 1 :] <= 1), cells  # beyond the queue, at most one car still coming
 
 
 def test_loop_timers_of_a_lane_held_at_red(make_env):

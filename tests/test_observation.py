@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
-from signal_marl.detectors import LaneReadings
+from signal_marl.detectors import CELLS, LaneReadings
 from signal_marl.errors import ConfigurationError
 from signal_marl.observation import build_observation, observation_space
 
@@ -99,6 +101,16 @@ def test_timed_observation_layout():
     np.testing.assert_array_equal(obs, np.array(expected, dtype=np.float32))
     assert observation_space(2, 2, "timed").contains(obs)
     assert observation_space(4, 2, "timed").shape == (27,)
+
+
+def test_radar_observation_layout():
+    r = readings(queue=[3, 0], travel_time=[12.5, 0.0], presence=[2, 1], in_zone=[4, 6])
+    cells = np.arange(12, dtype=float).reshape(2, 6)  # lane by lane, the stop bar's zone first
+    obs = build_observation(replace(r, cells=cells), phase=0, num_phases=2, elapsed_green_s=5, kind="radar")
+    expected = [12.5, 0.0, 3, 0, 1, 0, 5, 2, 1, 4, 6, *range(12)]
+    np.testing.assert_array_equal(obs, np.array(expected, dtype=np.float32))
+    assert observation_space(2, 2, "radar").contains(obs)
+    assert observation_space(4, 2, "radar").shape == (19 + 4 * CELLS,)
 
 
 def test_unknown_observation_kind():
