@@ -103,7 +103,7 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument(
         "--controller", action="append", required=True,
         help=f"{', '.join(controller_names())}, dqn (needs --checkpoint), clairvoyant (a bound that knows "
-        "the future; slow; variants clairvoyant[-time-loss][-sight-<metres>m]) or all "
+        "the future; slow; variants clairvoyant[-time-loss][-sight-<metres>m][-end-<seconds>s]) or all "
         f"(= {', '.join(BASELINES)}); repeat or comma-separate",
     )  # fmt: skip
     ev.add_argument(

@@ -20,6 +20,10 @@ The cost (``objective``):
   window (slowed as well as stopped, in braking and in pulling away), plus the seconds vehicles wait
   to enter the network.
 
+With ``end_charge_s``, each vehicle still halting on the incoming lanes when the window ends (the mean
+queue of the step that ends it) adds that many seconds to the window's cost: the delay it has yet to
+suffer, which a window that ends on a long red queue would otherwise leave out.
+
 By default it sees every future arrival and every vehicle beyond the loops. With ``sight_m``, each
 rollout keeps only the vehicles on the signal's incoming lanes within ``sight_m`` of the stop bar
 (and those past it) at the fork, and removes every later arrival at each of its steps: a planner
@@ -60,7 +64,9 @@ from signal_marl.signals import CHANGE, KEEP
 
 OBJECTIVES = ("stopped-delay", "time-loss")
 """The rollouts' costs; the first is the default."""
-_NAME = re.compile(r"clairvoyant(?:-(stopped-delay|time-loss))?(?:-sight-(\d+(?:\.\d+)?)m)?")
+_NAME = re.compile(
+    r"clairvoyant(?:-(stopped-delay|time-loss))?(?:-sight-(\d+(?:\.\d+)?)m)?(?:-end-(\d+(?:\.\d+)?)s)?"
+)
 _COST = struct.Struct("d")
 _OPEN_FILES = "/proc/self/fd"
 
@@ -118,6 +124,8 @@ class _Rollout:
     """With a limited sight: the vehicles the rollout keeps (every other one is removed)."""
     meter: TimeLossMeter | None = None
     """The ``time-loss`` objective's (``None``: stopped delay)."""
+    end_charge_s: float = 0.0
+    """Seconds charged per vehicle halting at the window's end."""
     last_s: float = field(init=False)  # the end of the last step counted
     cost_veh_s: float = 0.0
     changed: bool = False
@@ -146,7 +154,10 @@ class _Rollout:
             self.meter.update()
             self.cost_veh_s += len(libsumo.simulation.getPendingVehicles()) * seconds
         self.last_s = now
-        return now >= self.end_s
+        if now < self.end_s:
+            return False
+        self.cost_veh_s += self.end_charge_s * float(np.sum(info["true_queue_veh"]))
+        return True
 
     def cost(self) -> float:
         """The window's cost (call when it is over)."""
@@ -169,11 +180,12 @@ class ClairvoyantController:
         rollout_timeout_s: float = 300.0,
         objective: str = "stopped-delay",
         sight_m: float | None = None,
+        end_charge_s: float = 0.0,
     ) -> None:
         """``base`` must decide from its observations and infos alone (as the built-in controllers
         do), so that it acts the same in the parent and in every child; ``rollout_timeout_s`` bounds
-        the wait for one child (a rollout that hangs fails the run instead); ``objective`` and
-        ``sight_m`` as in the module docstring."""
+        the wait for one child (a rollout that hangs fails the run instead); ``objective``,
+        ``sight_m`` and ``end_charge_s`` as in the module docstring."""
         after = tuple(change_after_s)
         if not horizon_s > 0:
             raise ConfigurationError(f"horizon_s must be > 0, got {horizon_s}")
@@ -189,14 +201,20 @@ class ClairvoyantController:
             raise ConfigurationError(
                 f"sight_m must be a distance > 0 in metres (or None: all), got {sight_m!r}"
             )
+        if isinstance(end_charge_s, bool) or not (
+            isinstance(end_charge_s, int | float) and end_charge_s >= 0
+        ):
+            raise ConfigurationError(f"end_charge_s must be seconds >= 0, got {end_charge_s!r}")
         self.objective, self.sight_m = objective, None if sight_m is None else float(sight_m)
+        self.end_charge_s = float(end_charge_s)
         self.name = (
             "clairvoyant"
             + (f"-{objective}" if objective != OBJECTIVES[0] else "")
             + (f"-sight-{self.sight_m:g}m" if self.sight_m is not None else "")
+            + (f"-end-{self.end_charge_s:g}s" if self.end_charge_s else "")
         )
-        """``clairvoyant``, with the objective and the sight when not the defaults
-        (``clairvoyant-time-loss-sight-137.9m``), so that variants can share one evaluation."""
+        """``clairvoyant``, with the objective, the sight and the end charge when not the defaults
+        (``clairvoyant-time-loss-sight-137.9m-end-5s``), so that variants can share one evaluation."""
         self.horizon_s = float(horizon_s)
         self.rollout_timeout_s = float(rollout_timeout_s)
         self.base = base if base is not None else ActuatedController()
@@ -211,15 +229,19 @@ class ClairvoyantController:
 
     @classmethod
     def from_name(cls, name: str) -> ClairvoyantController:
-        """The planner a :attr:`name` stands for (``"clairvoyant-time-loss-sight-137.9m"``)."""
+        """The planner a :attr:`name` stands for (``"clairvoyant-time-loss-sight-137.9m-end-5s"``)."""
         match = _NAME.fullmatch(name)
         if match is None:
             raise ConfigurationError(
-                f"unknown clairvoyant planner {name!r}: use clairvoyant[-time-loss][-sight-<metres>m], "
-                "e.g. clairvoyant-time-loss-sight-137.9m"
+                f"unknown clairvoyant planner {name!r}: use clairvoyant[-time-loss][-sight-<metres>m]"
+                "[-end-<seconds>s], e.g. clairvoyant-time-loss-sight-137.9m"
             )
-        objective, sight = match.groups()
-        return cls(objective=objective or OBJECTIVES[0], sight_m=None if sight is None else float(sight))
+        objective, sight, end = match.groups()
+        return cls(
+            objective=objective or OBJECTIVES[0],
+            sight_m=None if sight is None else float(sight),
+            end_charge_s=0.0 if end is None else float(end),
+        )
 
     def reset(self, context: ControllerContext) -> None:
         if len(context.agents) != 1:
@@ -341,7 +363,7 @@ class ClairvoyantController:
             known = self._vehicles_in_sight()
             _keep_only(known)
         meter = TimeLossMeter(self.context.agents[0], known) if self.objective == "time-loss" else None
-        self._rollout = _Rollout(plan, start_s, end_s, write, known, meter)
+        self._rollout = _Rollout(plan, start_s, end_s, write, known, meter, self.end_charge_s)
 
     def _cost_of(self, read: int, start_s: float) -> float:
         # the child writes its cost in one write of 8 bytes (at most PIPE_BUF: atomic), or none

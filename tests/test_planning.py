@@ -16,7 +16,7 @@ from signal_marl import ConfigurationError, SimulationError, Timings
 from signal_marl.cli import main
 from signal_marl.controllers import ActuatedController, ControllerContext, MaxPressureController
 from signal_marl.evaluation import resolve_controllers, run_one
-from signal_marl.planning import ClairvoyantController, TimeLossMeter
+from signal_marl.planning import ClairvoyantController, TimeLossMeter, _Rollout
 
 
 def _without_labels(rows):
@@ -181,6 +181,8 @@ def test_a_failing_rollout_fails_the_run_and_leaves_the_process_whole():
         ({"objective": "delay"}, r"objective must be one of \('stopped-delay', 'time-loss'\), got 'delay'"),
         ({"sight_m": 0}, r"sight_m must be a distance > 0 in metres \(or None: all\), got 0"),
         ({"sight_m": "far"}, "sight_m must be a distance > 0 in metres"),
+        ({"end_charge_s": -5}, "end_charge_s must be seconds >= 0, got -5"),
+        ({"end_charge_s": True}, "end_charge_s must be seconds >= 0, got True"),
     ],
 )
 def test_bad_settings_are_refused(kwargs, message):
@@ -201,23 +203,38 @@ def test_an_environment_without_true_queues_is_refused():
 
 
 @pytest.mark.parametrize(
-    ("name", "objective", "sight_m"),
+    ("name", "objective", "sight_m", "end_charge_s"),
     [
-        ("clairvoyant", "stopped-delay", None),
-        ("clairvoyant-time-loss", "time-loss", None),
-        ("clairvoyant-sight-300m", "stopped-delay", 300.0),
-        ("clairvoyant-time-loss-sight-137.9m", "time-loss", 137.9),
+        ("clairvoyant", "stopped-delay", None, 0.0),
+        ("clairvoyant-time-loss", "time-loss", None, 0.0),
+        ("clairvoyant-sight-300m", "stopped-delay", 300.0, 0.0),
+        ("clairvoyant-time-loss-sight-137.9m", "time-loss", 137.9, 0.0),
+        ("clairvoyant-end-5s", "stopped-delay", None, 5.0),
+        ("clairvoyant-time-loss-sight-137.9m-end-2.5s", "time-loss", 137.9, 2.5),
     ],
 )
-def test_a_planner_is_named_by_its_settings(name, objective, sight_m):
+def test_a_planner_is_named_by_its_settings(name, objective, sight_m, end_charge_s):
     [planner] = resolve_controllers(name)
-    assert (planner.name, planner.objective, planner.sight_m) == (name, objective, sight_m)
-    assert ClairvoyantController(objective=objective, sight_m=sight_m).name == name
+    settings = (planner.name, planner.objective, planner.sight_m, planner.end_charge_s)
+    assert settings == (name, objective, sight_m, end_charge_s)
+    assert ClairvoyantController(objective=objective, sight_m=sight_m, end_charge_s=end_charge_s).name == name
 
 
-def test_a_malformed_planner_name_is_refused():
-    with pytest.raises(ConfigurationError, match=r"use clairvoyant\[-time-loss\]\[-sight-<metres>m\]"):
-        resolve_controllers("clairvoyant-sight-far")
+@pytest.mark.parametrize(
+    "name", ["clairvoyant-sight-far", "clairvoyant-end-5s-sight-100m", "clairvoyant-end-s"]
+)
+def test_a_malformed_planner_name_is_refused(name):
+    with pytest.raises(ConfigurationError, match=r"use clairvoyant\[-time-loss\]\[-sight-<metres>m\]\[-end-"):
+        resolve_controllers(name)
+
+
+def test_a_window_is_charged_for_the_vehicles_halting_at_its_end():
+    """Stopped delay by hand: 1 s with 3 halting, a 15 s step with 2 on average of which the window
+    holds 9 s; then 5 s for each of the 2 halting when the window ends (the step's mean queue)."""
+    rollout = _Rollout(None, start_s=100.0, end_s=110.0, pipe=-1, end_charge_s=5.0)
+    assert not rollout.add_step({"time_s": 101.0, "true_queue_veh": np.array([1.0, 2.0])})
+    assert rollout.add_step({"time_s": 116.0, "true_queue_veh": np.array([1.5, 0.5])})
+    assert rollout.cost() == pytest.approx(3 * 1 + 2 * 9 + 5.0 * 2)
 
 
 @pytest.mark.sumo
