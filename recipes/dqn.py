@@ -2,7 +2,6 @@
 
     python recipes/dqn.py --out runs/dqn                 # the default preset, 500 episodes
     python recipes/dqn.py --preset paper --episodes 50   # the paper's exact recipe, shorter
-    python recipes/dqn.py --out runs/loops --preset loops  # the default on the paper's detectors alone
     python recipes/dqn.py --out runs/dqn --resume        # continue from runs/dqn/checkpoint.pt
 
 Reads top to bottom: configuration, model, exploration, buffer, loss, optimiser, logger, collector,
@@ -129,31 +128,29 @@ REPLAY_KEYS = [
 ]  # fmt: skip
 """What the loss reads of each transition (and so what the replay buffer keeps)."""
 
-_BEYOND_THE_PAPER = {
-    "reward": "halting-time",
-    "time_discount": True,
-    "decision_s": 1,
-    "max_out": True,
-    "updates_per_frame": 1 / 3,
-    "double_dqn": True,
-    "normalise": True,
-    "reward_scale": 0.01,
-    "loss_function": "smooth_l1",
-    "demand": "train-hours",
-    "validate_every": 25,
-}
 PRESETS = {
     # The paper's recipe: plain DQN on its observation, reward and training demand, raw values.
     "paper": {},
-    # What beats actuated control on the paper's detectors (see signal_marl.report.PRESET_NOTE for why
-    # each change): the agent also sees the presence detector and the vehicles between the loops, the
-    # reward is the stopped delay of the interval, discounted by simulated time, with 1 s keep steps
-    # (one gradient step every 3 decisions), greens that max out at 60 s, Double DQN, observations
-    # scaled to order one, rewards scaled down, a Huber loss, training demand from the volume table's
-    # hours, and the best validated policy kept.
-    "loops": {"observation": "extended", **_BEYOND_THE_PAPER},
-    # The same, with a radar's view of where the vehicles between the loops are (six 23 m zones).
-    "default": {"observation": "radar", **_BEYOND_THE_PAPER},
+    # What beats actuated control (see signal_marl.report.PRESET_NOTE for why each change): the agent
+    # also sees the presence detector and the vehicles between the loops, the reward is the stopped
+    # delay of the interval, discounted by simulated time, with 1 s keep steps (one gradient step
+    # every 3 decisions), greens that max out at 60 s, Double DQN, observations scaled to order one,
+    # rewards scaled down, a Huber loss, training demand from the volume table's hours, and the best
+    # validated policy kept.
+    "default": {
+        "observation": "extended",
+        "reward": "halting-time",
+        "time_discount": True,
+        "decision_s": 1,
+        "max_out": True,
+        "updates_per_frame": 1 / 3,
+        "double_dqn": True,
+        "normalise": True,
+        "reward_scale": 0.01,
+        "loss_function": "smooth_l1",
+        "demand": "train-hours",
+        "validate_every": 25,
+    },
 }
 
 

@@ -127,7 +127,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--episodes", type=int, default=None, help="training episodes (default 500, the paper's)"
     )
     rep.add_argument("--checkpoint", default=None, help="skip training: evaluate this checkpoint")
-    rep.add_argument("--preset", default="default", choices=("default", "loops", "paper"))
+    rep.add_argument("--preset", default="default", choices=("default", "paper"))
     rep.add_argument("--seeds", default=EVALUATION_SEEDS, help="evaluation seeds (held out from training)")
     rep.add_argument("--workers", type=int, default=None)
     rep.add_argument("--quiet", action="store_true")

@@ -38,13 +38,9 @@ The `paper` preset is Tan et al.'s recipe as published: plain DQN on the paper's
 reward, 3 s keep steps, training demand U(135, 2400) veh/h per approach. The `default` preset changes
 what kept it from beating actuated control here:
 
-- observation `radar`: per lane also the vehicles on the 55 m presence detector and between the
-  advance loop and the stop bar (input-output count), and where they are: the vehicles on each of
-  six 23 m zones from the stop bar to the advance loop, as a radar or video detector reports them.
-  With queues alone the agent cannot tell whether traffic is still arriving on green, which is what
-  actuated control acts on; with counts alone, not when it arrives, which is when a change stops
-  the fewest vehicles. The `loops` preset is this one on the paper's detectors alone (observation
-  `extended`, without the zones);
+- observation `extended`: per lane also the vehicles on the 55 m presence detector and between the
+  advance loop and the stop bar (input-output count). With queues alone the agent cannot tell
+  whether traffic is still arriving on green, which is what actuated control acts on;
 - reward `halting-time`: minus the halting vehicle-seconds of the step (the stopped delay it added).
   The paper's reward counts its queue terms once per decision whatever the step lasts, so a 15 s
   change looks as cheap as a 3 s keep; the target is also discounted by simulated time
@@ -61,7 +57,7 @@ what kept it from beating actuated control here:
 - every 25 episodes the greedy policy is run on seed 20000 of the three periods and the best one is
   kept (`best.pt`, the checkpoint evaluated here).
 
-Every preset trains on the scenario's training network (approaches start 180 m out instead of 750 m,
+Both presets train on the scenario's training network (approaches start 180 m out instead of 750 m,
 exits end 100 m out instead of 250 m, beyond every detector, so the agent's readings are the same)
 and drop vehicles that wait 120 s to enter it."""
 
