@@ -22,7 +22,8 @@ The cost (``objective``):
 
 With ``end_charge_s``, each vehicle still halting on the incoming lanes when the window ends (the mean
 queue of the step that ends it) adds that many seconds to the window's cost: the delay it has yet to
-suffer, which a window that ends on a long red queue would otherwise leave out.
+suffer, which a window that ends on a long red queue would otherwise leave out. With ``sight_m`` it
+rarely applies: no vehicle arrives in such a rollout, so its windows have mostly emptied by their end.
 
 By default it sees every future arrival and every vehicle beyond the loops. With ``sight_m``, each
 rollout keeps only the vehicles on the signal's incoming lanes within ``sight_m`` of the stop bar
