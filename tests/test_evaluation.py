@@ -167,7 +167,7 @@ def _running(pid: int) -> bool:
 def test_sigterm_to_evaluate_ends_its_worker_processes_too(tmp_path):
     command = [sys.executable, "-m", "signal_marl.cli", "evaluate", "--controller", "pretimed", "--period",
                "evening", "--seeds", "0-1", "--workers", "2", "--out", str(tmp_path), "--quiet"]  # fmt: skip
-    parent = subprocess.Popen(command, stderr=subprocess.PIPE)
+    parent = subprocess.Popen(command, stderr=subprocess.DEVNULL)
     deadline = time.monotonic() + 60
     while len(workers := _children(parent.pid)) < 2 and time.monotonic() < deadline:
         time.sleep(0.2)  # the pool's two workers (and the spawn resource tracker) start
