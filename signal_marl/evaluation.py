@@ -21,6 +21,7 @@ import math
 import os
 import pickle
 import re
+import signal
 import statistics
 import tempfile
 import time
@@ -134,6 +135,27 @@ def controller_context(env, seed: int | None = None) -> ControllerContext:
         phase_groups=env.phase_groups,
         duration_s=float(env.schedule.duration_s),
     )
+
+
+class _Terminated(BaseException):
+    """A pool worker's SIGTERM, raised where its run is, so that the run unwinds (SUMO closes, its
+    temporary files go) before the worker ends."""
+
+
+def _raise_terminated(_signum: int, _frame: object) -> None:
+    raise _Terminated
+
+
+def _run_in_worker(*job: Any) -> RunRecord:
+    """:func:`run_one` in a pool worker. A SIGTERM (``signal-marl`` sends one to its workers when it is
+    terminated itself) ends the run as an error does, then the worker."""
+    signal.signal(signal.SIGTERM, _raise_terminated)
+    try:
+        return run_one(*job)
+    except _Terminated:
+        os._exit(128 + signal.SIGTERM)
+    finally:
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
 
 
 def run_one(controller: Controller, scenario_id: str, period: str, seed: int) -> RunRecord:
@@ -335,7 +357,7 @@ def evaluate(
     if parallel:
         count = workers or min(os.cpu_count() or 1, len(parallel))
         with ProcessPoolExecutor(max_workers=count, mp_context=get_context("spawn")) as pool:
-            futures = {pool.submit(run_one, *job): job for job in parallel}
+            futures = {pool.submit(_run_in_worker, *job): job for job in parallel}
             for future in as_completed(futures):
                 c, _, p, s = futures[future]
                 try:

@@ -354,7 +354,8 @@ class ClairvoyantController:
         return costs
 
     def _become_child(self, plan, start_s, end_s, read, write, siblings) -> None:
-        signal.signal(signal.SIGINT, signal.SIG_DFL)  # Ctrl-C ends a child at once, without clean-up
+        for number in (signal.SIGINT, signal.SIGTERM):  # end a child at once, without clean-up
+            signal.signal(number, signal.SIG_DFL)
         os.close(read)
         for _, other in siblings:
             os.close(other)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import os
 import signal
 import subprocess
 import sys
@@ -167,7 +168,10 @@ def _running(pid: int) -> bool:
 def test_sigterm_to_evaluate_ends_its_worker_processes_too(tmp_path):
     command = [sys.executable, "-m", "signal_marl.cli", "evaluate", "--controller", "pretimed", "--period",
                "evening", "--seeds", "0-1", "--workers", "2", "--out", str(tmp_path), "--quiet"]  # fmt: skip
-    parent = subprocess.Popen(command, stderr=subprocess.DEVNULL)
+    scratch = tmp_path / "scratch"  # the runs' temporary files (SUMO's outputs, routes)
+    scratch.mkdir()
+    environment = {**os.environ, "TMPDIR": str(scratch)}
+    parent = subprocess.Popen(command, stderr=subprocess.DEVNULL, env=environment)
     deadline = time.monotonic() + 60
     while len(workers := _children(parent.pid)) < 2 and time.monotonic() < deadline:
         time.sleep(0.2)  # the pool's two workers (and the spawn resource tracker) start
@@ -181,6 +185,7 @@ def test_sigterm_to_evaluate_ends_its_worker_processes_too(tmp_path):
     assert not any(map(_running, workers)), "a worker outlived the evaluation it ran for"
     assert code == 128 + signal.SIGTERM
     assert not (tmp_path / "summary.csv").exists()
+    assert not [p.name for p in scratch.iterdir()], "a worker left its run's temporary files behind"
 
 
 def test_cli_run_names_the_valid_controllers(capsys):
