@@ -19,6 +19,7 @@ import functools
 import json
 import math
 import shutil
+import signal
 import sys
 import time
 import warnings
@@ -174,6 +175,12 @@ def make_loss(policy: TensorDictSequential, config: DQNConfig) -> tuple[DQNLoss,
     return loss, HardUpdate(loss, value_network_update_interval=config.target_update)
 
 
+def started_episodes(out: Path) -> int | None:
+    """The episodes the training run in ``out`` was started for (``None``: there is none)."""
+    path = out / "checkpoint.pt"
+    return int(load_checkpoint(path)["config"]["episodes"]) if path.exists() else None
+
+
 def env_factory(config: DQNConfig, first_episode: int = 0) -> functools.partial:
     """A picklable constructor of the training environment (collector workers call it)."""
     timings = signal_marl.spec(config.scenario).timings
@@ -191,7 +198,8 @@ def env_factory(config: DQNConfig, first_episode: int = 0) -> functools.partial:
 
 def train(config: DQNConfig, out: Path, resume: bool = False, progress: bool = True) -> Path:
     """Run the recipe; return the checkpoint to evaluate (``best.pt`` when validating, else the last).
-    A folder that holds a run already is refused unless ``resume``."""
+    A folder that holds a run already is refused unless ``resume``; a resumed run that has all its
+    episodes is returned as it is."""
     checkpoint_path, best_path = out / "checkpoint.pt", out / "best.pt"
     scenario = signal_marl.spec(config.scenario)  # an unknown scenario fails before anything is written
     if not resume and checkpoint_path.exists():
@@ -200,6 +208,8 @@ def train(config: DQNConfig, out: Path, resume: bool = False, progress: bool = T
             "or choose another folder"
         )
     state = load_checkpoint(checkpoint_path, config.scenario) if resume else None
+    if state is not None and state["counters"]["episodes"] >= config.episodes:
+        return best_path if best_path.exists() else checkpoint_path  # finished already: kept as it is
     out.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(config.seed)
     torch.set_num_threads(1)  # the paper's tiny network learns fastest single-threaded
@@ -285,7 +295,7 @@ def train(config: DQNConfig, out: Path, resume: bool = False, progress: bool = T
     updates_due = 0.0
     open_tails: dict[int, TensorDictBase] = {}  # by trajectory id: frames of decisions still open
     try:
-        for batch in collector if counters["episodes"] < config.episodes else ():
+        for batch in collector:
             batch = batch.reshape(-1)
             if config.reward_scale != 1.0:
                 batch["next", GROUP, "reward"] = batch["next", GROUP, "reward"] * config.reward_scale
@@ -331,7 +341,7 @@ def train(config: DQNConfig, out: Path, resume: bool = False, progress: bool = T
                     save()
             if counters["episodes"] >= config.episodes:
                 break
-    except KeyboardInterrupt:
+    except (KeyboardInterrupt, SystemExit):  # Ctrl-C, or SIGTERM (see main)
         save()
         print(
             f"\ninterrupted: checkpoint saved to {checkpoint_path}; continue with --resume", file=sys.stderr
@@ -651,10 +661,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
                         help="override DQNConfig fields (JSON values; a bare word is a string)")  # fmt: skip
     args = parser.parse_args(argv)
+    signal.signal(signal.SIGTERM, _exit_on_sigterm)
     try:
         overrides = parse_settings(args.set)
         if args.episodes is not None:
             overrides["episodes"] = args.episodes
+        elif args.resume and (started := started_episodes(args.out)) is not None:
+            overrides["episodes"] = started  # a resumed run keeps its length unless told another
         config = make_config(args.preset, scenario=args.scenario, seed=args.seed, **overrides)
     except ValueError as exc:
         parser.error(str(exc))
@@ -666,6 +679,11 @@ def main(argv: list[str] | None = None) -> int:
         return 130
     print(f"checkpoint: {path}")
     return 0
+
+
+def _exit_on_sigterm(signum: int, _frame: object) -> None:
+    """SIGTERM (a job scheduler's stop) ends the run as Ctrl-C does: checkpoint saved, workers closed."""
+    raise SystemExit(128 + signum)
 
 
 def parse_settings(items: list[str]) -> dict:

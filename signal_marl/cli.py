@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import multiprocessing
 import signal
 import sys
 from collections.abc import Sequence
@@ -72,7 +71,7 @@ def _reproduce(args: argparse.Namespace) -> int:
     report = reproduce(
         Path(args.out), scenario=args.scenario, episodes=args.episodes,
         checkpoint=Path(args.checkpoint) if args.checkpoint else None, preset=args.preset,
-        seeds=args.seeds, workers=args.workers, progress=not args.quiet,
+        seeds=args.seeds, workers=args.workers, progress=not args.quiet, resume=args.resume,
     )  # fmt: skip
     print(report.read_text())
     print(f"report written to {report}")
@@ -124,13 +123,20 @@ def build_parser() -> argparse.ArgumentParser:
         "--out", default="runs/reproduce", help="folder for training, evaluation, figures, report"
     )
     rep.add_argument(
-        "--episodes", type=int, default=None, help="training episodes (default 500, the paper's)"
+        "--episodes",
+        type=int,
+        default=None,
+        help="training episodes (default 500, the paper's; --resume: the run's own)",
     )
     rep.add_argument("--checkpoint", default=None, help="skip training: evaluate this checkpoint")
     rep.add_argument("--preset", default="default", choices=("default", "paper"))
     rep.add_argument("--seeds", default=EVALUATION_SEEDS, help="evaluation seeds (held out from training)")
     rep.add_argument("--workers", type=int, default=None)
     rep.add_argument("--quiet", action="store_true")
+    rep.add_argument(
+        "--resume", action="store_true",
+        help="continue an interrupted run in --out: its training, then the later stages again",
+    )  # fmt: skip
     rep.set_defaults(handler=_reproduce)
 
     plot = commands.add_parser("plot", help="draw the paper's figures from an evaluation folder")
@@ -141,10 +147,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _terminate(signum: int, _frame: object) -> None:
-    """A SIGTERM reaches this process alone (Ctrl-C reaches the whole process group): end the worker
-    processes' runs with it, then exit as a terminated process does."""
-    for child in multiprocessing.active_children():
-        child.terminate()
+    """SIGTERM (a job scheduler's stop, ``kill``) ends the command as Ctrl-C does: each stage ends its
+    worker processes on the way out (a training saves its checkpoint first); the exit status is a
+    terminated process's."""
     raise SystemExit(128 + signum)
 
 
@@ -156,6 +161,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except SignalMarlError as exc:
         print(f"signal-marl: error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:  # Ctrl-C: what was saved has been said
+        return 130
 
 
 if __name__ == "__main__":

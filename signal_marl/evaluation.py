@@ -143,12 +143,19 @@ class _Terminated(BaseException):
 
 
 def _raise_terminated(_signum: int, _frame: object) -> None:
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)  # one unwinding, never cut short by another
     raise _Terminated
 
 
+def _ignore_ctrl_c() -> None:
+    """A pool worker's initializer: Ctrl-C reaches the whole process group, and the evaluation's own
+    process ends the runs (:func:`_stop_workers`), so that each unwinds once."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
 def _run_in_worker(*job: Any) -> RunRecord:
-    """:func:`run_one` in a pool worker. A SIGTERM (``signal-marl`` sends one to its workers when it is
-    terminated itself) ends the run as an error does, then the worker."""
+    """:func:`run_one` in a pool worker. A SIGTERM (:func:`_stop_workers` sends one) ends the run as
+    an error does, then the worker."""
     signal.signal(signal.SIGTERM, _raise_terminated)
     try:
         return run_one(*job)
@@ -156,6 +163,14 @@ def _run_in_worker(*job: Any) -> RunRecord:
         os._exit(128 + signal.SIGTERM)
     finally:
         signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
+def _stop_workers(pool: ProcessPoolExecutor) -> None:
+    """Drop the runs not started and end the running ones (each unwinds, see :func:`_run_in_worker`)."""
+    processes = list((pool._processes or {}).values())  # the workers: no public handle before 3.14
+    pool.shutdown(wait=False, cancel_futures=True)
+    for process in processes:
+        process.terminate()
 
 
 def run_one(controller: Controller, scenario_id: str, period: str, seed: int) -> RunRecord:
@@ -356,15 +371,20 @@ def evaluate(
     index = {id(c): k for k, c in enumerate(resolved)}
     if parallel:
         count = workers or min(os.cpu_count() or 1, len(parallel))
-        with ProcessPoolExecutor(max_workers=count, mp_context=get_context("spawn")) as pool:
+        spawn = get_context("spawn")
+        with ProcessPoolExecutor(max_workers=count, mp_context=spawn, initializer=_ignore_ctrl_c) as pool:
             futures = {pool.submit(_run_in_worker, *job): job for job in parallel}
-            for future in as_completed(futures):
-                c, _, p, s = futures[future]
-                try:
-                    runs[(index[id(c)], p, s)] = future.result()
-                except Exception as exc:  # noqa: BLE001 - a failed seed is reported, the rest kept
-                    failures.append((c.name, p, s, _describe(exc)))
-                bar.update(1)
+            try:
+                for future in as_completed(futures):
+                    c, _, p, s = futures[future]
+                    try:
+                        runs[(index[id(c)], p, s)] = future.result()
+                    except Exception as exc:  # noqa: BLE001 - a failed seed is reported, the rest kept
+                        failures.append((c.name, p, s, _describe(exc)))
+                    bar.update(1)
+            except BaseException:  # Ctrl-C or SIGTERM: stop now, not once the queued runs are done
+                _stop_workers(pool)
+                raise
     for c, _, p, s in local:
         try:
             runs[(index[id(c)], p, s)] = run_one(c, scenario, p, s)

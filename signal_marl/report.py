@@ -4,6 +4,10 @@ Stages (each timed in the report): train with ``recipes/dqn.py`` (or take ``chec
 ``dqn`` and the five baselines on the three periods over seeds the agent never trained on, measure
 the no-signal delay floor on the same seeds (:func:`~signal_marl.evaluation.delay_floor`,
 ``OUT/evaluation/floor.csv``), draw the paper's figures, and write ``OUT/report.md``.
+
+An interrupted run (Ctrl-C or SIGTERM saves the training's checkpoint first) continues with
+``resume``: the training from its last checkpoint (a finished one is kept), then every later stage
+again, replacing what an earlier attempt of them wrote.
 """
 
 from __future__ import annotations
@@ -21,6 +25,7 @@ from signal_marl.controllers import BASELINES
 from signal_marl.errors import ConfigurationError
 from signal_marl.evaluation import (
     FLOOR_FIELDS,
+    RESULT_FILES,
     confidence_interval,
     delay_floor,
     evaluate,
@@ -89,19 +94,27 @@ def reproduce(
     seeds: str = EVALUATION_SEEDS,
     workers: int | None = None,
     progress: bool = True,
+    resume: bool = False,
 ) -> Path:
-    """Run every stage into ``out`` and return the path of ``report.md``."""
+    """Run every stage into ``out`` and return the path of ``report.md`` (``resume``: continue an
+    interrupted run in ``out``, see above)."""
     out = Path(out)
     if (out / "report.md").exists():
         raise ConfigurationError(f"{out} already holds a report; choose another folder or remove it")
     stages: dict[str, float] = {}
     recipe = load_recipe()
     if checkpoint is None:
+        if resume and episodes is None:
+            episodes = recipe.started_episodes(out / "training")  # the run keeps its length
         overrides = {"scenario": scenario} | ({"episodes": episodes} if episodes is not None else {})
         config = recipe.make_config(preset, **overrides)
         start = time.perf_counter()
-        checkpoint = recipe.train(config, out / "training", progress=progress)
+        started = (out / "training" / "checkpoint.pt").exists()
+        checkpoint = recipe.train(config, out / "training", resume=resume and started, progress=progress)
         stages["training"] = time.perf_counter() - start
+    if resume:  # the later stages run again on the checkpoint
+        for path in [out / "evaluation" / name for name in (*RESULT_FILES, "floor.csv")]:
+            path.unlink(missing_ok=True)
     start = time.perf_counter()
     result = evaluate(["dqn", *BASELINES], scenario, "all", seeds, out_dir=out / "evaluation",
                       workers=workers, progress=progress, checkpoint=checkpoint)  # fmt: skip

@@ -1,6 +1,8 @@
-"""Shared fixtures: every environment a test opens is closed, even when the test fails."""
+"""Shared fixtures: every environment a test opens is closed, even when the test fails; helpers."""
 
 from __future__ import annotations
+
+from pathlib import Path
 
 import pytest
 
@@ -32,3 +34,16 @@ def run_episode(env, policy, seed: int = 0, max_steps: int | None = None):
         trajectory.append((observations, rewards, infos))
         steps += 1
     return trajectory
+
+
+def children(pid: int) -> list[int]:
+    """The child processes of ``pid`` (Linux ``/proc``)."""
+    return [int(c) for c in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
+
+
+def running(pid: int) -> bool:
+    """Whether process ``pid`` runs (neither gone nor a zombie)."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except FileNotFoundError:
+        return False

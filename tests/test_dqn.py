@@ -6,7 +6,10 @@ import csv
 import dataclasses
 import importlib.util
 import math
+import signal
+import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -21,6 +24,7 @@ from signal_marl.dqn import DQNController, load_checkpoint, save_checkpoint
 from signal_marl.evaluation import run_one
 from signal_marl.observation import OBSERVATIONS, observation_size
 from signal_marl.torchrl_env import GROUP, SignalTorchEnv
+from tests.conftest import children, running
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -571,3 +575,52 @@ def test_reproduce_with_a_checkpoint_writes_the_report(trained, tmp_path):
     assert controllers == {"dqn", "pretimed", "webster", "actuated", "sumo-actuated", "max-pressure"}
     with pytest.raises(ConfigurationError, match="already holds a report"):
         reproduce(tmp_path / "rep", checkpoint=checkpoint, seeds="0", progress=False)
+
+
+def test_reproduce_resumes_an_interrupted_run(trained, tmp_path):
+    from signal_marl.report import reproduce
+
+    _, out, _ = trained
+    rep = tmp_path / "rep"
+    (rep / "training").mkdir(parents=True)
+    for name in ("checkpoint.pt", "best.pt", "training.csv"):  # a run stopped after its training
+        (rep / "training" / name).write_bytes((out / name).read_bytes())
+    (rep / "evaluation").mkdir()
+    (rep / "evaluation" / "summary.csv").write_text("controller\nfrom an earlier attempt\n")
+    before = {name: (rep / "training" / name).read_bytes() for name in ("checkpoint.pt", "training.csv")}
+    with pytest.raises(ConfigurationError, match="continue it with --resume"):
+        reproduce(rep, episodes=2, seeds="0", progress=False)
+    report = reproduce(rep, seeds="0", progress=False, resume=True)  # its 2 episodes, not the preset's
+    assert "## Targets (mean delay per vehicle)" in report.read_text()
+    assert {name: (rep / "training" / name).read_bytes() for name in before} == before  # finished: kept
+    controllers = {r["controller"] for r in rows(rep / "evaluation" / "summary.csv")}
+    assert controllers == {"dqn", "pretimed", "webster", "actuated", "sumo-actuated", "max-pressure"}
+
+
+@pytest.mark.skipif(not Path("/proc/self/task").is_dir(), reason="reads child processes from /proc")
+@pytest.mark.parametrize("entry", ["signal-marl reproduce", "recipes/dqn.py"])
+def test_sigterm_saves_the_training_checkpoint_and_ends_the_collector_workers(entry, tmp_path):
+    out = tmp_path / "rep"
+    if entry == "recipes/dqn.py":
+        command, training = [sys.executable, str(load_recipe().__file__), "--out", str(out)], out
+    else:
+        command = [sys.executable, "-m", "signal_marl.cli", "reproduce", "--out", str(out), "--quiet"]
+        training = out / "training"
+    with open(tmp_path / "stderr.txt", "w") as stderr:
+        parent = subprocess.Popen(command, stderr=stderr, stdout=subprocess.DEVNULL)
+        deadline = time.monotonic() + 180
+        while not (training / "checkpoint.pt").exists():  # the first, after 10 episodes
+            assert time.monotonic() < deadline, "the training never wrote its first checkpoint"
+            time.sleep(0.2)
+        time.sleep(1)
+        first = load_checkpoint(training / "checkpoint.pt")["counters"]
+        workers = children(parent.pid)
+        parent.send_signal(signal.SIGTERM)
+        code = parent.wait(timeout=60)
+    assert code == 128 + signal.SIGTERM
+    assert "checkpoint saved to" in (tmp_path / "stderr.txt").read_text()
+    assert load_checkpoint(training / "checkpoint.pt")["counters"]["frames"] > first["frames"]
+    deadline = time.monotonic() + 10
+    while any(map(running, workers)) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert not any(map(running, workers)), "a collector worker outlived the training"

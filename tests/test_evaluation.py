@@ -17,6 +17,7 @@ from signal_marl.cli import main
 from signal_marl.controllers import HoldGroupController, make_controller
 from signal_marl.evaluation import PolicyController, delay_floor, evaluate, parse_seeds, run_one
 from signal_marl.signals import KEEP
+from tests.conftest import children, running
 
 
 class KeepPhaseZero:
@@ -153,37 +154,36 @@ def test_cli_evaluate_writes_results_and_refuses_to_overwrite(tmp_path, capsys):
     assert (out / "summary.csv").read_bytes() == before
 
 
-def _children(pid: int) -> list[int]:
-    return [int(c) for c in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
-
-
-def _running(pid: int) -> bool:
-    try:
-        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
-    except FileNotFoundError:
-        return False
-
-
 @pytest.mark.skipif(not Path("/proc/self/task").is_dir(), reason="reads child processes from /proc")
-def test_sigterm_to_evaluate_ends_its_worker_processes_too(tmp_path):
+@pytest.mark.parametrize(
+    ("stop", "status"),
+    [("SIGTERM to the command", 128 + signal.SIGTERM), ("Ctrl-C in its terminal", 128 + signal.SIGINT)],
+)
+def test_a_stopped_evaluation_ends_its_workers_at_once_and_leaves_no_files(stop, status, tmp_path):
+    # 20 runs of about 3 s on two workers: the queue holds half a minute of work
     command = [sys.executable, "-m", "signal_marl.cli", "evaluate", "--controller", "pretimed", "--period",
-               "evening", "--seeds", "0-1", "--workers", "2", "--out", str(tmp_path), "--quiet"]  # fmt: skip
+               "evening", "--seeds", "0-19", "--workers", "2", "--out", str(tmp_path), "--quiet"]  # fmt: skip
     scratch = tmp_path / "scratch"  # the runs' temporary files (SUMO's outputs, routes)
     scratch.mkdir()
     environment = {**os.environ, "TMPDIR": str(scratch)}
-    parent = subprocess.Popen(command, stderr=subprocess.DEVNULL, env=environment)
-    deadline = time.monotonic() + 60
-    while len(workers := _children(parent.pid)) < 2 and time.monotonic() < deadline:
-        time.sleep(0.2)  # the pool's two workers (and the spawn resource tracker) start
-    assert len(workers) >= 2, "the evaluation's worker processes never started"
-    time.sleep(3)  # the workers are in the middle of their runs
-    parent.send_signal(signal.SIGTERM)
-    code = parent.wait(timeout=30)
+    with open(tmp_path / "stderr.txt", "w") as stderr:
+        parent = subprocess.Popen(command, stderr=stderr, env=environment, start_new_session=True)
+        deadline = time.monotonic() + 60
+        while len(workers := children(parent.pid)) < 2 and time.monotonic() < deadline:
+            time.sleep(0.2)  # the pool's two workers (and the spawn resource tracker) start
+        assert len(workers) >= 2, "the evaluation's worker processes never started"
+        time.sleep(3)  # the workers are in the middle of their runs
+        if stop == "SIGTERM to the command":
+            parent.send_signal(signal.SIGTERM)
+        else:  # a terminal sends it to the whole process group, the workers too
+            os.killpg(parent.pid, signal.SIGINT)
+        code = parent.wait(timeout=15)  # not once the queued runs are done
     deadline = time.monotonic() + 10
-    while any(map(_running, workers)) and time.monotonic() < deadline:
+    while any(map(running, workers)) and time.monotonic() < deadline:
         time.sleep(0.2)
-    assert not any(map(_running, workers)), "a worker outlived the evaluation it ran for"
-    assert code == 128 + signal.SIGTERM
+    assert not any(map(running, workers)), "a worker outlived the evaluation it ran for"
+    assert code == status
+    assert "Traceback" not in (tmp_path / "stderr.txt").read_text()
     assert not (tmp_path / "summary.csv").exists()
     assert not [p.name for p in scratch.iterdir()], "a worker left its run's temporary files behind"
 
