@@ -109,9 +109,9 @@ def reproduce(
         overrides = {"scenario": scenario} | ({"episodes": episodes} if episodes is not None else {})
         config = recipe.make_config(preset, **overrides)
         start = time.perf_counter()
-        started = (out / "training" / "checkpoint.pt").exists()
-        checkpoint = recipe.train(config, out / "training", resume=resume and started, progress=progress)
-        stages["training"] = time.perf_counter() - start
+        resumed = resume and (out / "training" / "checkpoint.pt").exists()
+        checkpoint = recipe.train(config, out / "training", resume=resumed, progress=progress)
+        stages["training, resumed" if resumed else "training"] = time.perf_counter() - start
     if resume:  # the later stages run again on the checkpoint
         for path in [out / "evaluation" / name for name in (*RESULT_FILES, "floor.csv")]:
             path.unlink(missing_ok=True)

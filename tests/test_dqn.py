@@ -592,6 +592,7 @@ def test_reproduce_resumes_an_interrupted_run(trained, tmp_path):
         reproduce(rep, episodes=2, seeds="0", progress=False)
     report = reproduce(rep, seeds="0", progress=False, resume=True)  # its 2 episodes, not the preset's
     assert "## Targets (mean delay per vehicle)" in report.read_text()
+    assert "| training, resumed |" in report.read_text()
     assert {name: (rep / "training" / name).read_bytes() for name in before} == before  # finished: kept
     controllers = {r["controller"] for r in rows(rep / "evaluation" / "summary.csv")}
     assert controllers == {"dqn", "pretimed", "webster", "actuated", "sumo-actuated", "max-pressure"}
