@@ -5,8 +5,9 @@
     python recipes/dqn.py --out runs/dqn --resume        # continue from runs/dqn/checkpoint.pt
 
 Reads top to bottom: configuration, model, exploration, buffer, loss, optimiser, logger, collector,
-loop. Writes ``OUT/checkpoint.pt`` (every few episodes, atomically, and on Ctrl-C), ``OUT/training.csv``
-and ``OUT/training_curve.png``.
+loop. Writes ``OUT/checkpoint.pt`` (every few episodes, atomically, and on Ctrl-C or SIGTERM),
+``OUT/training.csv`` and ``OUT/training_curve.png``. The replay buffer is not saved: a resumed run
+refills it for ``replay_start`` decisions before it learns again.
 """
 
 from __future__ import annotations
@@ -208,15 +209,17 @@ def train(config: DQNConfig, out: Path, resume: bool = False, progress: bool = T
             "or choose another folder"
         )
     state = load_checkpoint(checkpoint_path, config.scenario) if resume else None
-    if state is not None and state["counters"]["episodes"] >= config.episodes:
-        return best_path if best_path.exists() else checkpoint_path  # finished already: kept as it is
+    if state is not None:
+        config = DQNConfig(**{**state["config"], "hidden": tuple(state["config"]["hidden"]),
+                              "episodes": config.episodes})  # fmt: skip
+        if state["counters"]["episodes"] >= config.episodes:  # finished already: kept as it is
+            if not (out / "training_curve.png").exists():  # the stop came while it was drawn
+                draw_training_curve(config, out)
+            return best_path if best_path.exists() else checkpoint_path
     out.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(config.seed)
     torch.set_num_threads(1)  # the paper's tiny network learns fastest single-threaded
     start = time.perf_counter()
-    if state is not None:
-        config = DQNConfig(**{**state["config"], "hidden": tuple(state["config"]["hidden"]),
-                              "episodes": config.episodes})  # fmt: skip
 
     # -- model: MLP 32-16 ReLU -> 2 Q-values, shared by every agent, greedy over the action mask ----
     probe = env_factory(config)()
@@ -266,12 +269,13 @@ def train(config: DQNConfig, out: Path, resume: bool = False, progress: bool = T
             csv.writer(handle).writerow(fields)
     board = _tensorboard(out)
 
-    def save(path: Path = checkpoint_path) -> None:
+    def save(path: Path = checkpoint_path, **counted: int) -> None:
         save_checkpoint(path, {
             "scenario": config.scenario, "agents": agents, "obs_dim": obs_dim,
             "num_phases": num_phases, "hidden": list(config.hidden),
             "config": dataclasses.asdict(config), "policy": policy.state_dict(), "loss": loss.state_dict(),
-            "optimiser": optimiser.state_dict(), "exploration": greedy.state_dict(), "counters": counters,
+            "optimiser": optimiser.state_dict(), "exploration": greedy.state_dict(),
+            "counters": {**counters, **counted},
         })  # fmt: skip
 
     # -- collector: the environment runs in its own process(es), concurrently with learning -------
@@ -319,23 +323,24 @@ def train(config: DQNConfig, out: Path, resume: bool = False, progress: bool = T
             collector.update_policy_weights_()
             finished = _episode_stats(batch, episode, config.reward_scale)
             for stats in finished:
-                counters["episodes"] += 1
-                validation = math.nan
-                if config.validate_every and counters["episodes"] % config.validate_every == 0:
+                number = counters["episodes"] + 1  # counted once validated and logged: a stop before
+                validation = math.nan  # that saves the run without it, and the resumed run redoes it
+                if config.validate_every and number % config.validate_every == 0:
                     validation = validate(save, out, config.scenario)
                     if validation < counters["best_validation_delay_s"]:
                         counters["best_validation_delay_s"] = validation
-                        save(best_path)
-                row = [counters["episodes"], counters["frames"], counters["updates"], stats["return"],
-                       stats["queue"], stats["delay"], float(greedy.eps), _mean(losses), validation,
+                        save(best_path, episodes=number)
+                row = [number, counters["frames"], counters["updates"], stats["return"], stats["queue"],
+                       stats["delay"], float(greedy.eps), _mean(losses), validation,
                        time.perf_counter() - start]  # fmt: skip
                 losses.clear()
                 with open(log_path, "a", newline="") as handle:
                     csv.writer(handle).writerow(row)
+                counters["episodes"] = number
                 if board is not None:
                     for name, value in zip(fields[3:9], row[3:9], strict=True):
                         if not math.isnan(value):
-                            board.add_scalar(name, value, counters["episodes"])
+                            board.add_scalar(name, value, number)
                 bar.update(1)
                 if counters["episodes"] % config.checkpoint_every == 0:
                     save()
@@ -351,12 +356,17 @@ def train(config: DQNConfig, out: Path, resume: bool = False, progress: bool = T
         collector.shutdown()
         bar.close()
     save()
-    low, high = config.train_range_veh_h or scenario.train_range_veh_h
+    draw_training_curve(config, out)
+    return best_path if best_path.exists() else checkpoint_path
+
+
+def draw_training_curve(config: DQNConfig, out: Path) -> Path:
+    """``OUT/training_curve.png`` from ``OUT/training.csv``, titled with the preset and demand."""
+    low, high = config.train_range_veh_h or signal_marl.spec(config.scenario).train_range_veh_h
     demand = (f"random demand U({low:g}, {high:g}) veh/h per approach" if config.demand == "train"
               else "the volume table's hours, each approach scaled by U(0.75, 1.25)")  # fmt: skip
     title = f"DQN training ({config.preset} preset) on {demand}"
-    plot_training_curve(log_path, out / "training_curve.png", title, config.reward)
-    return best_path if best_path.exists() else checkpoint_path
+    return plot_training_curve(out / "training.csv", out / "training_curve.png", title, config.reward)
 
 
 def decision_transitions(batch: TensorDictBase) -> list[TensorDictBase]:
@@ -476,9 +486,11 @@ def validate(save, out: Path, scenario: str) -> float:
     """Mean delay per vehicle (s) of the current greedy policy over the scenario's periods."""
     candidate = out / "validation.pt"
     save(candidate)
-    result = signal_marl.evaluate("dqn", scenario, periods="all", seeds=VALIDATION_SEEDS, workers=1,
-                                  progress=False, checkpoint=candidate)  # fmt: skip
-    candidate.unlink()
+    try:
+        result = signal_marl.evaluate("dqn", scenario, periods="all", seeds=VALIDATION_SEEDS, workers=1,
+                                      progress=False, checkpoint=candidate)  # fmt: skip
+    finally:
+        candidate.unlink()
     if result.failures:
         return math.inf
     return sum(run["mean_delay_s"] for run in result.summary) / len(result.summary)
@@ -661,12 +673,19 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
                         help="override DQNConfig fields (JSON values; a bare word is a string)")  # fmt: skip
     args = parser.parse_args(argv)
-    signal.signal(signal.SIGTERM, _exit_on_sigterm)
+    previous = signal.signal(signal.SIGTERM, _exit_on_sigterm)
+    try:
+        return _run(parser, args)
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def _run(parser: argparse.ArgumentParser, args: argparse.Namespace) -> int:
     try:
         overrides = parse_settings(args.set)
         if args.episodes is not None:
             overrides["episodes"] = args.episodes
-        elif args.resume and (started := started_episodes(args.out)) is not None:
+        elif args.resume and "episodes" not in overrides and (started := started_episodes(args.out)):
             overrides["episodes"] = started  # a resumed run keeps its length unless told another
         config = make_config(args.preset, scenario=args.scenario, seed=args.seed, **overrides)
     except ValueError as exc:

@@ -68,11 +68,18 @@ def _plot(args: argparse.Namespace) -> int:
 def _reproduce(args: argparse.Namespace) -> int:
     from signal_marl.report import reproduce
 
-    report = reproduce(
-        Path(args.out), scenario=args.scenario, episodes=args.episodes,
-        checkpoint=Path(args.checkpoint) if args.checkpoint else None, preset=args.preset,
-        seeds=args.seeds, workers=args.workers, progress=not args.quiet, resume=args.resume,
-    )  # fmt: skip
+    try:
+        report = reproduce(
+            Path(args.out), scenario=args.scenario, episodes=args.episodes,
+            checkpoint=Path(args.checkpoint) if args.checkpoint else None, preset=args.preset,
+            seeds=args.seeds, workers=args.workers, progress=not args.quiet, resume=args.resume,
+        )  # fmt: skip
+    except (KeyboardInterrupt, SystemExit):
+        again = f"signal-marl reproduce --out {args.out} --resume"
+        if args.checkpoint:
+            again += f" --checkpoint {args.checkpoint}"
+        print(f"stopped; continue with: {again}", file=sys.stderr)
+        raise
     print(report.read_text())
     print(f"report written to {report}")
     return 0
@@ -155,7 +162,7 @@ def _terminate(signum: int, _frame: object) -> None:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    signal.signal(signal.SIGTERM, _terminate)
+    previous = signal.signal(signal.SIGTERM, _terminate)
     try:
         return args.handler(args)
     except SignalMarlError as exc:
@@ -163,6 +170,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     except KeyboardInterrupt:  # Ctrl-C: what was saved has been said
         return 130
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":

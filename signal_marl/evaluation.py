@@ -15,8 +15,10 @@ worker processes (libsumo runs one simulation per process) and returns, and with
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import dataclasses
+import gc
 import math
 import os
 import pickle
@@ -27,7 +29,7 @@ import tempfile
 import time
 import traceback
 import xml.etree.ElementTree as ET
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from multiprocessing import get_context
@@ -142,35 +144,63 @@ class _Terminated(BaseException):
     temporary files go) before the worker ends."""
 
 
-def _raise_terminated(_signum: int, _frame: object) -> None:
+_WORKER = {"in_run": False}
+"""In a pool worker: whether it is in the middle of a run (see :func:`_on_sigterm`)."""
+
+
+def _start_worker() -> None:
+    """A pool worker's initializer. Ctrl-C reaches the whole process group; the evaluation's own
+    process ends the runs (:func:`_stop_workers`), so that each unwinds once. The worker was started
+    with Ctrl-C held (:func:`_ctrl_c_held`): ignored from here on."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+    signal.signal(signal.SIGTERM, _on_sigterm)
+
+
+def _on_sigterm(signum: int, _frame: object) -> None:
+    if not _WORKER["in_run"]:
+        os._exit(128 + signum)  # idle: nothing to clean up
     signal.signal(signal.SIGTERM, signal.SIG_IGN)  # one unwinding, never cut short by another
     raise _Terminated
-
-
-def _ignore_ctrl_c() -> None:
-    """A pool worker's initializer: Ctrl-C reaches the whole process group, and the evaluation's own
-    process ends the runs (:func:`_stop_workers`), so that each unwinds once."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 def _run_in_worker(*job: Any) -> RunRecord:
     """:func:`run_one` in a pool worker. A SIGTERM (:func:`_stop_workers` sends one) ends the run as
     an error does, then the worker."""
-    signal.signal(signal.SIGTERM, _raise_terminated)
+    _WORKER["in_run"] = True
     try:
         return run_one(*job)
     except _Terminated:
-        os._exit(128 + signal.SIGTERM)
+        pass  # leaving this block frees the run's frames, whose finalizers remove its files
     finally:
-        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+        _WORKER["in_run"] = False
+    gc.collect()
+    os._exit(128 + signal.SIGTERM)
 
 
-def _stop_workers(pool: ProcessPoolExecutor) -> None:
-    """Drop the runs not started and end the running ones (each unwinds, see :func:`_run_in_worker`)."""
+@contextlib.contextmanager
+def _ctrl_c_held() -> Iterator[None]:
+    """Hold Ctrl-C while pool workers are spawned (they inherit it held, see :func:`_start_worker`);
+    one that came meanwhile is raised on leaving."""
+    held = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, held)
+
+
+def _stop_workers(pool: ProcessPoolExecutor, grace_s: float = 5.0) -> None:
+    """Drop the runs not started and end the running ones: each unwinds (see
+    :func:`_run_in_worker`); one still running after ``grace_s`` is killed."""
     processes = list((pool._processes or {}).values())  # the workers: no public handle before 3.14
     pool.shutdown(wait=False, cancel_futures=True)
     for process in processes:
         process.terminate()
+    deadline = time.monotonic() + grace_s
+    for process in processes:
+        process.join(max(deadline - time.monotonic(), 0.0))
+        if process.is_alive():
+            process.kill()
 
 
 def run_one(controller: Controller, scenario_id: str, period: str, seed: int) -> RunRecord:
@@ -372,9 +402,10 @@ def evaluate(
     if parallel:
         count = workers or min(os.cpu_count() or 1, len(parallel))
         spawn = get_context("spawn")
-        with ProcessPoolExecutor(max_workers=count, mp_context=spawn, initializer=_ignore_ctrl_c) as pool:
-            futures = {pool.submit(_run_in_worker, *job): job for job in parallel}
+        with ProcessPoolExecutor(max_workers=count, mp_context=spawn, initializer=_start_worker) as pool:
             try:
+                with _ctrl_c_held():  # submitting spawns the workers
+                    futures = {pool.submit(_run_in_worker, *job): job for job in parallel}
                 for future in as_completed(futures):
                     c, _, p, s = futures[future]
                     try:

@@ -104,14 +104,18 @@ def reproduce(
     stages: dict[str, float] = {}
     recipe = load_recipe()
     if checkpoint is None:
+        if resume and not (out / "training" / "checkpoint.pt").exists():
+            raise ConfigurationError(
+                f"nothing to resume in {out}: it holds no training checkpoint ({out / 'training'}); "
+                "run without --resume, or give the --checkpoint the earlier attempt evaluated"
+            )
         if resume and episodes is None:
             episodes = recipe.started_episodes(out / "training")  # the run keeps its length
         overrides = {"scenario": scenario} | ({"episodes": episodes} if episodes is not None else {})
         config = recipe.make_config(preset, **overrides)
         start = time.perf_counter()
-        resumed = resume and (out / "training" / "checkpoint.pt").exists()
-        checkpoint = recipe.train(config, out / "training", resume=resumed, progress=progress)
-        stages["training, resumed" if resumed else "training"] = time.perf_counter() - start
+        checkpoint = recipe.train(config, out / "training", resume=resume, progress=progress)
+        stages["training, resumed" if resume else "training"] = time.perf_counter() - start
     if resume:  # the later stages run again on the checkpoint
         for path in [out / "evaluation" / name for name in (*RESULT_FILES, "floor.csv")]:
             path.unlink(missing_ok=True)

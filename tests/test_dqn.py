@@ -528,16 +528,36 @@ def test_resume_continues_with_identical_counters_and_weights(trained, tmp_path)
     for name in ("checkpoint.pt", "training.csv"):
         (copy / name).write_bytes((out / name).read_bytes())
     before = load_checkpoint(copy / "checkpoint.pt")
-    recipe.train(tiny_config(recipe), copy, resume=True, progress=False)  # already at 2 episodes
+    assert recipe.main(["--out", str(copy), "--resume"]) == 0  # its own 2 episodes, not the preset's 500
     same = load_checkpoint(copy / "checkpoint.pt")
     assert same["counters"] == before["counters"]
     for key, value in before["policy"].items():
         assert torch.equal(value, same["policy"][key]), key
-    recipe.train(tiny_config(recipe, episodes=3), copy, resume=True, progress=False)
+    assert recipe.main(["--out", str(copy), "--resume", "--set", "episodes=3"]) == 0
     after = load_checkpoint(copy / "checkpoint.pt")
     assert after["counters"]["episodes"] == 3
     assert after["counters"]["frames"] > before["counters"]["frames"]
     assert [int(r["episode"]) for r in rows(copy / "training.csv")] == [1, 2, 3]
+
+
+def test_a_stop_during_validation_leaves_the_episode_to_the_resumed_run(monkeypatch, tmp_path):
+    recipe = load_recipe()
+    config = tiny_config(recipe, validate_every=1)
+
+    def stopped(*args, **kwargs):
+        raise KeyboardInterrupt  # Ctrl-C in the middle of the first validation
+
+    with monkeypatch.context() as patch:
+        patch.setattr(signal_marl, "evaluate", stopped)
+        with pytest.raises(KeyboardInterrupt):
+            recipe.train(config, tmp_path, progress=False)
+    stopped_at = load_checkpoint(tmp_path / "checkpoint.pt")["counters"]
+    assert stopped_at["episodes"] == 0 and stopped_at["frames"] > 0
+    assert rows(tmp_path / "training.csv") == [] and not (tmp_path / "validation.pt").exists()
+    recipe.train(config, tmp_path, resume=True, progress=False)
+    log = rows(tmp_path / "training.csv")
+    assert [int(r["episode"]) for r in log] == [1, 2]
+    assert all(0 < float(r["validation_delay_s"]) < 3600 for r in log)
 
 
 def test_bad_checkpoints_are_refused(trained, tmp_path):

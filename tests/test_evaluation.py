@@ -169,10 +169,10 @@ def test_a_stopped_evaluation_ends_its_workers_at_once_and_leaves_no_files(stop,
     with open(tmp_path / "stderr.txt", "w") as stderr:
         parent = subprocess.Popen(command, stderr=stderr, env=environment, start_new_session=True)
         deadline = time.monotonic() + 60
-        while len(workers := children(parent.pid)) < 2 and time.monotonic() < deadline:
-            time.sleep(0.2)  # the pool's two workers (and the spawn resource tracker) start
-        assert len(workers) >= 2, "the evaluation's worker processes never started"
-        time.sleep(3)  # the workers are in the middle of their runs
+        while len(list(scratch.glob("signal_marl-eval-*"))) < 2:  # both workers are in a run
+            assert time.monotonic() < deadline, "the evaluation's workers never started their runs"
+            time.sleep(0.1)
+        workers = children(parent.pid)  # the two workers and the spawn resource tracker
         if stop == "SIGTERM to the command":
             parent.send_signal(signal.SIGTERM)
         else:  # a terminal sends it to the whole process group, the workers too
