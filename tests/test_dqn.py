@@ -602,6 +602,8 @@ def test_reproduce_resumes_an_interrupted_run(trained, tmp_path):
 
     _, out, _ = trained
     rep = tmp_path / "rep"
+    with pytest.raises(ConfigurationError, match=r"nothing to resume in .*no training checkpoint"):
+        reproduce(rep, seeds="0", progress=False, resume=True)
     (rep / "training").mkdir(parents=True)
     for name in ("checkpoint.pt", "best.pt", "training.csv"):  # a run stopped after its training
         (rep / "training" / name).write_bytes((out / name).read_bytes())
