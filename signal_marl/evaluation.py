@@ -144,6 +144,7 @@ class _Terminated(BaseException):
     temporary files go) before the worker ends."""
 
 
+_CAN_HOLD_SIGNALS = hasattr(signal, "pthread_sigmask")
 _WORKER = {"in_run": False}
 """In a pool worker: whether it is in the middle of a run (see :func:`_on_sigterm`)."""
 
@@ -153,7 +154,8 @@ def _start_worker() -> None:
     process ends the runs (:func:`_stop_workers`), so that each unwinds once. The worker was started
     with Ctrl-C held (:func:`_ctrl_c_held`): ignored from here on."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+    if _CAN_HOLD_SIGNALS:
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
     signal.signal(signal.SIGTERM, _on_sigterm)
 
 
@@ -181,7 +183,10 @@ def _run_in_worker(*job: Any) -> RunRecord:
 @contextlib.contextmanager
 def _ctrl_c_held() -> Iterator[None]:
     """Hold Ctrl-C while pool workers are spawned (they inherit it held, see :func:`_start_worker`);
-    one that came meanwhile is raised on leaving."""
+    one that came meanwhile is raised on leaving. Where signals cannot be held (Windows), it does nothing."""
+    if not _CAN_HOLD_SIGNALS:
+        yield
+        return
     held = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
     try:
         yield
