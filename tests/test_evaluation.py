@@ -154,6 +154,12 @@ def test_cli_evaluate_writes_results_and_refuses_to_overwrite(tmp_path, capsys):
     assert (out / "summary.csv").read_bytes() == before
 
 
+def _with_ctrl_c() -> None:
+    """In the child, before it starts: take Ctrl-C as a terminal's process does, even when the tests
+    run where it is ignored (a shell's background job ignores it, and its children inherit that)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 @pytest.mark.skipif(not Path("/proc/self/task").is_dir(), reason="reads child processes from /proc")
 @pytest.mark.parametrize(
     ("stop", "status"),
@@ -167,7 +173,8 @@ def test_a_stopped_evaluation_ends_its_workers_at_once_and_leaves_no_files(stop,
     scratch.mkdir()
     environment = {**os.environ, "TMPDIR": str(scratch)}
     with open(tmp_path / "stderr.txt", "w") as stderr:
-        parent = subprocess.Popen(command, stderr=stderr, env=environment, start_new_session=True)
+        parent = subprocess.Popen(command, stderr=stderr, env=environment, start_new_session=True,
+                                  preexec_fn=_with_ctrl_c)  # fmt: skip
         deadline = time.monotonic() + 60
         while len(list(scratch.glob("signal_marl-eval-*"))) < 2:  # both workers are in a run
             assert time.monotonic() < deadline, "the evaluation's workers never started their runs"
