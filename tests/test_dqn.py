@@ -625,14 +625,15 @@ def test_reproduce_resumes_an_interrupted_run(trained, tmp_path):
 def test_sigterm_saves_the_training_checkpoint_and_ends_the_collector_workers(entry, tmp_path):
     out = tmp_path / "rep"
     if entry == "recipes/dqn.py":
-        command, training = [sys.executable, str(load_recipe().__file__), "--out", str(out)], out
+        recipe = str(load_recipe().__file__)
+        command, training = [sys.executable, recipe, "--out", str(out), "--set", "checkpoint_every=1"], out
     else:
         command = [sys.executable, "-m", "signal_marl.cli", "reproduce", "--out", str(out), "--quiet"]
         training = out / "training"
     with open(tmp_path / "stderr.txt", "w") as stderr:
         parent = subprocess.Popen(command, stderr=stderr, stdout=subprocess.DEVNULL)
         deadline = time.monotonic() + 180
-        while not (training / "checkpoint.pt").exists():  # the first, after 10 episodes
+        while not (training / "checkpoint.pt").exists():  # the first periodic one
             assert time.monotonic() < deadline, "the training never wrote its first checkpoint"
             time.sleep(0.2)
         time.sleep(1)
