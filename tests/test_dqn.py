@@ -636,14 +636,15 @@ def test_sigterm_saves_the_training_checkpoint_and_ends_the_collector_workers(en
         while not (training / "checkpoint.pt").exists():  # the first periodic one
             assert time.monotonic() < deadline, "the training never wrote its first checkpoint"
             time.sleep(0.2)
-        time.sleep(1)
         first = load_checkpoint(training / "checkpoint.pt")["counters"]
+        (training / "checkpoint.pt").unlink()  # so the one found after the stop is the stop's
         workers = children(parent.pid)
         parent.send_signal(signal.SIGTERM)
         code = parent.wait(timeout=60)
     assert code == 128 + signal.SIGTERM
     assert "checkpoint saved to" in (tmp_path / "stderr.txt").read_text()
-    assert load_checkpoint(training / "checkpoint.pt")["counters"]["frames"] > first["frames"]
+    # the stop saves what has been collected so far (no new batch may have come in meanwhile)
+    assert load_checkpoint(training / "checkpoint.pt")["counters"]["frames"] >= first["frames"]
     deadline = time.monotonic() + 10
     while any(map(running, workers)) and time.monotonic() < deadline:
         time.sleep(0.2)
