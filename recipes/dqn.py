@@ -6,8 +6,9 @@
 
 Reads top to bottom: configuration, model, exploration, buffer, loss, optimiser, logger, collector,
 loop. Writes ``OUT/checkpoint.pt`` (every few episodes, atomically, and on Ctrl-C or SIGTERM),
-``OUT/training.csv`` and ``OUT/training_curve.png``. The replay buffer is not saved: a resumed run
-refills it for ``replay_start`` decisions before it learns again.
+``OUT/replay.pt`` (the replay buffer, beside each checkpoint), ``OUT/training.csv`` and
+``OUT/training_curve.png``. A resumed run starts from the checkpoint's weights, optimiser, exploration,
+counters and replay buffer, so it learns again at once.
 """
 
 from __future__ import annotations
@@ -201,7 +202,7 @@ def train(config: DQNConfig, out: Path, resume: bool = False, progress: bool = T
     """Run the recipe; return the checkpoint to evaluate (``best.pt`` when validating, else the last).
     A folder that holds a run already is refused unless ``resume``; a resumed run that has all its
     episodes is returned as it is."""
-    checkpoint_path, best_path = out / "checkpoint.pt", out / "best.pt"
+    checkpoint_path, best_path, replay_path = out / "checkpoint.pt", out / "best.pt", out / "replay.pt"
     scenario = signal_marl.spec(config.scenario)  # an unknown scenario fails before anything is written
     if not resume and checkpoint_path.exists():
         raise signal_marl.ConfigurationError(
@@ -259,6 +260,8 @@ def train(config: DQNConfig, out: Path, resume: bool = False, progress: bool = T
         optimiser.load_state_dict(state["optimiser"])
         greedy.load_state_dict(state["exploration"])
         counters = {**counters, **state["counters"]}
+        target_updater.counter = counters["updates"] % config.target_update  # its phase, as if never stopped
+        _restore_replay(buffer, replay_path, config.scenario, counters["frames"])
 
     # -- logger: CSV (and TensorBoard when installed) -----------------------------------------------
     log_path = out / "training.csv"
@@ -270,6 +273,10 @@ def train(config: DQNConfig, out: Path, resume: bool = False, progress: bool = T
     board = _tensorboard(out)
 
     def save(path: Path = checkpoint_path, **counted: int) -> None:
+        if path == checkpoint_path:  # the buffer, by its frame count: a resume takes the one that matches
+            save_checkpoint(replay_path, {
+                "scenario": config.scenario, "frames": counters["frames"], "buffer": buffer.state_dict(),
+            })  # fmt: skip
         save_checkpoint(path, {
             "scenario": config.scenario, "agents": agents, "obs_dim": obs_dim,
             "num_phases": num_phases, "hidden": list(config.hidden),
@@ -480,6 +487,23 @@ def n_step_returns(batch: TensorDictBase, n: int, gamma: float) -> TensorDictBas
     out["next", GROUP, "reward"] = returns
     out["next", GROUP, "steps_to_next_obs"] = exponent
     return out
+
+
+def _restore_replay(buffer: ReplayBuffer, path: Path, scenario: str, frames: int) -> None:
+    """Refill ``buffer`` from the replay file saved with the checkpoint of ``frames`` frames; without
+    one (a run from before replay files, or a file that does not match), say it starts empty."""
+    try:
+        saved = load_checkpoint(path, scenario)
+    except signal_marl.ConfigurationError as error:
+        saved = {"frames": None}
+        reason = str(error)
+    if saved["frames"] == frames:
+        buffer.load_state_dict(saved["buffer"])
+        return
+    if saved["frames"] is not None:
+        reason = f"{path} holds the buffer of frame {saved['frames']}, not the checkpoint's {frames}"
+    print(f"resuming with an empty replay buffer ({reason}); it refills before learning resumes",
+          file=sys.stderr)  # fmt: skip
 
 
 def validate(save, out: Path, scenario: str) -> float:

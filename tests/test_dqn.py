@@ -525,7 +525,7 @@ def test_resume_continues_with_identical_counters_and_weights(trained, tmp_path)
     recipe, out, _ = trained
     copy = tmp_path / "run"
     copy.mkdir()
-    for name in ("checkpoint.pt", "training.csv"):
+    for name in ("checkpoint.pt", "replay.pt", "training.csv"):
         (copy / name).write_bytes((out / name).read_bytes())
     before = load_checkpoint(copy / "checkpoint.pt")
     assert recipe.main(["--out", str(copy), "--resume"]) == 0  # its own 2 episodes, not the preset's 500
@@ -537,7 +537,30 @@ def test_resume_continues_with_identical_counters_and_weights(trained, tmp_path)
     after = load_checkpoint(copy / "checkpoint.pt")
     assert after["counters"]["episodes"] == 3
     assert after["counters"]["frames"] > before["counters"]["frames"]
-    assert [int(r["episode"]) for r in rows(copy / "training.csv")] == [1, 2, 3]
+    log = rows(copy / "training.csv")
+    assert [int(r["episode"]) for r in log] == [1, 2, 3]
+    # the replay buffer came back with the checkpoint, so learning went on at once (one update per
+    # 3 frames) rather than after refilling replay_start (200) frames
+    frames, updates = (int(log[2][key]) - int(log[1][key]) for key in ("frames", "updates"))
+    assert abs(updates - frames / 3) <= 1
+
+
+def test_a_resume_without_its_replay_buffer_says_it_starts_empty(trained, tmp_path, capsys):
+    recipe, out, _ = trained
+    frames = load_checkpoint(out / "checkpoint.pt")["counters"]["frames"]
+    saved = load_checkpoint(out / "replay.pt")
+    assert saved["frames"] == frames
+    buffer = recipe.ReplayBuffer(storage=recipe.LazyTensorStorage(100_000))
+    recipe._restore_replay(buffer, out / "replay.pt", "douglas-70th-v0", frames)
+    assert 0 < len(buffer) == saved["buffer"]["_storage"]["_len"] and capsys.readouterr().err == ""
+    for path, checkpoint_frames, reason in [
+        (tmp_path / "replay.pt", frames, "does not exist"),
+        (out / "replay.pt", frames + 64, f"buffer of frame {frames}, not the checkpoint's {frames + 64}"),
+    ]:  # fmt: skip
+        empty = recipe.ReplayBuffer(storage=recipe.LazyTensorStorage(100_000))
+        recipe._restore_replay(empty, path, "douglas-70th-v0", checkpoint_frames)
+        err = capsys.readouterr().err
+        assert len(empty) == 0 and "resuming with an empty replay buffer" in err and reason in err
 
 
 def test_a_stop_during_validation_leaves_the_episode_to_the_resumed_run(monkeypatch, tmp_path):
