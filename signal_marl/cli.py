@@ -99,7 +99,11 @@ def build_parser() -> argparse.ArgumentParser:
         "--controller", default="max-pressure",
         help=f"{', '.join([*controller_names(), *LOADED_CONTROLLERS])} (default max-pressure)",
     )  # fmt: skip
-    run.add_argument("--checkpoint", default=None, help="trained DQN checkpoint, for --controller dqn")
+    run.add_argument(
+        "--checkpoint",
+        default=None,
+        help="trained DQN checkpoint, for --controller dqn (or clairvoyant-...-over-dqn)",
+    )
     run.add_argument("--demand", default="1700", help="a period (morning/midday/evening), an hour, or train")
     run.add_argument("--seed", type=int, default=0)
     run.set_defaults(handler=_run)
@@ -109,7 +113,8 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument(
         "--controller", action="append", required=True,
         help=f"{', '.join(controller_names())}, dqn (needs --checkpoint), clairvoyant (a bound that knows "
-        "the future; slow; variants clairvoyant[-time-loss][-sight-<metres>m][-end-<seconds>s]) or all "
+        "the future; slow; variants clairvoyant[-time-loss][-sight-<metres>m][-end-<seconds>s][-over-dqn], "
+        "the last over the policy in --checkpoint) or all "
         f"(= {', '.join(BASELINES)}); repeat or comma-separate",
     )  # fmt: skip
     ev.add_argument(
@@ -118,7 +123,11 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--seeds", default="0-9", help="e.g. 0-9, 4 or 0,2,5-7")
     ev.add_argument("--out", required=True, help="folder for the results (must not hold results already)")
     ev.add_argument("--workers", type=int, default=None, help="worker processes (default: one per core)")
-    ev.add_argument("--checkpoint", default=None, help="trained DQN checkpoint, for --controller dqn")
+    ev.add_argument(
+        "--checkpoint",
+        default=None,
+        help="trained DQN checkpoint, for --controller dqn (or clairvoyant-...-over-dqn)",
+    )
     ev.add_argument("--quiet", action="store_true", help="no progress bar")
     ev.set_defaults(handler=_evaluate)
 

@@ -320,7 +320,8 @@ def resolve_controllers(
 ) -> list[Controller]:
     """Controllers from names (``"all"``: the baselines; ``"dqn"``: the policy in ``checkpoint``,
     checked against ``scenario``; ``"clairvoyant"``: the rollout planner's bound, and its variants
-    such as ``"clairvoyant-time-loss-sight-137.9m"``, see :mod:`signal_marl.planning`), controller
+    such as ``"clairvoyant-time-loss-sight-137.9m"`` or ``"clairvoyant-over-dqn"`` (planning over the
+    policy in ``checkpoint``), see :mod:`signal_marl.planning`), controller
     objects or plain policies."""
     items = (
         [controllers]
@@ -340,7 +341,7 @@ def resolve_controllers(
         elif isinstance(item, str) and item.startswith("clairvoyant"):
             from signal_marl.planning import ClairvoyantController
 
-            resolved.append(ClairvoyantController.from_name(item))
+            resolved.append(ClairvoyantController.from_name(item, checkpoint, scenario))
         elif isinstance(item, str):
             resolved.append(make_controller(item))
         elif isinstance(item, Controller):

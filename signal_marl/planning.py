@@ -7,8 +7,8 @@ the whole process once per candidate plan. Each child continues the identical si
 future arrivals, the same random numbers) for ``horizon_s`` under its plan, adds up its cost over
 that window, sends it to the parent through a pipe and exits. The parent takes the first action of
 the cheapest plan (the base's on a tie). The plans: the base controller's actions (by default the
-paper's fully actuated control); change now; keep, and change at the first decision
-``change_after_s`` seconds on, then follow the base controller.
+paper's fully actuated control, or a trained policy: ``-over-dqn``); change now; keep, and change at
+the first decision ``change_after_s`` seconds on, then follow the base controller.
 
 The cost (``objective``):
 
@@ -30,7 +30,8 @@ rollout keeps only the vehicles on the signal's incoming lanes within ``sight_m`
 (and those past it) at the fork, and removes every later arrival at each of its steps: a planner
 that knows exactly what loops reaching that far upstream could see, and nothing of the future.
 
-It obeys min green, yellow and all-red like every controller (greens do not max out). In the
+It obeys min green, yellow and all-red like every controller; its greens max out when its base's do
+(a trained policy's may; the paper's actuated control times its own max-out). In the
 episode's last half minute, where a window would run past the end, the base controller decides
 alone.
 
@@ -67,6 +68,7 @@ OBJECTIVES = ("stopped-delay", "time-loss")
 """The rollouts' costs; the first is the default."""
 _NAME = re.compile(
     r"clairvoyant(?:-(stopped-delay|time-loss))?(?:-sight-(\d+(?:\.\d+)?)m)?(?:-end-(\d+(?:\.\d+)?)s)?"
+    r"(-over-dqn)?"
 )
 _COST = struct.Struct("d")
 _OPEN_FILES = "/proc/self/fd"
@@ -169,9 +171,7 @@ class ClairvoyantController:
     """Forked rollouts of every plan at every free decision (see the module docstring)."""
 
     decision_s = 1
-    max_out = False
     program = "agent"
-    observation = "paper"
 
     def __init__(
         self,
@@ -186,7 +186,8 @@ class ClairvoyantController:
         """``base`` must decide from its observations and infos alone (as the built-in controllers
         do), so that it acts the same in the parent and in every child; ``rollout_timeout_s`` bounds
         the wait for one child (a rollout that hangs fails the run instead); ``objective``,
-        ``sight_m`` and ``end_charge_s`` as in the module docstring."""
+        ``sight_m`` and ``end_charge_s`` as in the module docstring. The planner reads its base's
+        observation and maxes out its greens when its base does."""
         after = tuple(change_after_s)
         if not horizon_s > 0:
             raise ConfigurationError(f"horizon_s must be > 0, got {horizon_s}")
@@ -214,8 +215,9 @@ class ClairvoyantController:
             + (f"-sight-{self.sight_m:g}m" if self.sight_m is not None else "")
             + (f"-end-{self.end_charge_s:g}s" if self.end_charge_s else "")
         )
-        """``clairvoyant``, with the objective, the sight and the end charge when not the defaults
-        (``clairvoyant-time-loss-sight-137.9m-end-5s``), so that variants can share one evaluation."""
+        """``clairvoyant``, with the objective, the sight, the end charge and the base when not the
+        defaults (``clairvoyant-time-loss-sight-137.9m-end-5s-over-dqn``), so that variants can share
+        one evaluation."""
         self.horizon_s = float(horizon_s)
         self.rollout_timeout_s = float(rollout_timeout_s)
         self.base = base if base is not None else ActuatedController()
@@ -223,25 +225,39 @@ class ClairvoyantController:
             raise ConfigurationError(
                 f"the base controller must decide every second through the agent; got {self.base.name!r}"
             )
+        if self.base.name != "actuated":
+            self.name += f"-over-{self.base.name}"
+        self.observation, self.max_out = self.base.observation, self.base.max_out
         self.plans: tuple[float | None, ...] = (None, *sorted(set(after)))
         """``None``: the base controller's actions; a number: keep, change that many seconds on. On a
         tie the earlier plan wins (the base first)."""
         self._rollout: _Rollout | None = None
 
     @classmethod
-    def from_name(cls, name: str) -> ClairvoyantController:
-        """The planner a :attr:`name` stands for (``"clairvoyant-time-loss-sight-137.9m-end-5s"``)."""
+    def from_name(
+        cls, name: str, checkpoint: str | os.PathLike | None = None, scenario_id: str | None = None
+    ) -> ClairvoyantController:
+        """The planner a :attr:`name` stands for (``"clairvoyant-time-loss-sight-137.9m-end-5s"``);
+        ``-over-dqn`` plans over the trained policy in ``checkpoint`` (checked against ``scenario_id``)."""
         match = _NAME.fullmatch(name)
         if match is None:
             raise ConfigurationError(
                 f"unknown clairvoyant planner {name!r}: use clairvoyant[-time-loss][-sight-<metres>m]"
-                "[-end-<seconds>s], e.g. clairvoyant-time-loss-sight-137.9m"
+                "[-end-<seconds>s][-over-dqn], e.g. clairvoyant-time-loss-sight-137.9m"
             )
-        objective, sight, end = match.groups()
+        objective, sight, end, over_dqn = match.groups()
+        base = None
+        if over_dqn:
+            if checkpoint is None:
+                raise ConfigurationError(f"controller {name!r} needs a checkpoint (--checkpoint PATH)")
+            from signal_marl.dqn import DQNController  # torch only when a trained policy is asked for
+
+            base = DQNController(checkpoint, scenario_id)
         return cls(
             objective=objective or OBJECTIVES[0],
             sight_m=None if sight is None else float(sight),
             end_charge_s=0.0 if end is None else float(end),
+            base=base,
         )
 
     def reset(self, context: ControllerContext) -> None:

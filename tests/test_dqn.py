@@ -472,6 +472,22 @@ def test_the_dqn_controller_takes_max_out_from_its_checkpoint(trained, tmp_path)
     assert DQNController(tmp_path / "older.pt").max_out is False
 
 
+def test_a_planner_over_a_checkpoint_plans_with_its_policy(trained, tmp_path):
+    from signal_marl.evaluation import resolve_controllers
+
+    _, _, checkpoint = trained
+    [planner] = resolve_controllers("clairvoyant-time-loss-over-dqn", checkpoint, "douglas-70th-v0")
+    assert isinstance(planner.base, DQNController) and planner.name == "clairvoyant-time-loss-over-dqn"
+    assert (planner.observation, planner.max_out) == ("extended", True)  # the default preset's
+    with pytest.raises(ConfigurationError, match="trained on 'douglas-70th-v0', not 'arterial-3-v0'"):
+        resolve_controllers("clairvoyant-over-dqn", checkpoint, "arterial-3-v0")
+    payload = load_checkpoint(checkpoint)
+    payload["config"]["decision_s"] = None  # the paper preset's 3 s steps
+    save_checkpoint(tmp_path / "paper.pt", payload)
+    with pytest.raises(ConfigurationError, match="must decide every second"):
+        resolve_controllers("clairvoyant-over-dqn", tmp_path / "paper.pt")
+
+
 def test_a_tiny_run_trains_the_shared_policy_of_a_corridor(tmp_path):
     recipe = load_recipe()
     config = tiny_config(recipe, scenario="arterial-3-v0", episodes=1, replay_start=300)

@@ -220,8 +220,21 @@ def test_a_planner_is_named_by_its_settings(name, objective, sight_m, end_charge
     assert ClairvoyantController(objective=objective, sight_m=sight_m, end_charge_s=end_charge_s).name == name
 
 
+def test_a_planner_reads_and_maxes_out_as_its_base_does():
+    planner = ClairvoyantController()  # over the paper's actuated control, which times its own max-out
+    assert (planner.observation, planner.max_out) == ("paper", False)
+    with pytest.raises(ConfigurationError, match="'clairvoyant-over-dqn' needs a checkpoint"):
+        resolve_controllers("clairvoyant-over-dqn")
+
+
 @pytest.mark.parametrize(
-    "name", ["clairvoyant-sight-far", "clairvoyant-end-5s-sight-100m", "clairvoyant-end-s"]
+    "name",
+    [
+        "clairvoyant-sight-far",
+        "clairvoyant-end-5s-sight-100m",
+        "clairvoyant-end-s",
+        "clairvoyant-over-dqn-end-5s",
+    ],
 )
 def test_a_malformed_planner_name_is_refused(name):
     with pytest.raises(ConfigurationError, match=r"use clairvoyant\[-time-loss\]\[-sight-<metres>m\]\[-end-"):
