@@ -333,15 +333,15 @@ def resolve_controllers(
         if item == "all":
             resolved += [make_controller(name) for name in BASELINES]
         elif item == "dqn":
-            if checkpoint is None:
-                raise ConfigurationError("controller 'dqn' needs a checkpoint (--checkpoint PATH)")
-            from signal_marl.dqn import DQNController
-
-            resolved.append(DQNController(checkpoint, scenario))
+            resolved.append(_trained(item, checkpoint, scenario))
         elif isinstance(item, str) and item.startswith("clairvoyant"):
             from signal_marl.planning import ClairvoyantController
 
-            resolved.append(ClairvoyantController.from_name(item, checkpoint, scenario))
+            stem, over, base = item.partition("-over-")
+            if over and base == "dqn":  # over the trained policy instead of actuated control
+                resolved.append(ClairvoyantController.from_name(stem, _trained(item, checkpoint, scenario)))
+            else:
+                resolved.append(ClairvoyantController.from_name(item))
         elif isinstance(item, str):
             resolved.append(make_controller(item))
         elif isinstance(item, Controller):
@@ -351,6 +351,15 @@ def resolve_controllers(
         else:
             raise ConfigurationError(f"not a controller, controller name or policy: {item!r}")
     return resolved
+
+
+def _trained(name: str, checkpoint: Path | str | None, scenario: str | None) -> Controller:
+    """The policy trained into ``checkpoint``, which controller ``name`` needs."""
+    if checkpoint is None:
+        raise ConfigurationError(f"controller {name!r} needs a checkpoint (--checkpoint PATH)")
+    from signal_marl.dqn import DQNController
+
+    return DQNController(checkpoint, scenario)
 
 
 def _picklable(obj: Any) -> bool:

@@ -68,7 +68,6 @@ OBJECTIVES = ("stopped-delay", "time-loss")
 """The rollouts' costs; the first is the default."""
 _NAME = re.compile(
     r"clairvoyant(?:-(stopped-delay|time-loss))?(?:-sight-(\d+(?:\.\d+)?)m)?(?:-end-(\d+(?:\.\d+)?)s)?"
-    r"(-over-dqn)?"
 )
 _COST = struct.Struct("d")
 _OPEN_FILES = "/proc/self/fd"
@@ -234,25 +233,16 @@ class ClairvoyantController:
         self._rollout: _Rollout | None = None
 
     @classmethod
-    def from_name(
-        cls, name: str, checkpoint: str | os.PathLike | None = None, scenario_id: str | None = None
-    ) -> ClairvoyantController:
-        """The planner a :attr:`name` stands for (``"clairvoyant-time-loss-sight-137.9m-end-5s"``);
-        ``-over-dqn`` plans over the trained policy in ``checkpoint`` (checked against ``scenario_id``)."""
+    def from_name(cls, name: str, base: Controller | None = None) -> ClairvoyantController:
+        """The planner a :attr:`name` stands for (``"clairvoyant-time-loss-sight-137.9m-end-5s"``),
+        over ``base`` (default: the paper's actuated control)."""
         match = _NAME.fullmatch(name)
         if match is None:
             raise ConfigurationError(
                 f"unknown clairvoyant planner {name!r}: use clairvoyant[-time-loss][-sight-<metres>m]"
                 "[-end-<seconds>s][-over-dqn], e.g. clairvoyant-time-loss-sight-137.9m"
             )
-        objective, sight, end, over_dqn = match.groups()
-        base = None
-        if over_dqn:
-            if checkpoint is None:
-                raise ConfigurationError(f"controller {name!r} needs a checkpoint (--checkpoint PATH)")
-            from signal_marl.dqn import DQNController  # torch only when a trained policy is asked for
-
-            base = DQNController(checkpoint, scenario_id)
+        objective, sight, end = match.groups()
         return cls(
             objective=objective or OBJECTIVES[0],
             sight_m=None if sight is None else float(sight),
