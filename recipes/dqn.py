@@ -362,7 +362,8 @@ def train(config: DQNConfig, out: Path, resume: bool = False, progress: bool = T
     finally:
         collector.shutdown()
         bar.close()
-    save()
+    if counters["episodes"] % config.checkpoint_every:  # else the last episode's periodic save holds this
+        save()
     draw_training_curve(config, out)
     return best_path if best_path.exists() else checkpoint_path
 
@@ -495,12 +496,11 @@ def _restore_replay(buffer: ReplayBuffer, path: Path, scenario: str, frames: int
     try:
         saved = load_checkpoint(path, scenario)
     except signal_marl.ConfigurationError as error:
-        saved = {"frames": None}
         reason = str(error)
-    if saved["frames"] == frames:
-        buffer.load_state_dict(saved["buffer"])
-        return
-    if saved["frames"] is not None:
+    else:
+        if saved["frames"] == frames:
+            buffer.load_state_dict(saved["buffer"])
+            return
         reason = f"{path} holds the buffer of frame {saved['frames']}, not the checkpoint's {frames}"
     print(f"resuming with an empty replay buffer ({reason}); it refills before learning resumes",
           file=sys.stderr)  # fmt: skip

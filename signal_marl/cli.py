@@ -85,6 +85,9 @@ def _reproduce(args: argparse.Namespace) -> int:
     return 0
 
 
+_CHECKPOINT_HELP = "trained DQN checkpoint, for --controller dqn (or clairvoyant-...-over-dqn)"
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="signal-marl",
@@ -99,11 +102,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--controller", default="max-pressure",
         help=f"{', '.join([*controller_names(), *LOADED_CONTROLLERS])} (default max-pressure)",
     )  # fmt: skip
-    run.add_argument(
-        "--checkpoint",
-        default=None,
-        help="trained DQN checkpoint, for --controller dqn (or clairvoyant-...-over-dqn)",
-    )
+    run.add_argument("--checkpoint", default=None, help=_CHECKPOINT_HELP)
     run.add_argument("--demand", default="1700", help="a period (morning/midday/evening), an hour, or train")
     run.add_argument("--seed", type=int, default=0)
     run.set_defaults(handler=_run)
@@ -123,11 +122,7 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--seeds", default="0-9", help="e.g. 0-9, 4 or 0,2,5-7")
     ev.add_argument("--out", required=True, help="folder for the results (must not hold results already)")
     ev.add_argument("--workers", type=int, default=None, help="worker processes (default: one per core)")
-    ev.add_argument(
-        "--checkpoint",
-        default=None,
-        help="trained DQN checkpoint, for --controller dqn (or clairvoyant-...-over-dqn)",
-    )
+    ev.add_argument("--checkpoint", default=None, help=_CHECKPOINT_HELP)
     ev.add_argument("--quiet", action="store_true", help="no progress bar")
     ev.set_defaults(handler=_evaluate)
 
