@@ -121,7 +121,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     ev.add_argument("--seeds", default="0-9", help="e.g. 0-9, 4 or 0,2,5-7")
     ev.add_argument("--out", required=True, help="folder for the results (must not hold results already)")
-    ev.add_argument("--workers", type=int, default=None, help="worker processes (default: one per core)")
+    ev.add_argument(
+        "--workers",
+        type=int,
+        default=None,
+        help="worker processes (default: one per core; 0: run in this process)",
+    )
     ev.add_argument("--checkpoint", default=None, help=_CHECKPOINT_HELP)
     ev.add_argument("--quiet", action="store_true", help="no progress bar")
     ev.set_defaults(handler=_evaluate)
@@ -142,7 +147,9 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--checkpoint", default=None, help="skip training: evaluate this checkpoint")
     rep.add_argument("--preset", default="default", choices=("default", "paper"))
     rep.add_argument("--seeds", default=EVALUATION_SEEDS, help="evaluation seeds (held out from training)")
-    rep.add_argument("--workers", type=int, default=None)
+    rep.add_argument(
+        "--workers", type=int, default=None, help="evaluation worker processes (default: one per core)"
+    )
     rep.add_argument("--quiet", action="store_true")
     rep.add_argument(
         "--resume", action="store_true",

@@ -31,6 +31,7 @@ import traceback
 import xml.etree.ElementTree as ET
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from multiprocessing import get_context
 from pathlib import Path
@@ -385,7 +386,9 @@ def evaluate(
     ``controllers`` is a name (``"actuated"``, ``"all"`` for the five baselines), a
     :class:`~signal_marl.controllers.Controller`, a ``policy(observations, infos)`` callable, or a list
     of those; ``"dqn"`` is the policy trained into ``checkpoint``. Runs go to ``workers`` processes
-    (default: one per core); controllers that cannot be pickled run in this process.
+    (default: one per core; ``0``: none, every run in this process); controllers that cannot be
+    pickled run in this process. Workers start by importing the main module: a script calls this
+    under ``if __name__ == "__main__":``.
     """
     scenario_spec = spec(scenario)
     resolved = resolve_controllers(controllers, checkpoint, scenario)
@@ -399,6 +402,8 @@ def evaluate(
     seed_list = parse_seeds(seeds) if isinstance(seeds, str) else sorted(set(int(s) for s in seeds))
     if not seed_list:
         raise ConfigurationError("no seeds to evaluate")
+    if workers is not None and workers < 0:
+        raise ConfigurationError(f"workers must be >= 0 (0: every run in this process), got {workers}")
     out = Path(out_dir) if out_dir is not None else None
     if out is not None:
         existing = [name for name in RESULT_FILES if (out / name).exists()]
@@ -410,7 +415,7 @@ def evaluate(
     runs: dict[tuple[int, str, int], RunRecord] = {}
     failures: list[tuple[str, str, int, str]] = []
     bar = _progress(len(jobs), progress)
-    in_pool = {id(c): _picklable(c) for c in resolved}
+    in_pool = {id(c): workers != 0 and _picklable(c) for c in resolved}
     parallel = [j for j in jobs if in_pool[id(j[0])]]
     local = [j for j in jobs if not in_pool[id(j[0])]]
     index = {id(c): k for k, c in enumerate(resolved)}
@@ -425,6 +430,11 @@ def evaluate(
                     c, _, p, s = futures[future]
                     try:
                         runs[(index[id(c)], p, s)] = future.result()
+                    except BrokenProcessPool as exc:
+                        if runs or failures:  # a worker died mid-evaluation: what finished is kept
+                            failures.append((c.name, p, s, _describe(exc)))
+                        else:
+                            raise SimulationError(_NO_WORKER_STARTED) from exc
                     except Exception as exc:  # noqa: BLE001 - a failed seed is reported, the rest kept
                         failures.append((c.name, p, s, _describe(exc)))
                     bar.update(1)
@@ -481,6 +491,13 @@ def delay_floor(
         {"period": period, "seed": seed, "floor_delay_s": _mean(delays.values()), "vehicles": len(delays)}
         for (period, seed), delays in lowest.items()
     ]
+
+
+_NO_WORKER_STARTED = (
+    "the evaluation's worker processes ended before any run finished (their error is printed above). "
+    "Workers start by importing the main module: in a script, call evaluate() under "
+    '`if __name__ == "__main__":`, or pass workers=0 to run in this process'
+)
 
 
 def _describe(exc: BaseException) -> str:

@@ -615,31 +615,10 @@ def test_bad_checkpoints_are_refused(trained, tmp_path):
         load_checkpoint(tmp_path / "missing.pt")
 
 
-def test_reproduce_with_a_checkpoint_writes_the_report(trained, tmp_path):
+def test_reproduce_resumes_an_interrupted_run_and_writes_the_report(trained, tmp_path):
     from signal_marl.report import reproduce
 
-    _, _, checkpoint = trained
-    report = reproduce(tmp_path / "rep", checkpoint=checkpoint, seeds="0", progress=False)
-    text = report.read_text()
-    assert "## Targets (mean delay per vehicle)" in text
-    for period in ("morning", "midday", "evening"):
-        assert f"| {period} |" in text
-    assert "delay_by_controller.png" in text and "## Wall time per stage" in text
-    assert "*dqn: time-weighted histogram of the queue length per direction group, all seeds.*" in text
-    assert "\n### Mean delay per vehicle (s)\n" in text  # the comparison's tables sit under its heading
-    assert "## Delay the signal causes" in text
-    (floor,) = [r for r in rows(tmp_path / "rep" / "evaluation" / "floor.csv") if r["period"] == "evening"]
-    assert 0 < float(floor["floor_delay_s"]) < 15
-    controllers = {r["controller"] for r in rows(tmp_path / "rep" / "evaluation" / "summary.csv")}
-    assert controllers == {"dqn", "pretimed", "webster", "actuated", "sumo-actuated", "max-pressure"}
-    with pytest.raises(ConfigurationError, match="already holds a report"):
-        reproduce(tmp_path / "rep", checkpoint=checkpoint, seeds="0", progress=False)
-
-
-def test_reproduce_resumes_an_interrupted_run(trained, tmp_path):
-    from signal_marl.report import reproduce
-
-    _, out, _ = trained
+    _, out, checkpoint = trained
     rep = tmp_path / "rep"
     with pytest.raises(ConfigurationError, match=r"nothing to resume in .*no training checkpoint"):
         reproduce(rep, seeds="0", progress=False, resume=True)
@@ -652,11 +631,22 @@ def test_reproduce_resumes_an_interrupted_run(trained, tmp_path):
     with pytest.raises(ConfigurationError, match="continue it with --resume"):
         reproduce(rep, episodes=2, seeds="0", progress=False)
     report = reproduce(rep, seeds="0", progress=False, resume=True)  # its 2 episodes, not the preset's
-    assert "## Targets (mean delay per vehicle)" in report.read_text()
-    assert "| training, resumed |" in report.read_text()
+    text = report.read_text()
+    assert "| training, resumed |" in text
     assert {name: (rep / "training" / name).read_bytes() for name in before} == before  # finished: kept
+    assert "## Targets (mean delay per vehicle)" in text
+    for period in ("morning", "midday", "evening"):
+        assert f"| {period} |" in text
+    assert "delay_by_controller.png" in text and "## Wall time per stage" in text
+    assert "*dqn: time-weighted histogram of the queue length per direction group, all seeds.*" in text
+    assert "\n### Mean delay per vehicle (s)\n" in text  # the comparison's tables sit under its heading
+    assert "## Delay the signal causes" in text
+    (floor,) = [r for r in rows(rep / "evaluation" / "floor.csv") if r["period"] == "evening"]
+    assert 0 < float(floor["floor_delay_s"]) < 15
     controllers = {r["controller"] for r in rows(rep / "evaluation" / "summary.csv")}
     assert controllers == {"dqn", "pretimed", "webster", "actuated", "sumo-actuated", "max-pressure"}
+    with pytest.raises(ConfigurationError, match="already holds a report"):
+        reproduce(rep, checkpoint=checkpoint, seeds="0", progress=False)
 
 
 @pytest.mark.skipif(not Path("/proc/self/task").is_dir(), reason="reads child processes from /proc")

@@ -119,10 +119,24 @@ def test_a_multi_seed_evaluation_reproduces_identical_numbers():
         return [{k: v for k, v in row.items() if k != "wall_s"} for row in result.summary]
 
     first = evaluate("actuated", periods="midday", seeds="0-2", progress=False)
-    again = evaluate("actuated", periods="midday", seeds=[2, 1, 0], progress=False)
+    again = evaluate("actuated", periods="midday", seeds=[2, 1, 0], progress=False, workers=0)  # here
     assert numbers(first) == numbers(again)
     assert [r["seed"] for r in first.summary] == [0, 1, 2]
     assert len({r["mean_delay_s"] for r in first.summary}) == 3  # different seeds, different demand
+
+
+def test_a_script_without_a_main_guard_is_told_how_to_run_its_workers(tmp_path):
+    script = tmp_path / "unguarded.py"  # the workers import it, and so evaluate again while starting
+    script.write_text('import signal_marl\n\nsignal_marl.evaluate("actuated", periods="midday", seeds="0")\n')
+    done = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 1
+    (error,) = [line for line in done.stderr.splitlines() if line.startswith("signal_marl.errors.")]
+    assert error.startswith("signal_marl.errors.SimulationError: the evaluation's worker processes ended")
+    assert 'under `if __name__ == "__main__":`, or pass workers=0' in error
+    with pytest.raises(
+        ConfigurationError, match=r"workers must be >= 0 \(0: every run in this process\), got -1"
+    ):
+        evaluate("actuated", periods="midday", seeds="0", workers=-1)
 
 
 def test_cli_evaluate_writes_results_and_refuses_to_overwrite(tmp_path, capsys):
@@ -226,6 +240,23 @@ def test_a_failing_seed_is_reported_and_the_others_are_kept(tmp_path):
         assert "controller broke on purpose" in handle.read()
     with open(out / "summary.csv") as handle:
         assert [row["seed"] for row in csv.DictReader(handle)] == ["0", "2"]
+
+
+class DiesOnSeedOne(KeepPhaseZero):
+    """Ends its worker process abruptly in the run for seed 1 (as a crash would)."""
+
+    name = "dies-on-seed-1"
+
+    def reset(self, context):
+        if context.seed == 1:
+            os._exit(1)
+
+
+def test_a_worker_that_dies_loses_no_finished_run(tmp_path):
+    result = evaluate(DiesOnSeedOne(), periods="morning", seeds="0-1", workers=1, progress=False)
+    assert [r["seed"] for r in result.summary] == [0]
+    assert [(f[0], f[2]) for f in result.failures] == [("dies-on-seed-1", 1)]
+    assert "BrokenProcessPool" in result.failures[0][3]
 
 
 @pytest.mark.parametrize(
