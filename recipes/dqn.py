@@ -41,7 +41,7 @@ from tqdm.auto import tqdm
 import signal_marl
 from signal_marl.dqn import GROUP, build_policy, load_checkpoint, observation_scale, save_checkpoint
 from signal_marl.errors import closest_hint
-from signal_marl.observation import reads_presence
+from signal_marl.observation import mirror_symmetries, reads_presence
 from signal_marl.torchrl_env import training_env
 
 
@@ -69,6 +69,10 @@ class DQNConfig:
     double_dqn: bool = False
     dueling: bool = False
     """A dueling head (state value plus the actions' advantages; see :class:`signal_marl.dqn.ScaledMLP`)."""
+    mirror: bool = False
+    """Average the Q-values over the mirror images of each junction (each phase's two opposing
+    approaches swapped or not; see :func:`signal_marl.observation.mirror_symmetries`), so that
+    approaches alike are treated alike and each transition teaches every image of itself."""
     n_step: int = 1
     """Decisions summed into each TD target's reward before bootstrapping (1: one-step TD). Windows
     stop at an episode's end and at the end of a collected batch (shorter there, still exact)."""
@@ -177,6 +181,18 @@ def make_loss(policy: TensorDictSequential, config: DQNConfig) -> tuple[DQNLoss,
     return loss, HardUpdate(loss, value_network_update_interval=config.target_update)
 
 
+def _mirror_symmetries(phase_lanes: dict, num_lanes: int, observation: str) -> list[list[int]]:
+    """The mirror images the shared network averages over: every agent's must be the same."""
+    images = {agent: mirror_symmetries(lanes, num_lanes, observation) for agent, lanes in phase_lanes.items()}
+    first = next(iter(images.values()))
+    if any(other != first for other in images.values()):
+        raise signal_marl.ConfigurationError(
+            f"mirror needs every signal's phases to serve the same lanes of its observation, got "
+            f"{phase_lanes}"
+        )
+    return first
+
+
 def started_episodes(out: Path) -> int | None:
     """The episodes the training run in ``out`` was started for (``None``: there is none)."""
     path = out / "checkpoint.pt"
@@ -230,9 +246,12 @@ def train(config: DQNConfig, out: Path, resume: bool = False, progress: bool = T
     obs_dim = probe.observation_spec[GROUP, "observation"].shape[-1]
     action_spec = probe.full_action_spec[GROUP, "action"]
     agents = list(probe.agent_ids)
+    symmetries = (
+        _mirror_symmetries(probe.core.phase_lanes, num_lanes, config.observation) if config.mirror else None
+    )
     probe.close()
     scale = observation_scale(num_lanes, num_phases, config.observation) if config.normalise else None
-    policy = build_policy(obs_dim, config.hidden, scale, config.dueling)
+    policy = build_policy(obs_dim, config.hidden, scale, config.dueling, symmetries)
 
     # -- exploration: epsilon-greedy, 1 -> 0.005 over 20,000 frames --------------------------------
     greedy = EGreedyModule(
@@ -279,7 +298,7 @@ def train(config: DQNConfig, out: Path, resume: bool = False, progress: bool = T
             })  # fmt: skip
         save_checkpoint(path, {
             "scenario": config.scenario, "agents": agents, "obs_dim": obs_dim,
-            "num_phases": num_phases, "hidden": list(config.hidden),
+            "num_phases": num_phases, "hidden": list(config.hidden), "symmetries": symmetries,
             "config": dataclasses.asdict(config), "policy": policy.state_dict(), "loss": loss.state_dict(),
             "optimiser": optimiser.state_dict(), "exploration": greedy.state_dict(),
             "counters": {**counters, **counted},

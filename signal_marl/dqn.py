@@ -57,13 +57,24 @@ class ScaledMLP(nn.Module):
     doubled into two streams, one giving the state value ``V`` and one the actions' advantages ``A``;
     ``Q = V + A - mean(A)``. The value of a state, which dwarfs the difference between keeping and
     changing, is then learnt by every update, whichever action it took.
+
+    ``symmetries`` (observation permutations, see
+    :func:`~signal_marl.observation.mirror_symmetries`): the Q-values are the mean over the
+    observation seen through each, so states that are mirror images of each other get the same
+    values, and every transition teaches the network each of its mirror images.
     """
 
     def __init__(
-        self, obs_dim: int, hidden: Sequence[int], scale: torch.Tensor | None, dueling: bool = False
+        self,
+        obs_dim: int,
+        hidden: Sequence[int],
+        scale: torch.Tensor | None,
+        dueling: bool = False,
+        symmetries: Sequence[Sequence[int]] | None = None,
     ) -> None:
         super().__init__()
         self.register_buffer("scale", torch.ones(obs_dim) if scale is None else scale.clone().float())
+        self.register_buffer("symmetries", torch.tensor(symmetries) if symmetries else None, persistent=False)
         self.dueling = dueling
         if not dueling:
             self.mlp = MLP(
@@ -83,7 +94,13 @@ class ScaledMLP(nn.Module):
         )
 
     def forward(self, observation: torch.Tensor) -> torch.Tensor:
-        features = self.mlp(observation / self.scale)
+        scaled = observation / self.scale
+        if self.symmetries is None:
+            return self._q_values(scaled)
+        return self._q_values(scaled[..., self.symmetries]).mean(-2)  # [..., symmetry, entry]
+
+    def _q_values(self, scaled: torch.Tensor) -> torch.Tensor:
+        features = self.mlp(scaled)
         if not self.dueling:
             return features
         advantage = self.advantage(features)
@@ -91,11 +108,16 @@ class ScaledMLP(nn.Module):
 
 
 def build_policy(
-    obs_dim: int, hidden: Sequence[int], scale: torch.Tensor | None, dueling: bool = False
+    obs_dim: int,
+    hidden: Sequence[int],
+    scale: torch.Tensor | None,
+    dueling: bool = False,
+    symmetries: Sequence[Sequence[int]] | None = None,
 ) -> TensorDictSequential:
-    """Q-network followed by TorchRL's greedy ``QValueModule`` (masked by the action mask)."""
+    """Q-network (see :class:`ScaledMLP`) followed by TorchRL's greedy ``QValueModule`` (masked by
+    the action mask)."""
     q_net = TensorDictModule(
-        ScaledMLP(obs_dim, hidden, scale, dueling),
+        ScaledMLP(obs_dim, hidden, scale, dueling, symmetries),
         in_keys=[(GROUP, "observation")],
         out_keys=[(GROUP, "action_value")],
     )
@@ -143,8 +165,9 @@ def load_checkpoint(path: Path, scenario_id: str | None = None) -> dict[str, Any
 def policy_from_checkpoint(payload: Mapping[str, Any]) -> TensorDictSequential:
     """The greedy policy stored in a checkpoint."""
     policy = build_policy(
-        payload["obs_dim"], payload["hidden"], None, payload["config"].get("dueling", False)
-    )
+        payload["obs_dim"], payload["hidden"], None, payload["config"].get("dueling", False),
+        payload.get("symmetries"),
+    )  # fmt: skip
     policy.load_state_dict(payload["policy"])
     return policy.eval()
 

@@ -48,6 +48,9 @@ slice                                      unit    meaning
 
 from __future__ import annotations
 
+import itertools
+from collections.abc import Sequence
+
 import numpy as np
 from gymnasium import spaces
 
@@ -108,3 +111,44 @@ def build_observation(
     parts = [readings.travel_time_s, readings.queue, one_hot, [float(elapsed_green_s)]]
     parts += [np.ravel(getattr(readings, name)) for name in extra_lane_readings(kind)]
     return np.concatenate(parts).astype(np.float32)
+
+
+def lane_permutation(order: Sequence[int], num_phases: int, kind: str = "paper") -> list[int]:
+    """Indices that rearrange an observation lane by lane: ``observation[indices]`` is the observation
+    ``build_observation`` gives when lane ``i``'s readings are those of lane ``order[i]`` (the phase
+    and the elapsed green stay)."""
+    n = len(order)
+    if sorted(order) != list(range(n)):
+        raise ConfigurationError(f"order must be a permutation of range({n}), got {list(order)}")
+    indices = [i for block in range(2) for i in (block * n + lane for lane in order)]
+    indices += range(2 * n, 2 * n + num_phases + 1)
+    start = 2 * n + num_phases + 1
+    for name in extra_lane_readings(kind):
+        width = reading_width(name)
+        indices += [start + lane * width + k for lane in order for k in range(width)]
+        start += n * width
+    return indices
+
+
+def mirror_symmetries(
+    phase_lanes: Sequence[Sequence[int]], num_lanes: int, kind: str = "paper"
+) -> list[list[int]]:
+    """The observation permutations (see :func:`lane_permutation`) of the mirror images of a junction
+    whose every phase serves two opposing approaches: each phase's two lanes swapped or not, every
+    combination (four for a two-phase junction: as it is, west <-> east, north <-> south, both). An
+    isolated junction whose opposing approaches are alike looks the same to its signal in each."""
+    pairs = [tuple(lanes) for lanes in phase_lanes]
+    served = sorted(lane for pair in pairs for lane in pair)
+    if any(len(pair) != 2 for pair in pairs) or served != list(range(num_lanes)):
+        raise ConfigurationError(
+            "mirror symmetry needs every phase to serve two lanes (opposing approaches) and every lane "
+            f"to be served by one phase; the phases serve lanes {[list(pair) for pair in pairs]}"
+        )
+    symmetries = []
+    for swaps in itertools.product((False, True), repeat=len(pairs)):
+        order = list(range(num_lanes))
+        for (a, b), swap in zip(pairs, swaps, strict=True):
+            if swap:
+                order[a], order[b] = b, a
+        symmetries.append(lane_permutation(order, len(pairs), kind))
+    return symmetries

@@ -22,7 +22,7 @@ from signal_marl import ConfigurationError
 from signal_marl.cli import main
 from signal_marl.dqn import DQNController, load_checkpoint, save_checkpoint
 from signal_marl.evaluation import run_one
-from signal_marl.observation import OBSERVATIONS, observation_size
+from signal_marl.observation import OBSERVATIONS, mirror_symmetries, observation_size
 from signal_marl.torchrl_env import GROUP, SignalTorchEnv
 from tests.conftest import children, running
 
@@ -120,6 +120,28 @@ def test_dueling_head_by_hand_and_through_a_checkpoint(tmp_path):
     torch.testing.assert_close(loaded(obs), net(obs))
     with pytest.raises(ValueError, match="dueling needs at least two hidden layers"):
         recipe.make_config("default", dueling=True, hidden=(32,))
+
+
+def test_a_mirrored_network_values_mirror_images_alike_and_keeps_it_through_a_checkpoint(tmp_path):
+    recipe = load_recipe()
+    images = mirror_symmetries([(0, 2), (1, 3)], 4, "extended")
+    obs = torch.rand(6, 1, 19) * 10
+    plain = signal_marl.dqn.build_policy(19, (8, 4), None)[0].module
+    mirrored_policy = signal_marl.dqn.build_policy(19, (8, 4), None, symmetries=images)
+    mirrored = mirrored_policy[0].module
+    mirrored.load_state_dict(plain.state_dict())  # the same weights: only the averaging differs
+    for image in images[1:]:
+        torch.testing.assert_close(mirrored(obs[..., image]), mirrored(obs))
+        assert not torch.allclose(plain(obs[..., image]), plain(obs))
+    by_hand = torch.stack([plain(obs[..., image]) for image in images]).mean(0)
+    torch.testing.assert_close(mirrored(obs), by_hand)
+    config = recipe.make_config("default", mirror=True, hidden=(8, 4))
+    path = tmp_path / "mirror.pt"
+    save_checkpoint(path, {"scenario": "douglas-70th-v0", "obs_dim": 19, "hidden": [8, 4],
+                           "symmetries": images, "config": dataclasses.asdict(config),
+                           "policy": mirrored_policy.state_dict()})  # fmt: skip
+    loaded = signal_marl.dqn.policy_from_checkpoint(load_checkpoint(path))[0].module
+    torch.testing.assert_close(loaded(obs), mirrored(obs))
 
 
 def test_n_step_returns_by_hand():

@@ -9,7 +9,7 @@ import pytest
 
 from signal_marl.detectors import CELLS, LaneReadings
 from signal_marl.errors import ConfigurationError
-from signal_marl.observation import build_observation, observation_space
+from signal_marl.observation import build_observation, lane_permutation, mirror_symmetries, observation_space
 
 
 def readings(
@@ -119,3 +119,37 @@ def test_unknown_observation_kind():
         build_observation(r, phase=0, num_phases=2, elapsed_green_s=5, kind="full")
     with pytest.raises(ConfigurationError, match="observation must be one of"):
         observation_space(2, 2, "full")
+
+
+@pytest.mark.parametrize("kind", ["paper", "extended", "timed", "radar"])
+def test_a_lane_permutation_is_the_observation_of_the_permuted_readings(kind):
+    rng = np.random.default_rng(0)
+    r = readings(*(rng.integers(0, 20, 4) for _ in range(6)))
+    r = replace(r, cells=rng.integers(0, 5, (4, CELLS)).astype(float))
+    order = [2, 3, 0, 1]  # lane i reads what lane order[i] read
+
+    def permuted(values):
+        return None if values is None else np.asarray(values)[order]
+
+    fields = ("queue", "travel_time_s", "presence", "in_zone", "since_arrival_s", "oldest_wait_s", "cells")
+    swapped = replace(r, **{name: permuted(getattr(r, name)) for name in fields})
+    obs = build_observation(r, phase=1, num_phases=2, elapsed_green_s=7, kind=kind)
+    expected = build_observation(swapped, phase=1, num_phases=2, elapsed_green_s=7, kind=kind)
+    np.testing.assert_array_equal(obs[lane_permutation(order, 2, kind)], expected)
+    with pytest.raises(
+        ConfigurationError, match=r"order must be a permutation of range\(4\), got \[0, 0, 1, 2\]"
+    ):
+        lane_permutation([0, 0, 1, 2], 2, kind)
+
+
+def test_the_mirror_images_of_a_two_phase_junction():
+    # the reference junction's lanes E, S, W, N; phase 0 serves E and W, phase 1 S and N
+    images = mirror_symmetries([(0, 2), (1, 3)], 4, "extended")
+    lanes = [[image[k] for k in range(4)] for image in images]  # where each lane's travel time comes from
+    assert lanes == [[0, 1, 2, 3], [0, 3, 2, 1], [2, 1, 0, 3], [2, 3, 0, 1]]
+    assert all(image[8:11] == [8, 9, 10] for image in images)  # phase and elapsed green stay
+    assert images[3][11:] == [13, 14, 11, 12, 17, 18, 15, 16]  # presence, then vehicles in the zone
+    with pytest.raises(ConfigurationError, match=r"every phase to serve two lanes.*\[\[0, 1, 2\], \[3\]\]"):
+        mirror_symmetries([(0, 1, 2), (3,)], 4)
+    with pytest.raises(ConfigurationError, match="every lane to be served by one phase"):
+        mirror_symmetries([(0, 2), (0, 2)], 4)
