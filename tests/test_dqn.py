@@ -142,6 +142,14 @@ def test_a_mirrored_network_values_mirror_images_alike_and_keeps_it_through_a_ch
                            "policy": mirrored_policy.state_dict()})  # fmt: skip
     loaded = signal_marl.dqn.policy_from_checkpoint(load_checkpoint(path))[0].module
     torch.testing.assert_close(loaded(obs), mirrored(obs))
+    # one network for every signal: their phases must serve the same lanes of their observations
+    assert (
+        recipe._mirror_symmetries({"J1": ((0, 2), (1, 3)), "J2": ((0, 2), (1, 3))}, 4, "extended") == images
+    )
+    with pytest.raises(
+        ConfigurationError, match="mirror needs every signal's phases to serve the same lanes"
+    ):
+        recipe._mirror_symmetries({"J1": ((0, 2), (1, 3)), "J2": ((0, 1), (2, 3))}, 4, "paper")
 
 
 def test_n_step_returns_by_hand():
