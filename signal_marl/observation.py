@@ -120,7 +120,7 @@ def lane_permutation(order: Sequence[int], num_phases: int, kind: str = "paper")
     n = len(order)
     if sorted(order) != list(range(n)):
         raise ConfigurationError(f"order must be a permutation of range({n}), got {list(order)}")
-    indices = [i for block in range(2) for i in (block * n + lane for lane in order)]
+    indices = [block * n + lane for block in range(2) for lane in order]  # travel times, queues
     indices += range(2 * n, 2 * n + num_phases + 1)
     start = 2 * n + num_phases + 1
     for name in extra_lane_readings(kind):
