@@ -25,29 +25,32 @@ from torchrl.modules import MLP, QValueModule
 
 from signal_marl.controllers import ControllerContext
 from signal_marl.errors import ConfigurationError
-from signal_marl.observation import extra_lane_readings, reading_width
+from signal_marl.observation import block_size, observation_blocks
 from signal_marl.signals import KEEP
 
 GROUP = "agents"
 CHECKPOINT_FORMAT = "signal_marl.dqn/1"
 
 
-_READING_SCALE = {
+_BLOCK_SCALE = {
+    "travel_time_s": 60.0,
+    "queue": 10.0,
+    "phase": 1.0,
+    "elapsed_green_s": 60.0,
     "presence": 5.0,
     "in_zone": 10.0,
     "since_arrival_s": 10.0,
     "oldest_wait_s": 60.0,
     "cells": 3.0,
 }
-"""Divisor of each appended per-lane reading (see :data:`~signal_marl.observation.EXTRA_LANE_READINGS`)."""
+"""Divisor of each observation block (see :func:`~signal_marl.observation.observation_blocks`)."""
 
 
 def observation_scale(num_lanes: int, num_phases: int, kind: str = "paper") -> torch.Tensor:
     """Per-entry divisor that brings every observation entry to order one (see :mod:`observation`)."""
-    scale = [60.0] * num_lanes + [10.0] * num_lanes + [1.0] * num_phases + [60.0]
-    for name in extra_lane_readings(kind):
-        scale += [_READING_SCALE[name]] * (num_lanes * reading_width(name))
-    return torch.tensor(scale)
+    blocks = observation_blocks(num_phases, kind)
+    scale = [[_BLOCK_SCALE[block.name]] * block_size(block, num_lanes) for block in blocks]
+    return torch.tensor([entry for run in scale for entry in run])
 
 
 class ScaledMLP(nn.Module):

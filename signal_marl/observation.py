@@ -48,8 +48,10 @@ slice                                      unit    meaning
 
 from __future__ import annotations
 
+import functools
 import itertools
 from collections.abc import Sequence
+from typing import NamedTuple
 
 import numpy as np
 from gymnasium import spaces
@@ -89,10 +91,36 @@ def reading_width(name: str) -> int:
     return CELLS if name == "cells" else 1
 
 
+class Block(NamedTuple):
+    """A run of observation entries: ``width`` per lane of the :class:`LaneReadings` field ``name``
+    (lane by lane), or, for the signal's own state (``per_lane=False``), ``width`` in all."""
+
+    name: str
+    width: int
+    per_lane: bool = True
+
+
+@functools.cache
+def observation_blocks(num_phases: int, kind: str = "paper") -> tuple[Block, ...]:
+    """The blocks of layout ``kind``, in order: the one description of the tables above that
+    building, sizing, scaling and permuting an observation all follow."""
+    return (
+        Block("travel_time_s", 1),
+        Block("queue", 1),
+        Block("phase", num_phases, per_lane=False),
+        Block("elapsed_green_s", 1, per_lane=False),
+        *(Block(name, reading_width(name)) for name in extra_lane_readings(kind)),
+    )
+
+
+def block_size(block: Block, num_lanes: int) -> int:
+    """Entries of ``block`` in the observation of an agent with ``num_lanes`` lanes."""
+    return block.width * num_lanes if block.per_lane else block.width
+
+
 def observation_size(num_lanes: int, num_phases: int, kind: str = "paper") -> int:
     """Number of entries of an agent's observation."""
-    per_lane = 2 + sum(map(reading_width, extra_lane_readings(kind)))
-    return per_lane * num_lanes + num_phases + 1
+    return sum(block_size(block, num_lanes) for block in observation_blocks(num_phases, kind))
 
 
 def observation_space(num_lanes: int, num_phases: int, kind: str = "paper") -> spaces.Box:
@@ -108,8 +136,11 @@ def build_observation(
     presence and vehicles in the zone; ``timed``, also the two loop timers; ``radar``, the zones)."""
     one_hot = np.zeros(num_phases)
     one_hot[phase] = 1.0
-    parts = [readings.travel_time_s, readings.queue, one_hot, [float(elapsed_green_s)]]
-    parts += [np.ravel(getattr(readings, name)) for name in extra_lane_readings(kind)]
+    own = {"phase": one_hot, "elapsed_green_s": [float(elapsed_green_s)]}
+    parts = [
+        np.ravel(getattr(readings, block.name)) if block.per_lane else own[block.name]
+        for block in observation_blocks(num_phases, kind)
+    ]
     return np.concatenate(parts).astype(np.float32)
 
 
@@ -120,13 +151,13 @@ def lane_permutation(order: Sequence[int], num_phases: int, kind: str = "paper")
     n = len(order)
     if sorted(order) != list(range(n)):
         raise ConfigurationError(f"order must be a permutation of range({n}), got {list(order)}")
-    indices = [block * n + lane for block in range(2) for lane in order]  # travel times, queues
-    indices += range(2 * n, 2 * n + num_phases + 1)
-    start = 2 * n + num_phases + 1
-    for name in extra_lane_readings(kind):
-        width = reading_width(name)
-        indices += [start + lane * width + k for lane in order for k in range(width)]
-        start += n * width
+    indices: list[int] = []
+    for block in observation_blocks(num_phases, kind):
+        start, width = len(indices), block.width
+        if block.per_lane:
+            indices += [start + lane * width + k for lane in order for k in range(width)]
+        else:
+            indices += range(start, start + width)
     return indices
 
 
