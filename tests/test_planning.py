@@ -104,7 +104,10 @@ def test_planning_beats_its_base(runs, planner):
     s = planned.summary
     assert (
         s["controller"]
-        == {"planner": "clairvoyant", "sighted_planner": "clairvoyant-time-loss-sight-137.9m"}[planner]
+        == {
+            "planner": "clairvoyant-at-0s-window-30s",
+            "sighted_planner": "clairvoyant-time-loss-sight-137.9m-at-0s-window-30s",
+        }[planner]
     )
     assert s["vehicles"] == base.summary["vehicles"] == s["arrived"] + s["in_network"]
     assert s["mean_delay_s"] < base.summary["mean_delay_s"] - 0.5
@@ -202,22 +205,41 @@ def test_an_environment_without_true_queues_is_refused():
         planner.act({"C": np.zeros(11)}, {"C": info})
 
 
+SIX_PLANS = (None, 0.0, 3.0, 7.0, 12.0, 20.0)
+
+
 @pytest.mark.parametrize(
-    ("name", "objective", "sight_m", "end_charge_s"),
+    ("name", "objective", "sight_m", "end_charge_s", "plans", "horizon_s"),
     [
-        ("clairvoyant", "stopped-delay", None, 0.0),
-        ("clairvoyant-time-loss", "time-loss", None, 0.0),
-        ("clairvoyant-sight-300m", "stopped-delay", 300.0, 0.0),
-        ("clairvoyant-time-loss-sight-137.9m", "time-loss", 137.9, 0.0),
-        ("clairvoyant-end-5s", "stopped-delay", None, 5.0),
-        ("clairvoyant-time-loss-sight-137.9m-end-2.5s", "time-loss", 137.9, 2.5),
+        ("clairvoyant", "stopped-delay", None, 0.0, SIX_PLANS, 75.0),
+        ("clairvoyant-time-loss", "time-loss", None, 0.0, SIX_PLANS, 75.0),
+        ("clairvoyant-sight-300m", "stopped-delay", 300.0, 0.0, SIX_PLANS, 75.0),
+        ("clairvoyant-time-loss-sight-137.9m", "time-loss", 137.9, 0.0, SIX_PLANS, 75.0),
+        ("clairvoyant-end-5s", "stopped-delay", None, 5.0, SIX_PLANS, 75.0),
+        ("clairvoyant-time-loss-sight-137.9m-end-2.5s", "time-loss", 137.9, 2.5, SIX_PLANS, 75.0),
+        ("clairvoyant-at-0-2.5-30s", "stopped-delay", None, 0.0, (None, 0.0, 2.5, 30.0), 75.0),
+        ("clairvoyant-window-90s", "stopped-delay", None, 0.0, SIX_PLANS, 90.0),
+        ("clairvoyant-time-loss-sight-137.9m-at-0-1-2-3-5-7-9-12-15-20-30s-window-60s", "time-loss", 137.9,
+         0.0, (None, 0.0, 1.0, 2.0, 3.0, 5.0, 7.0, 9.0, 12.0, 15.0, 20.0, 30.0), 60.0),
     ],
-)
-def test_a_planner_is_named_by_its_settings(name, objective, sight_m, end_charge_s):
+)  # fmt: skip
+def test_a_planner_is_named_by_its_settings(name, objective, sight_m, end_charge_s, plans, horizon_s):
     [planner] = resolve_controllers(name)
-    settings = (planner.name, planner.objective, planner.sight_m, planner.end_charge_s)
-    assert settings == (name, objective, sight_m, end_charge_s)
-    assert ClairvoyantController(objective=objective, sight_m=sight_m, end_charge_s=end_charge_s).name == name
+    settings = (planner.name, planner.objective, planner.sight_m, planner.end_charge_s, planner.plans)
+    assert settings == (name, objective, sight_m, end_charge_s, plans)
+    assert planner.horizon_s == horizon_s
+    built = ClairvoyantController(
+        objective=objective, sight_m=sight_m, end_charge_s=end_charge_s, change_after_s=plans[1:],
+        horizon_s=horizon_s,
+    )  # fmt: skip
+    assert built.name == name
+
+
+def test_planners_that_search_other_plans_are_named_apart():
+    """The change times name the planner as a set: their order and repeats do not."""
+    orders = ((0, 3, 7, 12, 20), (20, 0, 3, 12, 7, 7))
+    assert {ClairvoyantController(change_after_s=after).name for after in orders} == {"clairvoyant"}
+    assert ClairvoyantController(change_after_s=(5, 0)).name == "clairvoyant-at-0-5s"
 
 
 def test_a_planner_reads_and_maxes_out_as_its_base_does():
@@ -234,6 +256,10 @@ def test_a_planner_reads_and_maxes_out_as_its_base_does():
         "clairvoyant-end-5s-sight-100m",
         "clairvoyant-end-s",
         "clairvoyant-over-dqn-end-5s",
+        "clairvoyant-at-s",
+        "clairvoyant-at-0,5s",
+        "clairvoyant-window-90s-at-0-5s",
+        "clairvoyant-at-0s-base-only",
     ],
 )
 def test_a_malformed_planner_name_is_refused(name):
