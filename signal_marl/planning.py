@@ -57,12 +57,20 @@ import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
-import libsumo
 import numpy as np
 
 from signal_marl.controllers import ActuatedController, Controller, ControllerContext
 from signal_marl.errors import ConfigurationError, SimulationError
 from signal_marl.signals import CHANGE, KEEP
+from signal_marl.simulation import (
+    TimeLossMeter,
+    lane_length,
+    pending_vehicle_count,
+    remove_vehicles_except,
+    require_in_process,
+    signal_links,
+    vehicles_within,
+)
 
 OBJECTIVES = ("stopped-delay", "time-loss")
 """The rollouts' costs; the first is the default."""
@@ -87,47 +95,6 @@ def _plans_name(changes: tuple[float, ...]) -> str:
     if changes == _DEFAULT_CHANGE_AFTER_S:
         return ""
     return f"-at-{'-'.join(f'{a:g}' for a in changes)}s" if changes else "-base-only"
-
-
-class TimeLossMeter:
-    """The time vehicles lose from its start on, as SUMO counts it for each trip (``timeLoss``: slowed
-    as well as stopped, braking and pulling away), read after every step through one context
-    subscription on the signal's junction. A vehicle that leaves the network within a step (a change
-    is one 15 s step) keeps its loss as last read: the loss of its last seconds, pulling away on its
-    exit lane, is not counted (about 5% of all the time lost under actuated control).
-
-    ``known``: count only these vehicles (a sighted rollout removes the others)."""
-
-    _EVERYWHERE_M = 1e7
-
-    def __init__(self, tls_id: str, known: frozenset[str] | None = None) -> None:
-        [self.junction, *others] = libsumo.trafficlight.getControlledJunctions(tls_id)
-        if others:
-            raise ConfigurationError(
-                f"signal {tls_id} controls several junctions: {[self.junction, *others]}"
-            )
-        self.known = known
-        libsumo.junction.subscribeContext(
-            self.junction, libsumo.CMD_GET_VEHICLE_VARIABLE, self._EVERYWHERE_M, (libsumo.VAR_TIMELOSS,)
-        )
-        self.start_s = self._read()
-        """Each vehicle's time loss at the start."""
-        self.last_s = dict(self.start_s)
-        """Each vehicle's time loss when last read (at its last step, for those that left)."""
-
-    def _read(self) -> dict[str, float]:
-        states = libsumo.junction.getContextSubscriptionResults(self.junction)
-        known = self.known
-        return {v: state[libsumo.VAR_TIMELOSS] for v, state in states.items() if known is None or v in known}
-
-    def update(self) -> None:
-        """Read the step just simulated."""
-        self.last_s.update(self._read())
-
-    def total_s(self) -> float:
-        """Vehicle-seconds lost since the start."""
-        start = self.start_s
-        return sum(loss - start.get(v, 0.0) for v, loss in self.last_s.items())
 
 
 @dataclass
@@ -164,13 +131,13 @@ class _Rollout:
         """Add the step just simulated (within the window); whether the window is over."""
         now = float(info["time_s"])
         if self.known is not None:
-            _keep_only(self.known)  # the arrivals of the step just simulated
+            remove_vehicles_except(self.known)  # the arrivals of the step just simulated
         seconds = min(now, self.end_s) - self.last_s
         if self.meter is None:
             self.cost_veh_s += float(np.sum(info["true_queue_veh"])) * seconds
         else:
             self.meter.update()
-            self.cost_veh_s += len(libsumo.simulation.getPendingVehicles()) * seconds
+            self.cost_veh_s += pending_vehicle_count() * seconds
         self.last_s = now
         if now < self.end_s:
             return False
@@ -318,8 +285,8 @@ class ClairvoyantController:
 
     def _require_sumo(self) -> None:
         try:
-            libsumo.simulation.getTime()
-        except Exception as exc:  # noqa: BLE001 - libsumo raises its own kinds when nothing runs
+            require_in_process()
+        except SimulationError as exc:
             raise ConfigurationError(
                 "the clairvoyant planner's time-loss objective and sight_m read the simulation "
                 f"in-process: run it on the libsumo backend ({exc})"
@@ -327,10 +294,10 @@ class ClairvoyantController:
 
     def _sight_lanes(self, tls_id: str) -> tuple[dict[str, float], frozenset[str]]:
         """Per incoming lane, the position from which a vehicle is in sight; the lanes past the stop bar."""
-        links = [link for links in libsumo.trafficlight.getControlledLinks(tls_id) for link in links]
+        links = signal_links(tls_id)
         start = {}
         for lane in dict.fromkeys(incoming for incoming, _, _ in links):
-            length = libsumo.lane.getLength(lane)
+            length = lane_length(lane)
             if self.sight_m > length:
                 raise ConfigurationError(
                     f"sight_m ({self.sight_m:g}) reaches beyond incoming lane {lane} of signal {tls_id} "
@@ -338,16 +305,6 @@ class ClairvoyantController:
                 )
             start[lane] = length - self.sight_m
         return start, frozenset(lane for _, out, via in links for lane in (out, via))
-
-    def _vehicles_in_sight(self) -> frozenset[str]:
-        start, past = self._in_sight
-        vehicle = libsumo.vehicle
-
-        def in_sight(v: str) -> bool:
-            lane = vehicle.getLaneID(v)
-            return lane in past or (lane in start and vehicle.getLanePosition(v) >= start[lane])
-
-        return frozenset(filter(in_sight, vehicle.getIDList()))
 
     def _rollout_step(self, observations, infos) -> dict[str, int]:
         base_actions = self.base.act(observations, infos)
@@ -390,8 +347,8 @@ class ClairvoyantController:
         _detach_open_files()
         known = None
         if self._in_sight is not None:
-            known = self._vehicles_in_sight()
-            _keep_only(known)
+            known = vehicles_within(*self._in_sight)
+            remove_vehicles_except(known)
         meter = TimeLossMeter(self.context.agents[0], known) if self.objective == "time-loss" else None
         self._rollout = _Rollout(plan, start_s, end_s, write, known, meter, self.end_charge_s)
 
@@ -405,13 +362,6 @@ class ClairvoyantController:
                 f"{self.rollout_timeout_s:g} s"
             )
         return _COST.unpack(data)[0]
-
-
-def _keep_only(known: frozenset[str]) -> None:
-    """Remove every vehicle, inserted or waiting to be, that is not in ``known``."""
-    for v in (*libsumo.vehicle.getIDList(), *libsumo.simulation.getPendingVehicles()):
-        if v not in known:
-            libsumo.vehicle.remove(v)
 
 
 def _in_child(step):

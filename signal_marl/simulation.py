@@ -1,4 +1,5 @@
-"""The one module that talks to SUMO: start with a seed, advance one second, close.
+"""The one module that talks to SUMO: start with a seed, advance one second, close; and, for the
+clairvoyant planner, read and edit the libsumo simulation that runs in this process.
 
 Two backends share one interface. ``libsumo`` runs SUMO inside this process and is the fast default,
 but SUMO allows only one such simulation per process (a second ``libsumo.start`` silently replaces the
@@ -15,7 +16,7 @@ import os
 import subprocess
 import tempfile
 import weakref
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -219,3 +220,95 @@ def _close_quietly(api: Any) -> None:
 def _message(exc: BaseException) -> str:
     text = str(exc).strip()
     return text or type(exc).__name__
+
+
+# The libsumo simulation that runs in this process, read and edited without its Simulation object:
+# for the clairvoyant planner (signal_marl.planning), which forks the process and edits each copy.
+
+
+def _in_process() -> Any:
+    """The libsumo API of the simulation this process runs (:class:`SimulationError` if none runs)."""
+    owner = _libsumo_owner() if _libsumo_owner is not None else None
+    if owner is None or not owner.running:
+        raise SimulationError("no libsumo simulation runs in this process")
+    return owner.api
+
+
+def require_in_process() -> None:
+    """Raise :class:`SimulationError` unless a libsumo simulation runs in this process."""
+    _in_process()
+
+
+def signal_links(tls_id: str) -> list[tuple[str, str, str]]:
+    """The (incoming lane, outgoing lane, internal lane) of each link a traffic light controls."""
+    return [tuple(link) for links in _in_process().trafficlight.getControlledLinks(tls_id) for link in links]
+
+
+def lane_length(lane: str) -> float:
+    return _in_process().lane.getLength(lane)
+
+
+def vehicles_within(start_m: Mapping[str, float], lanes: frozenset[str]) -> frozenset[str]:
+    """The vehicles on one of ``lanes``, or on a lane of ``start_m`` at or past its position there."""
+    vehicle = _in_process().vehicle
+
+    def within(v: str) -> bool:
+        lane = vehicle.getLaneID(v)
+        return lane in lanes or (lane in start_m and vehicle.getLanePosition(v) >= start_m[lane])
+
+    return frozenset(filter(within, vehicle.getIDList()))
+
+
+def remove_vehicles_except(known: frozenset[str]) -> None:
+    """Remove every vehicle, inserted or waiting to be, that is not in ``known``."""
+    api = _in_process()
+    for v in (*api.vehicle.getIDList(), *api.simulation.getPendingVehicles()):
+        if v not in known:
+            api.vehicle.remove(v)
+
+
+def pending_vehicle_count() -> int:
+    """Vehicles waiting to be inserted."""
+    return len(_in_process().simulation.getPendingVehicles())
+
+
+class TimeLossMeter:
+    """The time vehicles lose from its start on, as SUMO counts it for each trip (``timeLoss``: slowed
+    as well as stopped, braking and pulling away), read after every step through one context
+    subscription on the signal's junction. A vehicle that leaves the network within a step (a change
+    is one 15 s step) keeps its loss as last read: the loss of its last seconds, pulling away on its
+    exit lane, is not counted (about 5% of all the time lost under actuated control).
+
+    ``known``: count only these vehicles (a sighted rollout removes the others)."""
+
+    _EVERYWHERE_M = 1e7
+
+    def __init__(self, tls_id: str, known: frozenset[str] | None = None) -> None:
+        self._api = api = _in_process()
+        [self.junction, *others] = api.trafficlight.getControlledJunctions(tls_id)
+        if others:
+            raise ConfigurationError(
+                f"signal {tls_id} controls several junctions: {[self.junction, *others]}"
+            )
+        self.known = known
+        api.junction.subscribeContext(
+            self.junction, api.CMD_GET_VEHICLE_VARIABLE, self._EVERYWHERE_M, (api.VAR_TIMELOSS,)
+        )
+        self.start_s = self._read()
+        """Each vehicle's time loss at the start."""
+        self.last_s = dict(self.start_s)
+        """Each vehicle's time loss when last read (at its last step, for those that left)."""
+
+    def _read(self) -> dict[str, float]:
+        states = self._api.junction.getContextSubscriptionResults(self.junction)
+        known, time_loss = self.known, self._api.VAR_TIMELOSS
+        return {v: state[time_loss] for v, state in states.items() if known is None or v in known}
+
+    def update(self) -> None:
+        """Read the step just simulated."""
+        self.last_s.update(self._read())
+
+    def total_s(self) -> float:
+        """Vehicle-seconds lost since the start."""
+        start = self.start_s
+        return sum(loss - start.get(v, 0.0) for v, loss in self.last_s.items())

@@ -16,7 +16,8 @@ from signal_marl import ConfigurationError, SimulationError, Timings
 from signal_marl.cli import main
 from signal_marl.controllers import ActuatedController, ControllerContext, MaxPressureController
 from signal_marl.evaluation import resolve_controllers, run_one
-from signal_marl.planning import ClairvoyantController, TimeLossMeter, _Rollout
+from signal_marl.planning import ClairvoyantController, _Rollout
+from signal_marl.simulation import TimeLossMeter
 
 
 def _without_labels(rows):
