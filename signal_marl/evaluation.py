@@ -555,6 +555,46 @@ def confidence_interval(values: Sequence[float], level: float = 0.95) -> tuple[f
     return mean, float(half)
 
 
+@dataclass(frozen=True)
+class PairedComparison:
+    """One controller against another in one period, seed by seed (see :func:`paired_comparison`)."""
+
+    seeds: int
+    difference: tuple[float, float]
+    """Mean and 95% half-width of the controller's value minus the other's, per seed."""
+    ratio: tuple[float, float]
+    """Mean and 95% half-width of the controller's value over the other's, per seed."""
+    lower: int
+    """On how many seeds the controller's value was the lower."""
+
+
+def paired_comparison(
+    rows: Sequence[Mapping[str, Any]], controller: str, against: str, key: str = "mean_delay_s"
+) -> dict[str, PairedComparison]:
+    """Per period, ``controller``'s ``key`` against ``against``'s on the seeds both ran. A seed gives
+    every controller the same arrivals, so the per-seed difference and ratio take out what the seeds'
+    demand does to both (common random numbers)."""
+    values: dict[tuple[str, str], dict[int, float]] = {}
+    for row in rows:
+        values.setdefault((row["controller"], row["period"]), {})[row["seed"]] = float(row[key])
+    for name in (controller, against):
+        if not any(c == name for c, _ in values):
+            known = sorted(dict.fromkeys(c for c, _ in values))
+            raise ConfigurationError(f"no rows of controller {name!r} to compare; the rows have {known}")
+    result = {}
+    for period in dict.fromkeys(p for _, p in values):
+        mine, theirs = values.get((controller, period), {}), values.get((against, period), {})
+        pairs = [(mine[s], theirs[s]) for s in sorted(mine.keys() & theirs.keys())]
+        if pairs:
+            result[period] = PairedComparison(
+                seeds=len(pairs),
+                difference=confidence_interval([a - b for a, b in pairs]),
+                ratio=confidence_interval([a / b for a, b in pairs]),
+                lower=sum(a < b for a, b in pairs),
+            )
+    return result
+
+
 def summary_markdown(rows: Sequence[Mapping[str, Any]]) -> str:
     """Controller-by-period tables of means with 95% confidence intervals across seeds."""
     controllers = list(dict.fromkeys(r["controller"] for r in rows))

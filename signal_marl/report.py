@@ -29,6 +29,7 @@ from signal_marl.evaluation import (
     confidence_interval,
     delay_floor,
     evaluate,
+    paired_comparison,
     summary_markdown,
     write_csv,
 )
@@ -194,6 +195,24 @@ def _report_text(
         base = confidence_interval([f["floor_delay_s"] for f in floor if f["period"] == period])[0]
         dqn, sumo, act = (mean_delay(c, period) - base for c in ("dqn", "sumo-actuated", "actuated"))
         lines.append(f"| {period} | {base:.2f} | {dqn:.2f} | {sumo:.2f} | {act:.2f} | {dqn / sumo:.2f} |")
+    lines += [
+        "", "## The agent against each baseline, seed by seed", "",
+        "Each seed gives every controller the same arrivals, so comparing two controllers seed by seed",
+        "takes out what the seeds' demand does to both. Mean and 95% confidence interval over the seeds",
+        "of the dqn's mean delay minus the baseline's and over the baseline's, and on how many seeds the",
+        "dqn's was the lower.",
+        "",
+        "| period | baseline | dqn - baseline (s) | dqn / baseline | dqn lower on |",
+        "|---|---|---|---|---|",
+    ]  # fmt: skip
+    pairs = {baseline: paired_comparison(rows, "dqn", baseline) for baseline in BASELINES}
+    for period in periods:
+        for baseline, by_period in pairs.items():
+            if (pair := by_period.get(period)) is not None:
+                lines.append(
+                    f"| {period} | {baseline} | {_with_interval(pair.difference)} | "
+                    f"{_with_interval(pair.ratio)} | {pair.lower} of {pair.seeds} |"
+                )
     if result.failures:
         lines += ["", "Failed runs:", ""] + [f"- {c} {p} seed {s}: {e}" for c, p, s, e in result.failures]
     summary = summary_markdown(rows).split("\n", 2)[2].replace("\n## ", "\n### ")  # its title dropped
@@ -212,6 +231,11 @@ def _report_text(
         *[f"| {stage} | {seconds:.1f} |" for stage, seconds in stages.items()], "",
     ]  # fmt: skip
     return "\n".join(lines)
+
+
+def _with_interval(value: tuple[float, float]) -> str:
+    mean, half = value
+    return f"{mean:.2f}" + ("" if math.isnan(half) else f" ± {half:.2f}")
 
 
 def _mark(ok: bool) -> str:

@@ -671,6 +671,15 @@ def test_reproduce_resumes_an_interrupted_run_and_writes_the_report(trained, tmp
     assert "*dqn: time-weighted histogram of the queue length per direction group, all seeds.*" in text
     assert "\n### Mean delay per vehicle (s)\n" in text  # the comparison's tables sit under its heading
     assert "## Delay the signal causes" in text
+    delay = {
+        (r["controller"], r["period"]): float(r["mean_delay_s"])
+        for r in rows(rep / "evaluation" / "summary.csv")
+    }
+    dqn, act = delay["dqn", "evening"], delay["actuated", "evening"]  # one seed: no interval
+    (line,) = [line for line in text.splitlines() if line.startswith("| evening | actuated |")]
+    difference, ratio, lower = line.split(" | ")[2:5]
+    assert float(difference) == pytest.approx(dqn - act, abs=0.006)
+    assert float(ratio) == pytest.approx(dqn / act, abs=0.006) and lower == f"{int(dqn < act)} of 1 |"
     (floor,) = [r for r in rows(rep / "evaluation" / "floor.csv") if r["period"] == "evening"]
     assert 0 < float(floor["floor_delay_s"]) < 15
     controllers = {r["controller"] for r in rows(rep / "evaluation" / "summary.csv")}

@@ -15,7 +15,14 @@ import pytest
 from signal_marl import ConfigurationError
 from signal_marl.cli import main
 from signal_marl.controllers import HoldGroupController, make_controller
-from signal_marl.evaluation import PolicyController, delay_floor, evaluate, parse_seeds, run_one
+from signal_marl.evaluation import (
+    PolicyController,
+    delay_floor,
+    evaluate,
+    paired_comparison,
+    parse_seeds,
+    run_one,
+)
 from signal_marl.signals import KEEP
 from tests.conftest import children, running
 
@@ -281,3 +288,29 @@ def test_parse_seeds():
     for bad in ("", "1-", "-1", "1..3", "x"):
         with pytest.raises(ConfigurationError):
             parse_seeds(bad)
+
+
+def test_paired_comparison_by_hand():
+    def row(controller, period, seed, delay):
+        return {"controller": controller, "period": period, "seed": seed, "mean_delay_s": delay}
+
+    rows = [
+        *(row("a", "morning", s, d) for s, d in ((1, 10.0), (2, 12.0), (3, 14.0), (4, 9.0))),
+        *(row("b", "morning", s, d) for s, d in ((1, 11.0), (2, 12.5), (3, 16.0))),  # no seed 4
+        row("a", "evening", 1, 20.0), row("b", "evening", 1, 18.0), row("a", "midday", 1, 5.0),
+    ]  # fmt: skip
+    pairs = paired_comparison(rows, "a", "b")
+    assert set(pairs) == {"morning", "evening"}  # midday: no seed that both ran
+    morning = pairs["morning"]
+    # differences -1, -0.5, -2: mean -7/6, standard deviation sqrt(7/12), t(0.975, 2 dof) = 4.3027
+    assert morning.seeds == 3 and morning.lower == 3
+    assert morning.difference[0] == pytest.approx(-7 / 6)
+    assert morning.difference[1] == pytest.approx(4.302653 * (7 / 12) ** 0.5 / 3**0.5, rel=1e-6)
+    assert morning.ratio[0] == pytest.approx((10 / 11 + 12 / 12.5 + 14 / 16) / 3)
+    evening = pairs["evening"]  # one seed: a mean and no interval
+    assert (evening.seeds, evening.lower, evening.difference[0], evening.ratio[0]) == (1, 0, 2.0, 20 / 18)
+    assert evening.difference[1] != evening.difference[1]  # NaN
+    with pytest.raises(
+        ConfigurationError, match=r"no rows of controller 'c' to compare; the rows have \['a', 'b'\]"
+    ):
+        paired_comparison(rows, "a", "c")
