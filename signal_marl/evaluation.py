@@ -571,12 +571,22 @@ class PairedComparison:
 def paired_comparison(
     rows: Sequence[Mapping[str, Any]], controller: str, against: str, key: str = "mean_delay_s"
 ) -> dict[str, PairedComparison]:
-    """Per period, ``controller``'s ``key`` against ``against``'s on the seeds both ran. A seed gives
-    every controller the same arrivals, so the per-seed difference and ratio take out what the seeds'
-    demand does to both (common random numbers)."""
+    """Per period, ``controller``'s ``key`` against ``against``'s on the seeds both ran (a failed or
+    empty value leaves its seed out; a ratio over zero is left out of the ratio). A seed gives every
+    controller the same arrivals, so the per-seed difference and ratio are rid of most of what the
+    seeds' demand does to both (common random numbers). ``rows``: :attr:`Evaluation.summary` or the
+    rows of a ``summary.csv``."""
     values: dict[tuple[str, str], dict[int, float]] = {}
     for row in rows:
-        values.setdefault((row["controller"], row["period"]), {})[row["seed"]] = float(row[key])
+        by_seed = values.setdefault((row["controller"], row["period"]), {})
+        seed = int(row["seed"])
+        if seed in by_seed:
+            raise ConfigurationError(
+                f"two rows of {row['controller']!r}, period {row['period']!r}, seed {seed}: "
+                "compare the rows of one evaluation"
+            )
+        value = row[key]
+        by_seed[seed] = math.nan if value in ("", None) else float(value)
     for name in (controller, against):
         if not any(c == name for c, _ in values):
             known = sorted(dict.fromkeys(c for c, _ in values))
@@ -585,14 +595,22 @@ def paired_comparison(
     for period in dict.fromkeys(p for _, p in values):
         mine, theirs = values.get((controller, period), {}), values.get((against, period), {})
         pairs = [(mine[s], theirs[s]) for s in sorted(mine.keys() & theirs.keys())]
+        pairs = [(a, b) for a, b in pairs if not (math.isnan(a) or math.isnan(b))]
         if pairs:
             result[period] = PairedComparison(
                 seeds=len(pairs),
                 difference=confidence_interval([a - b for a, b in pairs]),
-                ratio=confidence_interval([a / b for a, b in pairs]),
+                ratio=confidence_interval([a / b if b else math.nan for a, b in pairs]),
                 lower=sum(a < b for a, b in pairs),
             )
     return result
+
+
+def format_interval(mean: float, half: float) -> str:
+    """``mean ± half`` to two decimals (``-`` for no mean, the mean alone for no interval)."""
+    if math.isnan(mean):
+        return "-"
+    return f"{mean:.2f}" + ("" if math.isnan(half) else f" ± {half:.2f}")
 
 
 def summary_markdown(rows: Sequence[Mapping[str, Any]]) -> str:
@@ -624,12 +642,7 @@ def summary_markdown(rows: Sequence[Mapping[str, Any]]) -> str:
                 values = [
                     float(r[key]) for r in rows if r["controller"] == controller and r["period"] == period
                 ]
-                mean, half = confidence_interval(values)
-                cells.append(
-                    "-"
-                    if math.isnan(mean)
-                    else f"{mean:.2f}" + ("" if math.isnan(half) else f" ± {half:.2f}")
-                )
+                cells.append(format_interval(*confidence_interval(values)))
             lines.append(f"| {controller} | " + " | ".join(cells) + " |")
         lines.append("")
     return "\n".join(lines)

@@ -29,6 +29,7 @@ from signal_marl.evaluation import (
     confidence_interval,
     delay_floor,
     evaluate,
+    format_interval,
     paired_comparison,
     summary_markdown,
     write_csv,
@@ -198,20 +199,22 @@ def _report_text(
     lines += [
         "", "## The agent against each baseline, seed by seed", "",
         "Each seed gives every controller the same arrivals, so comparing two controllers seed by seed",
-        "takes out what the seeds' demand does to both. Mean and 95% confidence interval over the seeds",
-        "of the dqn's mean delay minus the baseline's and over the baseline's, and on how many seeds the",
-        "dqn's was the lower.",
+        "rids the comparison of most of what the seeds' demand does to both. Mean and 95% confidence",
+        "interval over the seeds of the dqn's mean delay minus the baseline's and of the dqn's over the",
+        "baseline's (the mean of the per-seed ratios, not the ratio of the means above), and on how many",
+        "seeds the dqn's was the lower.",
         "",
-        "| period | baseline | dqn - baseline (s) | dqn / baseline | dqn lower on |",
+        "| period | baseline | dqn - baseline (s) | dqn / baseline, per seed | dqn lower on |",
         "|---|---|---|---|---|",
     ]  # fmt: skip
-    pairs = {baseline: paired_comparison(rows, "dqn", baseline) for baseline in BASELINES}
+    ran = {r["controller"] for r in rows}  # a controller whose every run failed is listed below
+    pairs = {b: paired_comparison(rows, "dqn", b) for b in BASELINES if b in ran and "dqn" in ran}
     for period in periods:
         for baseline, by_period in pairs.items():
             if (pair := by_period.get(period)) is not None:
                 lines.append(
-                    f"| {period} | {baseline} | {_with_interval(pair.difference)} | "
-                    f"{_with_interval(pair.ratio)} | {pair.lower} of {pair.seeds} |"
+                    f"| {period} | {baseline} | {format_interval(*pair.difference)} | "
+                    f"{format_interval(*pair.ratio)} | {pair.lower} of {pair.seeds} |"
                 )
     if result.failures:
         lines += ["", "Failed runs:", ""] + [f"- {c} {p} seed {s}: {e}" for c, p, s, e in result.failures]
@@ -231,11 +234,6 @@ def _report_text(
         *[f"| {stage} | {seconds:.1f} |" for stage, seconds in stages.items()], "",
     ]  # fmt: skip
     return "\n".join(lines)
-
-
-def _with_interval(value: tuple[float, float]) -> str:
-    mean, half = value
-    return f"{mean:.2f}" + ("" if math.isnan(half) else f" ± {half:.2f}")
 
 
 def _mark(ok: bool) -> str:

@@ -96,8 +96,7 @@ class Simulation:
         self._remove_error_log = weakref.finalize(self, self._error_log.unlink, missing_ok=True)
         args += ["--error-log", log]
         if self.backend == "libsumo":
-            owner = _libsumo_owner() if _libsumo_owner is not None else None
-            if owner is not None:
+            if _live_libsumo_owner() is not None:
                 raise SimulationError(
                     "a libsumo simulation is already running in this process (libsumo allows one per "
                     "process and would silently replace it): close() the other environment first, run "
@@ -226,9 +225,13 @@ def _message(exc: BaseException) -> str:
 # for the clairvoyant planner (signal_marl.planning), which forks the process and edits each copy.
 
 
+def _live_libsumo_owner() -> Simulation | None:
+    return _libsumo_owner() if _libsumo_owner is not None else None
+
+
 def _in_process() -> Any:
     """The libsumo API of the simulation this process runs (:class:`SimulationError` if none runs)."""
-    owner = _libsumo_owner() if _libsumo_owner is not None else None
+    owner = _live_libsumo_owner()
     if owner is None or not owner.running:
         raise SimulationError("no libsumo simulation runs in this process")
     return owner.api
@@ -245,6 +248,7 @@ def signal_links(tls_id: str) -> list[tuple[str, str, str]]:
 
 
 def lane_length(lane: str) -> float:
+    """A lane's length (m)."""
     return _in_process().lane.getLength(lane)
 
 

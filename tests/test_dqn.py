@@ -20,6 +20,7 @@ from tensordict import TensorDict
 import signal_marl
 from signal_marl import ConfigurationError
 from signal_marl.cli import main
+from signal_marl.controllers import BASELINES
 from signal_marl.dqn import DQNController, load_checkpoint, save_checkpoint
 from signal_marl.evaluation import run_one
 from signal_marl.observation import OBSERVATIONS, mirror_symmetries, observation_size
@@ -676,8 +677,12 @@ def test_reproduce_resumes_an_interrupted_run_and_writes_the_report(trained, tmp
         for r in rows(rep / "evaluation" / "summary.csv")
     }
     dqn, act = delay["dqn", "evening"], delay["actuated", "evening"]  # one seed: no interval
-    (line,) = [line for line in text.splitlines() if line.startswith("| evening | actuated |")]
-    difference, ratio, lower = line.split(" | ")[2:5]
+    paired = text.split("## The agent against each baseline, seed by seed")[1].split("\n## ")[0]
+    table = [line.split(" | ") for line in paired.splitlines() if line.startswith("| ") and " of " in line]
+    assert [(p.strip("| "), b) for p, b, *_ in table] == [
+        (p, b) for p in ("morning", "midday", "evening") for b in BASELINES
+    ]  # every baseline in every period
+    (difference, ratio, lower) = next(rest for p, b, *rest in table if (p, b) == ("| evening", "actuated"))
     assert float(difference) == pytest.approx(dqn - act, abs=0.006)
     assert float(ratio) == pytest.approx(dqn / act, abs=0.006) and lower == f"{int(dqn < act)} of 1 |"
     (floor,) = [r for r in rows(rep / "evaluation" / "floor.csv") if r["period"] == "evening"]
@@ -686,6 +691,25 @@ def test_reproduce_resumes_an_interrupted_run_and_writes_the_report(trained, tmp
     assert controllers == {"dqn", "pretimed", "webster", "actuated", "sumo-actuated", "max-pressure"}
     with pytest.raises(ConfigurationError, match="already holds a report"):
         reproduce(rep, checkpoint=checkpoint, seeds="0", progress=False)
+
+
+def test_the_report_is_written_when_every_run_of_a_baseline_failed(trained, tmp_path):
+    from signal_marl.evaluation import SUMMARY_FIELDS, Evaluation, RunRecord
+    from signal_marl.report import _report_text
+
+    _, _, checkpoint = trained
+    summary = [
+        {**dict.fromkeys(SUMMARY_FIELDS[3:], 1.0), "controller": c, "period": p, "seed": s,
+         "mean_delay_s": 10.0 + s + (c == "dqn")}
+        for c in ("dqn", "actuated") for p in ("morning", "evening") for s in (0, 1)
+    ]  # fmt: skip
+    failures = [
+        ("webster", p, s, "SimulationError: SUMO failed") for p in ("morning", "evening") for s in (0, 1)
+    ]
+    result = Evaluation([RunRecord(summary=row) for row in summary], failures)
+    text = _report_text(tmp_path, checkpoint, result, [], [], {})
+    assert "| morning | actuated | 1.00 ± 0.00 | 1.10 ± " in text and "| webster |" not in text
+    assert "- webster evening seed 1: SimulationError: SUMO failed" in text
 
 
 @pytest.mark.skipif(not Path("/proc/self/task").is_dir(), reason="reads child processes from /proc")

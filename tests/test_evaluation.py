@@ -294,23 +294,36 @@ def test_paired_comparison_by_hand():
     def row(controller, period, seed, delay):
         return {"controller": controller, "period": period, "seed": seed, "mean_delay_s": delay}
 
+    failed = float("nan")
     rows = [
-        *(row("a", "morning", s, d) for s, d in ((1, 10.0), (2, 12.0), (3, 14.0), (4, 9.0))),
-        *(row("b", "morning", s, d) for s, d in ((1, 11.0), (2, 12.5), (3, 16.0))),  # no seed 4
+        *(row("a", "morning", s, d) for s, d in ((1, 10.0), (2, 12.0), (3, 14.0), (4, 9.0), (5, failed))),
+        *(row("b", "morning", s, d) for s, d in ((1, 11.0), (2, 12.5), (3, 16.0), (5, 9.0))),  # no seed 4
         row("a", "evening", 1, 20.0), row("b", "evening", 1, 18.0), row("a", "midday", 1, 5.0),
     ]  # fmt: skip
     pairs = paired_comparison(rows, "a", "b")
     assert set(pairs) == {"morning", "evening"}  # midday: no seed that both ran
-    morning = pairs["morning"]
-    # differences -1, -0.5, -2: mean -7/6, standard deviation sqrt(7/12), t(0.975, 2 dof) = 4.3027
+    morning = pairs["morning"]  # seeds 1-3: seed 4 has no pair and seed 5 a failed value
+    # differences -1, -0.5, -2: mean -7/6, standard deviation sqrt(7/12), t(0.975, 2 dof) = 4.302653
     assert morning.seeds == 3 and morning.lower == 3
     assert morning.difference[0] == pytest.approx(-7 / 6)
     assert morning.difference[1] == pytest.approx(4.302653 * (7 / 12) ** 0.5 / 3**0.5, rel=1e-6)
-    assert morning.ratio[0] == pytest.approx((10 / 11 + 12 / 12.5 + 14 / 16) / 3)
+    ratios = [10 / 11, 12 / 12.5, 14 / 16]
+    mean = sum(ratios) / 3
+    spread = (sum((r - mean) ** 2 for r in ratios) / 2) ** 0.5
+    assert morning.ratio == pytest.approx((mean, 4.302653 * spread / 3**0.5), rel=1e-6)
     evening = pairs["evening"]  # one seed: a mean and no interval
     assert (evening.seeds, evening.lower, evening.difference[0], evening.ratio[0]) == (1, 0, 2.0, 20 / 18)
     assert evening.difference[1] != evening.difference[1]  # NaN
+    # the rows of a summary.csv: strings, a failed value empty; the same numbers
+    text = [{k: "" if v != v else str(v) for k, v in r.items()} for r in rows]
+    assert paired_comparison(text, "a", "b") == pairs
+    # a zero leaves its seed out of the ratio only
+    zero = paired_comparison([row("a", "m", 1, 1.0), row("b", "m", 1, 0.0), row("a", "m", 2, 2.0),
+                              row("b", "m", 2, 4.0)], "a", "b")["m"]  # fmt: skip
+    assert (zero.seeds, zero.lower, zero.difference[0], zero.ratio[0]) == (2, 1, -0.5, 0.5)
     with pytest.raises(
         ConfigurationError, match=r"no rows of controller 'c' to compare; the rows have \['a', 'b'\]"
     ):
         paired_comparison(rows, "a", "c")
+    with pytest.raises(ConfigurationError, match="two rows of 'a', period 'evening', seed 1"):
+        paired_comparison([*rows, row("a", "evening", "1", 21.0)], "a", "b")

@@ -1,4 +1,5 @@
-"""The architecture's rule that only the simulation module talks to SUMO (DESIGN.md, section 2)."""
+"""The architecture's rule that only the simulation module imports libsumo or traci (DESIGN.md,
+section 2)."""
 
 from __future__ import annotations
 
@@ -20,10 +21,11 @@ def _imported_modules(path: Path) -> set[str]:
     return names
 
 
-def test_only_the_simulation_module_imports_sumo():
+def test_only_the_simulation_module_imports_libsumo_or_traci():
     package = Path(signal_marl.__file__).parent
     modules = sorted(package.rglob("*.py"))
     assert len(modules) > 15
-    offenders = {m.name: _imported_modules(m) & SUMO_APIS for m in modules if m.name != "simulation.py"}
+    simulation = package / "simulation.py"
+    offenders = {m.name: _imported_modules(m) & SUMO_APIS for m in modules if m != simulation}
     assert {name: apis for name, apis in offenders.items() if apis} == {}
-    assert _imported_modules(package / "simulation.py") >= SUMO_APIS
+    assert _imported_modules(simulation) >= SUMO_APIS
