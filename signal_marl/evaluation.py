@@ -587,9 +587,9 @@ def paired_comparison(
             )
         value = row[key]
         by_seed[seed] = math.nan if value in ("", None) else float(value)
+    known = sorted({c for c, _ in values})
     for name in (controller, against):
-        if not any(c == name for c, _ in values):
-            known = sorted(dict.fromkeys(c for c, _ in values))
+        if name not in known:
             raise ConfigurationError(f"no rows of controller {name!r} to compare; the rows have {known}")
     result = {}
     for period in dict.fromkeys(p for _, p in values):
