@@ -51,6 +51,8 @@ class ControllerContext:
     """Per agent, the direction group of each phase (``("WE", "NS")`` for the reference plan)."""
     duration_s: float | None = None
     """The episode's simulated length (``None``: not known)."""
+    backend: str = "libsumo"
+    """The simulation backend the episode runs on (see ``EnvConfig.backend``)."""
 
 
 @runtime_checkable

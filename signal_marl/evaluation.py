@@ -137,6 +137,7 @@ def controller_context(env, seed: int | None = None) -> ControllerContext:
         seed=seed,
         phase_groups=env.phase_groups,
         duration_s=float(env.schedule.duration_s),
+        backend=env.config.backend,
     )
 
 

@@ -246,6 +246,11 @@ class ClairvoyantController:
             )
         if not (hasattr(os, "fork") and os.path.isdir(_OPEN_FILES)):
             raise ConfigurationError("the clairvoyant planner forks the simulation: it needs Linux")
+        if context.backend != "libsumo":
+            raise ConfigurationError(
+                "the clairvoyant planner forks the simulation in-process: run it on the libsumo backend, "
+                f"not {context.backend!r}"
+            )
         if context.duration_s is None:
             raise ConfigurationError("the clairvoyant planner needs the episode's duration_s in its context")
         self.context = context

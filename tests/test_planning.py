@@ -12,10 +12,10 @@ import libsumo
 import numpy as np
 import pytest
 
-from signal_marl import ConfigurationError, SimulationError, Timings
+from signal_marl import ConfigurationError, SimulationError, Timings, parallel_env
 from signal_marl.cli import main
 from signal_marl.controllers import ActuatedController, ControllerContext, MaxPressureController
-from signal_marl.evaluation import resolve_controllers, run_one
+from signal_marl.evaluation import controller_context, resolve_controllers, run_one
 from signal_marl.planning import ClairvoyantController, _Rollout
 from signal_marl.simulation import TimeLossMeter
 
@@ -285,13 +285,28 @@ def test_a_sight_beyond_the_approach_is_refused():
         run_one(ClairvoyantController(sight_m=800), "douglas-70th-v0", "0800", seed=0)
 
 
-def _reset_without_simulation(objective: str) -> str:
+def _reset_without_simulation(objective: str, backend: str = "libsumo") -> str:
     planner = ClairvoyantController(objective=objective)
     planner.reset(ControllerContext(
         agents=("C",), timings=Timings(decision_s=1), phase_lanes={"C": ((1, 3), (0, 2))},
         lane_volumes_veh_h={"C": np.zeros((1, 4))}, downstream={"C": (None,) * 4}, duration_s=3600.0,
+        backend=backend,
     ))  # fmt: skip
     return "reset"
+
+
+@pytest.mark.sumo
+def test_an_episode_on_traci_is_refused():
+    # forking a process that talks to a SUMO server would leave every child on the parent's socket
+    for objective in ("stopped-delay", "time-loss"):
+        with pytest.raises(ConfigurationError, match="run it on the libsumo backend, not 'traci'"):
+            _reset_without_simulation(objective, backend="traci")
+    env = parallel_env("douglas-70th-v0", backend="traci")
+    try:
+        env.reset(seed=0)
+        assert controller_context(env).backend == "traci"
+    finally:
+        env.close()
 
 
 def test_the_time_loss_objective_needs_an_in_process_simulation():
