@@ -24,6 +24,8 @@ import shutil
 import signal
 import sys
 import time
+import types
+import typing
 import warnings
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
@@ -39,6 +41,7 @@ from torchrl.objectives import DQNLoss, HardUpdate
 from tqdm.auto import tqdm
 
 import signal_marl
+from signal_marl.demand import TRAIN, TRAIN_HOURS
 from signal_marl.dqn import GROUP, build_policy, load_checkpoint, observation_scale, save_checkpoint
 from signal_marl.errors import closest_hint
 from signal_marl.observation import mirror_symmetries, reads_presence
@@ -105,6 +108,13 @@ class DQNConfig:
     preset: str = "paper"
 
     def __post_init__(self) -> None:
+        hints = typing.get_type_hints(DQNConfig)
+        for field in dataclasses.fields(self):
+            value = getattr(self, field.name)
+            if not _is_instance(value, hints[field.name]):
+                given = {bool: "true or false"}.get(hints[field.name], field.type)
+                given += " (a JSON list)" if "tuple" in given else ""
+                raise ValueError(f"{field.name} must be {given}, got {value!r}")
         for name in ("episodes", "batch_size", "eps_steps", "n_step", "target_update", "buffer_size",
                      "frames_per_batch", "checkpoint_every"):  # fmt: skip
             if getattr(self, name) < 1:
@@ -123,6 +133,51 @@ class DQNConfig:
             )
         if not 0 < self.gamma <= 1:
             raise ValueError(f"gamma must lie in (0, 1], got {self.gamma}")
+        if not (self.hidden and all(width >= 1 for width in self.hidden)):
+            raise ValueError(f"hidden must be one or more layer widths >= 1, got {self.hidden}")
+        for name in ("lr", "reward_scale"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
+        if not 0 <= self.eps_end <= self.eps_start <= 1:
+            raise ValueError(f"need 0 <= eps_end <= eps_start <= 1, got {self.eps_end} and {self.eps_start}")
+        if not 0 <= self.replay_start <= self.buffer_size:
+            raise ValueError(
+                f"replay_start ({self.replay_start}) must lie in [0, buffer_size ({self.buffer_size})]: "
+                "a buffer smaller than it never fills enough to start learning"
+            )
+        if self.loss_function not in LOSS_FUNCTIONS:
+            raise ValueError(f"loss_function must be one of {LOSS_FUNCTIONS}, got {self.loss_function!r}")
+        if self.demand not in TRAINING_DEMANDS:
+            raise ValueError(
+                f"demand must be a training sampler, one of {TRAINING_DEMANDS}, got {self.demand!r} "
+                "(the real periods are for validation and evaluation)"
+            )
+        if self.preset not in PRESETS:
+            raise ValueError(f"unknown preset {self.preset!r}; valid: {sorted(PRESETS)}")
+
+
+LOSS_FUNCTIONS = ("l1", "l2", "smooth_l1")
+"""What ``DQNLoss`` takes as its ``loss_function``."""
+TRAINING_DEMANDS = (TRAIN, TRAIN_HOURS)
+
+
+def _is_instance(value: object, hint: object) -> bool:
+    """Whether ``value`` is of the annotated type ``hint`` (the kinds :class:`DQNConfig` uses; a list
+    stands for a tuple, as JSON gives it, and an int for a float, but a bool for neither)."""
+    args = typing.get_args(hint)
+    if isinstance(hint, types.UnionType):
+        return any(_is_instance(value, arg) for arg in args)
+    if typing.get_origin(hint) is tuple:
+        if not isinstance(value, tuple | list):
+            return False
+        if len(args) == 2 and args[1] is Ellipsis:
+            return all(_is_instance(item, args[0]) for item in value)
+        return len(value) == len(args) and all(map(_is_instance, value, args))
+    if hint is float:
+        return isinstance(value, int | float) and not isinstance(value, bool)
+    if hint is int:
+        return isinstance(value, int) and not isinstance(value, bool)
+    return isinstance(value, hint)
 
 
 VALIDATION_SEEDS = "20000"
@@ -162,6 +217,7 @@ PRESETS = {
 
 
 def make_config(preset: str = "default", **overrides) -> DQNConfig:
+    """The configuration of ``preset`` with ``overrides`` (fields of :class:`DQNConfig`)."""
     if preset not in PRESETS:
         raise ValueError(f"unknown preset {preset!r}; valid: {sorted(PRESETS)}")
     return DQNConfig(**{**PRESETS[preset], "preset": preset, **overrides})
@@ -181,6 +237,15 @@ def make_loss(policy: TensorDictSequential, config: DQNConfig) -> tuple[DQNLoss,
     return loss, HardUpdate(loss, value_network_update_interval=config.target_update)
 
 
+def discount_steps(duration_s: torch.Tensor, config: DQNConfig) -> torch.Tensor:
+    """Each step's discount exponent (``steps_to_next_obs``): one per decision, or with
+    ``time_discount`` the simulated seconds it lasted in the scenario's decision steps (the paper's
+    3 s), so that a 15 s change is discounted by ``gamma ** 5``."""
+    if not config.time_discount:
+        return torch.ones_like(duration_s)
+    return duration_s / float(signal_marl.spec(config.scenario).timings.decision_s)
+
+
 def _mirror_symmetries(phase_lanes: dict, num_lanes: int, observation: str) -> list[list[int]]:
     """The mirror images the shared network averages over: every agent's must be the same."""
     images = {agent: mirror_symmetries(lanes, num_lanes, observation) for agent, lanes in phase_lanes.items()}
@@ -193,18 +258,58 @@ def _mirror_symmetries(phase_lanes: dict, num_lanes: int, observation: str) -> l
     return first
 
 
-def started_episodes(out: Path) -> int | None:
-    """The episodes the training run in ``out`` was started for (``None``: there is none)."""
+def refuse_existing_run(out: Path) -> None:
+    """Raise :class:`~signal_marl.ConfigurationError` if ``out`` holds a training run: a new run never
+    overwrites one."""
+    if (out / "checkpoint.pt").exists():
+        raise signal_marl.ConfigurationError(
+            f"{out} holds a training run already (checkpoint.pt); continue it with --resume, "
+            "or choose another folder"
+        )
+
+
+def run_config(out: Path) -> DQNConfig | None:
+    """The configuration of the training run in ``out`` (``None``: there is none; fields its
+    checkpoint predates at their defaults)."""
     path = out / "checkpoint.pt"
-    return int(load_checkpoint(path)["config"]["episodes"]) if path.exists() else None
+    if not path.exists():
+        return None
+    stored = load_checkpoint(path)["config"]
+    try:
+        return DQNConfig(**{**stored, "hidden": tuple(stored["hidden"])})
+    except (TypeError, ValueError) as exc:
+        raise signal_marl.ConfigurationError(
+            f"the configuration of {path} is not one this recipe runs ({exc})"
+        ) from None
+
+
+def check_resume(out: Path, settings: dict[str, typing.Any]) -> DQNConfig:
+    """The configuration of the training run in ``out`` to resume, refusing ``settings`` (fields of
+    :class:`DQNConfig`) that differ from it: a resumed run keeps its configuration, only ``episodes``
+    may change."""
+    run = run_config(out)
+    if run is None:
+        raise signal_marl.ConfigurationError(f"nothing to resume in {out}: it holds no checkpoint.pt")
+    differ = [
+        f"{key}={getattr(run, key)!r} (given {value!r})"
+        for key, value in settings.items()
+        if key != "episodes" and _as_stored(value) != _as_stored(getattr(run, key))
+    ]
+    if differ:
+        raise signal_marl.ConfigurationError(
+            f"the run in {out} was trained with {', '.join(differ)}: a resumed run keeps its configuration "
+            "(only the episodes may change); drop those settings, or train into another folder"
+        )
+    return run
+
+
+def _as_stored(value: object) -> object:
+    return list(value) if isinstance(value, tuple) else value
 
 
 def env_factory(config: DQNConfig, first_episode: int = 0) -> functools.partial:
     """A picklable constructor of the training environment (collector workers call it)."""
-    timings = signal_marl.spec(config.scenario).timings
-    if config.decision_s is not None:
-        timings = dataclasses.replace(timings, decision_s=config.decision_s)
-    timings = dataclasses.replace(timings, max_out=config.max_out)
+    timings = signal_marl.spec(config.scenario).timings.for_agent(config.decision_s, config.max_out)
     return functools.partial(
         training_env, config.scenario, seed=config.seed * 1_000_003, first_episode=first_episode,
         demand=config.demand,
@@ -220,15 +325,11 @@ def train(config: DQNConfig, out: Path, resume: bool = False, progress: bool = T
     episodes is returned as it is."""
     checkpoint_path, best_path, replay_path = out / "checkpoint.pt", out / "best.pt", out / "replay.pt"
     scenario = signal_marl.spec(config.scenario)  # an unknown scenario fails before anything is written
-    if not resume and checkpoint_path.exists():
-        raise signal_marl.ConfigurationError(
-            f"{out} holds a training run already ({checkpoint_path.name}); continue it with --resume, "
-            "or choose another folder"
-        )
+    if not resume:
+        refuse_existing_run(out)
     state = load_checkpoint(checkpoint_path, config.scenario) if resume else None
     if state is not None:
-        config = DQNConfig(**{**state["config"], "hidden": tuple(state["config"]["hidden"]),
-                              "episodes": config.episodes})  # fmt: skip
+        config = dataclasses.replace(run_config(out), episodes=config.episodes)
         if state["counters"]["episodes"] >= config.episodes:  # finished already: kept as it is
             if not (out / "training_curve.png").exists():  # the stop came while it was drawn
                 draw_training_curve(config, out)
@@ -242,7 +343,6 @@ def train(config: DQNConfig, out: Path, resume: bool = False, progress: bool = T
     probe = env_factory(config)()
     num_lanes = len(probe.core.sensor_lanes[probe.agent_ids[0]])
     num_phases = len(scenario.plans[0].phases)
-    discount_unit_s = float(scenario.timings.decision_s)  # time_discount: gamma per this many seconds
     obs_dim = probe.observation_spec[GROUP, "observation"].shape[-1]
     action_spec = probe.full_action_spec[GROUP, "action"]
     agents = list(probe.agent_ids)
@@ -329,9 +429,8 @@ def train(config: DQNConfig, out: Path, resume: bool = False, progress: bool = T
             batch = batch.reshape(-1)
             if config.reward_scale != 1.0:
                 batch["next", GROUP, "reward"] = batch["next", GROUP, "reward"] * config.reward_scale
-            duration = batch["next", GROUP, "duration_s"]
-            batch["next", GROUP, "steps_to_next_obs"] = (
-                duration / discount_unit_s if config.time_discount else torch.ones_like(duration)
+            batch["next", GROUP, "steps_to_next_obs"] = discount_steps(
+                batch["next", GROUP, "duration_s"], config
             )
             # only what the loss reads (faster sampling), and the flags that delimit each agent's decisions;
             # a decision still open at a batch's end is completed by its trajectory's next batch
@@ -708,10 +807,10 @@ def main(argv: list[str] | None = None) -> int:
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     parser.add_argument("--out", type=Path, default=Path("runs/dqn"))
-    parser.add_argument("--preset", default="default", choices=sorted(PRESETS))
+    parser.add_argument("--preset", default=None, choices=sorted(PRESETS), help="default: default")
     parser.add_argument("--episodes", type=int, default=None)
     parser.add_argument("--scenario", default="douglas-70th-v0")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=int, default=None, help="default: 0")
     parser.add_argument("--resume", action="store_true")
     parser.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
                         help="override DQNConfig fields (JSON values; a bare word is a string)")  # fmt: skip
@@ -728,10 +827,18 @@ def _run(parser: argparse.ArgumentParser, args: argparse.Namespace) -> int:
         overrides = parse_settings(args.set)
         if args.episodes is not None:
             overrides["episodes"] = args.episodes
-        elif args.resume and "episodes" not in overrides and (started := started_episodes(args.out)):
-            overrides["episodes"] = started  # a resumed run keeps its length unless told another
-        config = make_config(args.preset, scenario=args.scenario, seed=args.seed, **overrides)
-    except ValueError as exc:
+        given = {
+            key: value
+            for key, value in {"preset": args.preset, "seed": args.seed}.items()
+            if value is not None
+        }
+        if args.resume and (args.out / "checkpoint.pt").exists():
+            run = check_resume(args.out, given | overrides)
+            overrides.setdefault("episodes", run.episodes)  # a resumed run keeps its length unless told
+        config = make_config(
+            given.get("preset", "default"), scenario=args.scenario, seed=given.get("seed", 0), **overrides
+        )
+    except ValueError as exc:  # and ConfigurationError
         parser.error(str(exc))
     try:
         path = train(config, args.out, resume=args.resume)
@@ -748,15 +855,21 @@ def _exit_on_sigterm(signum: int, _frame: object) -> None:
     raise SystemExit(128 + signum)
 
 
+OWN_FLAGS = ("scenario", "seed", "preset")
+"""Fields of :class:`DQNConfig` that the command line sets with a flag of their own, not ``--set``."""
+
+
 def parse_settings(items: list[str]) -> dict:
     """``--set KEY=VALUE`` items as overrides of :class:`DQNConfig`; an unknown key (named with the
-    closest valid one) or an item without ``=`` is refused."""
+    closest valid one), one of :data:`OWN_FLAGS` or an item without ``=`` is refused."""
     fields = [field.name for field in dataclasses.fields(DQNConfig)]
     overrides = {}
     for item in items:
         key, equals, text = item.partition("=")
         if not equals:
             raise ValueError(f"--set takes KEY=VALUE items, got {item!r}")
+        if key in OWN_FLAGS:
+            raise ValueError(f"--set: {key} has its own flag: use --{key} {text}")
         if key not in fields:
             raise ValueError(
                 f"--set: unknown setting {key!r}.{closest_hint(key, fields)} Valid settings: {fields}"

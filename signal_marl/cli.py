@@ -3,20 +3,27 @@
 from __future__ import annotations
 
 import argparse
+import shlex
 import signal
 import sys
 from collections.abc import Sequence
 from pathlib import Path
 
 from signal_marl.controllers import BASELINES, LOADED_CONTROLLERS, controller_names
-from signal_marl.errors import SignalMarlError
+from signal_marl.errors import ConfigurationError, SignalMarlError
 from signal_marl.evaluation import evaluate, resolve_controllers, run_one
 from signal_marl.registry import registered_ids
 from signal_marl.report import EVALUATION_SEEDS
 
 
 def _run(args: argparse.Namespace) -> int:
-    [controller] = resolve_controllers(args.controller, args.checkpoint, args.scenario)
+    controllers = resolve_controllers(args.controller, args.checkpoint, args.scenario)
+    if len(controllers) != 1:
+        raise ConfigurationError(
+            f"run simulates one controller; {args.controller!r} stands for "
+            f"{[c.name for c in controllers]}: use evaluate for several"
+        )
+    [controller] = controllers
     record = run_one(controller, args.scenario, args.demand, args.seed)
     s = record.summary
     print(f"{args.scenario}  demand={args.demand}  controller={args.controller}  seed={args.seed}")
@@ -40,7 +47,7 @@ def _evaluate(args: argparse.Namespace) -> int:
     result = evaluate(
         _split(args.controller),
         scenario=args.scenario,
-        periods="all" if args.period == ["all"] else _split(args.period or ["evening"]),
+        periods=_split(args.period or ["evening"]),
         seeds=args.seeds,
         out_dir=args.out,
         workers=args.workers,
@@ -75,14 +82,22 @@ def _reproduce(args: argparse.Namespace) -> int:
             seeds=args.seeds, workers=args.workers, progress=not args.quiet, resume=args.resume,
         )  # fmt: skip
     except (KeyboardInterrupt, SystemExit):
-        again = f"signal-marl reproduce --out {args.out} --resume"
-        if args.checkpoint:
-            again += f" --checkpoint {args.checkpoint}"
-        print(f"stopped; continue with: {again}", file=sys.stderr)
+        print(f"stopped; continue with: {_resume_command(args)}", file=sys.stderr)
         raise
     print(report.read_text())
     print(f"report written to {report}")
     return 0
+
+
+def _resume_command(args: argparse.Namespace) -> str:
+    """The ``reproduce`` command that continues the stopped one: the same options but the episodes
+    (a resumed training keeps its length)."""
+    words = ["signal-marl", "reproduce", "--out", str(args.out), "--resume"]
+    defaults = build_parser().parse_args(["reproduce"])
+    for option in ("scenario", "checkpoint", "preset", "seeds", "workers"):
+        if getattr(args, option) != getattr(defaults, option):
+            words += [f"--{option}", str(getattr(args, option))]
+    return shlex.join(words + (["--quiet"] if args.quiet else []))
 
 
 _CHECKPOINT_HELP = "trained DQN checkpoint, for --controller dqn (or clairvoyant-...-over-dqn)"
@@ -146,7 +161,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="training episodes (default 500, the paper's; --resume: the run's own)",
     )
     rep.add_argument("--checkpoint", default=None, help="skip training: evaluate this checkpoint")
-    rep.add_argument("--preset", default="default", choices=("default", "paper"))
+    rep.add_argument(
+        "--preset",
+        default=None,
+        choices=("default", "paper"),
+        help="default, or the resumed run's own",
+    )
     rep.add_argument("--seeds", default=EVALUATION_SEEDS, help="evaluation seeds (held out from training)")
     rep.add_argument(
         "--workers", type=int, default=None, help="evaluation worker processes (default: one per core)"

@@ -191,11 +191,16 @@ class DQNController:
 
     def reset(self, context: ControllerContext) -> None:
         payload = load_checkpoint(self.checkpoint)
-        dims = {len(lanes) for lanes in context.phase_lanes.values()}
-        if payload["agents"] != list(context.agents) or dims != {payload["num_phases"]}:
+        if payload["agents"] != list(context.agents):
             raise ConfigurationError(
                 f"checkpoint {self.checkpoint} controls {payload['agents']} "
                 f"({payload['scenario']}), not {list(context.agents)}"
+            )
+        phase_counts = {len(lanes) for lanes in context.phase_lanes.values()}
+        if phase_counts != {payload["num_phases"]}:
+            raise ConfigurationError(
+                f"checkpoint {self.checkpoint} was trained on signals of {payload['num_phases']} phases, "
+                f"these have {sorted(phase_counts)}"
             )
         self._net = policy_from_checkpoint(payload)[0].module
         self._agents = list(context.agents)

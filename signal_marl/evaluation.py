@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import contextlib
 import csv
-import dataclasses
 import gc
 import math
 import os
@@ -213,10 +212,7 @@ def _stop_workers(pool: ProcessPoolExecutor, grace_s: float = 5.0) -> None:
 def run_one(controller: Controller, scenario_id: str, period: str, seed: int) -> RunRecord:
     """Run one episode of ``period`` (any ``demand`` value) with ``controller`` and collect its records."""
     scenario = spec(scenario_id)
-    timings = scenario.timings
-    if controller.decision_s is not None:
-        timings = dataclasses.replace(timings, decision_s=controller.decision_s)
-    timings = dataclasses.replace(timings, max_out=controller.max_out)
+    timings = scenario.timings.for_agent(controller.decision_s, controller.max_out)
     start, owner = time.perf_counter(), os.getpid()
     with tempfile.TemporaryDirectory(prefix="signal_marl-eval-") as folder:
         env = parallel_env(
@@ -352,6 +348,19 @@ def resolve_controllers(
             resolved.append(PolicyController(item, getattr(item, "name", "policy")))
         else:
             raise ConfigurationError(f"not a controller, controller name or policy: {item!r}")
+    names = [c.name for c in resolved]
+    if twice := sorted({name for name in names if names.count(name) > 1}):
+        raise ConfigurationError(
+            f"controller(s) {twice} given more than once (all = {', '.join(BASELINES)}): each controller's "
+            "rows would be counted twice; give each once"
+        )
+    if checkpoint is not None and not any(
+        isinstance(item, str) and (item == "dqn" or item.endswith("-over-dqn")) for item in items
+    ):
+        raise ConfigurationError(
+            f"checkpoint {checkpoint} is given but no controller uses it: add dqn (or a "
+            "clairvoyant-...-over-dqn planner) to the controllers, or leave the checkpoint out"
+        )
     return resolved
 
 
@@ -362,6 +371,16 @@ def _trained(name: str, checkpoint: Path | str | None, scenario: str | None) -> 
     from signal_marl.dqn import DQNController
 
     return DQNController(checkpoint, scenario)
+
+
+def refuse_existing_results(out: Path) -> None:
+    """Raise :class:`ConfigurationError` if ``out`` holds an evaluation's result files already: results
+    are never overwritten."""
+    existing = [name for name in RESULT_FILES if (out / name).exists()]
+    if existing:
+        raise ConfigurationError(
+            f"{out} already holds results ({', '.join(existing)}); choose another folder or remove them"
+        )
 
 
 def _picklable(obj: Any) -> bool:
@@ -393,13 +412,20 @@ def evaluate(
     """
     scenario_spec = spec(scenario)
     resolved = resolve_controllers(controllers, checkpoint, scenario)
-    period_list = list(scenario_spec.periods) if periods == "all" else (
-        [periods] if isinstance(periods, str) else list(periods))  # fmt: skip
+    period_list = [periods] if isinstance(periods, str) else list(periods)
+    if period_list == ["all"]:
+        period_list = list(scenario_spec.periods)
     for period in period_list:
+        if period == "all":
+            raise ConfigurationError(
+                f"'all' stands for every period of {scenario}: give it alone, not among {period_list}"
+            )
         if period not in scenario_spec.periods:
             raise ConfigurationError(
                 f"unknown period {period!r} for {scenario}; valid: {[*scenario_spec.periods, 'all']}"
             )
+    if len(set(period_list)) < len(period_list):
+        raise ConfigurationError(f"a period is given more than once: {period_list}; give each once")
     seed_list = parse_seeds(seeds) if isinstance(seeds, str) else sorted(set(int(s) for s in seeds))
     if not seed_list:
         raise ConfigurationError("no seeds to evaluate")
@@ -407,11 +433,7 @@ def evaluate(
         raise ConfigurationError(f"workers must be >= 0 (0: every run in this process), got {workers}")
     out = Path(out_dir) if out_dir is not None else None
     if out is not None:
-        existing = [name for name in RESULT_FILES if (out / name).exists()]
-        if existing:
-            raise ConfigurationError(
-                f"{out} already holds results ({', '.join(existing)}); choose another folder or remove them"
-            )
+        refuse_existing_results(out)
     jobs = [(c, scenario, p, s) for c in resolved for p in period_list for s in seed_list]
     runs: dict[tuple[int, str, int], RunRecord] = {}
     failures: list[tuple[str, str, int, str]] = []

@@ -31,6 +31,7 @@ from signal_marl.evaluation import (
     evaluate,
     format_interval,
     paired_comparison,
+    refuse_existing_results,
     summary_markdown,
     write_csv,
 )
@@ -62,7 +63,8 @@ what kept it from beating actuated control here:
 - training demand `train-hours`: an hour of the volume table per episode, every approach scaled by
   U(0.75, 1.25), on the run's own seeds (never the evaluation seeds);
 - every 25 episodes the greedy policy is run on seed 20000 of the three periods and the best one is
-  kept (`best.pt`, the checkpoint evaluated here).
+  kept (`best.pt`, which `reproduce` evaluates after a `default` training; the `paper` preset does
+  not validate, so its last policy is evaluated).
 
 Both presets train on the scenario's training network (approaches start 180 m out instead of 750 m,
 exits end 100 m out instead of 250 m, beyond every detector, so the agent's readings are the same)
@@ -92,29 +94,36 @@ def reproduce(
     scenario: str = "douglas-70th-v0",
     episodes: int | None = None,
     checkpoint: Path | None = None,
-    preset: str = "default",
+    preset: str | None = None,
     seeds: str = EVALUATION_SEEDS,
     workers: int | None = None,
     progress: bool = True,
     resume: bool = False,
 ) -> Path:
     """Run every stage into ``out`` and return the path of ``report.md`` (``resume``: continue an
-    interrupted run in ``out``, see above)."""
+    interrupted run in ``out``, see above; ``preset``: the recipe's, ``"default"`` unless the resumed
+    run's own)."""
     out = Path(out)
     if (out / "report.md").exists():
         raise ConfigurationError(f"{out} already holds a report; choose another folder or remove it")
     stages: dict[str, float] = {}
     recipe = load_recipe()
+    if not resume:  # an occupied folder is found now, not after the training
+        if checkpoint is None:
+            recipe.refuse_existing_run(out / "training")
+        refuse_existing_results(out / "evaluation")
     if checkpoint is None:
         if resume and not (out / "training" / "checkpoint.pt").exists():
             raise ConfigurationError(
                 f"nothing to resume in {out}: it holds no training checkpoint ({out / 'training'}); "
                 "run without --resume, or give the --checkpoint the earlier attempt evaluated"
             )
-        if resume and episodes is None:
-            episodes = recipe.started_episodes(out / "training")  # the run keeps its length
+        if resume:
+            run = recipe.check_resume(out / "training", {} if preset is None else {"preset": preset})
+            preset = run.preset
+            episodes = run.episodes if episodes is None else episodes  # the run keeps its length
         overrides = {"scenario": scenario} | ({"episodes": episodes} if episodes is not None else {})
-        config = recipe.make_config(preset, **overrides)
+        config = recipe.make_config(preset or "default", **overrides)
         start = time.perf_counter()
         checkpoint = recipe.train(config, out / "training", resume=resume, progress=progress)
         stages["training, resumed" if resume else "training"] = time.perf_counter() - start

@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 import numbers
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Protocol
 
@@ -68,6 +68,12 @@ class Timings:
             raise ConfigurationError(
                 f"max_green_s ({self.max_green_s}) must be >= min_green_s ({self.min_green_s})"
             )
+
+    def for_agent(self, decision_s: int | None, max_out: bool) -> Timings:
+        """These timings with an agent's own keep step (``None``: this one) and max-out, as a
+        controller or a trained policy asks for them."""
+        keep_s = self.decision_s if decision_s is None else decision_s
+        return replace(self, decision_s=keep_s, max_out=max_out)
 
     @property
     def change_s(self) -> int:

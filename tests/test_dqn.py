@@ -81,7 +81,7 @@ def test_td_target_discounts_by_simulated_time(time_discount):
                           "reward": torch.tensor([[[-1.0]], [[-5.0]]]),
                           "done": torch.zeros(2, 1, 1, dtype=torch.bool),
                           "terminated": torch.zeros(2, 1, 1, dtype=torch.bool),
-                          "steps_to_next_obs": duration / 3 if time_discount else torch.ones(2, 1, 1)}}},
+                          "steps_to_next_obs": recipe.discount_steps(duration, config)}}},
         batch_size=[2],
     )  # fmt: skip
     with torch.no_grad():
@@ -553,13 +553,65 @@ def test_a_folder_that_holds_a_run_is_refused_without_resume(trained, capsys):
 @pytest.mark.parametrize(
     ("setting", "message"),
     [("lrate=0.1", "unknown setting 'lrate'"), ("gama=0.9", "Did you mean 'gamma'?"),
-     ("reward", "KEY=VALUE"), ("gamma=2", "gamma must lie in")],
+     ("reward", "KEY=VALUE"), ("gamma=2", "gamma must lie in"),
+     ("double_dqn=False", "double_dqn must be true or false, got 'False'"),
+     ("gamma=abc", "gamma must be float, got 'abc'"),
+     ("hidden=32", "hidden must be tuple[int, ...] (a JSON list)"),
+     ("lr=0", "lr must be > 0"), ("reward_scale=-1", "reward_scale must be > 0"),
+     ("buffer_size=10000", "replay_start (15000) must lie in [0, buffer_size (10000)]"),
+     ("loss_function=huber", "loss_function must be one of ('l1', 'l2', 'smooth_l1')"),
+     ("demand=morning", "demand must be a training sampler"), ("eps_end=2", "need 0 <= eps_end <= eps_start"),
+     ("seed=1", "seed has its own flag: use --seed 1"), ("preset=paper", "use --preset paper")],
 )  # fmt: skip
 def test_the_recipe_refuses_a_bad_setting_in_plain_words(setting, message, capsys, tmp_path):
     with pytest.raises(SystemExit) as exit_info:
         load_recipe().main(["--out", str(tmp_path / "run"), "--set", setting])
     assert exit_info.value.code == 2 and message in capsys.readouterr().err
     assert not (tmp_path / "run").exists()
+
+
+def test_a_resume_refuses_settings_other_than_the_runs_own(trained, tmp_path, capsys):
+    recipe, out, _ = trained
+    copy = tmp_path / "run"
+    copy.mkdir()
+    for name in ("checkpoint.pt", "replay.pt", "training.csv"):
+        (copy / name).write_bytes((out / name).read_bytes())
+    before = {path.name: path.read_bytes() for path in copy.iterdir()}
+    for flags, named in [
+        (["--set", "lr=0.0005"], "lr=0.001 (given 0.0005)"),
+        (["--preset", "paper"], "preset='default' (given 'paper')"),
+        (["--seed", "1"], "seed=0 (given 1)"), (["--set", "hidden=[8]"], "hidden=(32, 16) (given [8])"),
+    ]:  # fmt: skip
+        with pytest.raises(SystemExit) as exit_info:
+            recipe.main(["--out", str(copy), "--resume", *flags])
+        error = capsys.readouterr().err
+        assert (
+            exit_info.value.code == 2 and named in error and "a resumed run keeps its configuration" in error
+        )
+    assert {path.name: path.read_bytes() for path in copy.iterdir()} == before
+    # the run's own settings, spelled out, are no conflict (the run has its 2 episodes: kept as it is)
+    assert recipe.main(["--out", str(copy), "--resume", "--seed", "0", "--set", "hidden=[32,16]"]) == 0
+    from signal_marl.report import reproduce
+
+    (tmp_path / "rep").mkdir()
+    copy.rename(tmp_path / "rep" / "training")
+    with pytest.raises(ConfigurationError, match="preset='default' \\(given 'paper'\\)"):
+        reproduce(tmp_path / "rep", preset="paper", seeds="0", progress=False, resume=True)
+
+
+def test_the_stopped_reproduce_names_the_command_that_continues_it():
+    from signal_marl.cli import _resume_command, build_parser
+
+    args = build_parser().parse_args(
+        ["reproduce", "--out", "my runs/a", "--scenario", "arterial-3-v0", "--seeds", "0-2",
+         "--episodes", "150", "--preset", "paper", "--quiet"]
+    )  # fmt: skip
+    assert _resume_command(args) == (
+        "signal-marl reproduce --out 'my runs/a' --resume --scenario arterial-3-v0 --preset paper "
+        "--seeds 0-2 --quiet"
+    )
+    plain = build_parser().parse_args(["reproduce"])
+    assert _resume_command(plain) == "signal-marl reproduce --out runs/reproduce --resume"
 
 
 def test_a_bare_word_setting_is_a_string():

@@ -274,11 +274,26 @@ def test_a_worker_that_dies_loses_no_finished_run(tmp_path):
         ({"controllers": "pretimed", "seeds": "3-1"}, "the end is below the start"),
         ({"controllers": "pretimed", "seeds": "a-b"}, "malformed seed range 'a-b'"),
         ({"controllers": 42}, "not a controller"),
+        ({"controllers": ["all", "actuated"]}, r"controller\(s\) \['actuated'\] given more than once"),
+        ({"controllers": "pretimed", "periods": ["morning", "morning"]}, "a period is given more than once"),
+        ({"controllers": "pretimed", "periods": ["all", "morning"]}, "'all' stands for every period"),
+        ({"controllers": "pretimed", "checkpoint": "run/best.pt"}, "no controller uses it: add dqn"),
     ],
 )
-def test_bad_input(kwargs, message):
+def test_bad_input(kwargs, message, tmp_path):
     with pytest.raises(ConfigurationError, match=message):
-        evaluate(progress=False, **kwargs)
+        evaluate(progress=False, out_dir=tmp_path / "out", **kwargs)
+    assert not (tmp_path / "out").exists()
+
+
+def test_cli_run_refuses_several_controllers(capsys):
+    assert main(["run", "--controller", "all"]) == 2
+    assert "run simulates one controller; 'all' stands for ['pretimed', 'webster'" in capsys.readouterr().err
+
+
+def test_all_periods_may_be_given_as_a_list():
+    with pytest.raises(ConfigurationError, match="no seeds"):  # past the periods: ["all"] is taken
+        evaluate("pretimed", periods=["all"], seeds=[], progress=False)
 
 
 def test_parse_seeds():

@@ -80,6 +80,14 @@ def test_change_s_is_yellow_plus_all_red_plus_min_green():
     assert isinstance(change, int)
 
 
+def test_an_agents_timings_take_its_keep_step_and_max_out_and_keep_the_rest():
+    scenario = Timings(min_green_s=7, max_green_s=50)
+    assert scenario.for_agent(None, True) == Timings(min_green_s=7, max_green_s=50, max_out=True)
+    assert scenario.for_agent(1, False) == Timings(min_green_s=7, max_green_s=50, decision_s=1)
+    with pytest.raises(ConfigurationError, match="decision_s"):
+        scenario.for_agent(0, False)
+
+
 @pytest.mark.parametrize("field", ["min_green_s", "yellow_s", "all_red_s", "max_green_s", "decision_s"])
 def test_timings_reject_fractional_seconds(field):
     with pytest.raises(ConfigurationError, match=field):
