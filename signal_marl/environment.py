@@ -62,7 +62,7 @@ class EnvConfig:
     (``extended`` and the vehicles on six zones between the loops per lane); see
     :mod:`signal_marl.observation`."""
     sensors: str = "detector"
-    """``"detector"`` (loop / lane-area / multi-entry-exit detectors) or ``"oracle"`` (ground truth)."""
+    """``"detector"`` (induction loops and lane-area detectors) or ``"oracle"`` (ground truth)."""
     backend: str = "libsumo"
     network: str = "full"
     """``"full"`` (the scenario's network) or ``"training"`` (its cheaper training network, with
@@ -178,8 +178,8 @@ class SignalParallelEnv(ParallelEnv):
     ``presence_detector=False``) ``presence_veh``. Keys are fixed from ``reset`` on.
 
     **Episode end.** The demand's duration (one hour per volume-table hour); all agents are then
-    truncated. No termination otherwise. SUMO stays open (for :meth:`lane_queues` and
-    :meth:`pending_vehicles`) until ``reset`` or ``close``.
+    truncated. No termination otherwise. SUMO stays open (for :meth:`pending_vehicles`) until
+    ``reset`` or ``close``.
 
     **Start.** ``reset`` starts SUMO, shows phase 0's green and runs its minimum green, so the first
     observation is at t = 10 s with every agent due.

@@ -95,9 +95,10 @@ def paper_reward(inputs: RewardInputs) -> float:
 
 
 def paper_time_weighted_reward(inputs: RewardInputs, decision_s: float = 3.0) -> float:
-    """The paper's reward with its state terms (L, D, S) weighted by the interval's length in keep
-    steps, so that a 15 s change step counts its queues as five 3 s keep steps would; the discharge
-    term already sums over the interval. Without this, changing looks cheaper than keeping."""
+    """The paper's reward with its state terms (L, D, S) weighted by the interval's length in units
+    of ``decision_s`` (the paper's 3 s keep step, whatever keep step the agent takes), so that a 15 s
+    change step counts its queues as five 3 s keep steps would; the discharge term already sums over
+    the interval. Without this, changing looks cheaper than keeping."""
     t, w = reward_terms(inputs), inputs.weights
     weight = inputs.readings.duration_s / decision_s
     state = w.queue * t["queue_veh"] + w.delay * t["delay_ratio"] + w.stuck * t["stuck_veh"]

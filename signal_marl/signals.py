@@ -254,14 +254,17 @@ class SumoProgramFollower(SignalController):
         if not self._installed:
             writer.set_signal_program(self.plan.tls_id, SUMO_ACTUATED_PROGRAM_ID)
             self._installed = True
+        # SUMO switches its program at the start of a step: before the step from ``time_s``, the phase
+        # index is the one shown during the last second, so a switch seen now took place then
         phase, stage = divmod(writer.signal_phase_index(self.plan.tls_id), _stages(self.timings))
-        if stage == 0 and not self._in_green:  # a new green starts now
-            self.phase, self.green_start_s, self.counter = phase, time_s, 0
+        switched_s = time_s - 1
+        if stage == 0 and not self._in_green:  # a new green started
+            self.phase, self.green_start_s, self.counter = phase, switched_s, 0
             self._in_green = True
-        elif stage != 0 and self._in_green:  # the green just ended: yellow now
-            self.greens.append((self.phase, self.green_start_s, time_s))
+        elif stage != 0 and self._in_green:  # the green ended: yellow
+            self.greens.append((self.phase, self.green_start_s, switched_s))
             self.phase = (phase + 1) % self.num_phases
-            self.green_start_s = time_s + self.timings.yellow_s + self.timings.all_red_s
+            self.green_start_s = switched_s + self.timings.yellow_s + self.timings.all_red_s
             self._in_green = False
 
 

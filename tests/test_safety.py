@@ -104,6 +104,27 @@ def test_a_green_ends_at_its_max_out_whatever_the_agents_say(scenario_id):
         env.close()
 
 
+def test_the_sumo_actuated_follower_logs_the_greens_sumo_shows():
+    env = signal_marl.parallel_env("douglas-70th-v0", demand="1700", program="sumo-actuated")
+    try:
+        states = record_signal_states(env)
+        env.reset(seed=1)
+        while env.time_s < 600:
+            env.step({"C": KEEP})
+        shown, start = [], None  # SUMO's completed greens: (first second, second after the last)
+        for t, state in enumerate(states["C"]):
+            if "G" in state and start is None:
+                start = t
+            elif "G" not in state and start is not None:
+                shown.append((start, t))
+                start = None
+        logged = [(g["start_s"], g["end_s"]) for g in env.green_log]
+        assert len(shown) > 20 and logged in (shown, shown[:-1])  # the last one may end on the last second
+        check_rules(states["C"], env._topologies[0].conflicts, env.timings)
+    finally:
+        env.close()
+
+
 def test_checker_catches_a_green_past_its_max_out():
     states = ["GrGr"] * 63 + ["yryr"] * 4 + ["rrrr"] + ["rGrG"] * 12 + ["ryry"] * 4
     with pytest.raises(AssertionError, match="green lasted 63 s"):
