@@ -217,10 +217,9 @@ PRESETS = {
 
 
 def make_config(preset: str = "default", **overrides) -> DQNConfig:
-    """The configuration of ``preset`` with ``overrides`` (fields of :class:`DQNConfig`)."""
-    if preset not in PRESETS:
-        raise ValueError(f"unknown preset {preset!r}; valid: {sorted(PRESETS)}")
-    return DQNConfig(**{**PRESETS[preset], "preset": preset, **overrides})
+    """The configuration of ``preset`` with ``overrides`` (fields of :class:`DQNConfig`; an unknown
+    preset is refused by its check)."""
+    return DQNConfig(**{**PRESETS.get(preset, {}), "preset": preset, **overrides})
 
 
 def make_loss(policy: TensorDictSequential, config: DQNConfig) -> tuple[DQNLoss, HardUpdate]:
@@ -272,9 +271,12 @@ def run_config(out: Path) -> DQNConfig | None:
     """The configuration of the training run in ``out`` (``None``: there is none; fields its
     checkpoint predates at their defaults)."""
     path = out / "checkpoint.pt"
-    if not path.exists():
-        return None
-    stored = load_checkpoint(path)["config"]
+    return _stored_config(load_checkpoint(path), path) if path.exists() else None
+
+
+def _stored_config(state: dict[str, typing.Any], path: Path) -> DQNConfig:
+    """The configuration the checkpoint ``state`` (read from ``path``) was trained with."""
+    stored = state["config"]
     try:
         return DQNConfig(**{**stored, "hidden": tuple(stored["hidden"])})
     except (TypeError, ValueError) as exc:
@@ -329,7 +331,7 @@ def train(config: DQNConfig, out: Path, resume: bool = False, progress: bool = T
         refuse_existing_run(out)
     state = load_checkpoint(checkpoint_path, config.scenario) if resume else None
     if state is not None:
-        config = dataclasses.replace(run_config(out), episodes=config.episodes)
+        config = dataclasses.replace(_stored_config(state, checkpoint_path), episodes=config.episodes)
         if state["counters"]["episodes"] >= config.episodes:  # finished already: kept as it is
             if not (out / "training_curve.png").exists():  # the stop came while it was drawn
                 draw_training_curve(config, out)

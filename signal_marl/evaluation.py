@@ -327,17 +327,20 @@ def resolve_controllers(
         else controllers
     )
     resolved: list[Controller] = []
+    uses_checkpoint = False
     for item in items:
         if item == "all":
             resolved += [make_controller(name) for name in BASELINES]
         elif item == "dqn":
             resolved.append(_trained(item, checkpoint, scenario))
+            uses_checkpoint = True
         elif isinstance(item, str) and item.startswith("clairvoyant"):
             from signal_marl.planning import ClairvoyantController
 
             stem, over, base = item.partition("-over-")
             if over and base == "dqn":  # over the trained policy instead of actuated control
                 resolved.append(ClairvoyantController.from_name(stem, _trained(item, checkpoint, scenario)))
+                uses_checkpoint = True
             else:
                 resolved.append(ClairvoyantController.from_name(item))
         elif isinstance(item, str):
@@ -354,9 +357,7 @@ def resolve_controllers(
             f"controller(s) {twice} given more than once (all = {', '.join(BASELINES)}): each controller's "
             "rows would be counted twice; give each once"
         )
-    if checkpoint is not None and not any(
-        isinstance(item, str) and (item == "dqn" or item.endswith("-over-dqn")) for item in items
-    ):
+    if checkpoint is not None and not uses_checkpoint:
         raise ConfigurationError(
             f"checkpoint {checkpoint} is given but no controller uses it: add dqn (or a "
             "clairvoyant-...-over-dqn planner) to the controllers, or leave the checkpoint out"
