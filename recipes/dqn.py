@@ -453,7 +453,8 @@ def train(config: DQNConfig, out: Path, resume: bool = False, progress: bool = T
                 number = counters["episodes"] + 1  # counted once validated and logged: a stop before
                 validation = math.nan  # that saves the run without it, and the resumed run redoes it
                 if config.validate_every and number % config.validate_every == 0:
-                    validation = validate(save, out, config.scenario)
+                    in_process = bool(config.collector_workers)  # no simulation runs in this process
+                    validation = validate(save, out, config.scenario, in_process)
                     if validation < counters["best_validation_delay_s"]:
                         counters["best_validation_delay_s"] = validation
                         save(best_path, episodes=number)
@@ -626,13 +627,17 @@ def _restore_replay(buffer: ReplayBuffer, path: Path, scenario: str, frames: int
           file=sys.stderr)  # fmt: skip
 
 
-def validate(save, out: Path, scenario: str) -> float:
-    """Mean delay per vehicle (s) of the current greedy policy over the scenario's periods."""
+def validate(save, out: Path, scenario: str, in_process: bool) -> float:
+    """Mean delay per vehicle (s) of the current greedy policy over the scenario's periods.
+
+    ``in_process`` runs them in this process, which is free of SUMO when the collector's environments
+    run in workers of their own; starting a worker costs about 4 s, most of a validation's time."""
     candidate = out / "validation.pt"
     save(candidate)
     try:
-        result = signal_marl.evaluate("dqn", scenario, periods="all", seeds=VALIDATION_SEEDS, workers=1,
-                                      progress=False, checkpoint=candidate)  # fmt: skip
+        result = signal_marl.evaluate("dqn", scenario, periods="all", seeds=VALIDATION_SEEDS,
+                                      workers=0 if in_process else 1, progress=False,
+                                      checkpoint=candidate)  # fmt: skip
     finally:
         candidate.unlink()
     if result.failures:

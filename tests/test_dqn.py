@@ -530,6 +530,25 @@ def test_a_tiny_run_trains_the_shared_policy_of_a_corridor(tmp_path):
     assert s["vehicles"] == s["arrived"] + s["in_network"] + s["not_inserted"] and s["arrived"] > 0
 
 
+def test_with_collector_workers_the_validation_runs_in_the_learner(monkeypatch, tmp_path):
+    recipe = load_recipe()
+    evaluate, workers = signal_marl.evaluate, []
+
+    def spied(*args, **kwargs):
+        workers.append(kwargs["workers"])
+        return evaluate(*args, **kwargs)
+
+    monkeypatch.setattr(signal_marl, "evaluate", spied)
+    config = tiny_config(recipe, episodes=1, collector_workers=1, validate_every=1)
+    checkpoint = recipe.train(config, tmp_path, progress=False)
+    # the learner's process runs no simulation of its own, so the validation can use it
+    assert workers == [0] and checkpoint == tmp_path / "best.pt"
+    logged = float(rows(tmp_path / "training.csv")[0]["validation_delay_s"])
+    again = evaluate("dqn", "douglas-70th-v0", periods="all", seeds=recipe.VALIDATION_SEEDS, workers=0,
+                     progress=False, checkpoint=checkpoint)  # fmt: skip
+    assert logged == sum(run["mean_delay_s"] for run in again.summary) / 3
+
+
 def test_the_same_seed_gives_the_same_losses(trained, tmp_path):
     recipe, out, _ = trained
     recipe.train(tiny_config(recipe), tmp_path, progress=False)
