@@ -88,7 +88,8 @@ class EnvConfig:
     per cent cheaper; nothing else changes (detectors never move a vehicle)."""
     measure: bool = False
     """Also read the true queue of every incoming lane each second (for evaluation, slower): infos then
-    carry ``true_queue_veh``, the per-lane mean over the step just taken."""
+    carry ``true_queue_veh``, the per-lane mean over the step just taken, and
+    :attr:`SignalParallelEnv.queue_log` holds every second's."""
 
     def __post_init__(self) -> None:
         if not isinstance(self.demand, str):
@@ -254,6 +255,7 @@ class SignalParallelEnv(ParallelEnv):
         self._action_spaces = {a: spaces.Discrete(2) for a in self.possible_agents}
         self._sim = Simulation(config.backend)
         self._truth_queue_s: list[int] | None = [0] * len(self._sensors.lanes) if config.measure else None
+        self._queue_log: list[list[int]] = []
         self._step_start_s = 0
         self._rng: np.random.Generator | None = None
         # the route folder; TemporaryDirectory also removes it if the env is collected or the
@@ -338,6 +340,7 @@ class SignalParallelEnv(ParallelEnv):
             self.config.output_dir, self.config.max_insertion_delay_s,
         )  # fmt: skip
         self._sensors.reset(self._sim)
+        self._queue_log = []
         for controller in self._controllers.values():
             controller.reset(0)
         self._previous: dict[str, LaneReadings | None] = dict.fromkeys(self.possible_agents)
@@ -435,6 +438,15 @@ class SignalParallelEnv(ParallelEnv):
         return sorted(log, key=lambda g: (g["end_s"], g["agent"]))
 
     @property
+    def queue_log(self) -> dict[str, np.ndarray]:
+        """With ``measure=True``: per agent, the true queue (halting vehicles) on each of its incoming
+        lanes at every simulated second since ``reset``, shape ``(seconds, lanes)``."""
+        if self._truth_queue_s is None:
+            raise EnvStateError("the queue log is kept only with measure=True")
+        log = np.array(self._queue_log, dtype=np.int32).reshape(-1, len(self._sensors.lanes))
+        return {a: log[:, self._sensors.slices[a]] for a in self.possible_agents}
+
+    @property
     def phase_groups(self) -> dict[str, tuple[str, ...]]:
         """Per agent, the direction group of each phase (``("WE", "NS")`` for the reference plan)."""
         return {a: c.plan.groups for a, c in self._controllers.items()}
@@ -473,7 +485,7 @@ class SignalParallelEnv(ParallelEnv):
 
     def _advance_to(self, target_s: int) -> None:
         sim, sensors, controllers = self._sim, self._sensors, self._controllers.values()
-        truth, lanes = self._truth_queue_s, self._sensors.lanes
+        truth, lanes, log = self._truth_queue_s, self._sensors.lanes, self._queue_log
         self._step_start_s = sim.time_s
         with sim.guard():
             while sim.time_s < target_s:
@@ -482,8 +494,10 @@ class SignalParallelEnv(ParallelEnv):
                 sim.step()
                 sensors.sample()
                 if truth is not None:
-                    for i, halting in enumerate(sim.lane_halting(lanes)):
-                        truth[i] += halting
+                    halting = sim.lane_halting(lanes)
+                    log.append(halting)
+                    for i, count in enumerate(halting):
+                        truth[i] += count
 
     def _downstream_lanes(self) -> dict[str, list[str]]:
         """Per agent, its exit lanes that are incoming lanes of some signal (for ``pressure``)."""

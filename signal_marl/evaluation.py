@@ -8,6 +8,8 @@ worker processes (libsumo runs one simulation per process) and returns, and with
 - ``steps.csv``: per environment step and agent, the phase and the true queue (time-mean over the
   step) per direction group and per lane;
 - ``greens.csv``: every completed green with the paper's max-out countdown (max green - green);
+- ``queue_seconds.csv``: per agent and direction group, the simulated seconds spent at each queue
+  length (the true halting vehicles on the group's incoming lanes, read every second);
 - ``vehicles.csv``: every vehicle demanded: arrived, still in the network or never inserted, with
   travel time, delay (time loss + insertion delay), waiting time and stops;
 - ``failures.csv``: runs that failed, with their seed and error (the others are kept).
@@ -64,7 +66,11 @@ VEHICLE_FIELDS = (
     "controller", "period", "seed", "vehicle", "status", "depart_s", "arrival_s", "travel_time_s",
     "delay_s", "waiting_s", "stops",
 )  # fmt: skip
-RESULT_FILES = ("summary.csv", "summary.md", "steps.csv", "greens.csv", "vehicles.csv", "failures.csv")
+QUEUE_SECONDS_FIELDS = ("controller", "period", "seed", "agent", "group", "queue_veh", "seconds")
+RESULT_FILES = (
+    "summary.csv", "summary.md", "steps.csv", "greens.csv", "queue_seconds.csv", "vehicles.csv",
+    "failures.csv",
+)  # fmt: skip
 
 Policy = Callable[[Mapping[str, np.ndarray], Mapping[str, dict]], dict[str, int]]
 
@@ -111,6 +117,7 @@ class RunRecord:
     steps: list[dict[str, Any]] = field(default_factory=list)
     greens: list[dict[str, Any]] = field(default_factory=list)
     vehicles: list[dict[str, Any]] = field(default_factory=list)
+    queue_seconds: list[dict[str, Any]] = field(default_factory=list)
 
 
 @dataclass
@@ -254,6 +261,13 @@ def run_one(controller: Controller, scenario_id: str, period: str, seed: int) ->
                 for g in env.green_log
             ]  # fmt: skip
             num_agents = len(env.possible_agents)
+            queue_seconds = [
+                {**label, "agent": agent, "group": group, "queue_veh": queue, "seconds": seconds}
+                for agent, log in env.queue_log.items()
+                for group, members in lanes_of_group[agent].items()
+                for queue, seconds in enumerate(np.bincount(log[:, members].sum(axis=1)).tolist())
+                if seconds
+            ]  # fmt: skip
         finally:
             if os.getpid() != owner:  # a controller's forked child (signal_marl.planning) failed:
                 os._exit(1)  # closing here would end the parent's run and delete its files
@@ -276,7 +290,7 @@ def run_one(controller: Controller, scenario_id: str, period: str, seed: int) ->
         "mean_stops": _mean(v["stops"] for v in vehicles if v["status"] != "not_inserted"),
         "wall_s": time.perf_counter() - start,
     }
-    return RunRecord(summary, steps, greens, vehicles)
+    return RunRecord(summary, steps, greens, vehicles, queue_seconds)
 
 
 def _mean(values: Iterable[float]) -> float:
@@ -542,6 +556,8 @@ def write_results(evaluation: Evaluation, out: Path) -> None:
     step_fields = list(dict.fromkeys(key for row in steps for key in row)) or ["controller"]
     write_csv(out / "steps.csv", step_fields, steps)
     write_csv(out / "greens.csv", GREEN_FIELDS, [g for run in evaluation.runs for g in run.greens])
+    queue_seconds = [row for run in evaluation.runs for row in run.queue_seconds]
+    write_csv(out / "queue_seconds.csv", QUEUE_SECONDS_FIELDS, queue_seconds)
     write_csv(out / "vehicles.csv", VEHICLE_FIELDS, [v for run in evaluation.runs for v in run.vehicles])
     write_csv(
         out / "failures.csv", ("controller", "period", "seed", "error"),

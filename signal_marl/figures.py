@@ -1,13 +1,15 @@
 """Figures of one evaluation folder: the paper's max-out, queue-histogram and moving-average figures.
 
-:func:`plot_results` reads the ``summary.csv``, ``steps.csv`` and ``greens.csv`` an evaluation run wrote
-into one folder (one scenario, several controllers, periods and seeds) and writes, per controller:
+:func:`plot_results` reads the ``summary.csv``, ``steps.csv``, ``greens.csv`` and ``queue_seconds.csv``
+an evaluation run wrote into one folder (one scenario, several controllers, periods and seeds) and
+writes, per controller:
 
 ========================================  =====================================================
 ``maxout_timeline_<controller>.png``      max-out countdown of every green over the period
                                           (smallest seed), one panel per period
 ``maxout_histogram_<controller>.png``     histogram of the max-out countdown, 5 s bins, all seeds
-``queue_histogram_<controller>.png``      time-weighted queue-length histogram per direction group
+``queue_histogram_<controller>.png``      queue-length histogram per direction group, one sample
+                                          per simulated second, all seeds
 ``queue_moving_average_<controller>.png`` 100-sample moving average of the queue on a 5 s grid
 ========================================  =====================================================
 
@@ -15,9 +17,10 @@ plus ``delay_by_controller.png`` (mean delay per controller and period with 95 %
 over seeds, and the no-signal floor as a dashed line when the folder holds a ``floor.csv`` from
 :func:`~signal_marl.evaluation.delay_floor`). Every PNG has a CSV of the plotted numbers with the same
 stem beside it. Direction groups are read from the ``queue_<GROUP>`` columns of ``steps.csv`` and the
-``group`` column of ``greens.csv``. Axis ranges are shared across controllers (histograms' x range,
-timelines' and moving averages' y range) so that the figures of different controllers can be compared
-side by side.
+``group`` columns of ``greens.csv`` and ``queue_seconds.csv``. Axis ranges are shared across controllers
+(histograms' x range, timelines' and moving averages' y range) so that the figures of different
+controllers can be compared side by side; the queue histograms' x axis ends where every controller
+has spent 99.5 % of its time, and each group's share of time beyond it is given in the legend.
 
 matplotlib is imported when the function is called (it is an optional dependency), through its
 object-oriented API only: no pyplot, no global backend switch.
@@ -52,6 +55,9 @@ SUMMARY_COLUMNS = ("controller", "period", "seed", "mean_delay_s")
 STEPS_COLUMNS = ("controller", "period", "seed", "agent", "time_s", "step_s")
 GREENS_COLUMNS = ("controller", "period", "seed", "agent", "group", "start_s", "end_s", "green_s")
 GREENS_COUNTDOWN = "maxout_countdown_s"
+QUEUE_SECONDS_COLUMNS = ("controller", "period", "seed", "agent", "group", "queue_veh", "seconds")
+QUEUE_SHOWN = 0.995
+"""Share of each controller's time (per group) the queue histograms' shared x axis covers."""
 
 # Two-sided 95 % Student t quantiles (0.975) for 1..30 degrees of freedom; 1.96 beyond.
 _T975 = (
@@ -64,8 +70,10 @@ FIGURE_CAPTIONS = {
     "maxout_timeline": "max-out countdown (50 s minus the green's extension; negative past the "
     "recommended max green) of every green over the period, smallest seed, one panel per period",
     "maxout_histogram": "histogram of the max-out countdown, 5 s bins, all seeds and periods",
-    "queue_histogram": "time-weighted histogram of the queue length per direction group, all seeds",
-    "queue_moving_average": "100-sample moving average of the queue length on a 5 s grid, per period",
+    "queue_histogram": "histogram of the queue length per direction group, one sample per simulated "
+    "second, all seeds and periods",
+    "queue_moving_average": "100-sample moving average of the queue length on a 5 s grid, per period, "
+    "smallest seed",
     "delay_by_controller": "mean delay per vehicle by controller and period, 95% confidence intervals "
     "over seeds; dashed: the no-signal floor",
 }
@@ -218,6 +226,7 @@ class _Results:
     summary: _Table
     steps: dict[tuple[str, str, str, str], _Series]  # (controller, period, seed, agent)
     greens: _Table
+    queue_seconds: _Table
     max_green_s: float | None
     floor_s: dict[str, list[float]]  # period -> no-signal floor per seed (empty without floor.csv)
 
@@ -235,7 +244,9 @@ def _load(results_dir: Path) -> _Results:
         )
     summary.numbers("mean_delay_s")  # fail on a bad value before drawing anything
     greens = _read(results_dir / "greens.csv", (*GREENS_COLUMNS, GREENS_COUNTDOWN))
-    groups = _ordered([*queue_groups, *greens.text("group")])
+    queue_seconds = _read(results_dir / "queue_seconds.csv", QUEUE_SECONDS_COLUMNS)
+    queue_seconds.numbers("queue_veh"), queue_seconds.numbers("seconds")  # fail on a bad value first
+    groups = _ordered([*queue_groups, *greens.text("group"), *queue_seconds.text("group")])
 
     series: dict[tuple[str, str, str, str], _Series] = {}
     time_s, step_s = steps.numbers("time_s"), steps.numbers("step_s")
@@ -264,7 +275,7 @@ def _load(results_dir: Path) -> _Results:
         floor = _read(results_dir / "floor.csv", ("period", "floor_delay_s"))
         for period, value in zip(floor.text("period"), floor.numbers("floor_delay_s"), strict=True):
             floor_s.setdefault(period, []).append(float(value))
-    return _Results(controllers, periods, groups, summary, series, greens, max_green, floor_s)
+    return _Results(controllers, periods, groups, summary, series, greens, queue_seconds, max_green, floor_s)
 
 
 # ----------------------------------------------------------------------------------------------------
@@ -311,24 +322,33 @@ def _smallest_seed(seeds: Iterable[str]) -> str | None:
 def _queue_histogram(
     results: _Results, controller: str
 ) -> tuple[dict[str, dict[int, float]], int, list[str]]:
-    """Seconds spent at each (rounded) queue length per group, pooled over periods, seeds and agents."""
+    """Seconds spent at each queue length per group, pooled over periods, seeds and agents."""
+    table = results.queue_seconds
     seconds: dict[str, dict[int, float]] = {}
     seeds: list[str] = []
     agents: set[str] = set()
-    for (c, _, seed, agent), s in results.steps.items():
-        if c != controller:
-            continue
-        seeds.append(seed)
-        agents.add(agent)
-        for group, queue in s.queues.items():
-            known = np.isfinite(queue)  # an agent without this group has empty fields
-            if not known.any():
-                continue
-            bins = np.floor(queue[known] + 0.5).astype(int)
+    queues, times = table.numbers("queue_veh").astype(int).tolist(), table.numbers("seconds").tolist()
+    names = (table.text(c) for c in ("controller", "seed", "agent", "group"))
+    rows = zip(*names, queues, times, strict=True)
+    for c, seed, agent, group, queue, time_s in rows:
+        if c == controller and time_s > 0:
+            seeds.append(seed)
+            agents.add(agent)
             per_group = seconds.setdefault(group, {})
-            for value, weight in zip(bins.tolist(), s.step_s[known].tolist(), strict=True):
-                per_group[value] = per_group.get(value, 0.0) + weight
+            per_group[queue] = per_group.get(queue, 0.0) + time_s
     return seconds, len(agents), _ordered(seeds)
+
+
+def _queue_range(results: _Results) -> tuple[int, int]:
+    """The queue histograms' shared x range: from 0 to the smallest queue at or below which every
+    controller spent :data:`QUEUE_SHOWN` of its time, per group."""
+    high = 1
+    for controller in results.controllers:
+        for per_group in _queue_histogram(results, controller)[0].values():
+            values = np.array(sorted(per_group))
+            covered = np.cumsum([per_group[v] for v in values]) / sum(per_group.values())
+            high = max(high, int(values[np.searchsorted(covered, QUEUE_SHOWN - 1e-12)]))
+    return 0, high
 
 
 def _queue_moving_average(
@@ -577,19 +597,21 @@ def _queue_histogram_figure(
     width = 0.8 / max(1, len(present))
     rows: list[list[object]] = []
     for j, group in enumerate(present):
-        weights = np.array([seconds[group].get(int(v), 0.0) for v in values])
-        total = weights.sum()
-        share = weights / total if total > 0 else weights
-        mean = float(np.dot(values, weights) / total) if total > 0 else float("nan")
+        observed = np.array(sorted(seconds[group]))
+        time_s = np.array([seconds[group][v] for v in observed])
+        total = time_s.sum()
+        mean = float(np.dot(observed, time_s) / total)
+        beyond = time_s[observed > hi].sum() / total
+        shown = np.array([seconds[group].get(int(v), 0.0) for v in values]) / total
         colour = _colour(results, group)
         offset = (j - (len(present) - 1) / 2) * width
-        ax.bar(
-            values + offset, 100 * share, width=width, color=colour, label=f"{group} (mean {mean:.1f} veh)"
-        )
+        label = f"{group} (mean {mean:.1f} veh" + (f"; {beyond:.1%} of the time above {hi}" if beyond else "")
+        ax.bar(values + offset, 100 * shown, width=width, color=colour, label=label + ")")
         ax.axvline(mean, color=colour, linestyle="--", linewidth=1.2, zorder=3)
-        rows += [[group, int(v), float(w), float(s)] for v, w, s in zip(values, weights, share, strict=True)]
+        every = sorted({*values.tolist(), *observed.tolist()})
+        rows += [[group, v, seconds[group].get(v, 0.0), seconds[group].get(v, 0.0) / total] for v in every]
     if not present:
-        _no_data(ax, "no steps recorded")
+        _no_data(ax, "no queue recorded")
     ax.set_xlim(lo - 0.5, hi + 0.5)
     ax.set_xlabel("queue length (veh), 1-vehicle bins; dashed lines = means")
     ax.set_ylabel("share of simulated time (%)")
@@ -597,7 +619,7 @@ def _queue_histogram_figure(
     ax.legend(title="direction group", fontsize=9, title_fontsize=9)
     pooled = f", {n_agents} intersections pooled" if n_agents > 1 else ""
     ax.set_title(
-        f"{controller}: queue length per direction group, time-weighted\n"
+        f"{controller}: queue length per direction group, every simulated second\n"
         f"all periods, {len(seeds)} seed{'s' if len(seeds) != 1 else ''}{pooled}",
         fontsize=11,
     )
@@ -757,8 +779,9 @@ def _delay_figure(results: _Results, out_dir: Path) -> list[Path]:
 def plot_results(results_dir: Path, out_dir: Path | None = None) -> list[Path]:
     """Draw the evaluation figures of ``results_dir`` into ``out_dir`` (default ``results_dir/figures``).
 
-    Reads ``summary.csv``, ``steps.csv`` and ``greens.csv``; writes each figure as PNG plus a CSV of the
-    plotted numbers with the same stem, and returns the written paths (PNG, CSV, PNG, CSV, ...).
+    Reads ``summary.csv``, ``steps.csv``, ``greens.csv`` and ``queue_seconds.csv``; writes each figure
+    as PNG plus a CSV of the plotted numbers with the same stem, and returns the written paths (PNG,
+    CSV, PNG, CSV, ...).
     Raises :class:`~signal_marl.errors.ConfigurationError` for a missing folder or file, a missing
     column, a non-numeric value or a file without rows.
     """
@@ -767,9 +790,7 @@ def plot_results(results_dir: Path, out_dir: Path | None = None) -> list[Path]:
     out_dir = results_dir / "figures" if out_dir is None else Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
 
-    queues = [q[np.isfinite(q)] for s in results.steps.values() for q in s.queues.values()]
-    extremes = [b for q in queues if len(q) for b in (float(q.min()), float(q.max()))] or [0.0]
-    queue_range = (min(0, math.floor(min(extremes) + 0.5)), max(1, math.floor(max(extremes) + 0.5)))
+    queue_range = _queue_range(results)
     averages = {
         c: {p.name: _queue_moving_average(results, c, p.name) for p in results.periods}
         for c in results.controllers

@@ -126,6 +126,26 @@ def test_paper_reward_matches_its_terms_in_infos(make_env):
         assert obs["C"][4:8].sum() == i["queue_veh"]
 
 
+def test_the_queue_log_holds_every_second_of_each_step(make_env):
+    env = make_env(demand="1700", measure=True)
+    env.reset(seed=0)
+    assert env.queue_log["C"].shape == (10, 4)  # the first minimum green, served by reset
+    ends = [10]
+    means = []
+    for step in range(60):
+        _, _, _, _, infos = env.step({"C": int(step % 8 == 0)})
+        ends.append(env.time_s)
+        means.append(infos["C"]["true_queue_veh"])
+    log = env.queue_log["C"]
+    assert log.shape == (ends[-1], 4) and log.dtype == np.int32 and log.sum() > 100
+    for start, end, mean in zip(ends[:-1], ends[1:], means, strict=True):  # the infos' mean is of its seconds
+        assert log[start:end].mean(axis=0) == pytest.approx(mean, abs=1e-6)
+    env.reset(seed=1)
+    assert env.queue_log["C"].shape == (10, 4)
+    with pytest.raises(signal_marl.EnvStateError, match="only with measure=True"):
+        _ = make_env(demand="1700").queue_log
+
+
 def test_penalty_counter_grows_past_max_green(make_env):
     env = make_env(demand="1700")
     env.reset(seed=0)

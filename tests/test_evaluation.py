@@ -80,6 +80,16 @@ def test_records_of_one_run():
     assert all(r["queue_veh"] == pytest.approx(r["queue_WE"] + r["queue_NS"], abs=1e-4) for r in steps)
     weighted = sum(r["queue_veh"] * r["step_s"] for r in steps) / 3600
     assert s["mean_queue_veh"] == pytest.approx(weighted)
+    # Every second of the hour counts once per group, at its queue; the steps' means agree with it
+    # (the first minimum green, which the steps leave out, has no vehicle halting yet).
+    for group in ("WE", "NS"):
+        rows = [r for r in record.queue_seconds if r["group"] == group]
+        assert all(r["agent"] == "C" and r["seconds"] > 0 for r in rows)
+        assert sum(r["seconds"] for r in rows) == 3600
+        queued_s = sum(r["queue_veh"] * r["seconds"] for r in rows)
+        from_steps = sum(r[f"queue_{group}"] * r["step_s"] for r in steps)
+        assert queued_s == pytest.approx(from_steps, abs=0.01)
+        assert len(rows) > 3
 
 
 def test_a_controller_with_max_out_has_its_greens_ended_at_max_green():

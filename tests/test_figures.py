@@ -50,6 +50,16 @@ def _smart_steps(seed: str) -> list[tuple[float, float, float, float]]:
 
 
 STEPS = {"fixed": _fixed_steps, "smart": _smart_steps}
+QUEUE_SECONDS = {  # controller -> seed -> group -> {queue: seconds}, in every period (1000 s each)
+    "fixed": {
+        "9": {"WE": {0: 250, 1: 500, 2: 250}, "NS": {2: 1000}},
+        "10": {"WE": {0: 250, 1: 500, 2: 250}, "NS": {3: 1000}},
+    },
+    "smart": {  # WE: 0.4 % of the time at 40, beyond the 99.5 % every histogram shows
+        "9": {"WE": {1: 600, 2: 396, 40: 4}, "NS": {0: 400, 1: 600}},
+        "10": {"WE": {1: 600, 2: 396, 40: 4}, "NS": {0: 400, 2: 600}},
+    },
+}
 GREENS = {  # controller -> (group, start_s, green_s) per green, in every period and seed
     "fixed": [("WE", 0.0, 60.0), ("NS", 65.0, 60.0), ("WE", 130.0, 60.0), ("NS", 195.0, 60.0)],
     "smart": [("WE", 0.0, 80.0), ("NS", 85.0, 10.0), ("WE", 120.0, 72.5), ("NS", 197.5, 12.0)],
@@ -73,12 +83,15 @@ def _make_results(folder: Path, groups: tuple[str, str] = ("WE", "NS")) -> Path:
     a, b = groups
     header = ["controller", "period", "seed", "agent", "time_s", "step_s", "phase", "queue_veh"]
     header += [f"queue_{a}", f"queue_{b}", "q_lane_0", "q_lane_1"]
-    steps, greens = [], []
+    steps, greens, queue_seconds = [], [], []
     for controller in CONTROLLERS:
         for period in PERIODS:
             for seed in SEEDS:
                 for t, step, qa, qb in STEPS[controller](seed):
                     steps.append([controller, period, seed, "C", t, step, 0, qa + qb, qa, qb, 99, 99])
+                for group, counts in QUEUE_SECONDS[controller][seed].items():
+                    name = a if group == "WE" else b
+                    queue_seconds += [[controller, period, seed, "C", name, q, n] for q, n in counts.items()]
                 for group, start, green in GREENS[controller]:
                     name = a if group == "WE" else b
                     greens.append(
@@ -87,6 +100,8 @@ def _make_results(folder: Path, groups: tuple[str, str] = ("WE", "NS")) -> Path:
     _write(folder / "steps.csv", header, steps)
     greens_header = "controller,period,seed,agent,phase,group,start_s,end_s,green_s,maxout_countdown_s"
     _write(folder / "greens.csv", greens_header.split(","), greens)
+    queue_header = "controller,period,seed,agent,group,queue_veh,seconds"
+    _write(folder / "queue_seconds.csv", queue_header.split(","), queue_seconds)
     return folder
 
 
@@ -151,29 +166,46 @@ def test_moving_average_of_known_series(figures):
         assert float(we[k]["moving_average_veh"]) == pytest.approx(sum(expected[k - 99 : k + 1]) / 100)
 
 
-def test_queue_histogram_is_time_weighted_and_pooled_over_seeds_and_periods(figures):
+def test_queue_histogram_counts_the_seconds_pooled_over_seeds_and_periods(figures):
     out, _ = figures
+    # From queue_seconds.csv, not from the steps' means (the fixed WE steps alternate 0 and 1 only).
     rows = _rows(out / "queue_histogram_fixed.csv")
     seconds = {(r["group"], int(r["queue_veh"])): float(r["time_s"]) for r in rows}
-    # WE: 100 steps of 5 s at 0 and 100 at 1, per (period, seed): 4 x 500 s each.
-    assert seconds[("WE", 0)] == 2000.0 and seconds[("WE", 1)] == 2000.0
-    # NS: 2 vehicles in seed 9, 3 in seed 10, 1000 s per (period, seed).
-    assert seconds[("NS", 2)] == 2000.0 and seconds[("NS", 3)] == 2000.0
-    assert sum(v for (g, _), v in seconds.items() if g == "NS") == 4000.0
+    assert [seconds[("WE", q)] for q in (0, 1, 2, 3)] == [1000.0, 2000.0, 1000.0, 0.0]  # 2 periods x 2 seeds
+    assert [seconds[("NS", q)] for q in (0, 1, 2, 3)] == [0.0, 0.0, 2000.0, 2000.0]  # 2 in seed 9, 3 in 10
     share = {(r["group"], int(r["queue_veh"])): float(r["share_of_time"]) for r in rows}
-    assert share[("WE", 0)] == pytest.approx(0.5) and share[("NS", 3)] == pytest.approx(0.5)
+    assert share[("WE", 1)] == pytest.approx(0.5) and share[("NS", 3)] == pytest.approx(0.5)
 
     rows = _rows(out / "queue_histogram_smart.csv")
     seconds = {(r["group"], int(r["queue_veh"])): float(r["time_s"]) for r in rows}
-    # NS: 0.4 (bin 0) during the 3 s steps, 0.6 (bin 1; 1.6 -> bin 2 in seed 10) during the 15 s steps.
-    n_pairs = len(_smart_steps("9")) // 2
-    assert seconds[("NS", 0)] == pytest.approx(4 * 3.0 * n_pairs)
-    assert seconds[("NS", 1)] == pytest.approx(2 * 15.0 * n_pairs)
-    assert seconds[("NS", 2)] == pytest.approx(2 * 15.0 * n_pairs)
-    # Both controllers' histograms cover the same queue range (shared x axis).
-    assert {r["queue_veh"] for r in rows} == {
-        r["queue_veh"] for r in _rows(out / "queue_histogram_fixed.csv")
-    }
+    assert [seconds[("NS", q)] for q in (0, 1, 2)] == [1600.0, 1200.0, 1200.0]
+    # The shared x axis ends at 3 (fixed NS); smart WE's 0.4 % at 40 is beyond it, and its CSV row kept.
+    assert [seconds[("WE", q)] for q in (0, 1, 2, 3, 40)] == [0.0, 2400.0, 1584.0, 0.0, 16.0]
+    assert {r["queue_veh"] for r in rows} == {"0", "1", "2", "3", "40"}
+    assert {r["queue_veh"] for r in _rows(out / "queue_histogram_fixed.csv")} == {"0", "1", "2", "3"}
+
+
+def test_queue_histogram_legend_gives_the_exact_mean_and_the_time_beyond_the_axis(tmp_path):
+    from signal_marl import figures
+
+    results = figures._load(_make_results(tmp_path))
+    assert figures._queue_range(results) == (0, 3)
+    labels = {}
+    original = figures._figure
+
+    def spy(*args):
+        fig = original(*args)
+        labels[len(labels)] = fig
+        return fig
+
+    figures._figure = spy
+    try:
+        figures._queue_histogram_figure(results, "smart", tmp_path, (0, 3))
+    finally:
+        figures._figure = original
+    legend = [t.get_text() for t in labels[0].axes[0].get_legend().get_texts()]
+    # WE: (2400 x 1 + 1584 x 2 + 16 x 40) / 4000 = 1.552; NS: (1200 x 1 + 1200 x 2) / 4000 = 0.9
+    assert legend == ["WE (mean 1.6 veh; 0.4% of the time above 3)", "NS (mean 0.9 veh)"]
 
 
 def test_maxout_histogram_bins_are_5_s_wide_and_centred_on_multiples_of_5(figures):
@@ -293,14 +325,14 @@ def test_missing_folder(tmp_path):
         plot_results(tmp_path / "nowhere")
 
 
-@pytest.mark.parametrize("name", ["summary.csv", "steps.csv", "greens.csv"])
+@pytest.mark.parametrize("name", ["summary.csv", "steps.csv", "greens.csv", "queue_seconds.csv"])
 def test_missing_file_is_named(tmp_path, name):
     (_make_results(tmp_path) / name).unlink()
     with pytest.raises(ConfigurationError, match=f"missing results file .*{name}"):
         plot_results(tmp_path)
 
 
-@pytest.mark.parametrize("name", ["summary.csv", "steps.csv", "greens.csv"])
+@pytest.mark.parametrize("name", ["summary.csv", "steps.csv", "greens.csv", "queue_seconds.csv"])
 def test_empty_results(tmp_path, name):
     path = _make_results(tmp_path) / name
     path.write_text(path.read_text().splitlines()[0] + "\n")
