@@ -74,6 +74,22 @@ def test_bad_actions_are_refused_and_change_nothing(make_env, actions, message):
     assert env.time_s == before + 15
 
 
+def test_a_bad_action_for_one_signal_changes_no_other_signal(make_env):
+    env = make_env("arterial-3-v0", demand="1700")
+    env.reset(seed=0)
+    controllers = env._controllers
+
+    def state():
+        return {a: (c.phase, c.next_decision_s, list(c.greens)) for a, c in controllers.items()}
+
+    before, time_s = state(), env.time_s
+    with pytest.raises(ActionError, match="action for agent 'J2' must be 0"):
+        env.step({"J1": 1, "J2": 2, "J3": 0})  # J1's valid change must not be applied either
+    assert state() == before and env.time_s == time_s
+    env.step({"J1": 1, "J2": 0, "J3": 0})
+    assert controllers["J1"].phase == 1 and controllers["J2"].phase == controllers["J3"].phase == 0
+
+
 def test_a_second_libsumo_env_is_refused_and_the_first_keeps_running(make_env):
     first = make_env(demand="1700")
     first.reset(seed=0)

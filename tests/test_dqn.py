@@ -93,13 +93,20 @@ def test_td_target_discounts_by_simulated_time(time_discount):
     torch.testing.assert_close(target, expected)
 
 
+PAPER_SCALE = [60.0] * 4 + [10.0] * 4 + [1.0, 1.0] + [60.0]  # travel times, queues, phase, elapsed green
+EXTRA_SCALE = {  # then per lane: presence, vehicles in the zone, and the layout's own readings
+    "paper": [],
+    "extended": [5.0] * 4 + [10.0] * 4,
+    "timed": [5.0] * 4 + [10.0] * 4 + [10.0] * 4 + [60.0] * 4,  # the advance loop's gap, the oldest wait
+    "radar": [5.0] * 4 + [10.0] * 4 + [3.0] * 24,  # six zones per lane
+}
+
+
 @pytest.mark.parametrize("kind", OBSERVATIONS)
 def test_observation_scale_matches_each_layout(kind):
     scale = signal_marl.dqn.observation_scale(4, 2, kind)
     assert scale.shape == (observation_size(4, 2, kind),)
-    assert torch.all(scale[:8] == torch.tensor([60.0] * 4 + [10.0] * 4))  # travel times, queues
-    if kind == "radar":  # presence, vehicles in the zone, then six zones per lane
-        torch.testing.assert_close(scale[11:], torch.tensor([5.0] * 4 + [10.0] * 4 + [3.0] * 24))
+    assert scale.tolist() == PAPER_SCALE + EXTRA_SCALE[kind]
 
 
 def test_dueling_head_by_hand_and_through_a_checkpoint(tmp_path):

@@ -95,9 +95,13 @@ def test_training_demand_is_drawn_from_the_seed(make_env):
     env.reset(seed=3)
     assert dict(env.schedule.blocks[0]) == rates
     env.reset(seed=4)
-    assert dict(env.schedule.blocks[0]) != rates
+    seeded = dict(env.schedule.blocks[0])
+    assert seeded != rates
     env.reset()  # no seed: the stream continues, new rates again
-    assert all(135 <= v <= 2400 for v in env.schedule.blocks[0].values())
+    unseeded = dict(env.schedule.blocks[0])
+    assert unseeded != seeded and all(135 <= v <= 2400 for v in unseeded.values())
+    env.reset()
+    assert dict(env.schedule.blocks[0]) not in (seeded, unseeded)
     assert env.schedule.duration_s == 3600
 
 
@@ -114,7 +118,9 @@ def test_training_range_override(make_env):
 def test_paper_reward_matches_its_terms_in_infos(make_env):
     env = make_env(demand="1700")
     w = signal_marl.PaperWeights()
-    for obs, rewards, infos in run_episode(env, alternate_every(40), max_steps=200)[1:]:
+    steps = run_episode(env, alternate_every(70), max_steps=200)[1:]  # greens past the 60 s max
+    assert {s[2]["C"]["counter"] > 0 for s in steps} == {True, False}  # the discharge term is discounted
+    for obs, rewards, infos in steps:
         i = infos["C"]
         expected = (
             w.queue * i["queue_veh"] + w.delay * i["delay_ratio"]

@@ -126,7 +126,7 @@ def test_a_lane_permutation_is_the_observation_of_the_permuted_readings(kind):
     rng = np.random.default_rng(0)
     r = readings(*(rng.integers(0, 20, 4) for _ in range(6)))
     r = replace(r, cells=rng.integers(0, 5, (4, CELLS)).astype(float))
-    order = [2, 3, 0, 1]  # lane i reads what lane order[i] read
+    order = [1, 2, 0, 3]  # lane i reads what lane order[i] read (a 3-cycle: not its own inverse)
 
     def permuted(values):
         return None if values is None else np.asarray(values)[order]
@@ -136,6 +136,9 @@ def test_a_lane_permutation_is_the_observation_of_the_permuted_readings(kind):
     obs = build_observation(r, phase=1, num_phases=2, elapsed_green_s=7, kind=kind)
     expected = build_observation(swapped, phase=1, num_phases=2, elapsed_green_s=7, kind=kind)
     np.testing.assert_array_equal(obs[lane_permutation(order, 2, kind)], expected)
+    hand = replace(readings([1, 2, 3, 4], [10, 20, 30, 40]), cells=np.zeros((4, CELLS)))
+    by_hand = build_observation(hand, phase=1, num_phases=2, elapsed_green_s=7, kind=kind)
+    assert by_hand[lane_permutation(order, 2, kind)][:8].tolist() == [20, 30, 10, 40, 2, 3, 1, 4]
     with pytest.raises(
         ConfigurationError, match=r"order must be a permutation of range\(4\), got \[0, 0, 1, 2\]"
     ):

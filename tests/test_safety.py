@@ -59,6 +59,7 @@ def check_rules(states: list[str], conflicts, timings: signal_marl.Timings) -> N
             assert "G" in state
             if not last:
                 assert length >= timings.min_green_s, f"green lasted {length} s < min green"
+                assert "y" in blocks[k + 1][0], f"a green must end in yellow, not {blocks[k + 1][0]}"
             if timings.max_out:  # it ends at the first decision at or after max green
                 assert length < timings.max_green_s + timings.decision_s, f"green lasted {length} s"
 
