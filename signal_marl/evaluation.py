@@ -661,7 +661,9 @@ def summary_markdown(rows: Sequence[Mapping[str, Any]]) -> str:
     lines = [
         "# Evaluation summary",
         "",
-        f"Means over {len(seeds)} seed(s) ({_seed_text(seeds)}) with 95% confidence intervals (Student t).",
+        f"Means over {len(seeds)} seeds ({_seed_text(seeds)}) with 95% confidence intervals (Student t)."
+        if len(seeds) > 1
+        else f"Values of one seed ({_seed_text(seeds)}): one seed gives no confidence interval.",
         "",
     ]
     metrics = [

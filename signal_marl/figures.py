@@ -68,7 +68,8 @@ _T975 = (
 
 FIGURE_CAPTIONS = {
     "maxout_timeline": "max-out countdown (50 s minus the green's extension; negative past the "
-    "recommended max green) of every green over the period, smallest seed, one panel per period",
+    "recommended max green, as when a green rests with no vehicle waiting on red) of every green over "
+    "the period, smallest seed, one panel per period",
     "maxout_histogram": "histogram of the max-out countdown, 5 s bins, all seeds and periods",
     "queue_histogram": "histogram of the queue length per direction group, one sample per simulated "
     "second, all seeds and periods",
@@ -91,6 +92,8 @@ def caption(png: Path) -> str:
 
 
 _GROUP_COLOURS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown")
+_GROUP_MARKERS = ("o", "x", "s", "+", "^", "v")
+"""Hollow or open markers, one per group, so a group's greens stay visible under another's."""
 _CONTROLLER_COLOURS = {
     "dqn": "tab:red", "pretimed": "tab:gray", "webster": "tab:brown", "actuated": "tab:blue",
     "sumo-actuated": "tab:green", "max-pressure": "tab:purple", "clairvoyant": "black",
@@ -478,7 +481,9 @@ def _maxout_timeline(results: _Results, controller: str, out_dir: Path) -> list[
             x = nums["start_s"][index]
             y = nums[GREENS_COUNTDOWN][index]
             ax.plot(x, y, color=_colour(results, group), linewidth=0.6, alpha=0.5)
-            ax.plot(x, y, "o", color=_colour(results, group), markersize=2.5, label=f"{group} green")
+            marker = _GROUP_MARKERS[results.groups.index(group) % len(_GROUP_MARKERS)]
+            ax.plot(x, y, marker, color=_colour(results, group), markersize=3.5, markerfacecolor="none",
+                    label=f"{group} green")  # fmt: skip
             for i in index:
                 rows.append(
                     [
@@ -763,10 +768,11 @@ def _delay_figure(results: _Results, out_dir: Path) -> list[Path]:
         n_text = f"{n} seed" + ("s" if n != 1 else " (too few for a confidence interval)")
     else:
         n_text = f"{min(seed_counts)}-{max(seed_counts)} seeds (n on each bar)"
+    whiskers = "whiskers = 95% confidence interval of the mean (Student t over seeds)"
+    if max(seed_counts, default=0) < 2:
+        whiskers = "no whiskers: one seed gives no confidence interval"
     fig.suptitle(  # over the whole figure, above the legend: a one-period plot is narrow
-        f"Mean delay per controller and period over {n_text}\n"
-        "whiskers = 95% confidence interval of the mean (Student t over seeds)",
-        fontsize=11,
+        f"Mean delay per controller and period over {n_text}\n{whiskers}", fontsize=11
     )
     stem = out_dir / "delay_by_controller"
     header = (

@@ -56,7 +56,8 @@ what kept it from beating actuated control here:
 - keep steps of 1 s (a change still serves 4 s yellow, 1 s all-red and 10 s minimum green), with one
   gradient step every 3 decisions, as many as the paper's 3 s steps give;
 - greens max out at 60 s (`max_out`), in training and here, as in a field controller (and in the
-  `actuated`, `sumo-actuated` and `pretimed` baselines): the agent's keep is masked there. Without it
+  `sumo-actuated` and `pretimed` baselines; `actuated`'s max-out timer runs only while a vehicle
+  waits on red, so with none waiting its green rests past 60 s): the agent's keep is masked there. Without it
   a policy can hold one approach red for good, and the validations of training now and then caught
   such a collapse (hundreds of seconds of delay);
 - Double DQN, observations scaled to order one, rewards scaled by 0.01, Huber loss;
@@ -211,7 +212,8 @@ def _report_text(
         "rids the comparison of most of what the seeds' demand does to both. Mean and 95% confidence",
         "interval over the seeds of the dqn's mean delay minus the baseline's and of the dqn's over the",
         "baseline's (the mean of the per-seed ratios, not the ratio of the means above), and on how many",
-        "seeds the dqn's was the lower.",
+        "seeds the dqn's was the lower."
+        + (" One seed gives no interval." if len({r["seed"] for r in rows}) < 2 else ""),
         "",
         "| period | baseline | dqn - baseline (s) | dqn / baseline, per seed | dqn lower on |",
         "|---|---|---|---|---|",

@@ -23,6 +23,7 @@ from signal_marl.cli import main
 from signal_marl.controllers import BASELINES
 from signal_marl.dqn import DQNController, load_checkpoint, save_checkpoint
 from signal_marl.evaluation import run_one
+from signal_marl.figures import FIGURE_CAPTIONS
 from signal_marl.observation import OBSERVATIONS, mirror_symmetries, observation_size
 from signal_marl.torchrl_env import GROUP, SignalTorchEnv
 from tests.conftest import children, running
@@ -747,7 +748,7 @@ def test_reproduce_resumes_an_interrupted_run_and_writes_the_report(trained, tmp
     for period in ("morning", "midday", "evening"):
         assert f"| {period} |" in text
     assert "delay_by_controller.png" in text and "## Wall time per stage" in text
-    assert "*dqn: time-weighted histogram of the queue length per direction group, all seeds.*" in text
+    assert f"*dqn: {FIGURE_CAPTIONS['queue_histogram']}.*" in text
     assert "\n### Mean delay per vehicle (s)\n" in text  # the comparison's tables sit under its heading
     assert "## Delay the signal causes" in text
     delay = {

@@ -16,12 +16,15 @@ from signal_marl import ConfigurationError
 from signal_marl.cli import main
 from signal_marl.controllers import HoldGroupController, make_controller
 from signal_marl.evaluation import (
+    RESULT_FILES,
+    SUMMARY_FIELDS,
     PolicyController,
     delay_floor,
     evaluate,
     paired_comparison,
     parse_seeds,
     run_one,
+    summary_markdown,
 )
 from signal_marl.signals import KEEP
 from tests.conftest import children, running
@@ -176,9 +179,11 @@ def test_cli_evaluate_writes_results_and_refuses_to_overwrite(tmp_path, capsys):
         "vehicles",
     ):
         assert rows[0][column] != ""
-    for name in ("summary.md", "steps.csv", "greens.csv", "vehicles.csv", "failures.csv"):
+    for name in RESULT_FILES:
         assert (out / name).is_file()
-    assert "Mean delay per vehicle (s)" in (out / "summary.md").read_text()
+    summary = (out / "summary.md").read_text()
+    assert "Mean delay per vehicle (s)" in summary
+    assert "Values of one seed (0): one seed gives no confidence interval." in summary
     before = (out / "summary.csv").read_bytes()
     assert main(["evaluate", "--controller", "pretimed", "--seeds", "0", "--out", str(out), "--quiet"]) == 2
     assert "already holds results" in capsys.readouterr().err
@@ -313,6 +318,18 @@ def test_parse_seeds():
     for bad in ("", "1-", "-1", "1..3", "x"):
         with pytest.raises(ConfigurationError):
             parse_seeds(bad)
+
+
+def test_the_summary_gives_intervals_only_over_several_seeds():
+    def row(seed, delay):
+        metrics = dict.fromkeys(SUMMARY_FIELDS[4:], 0.0)
+        return {**metrics, "controller": "a", "period": "morning", "seed": seed, "mean_delay_s": delay}
+
+    two = summary_markdown([row(1, 10.0), row(2, 12.0)])
+    assert "Means over 2 seeds (1, 2) with 95% confidence intervals (Student t)." in two
+    assert "| a | 11.00 ± 12.71 |" in two  # t(0.975, 1 dof) = 12.706 times sd 1.414 / sqrt(2)
+    one = summary_markdown([row(1, 10.0)])
+    assert "one seed gives no confidence interval" in one and "95%" not in one
 
 
 def test_paired_comparison_by_hand():
