@@ -20,7 +20,9 @@ stem beside it. Direction groups are read from the ``queue_<GROUP>`` columns of 
 ``group`` columns of ``greens.csv`` and ``queue_seconds.csv``. Axis ranges are shared across controllers
 (histograms' x range, timelines' and moving averages' y range) so that the figures of different
 controllers can be compared side by side; the queue histograms' x axis ends where every controller
-has spent 99.5 % of its time, and each group's share of time beyond it is given in the legend.
+has spent 99.5 % of its time, and each group's share of time beyond it is given in the legend; the
+max-out figures' countdown axis ends where every controller has 99.9 % of its greens, and the greens
+beyond it are counted on the figure.
 
 matplotlib is imported when the function is called (it is an optional dependency), through its
 object-oriented API only: no pyplot, no global backend switch.
@@ -58,6 +60,8 @@ GREENS_COUNTDOWN = "maxout_countdown_s"
 QUEUE_SECONDS_COLUMNS = ("controller", "period", "seed", "agent", "group", "queue_veh", "seconds")
 QUEUE_SHOWN = 0.995
 """Share of each controller's time (per group) the queue histograms' shared x axis covers."""
+COUNTDOWN_SHOWN = 0.999
+"""Share of each controller's greens the max-out figures' shared countdown axis covers."""
 
 # Two-sided 95 % Student t quantiles (0.975) for 1..30 degrees of freedom; 1.96 beyond.
 _T975 = (
@@ -439,9 +443,31 @@ def _finite(values: np.ndarray) -> np.ndarray:
     return values if len(values) else np.zeros(1)
 
 
+def _countdown_range(results: _Results) -> tuple[float, float]:
+    """The countdowns the max-out figures show: from the lowest one above which every controller has
+    :data:`COUNTDOWN_SHOWN` of its greens (a rare green far past max green, as one resting with no
+    call, would squash every figure) to the highest, and 0 in any case."""
+    values = results.greens.numbers(GREENS_COUNTDOWN)
+    controllers = np.array(results.greens.text("controller"))
+    known = np.isfinite(values)
+    lows = [
+        float(np.quantile(values[known & (controllers == c)], 1 - COUNTDOWN_SHOWN, method="lower"))
+        for c in set(controllers[known].tolist())
+    ]
+    return min([0.0, *lows]), max([0.0, *values[known].tolist()])
+
+
+def _below_text(countdowns: np.ndarray, low: float) -> str:
+    """How many of ``countdowns`` lie below the axis, and the lowest ("" when none)."""
+    below = countdowns[countdowns < low]
+    if not len(below):
+        return ""
+    greens = f"{len(below)} green{'s' if len(below) > 1 else ''}"
+    return f"{greens} below {low:g} s not shown, the lowest {below.min():g} s"
+
+
 def _countdown_limits(results: _Results) -> tuple[float, float]:
-    values = _finite(results.greens.numbers(GREENS_COUNTDOWN))
-    lo, hi = min(float(values.min()), 0.0), max(float(values.max()), 0.0)
+    lo, hi = _countdown_range(results)
     pad = max(2.0, 0.05 * (hi - lo))
     return lo - pad, hi + pad
 
@@ -496,6 +522,9 @@ def _maxout_timeline(results: _Results, controller: str, out_dir: Path) -> list[
             _no_data(ax, "no greens recorded")
         else:
             seeds.append(seed)
+            below = _below_text(nums[GREENS_COUNTDOWN][chosen], _countdown_range(results)[0])
+            if below:
+                ax.text(0.01, 0.02, below, transform=ax.transAxes, fontsize=8, color="gray")
         ax.set_title(f"{period.label}" + (f", seed {seed}" if seed is not None else ""), fontsize=10)
         _time_axis(ax, period, max(p.nominal_s for p in results.periods), "green start time")
         ax.grid(alpha=0.3)
@@ -534,10 +563,10 @@ def _legend_entries(axes: Iterable[Any]) -> tuple[list[Any], list[str]]:
 
 
 def _maxout_bins(results: _Results) -> np.ndarray:
-    values = _finite(results.greens.numbers(GREENS_COUNTDOWN))
+    lo, hi = _countdown_range(results)
     half = MAXOUT_BIN_S / 2
-    k_lo = math.floor((min(float(values.min()), 0.0) + half) / MAXOUT_BIN_S)
-    k_hi = math.floor((max(float(values.max()), 0.0) + half) / MAXOUT_BIN_S)
+    k_lo = math.floor((lo + half) / MAXOUT_BIN_S)
+    k_hi = math.floor((hi + half) / MAXOUT_BIN_S)
     return MAXOUT_BIN_S * np.arange(k_lo, k_hi + 2) - half
 
 
@@ -555,10 +584,13 @@ def _maxout_histogram(results: _Results, controller: str, out_dir: Path) -> list
     width = 0.8 * MAXOUT_BIN_S / max(1, len(present))
     rows: list[list[object]] = []
     for j, group in enumerate(present):
-        counts, _ = np.histogram(countdown[is_mine & (group_of == group)], bins=edges)
+        of_group = countdown[is_mine & (group_of == group)]
+        counts, _ = np.histogram(of_group, bins=edges)
         offset = (j - (len(present) - 1) / 2) * width
-        ax.bar(centres + offset, counts, width=width, color=_colour(results, group), label=f"{group} greens")
-        total = counts.sum()
+        below = _below_text(of_group, float(edges[0]))
+        label = f"{group} greens" + (f"; {below}" if below else "")
+        ax.bar(centres + offset, counts, width=width, color=_colour(results, group), label=label)
+        total = int(np.isfinite(of_group).sum())
         rows += [
             [group, float(lo), float(hi), float(c), int(n), float(n / total)]
             for lo, hi, c, n in zip(edges[:-1], edges[1:], centres, counts, strict=True)

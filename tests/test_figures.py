@@ -223,6 +223,28 @@ def test_maxout_histogram_bins_are_5_s_wide_and_centred_on_multiples_of_5(figure
     assert [r["bin_low_s"] for r in fixed] == [r["bin_low_s"] for r in rows]  # shared x range
 
 
+def test_a_rare_green_far_past_max_green_does_not_set_every_figure_s_axis(tmp_path):
+    from signal_marl import figures
+
+    folder = _make_results(tmp_path / "results")
+    with (folder / "greens.csv").open("a", newline="") as handle:  # 1000 more fixed greens, one of 400 s
+        writer = csv.writer(handle)
+        for k in range(1000):
+            green = 400.0 if k == 0 else 60.0
+            start = 1000 + 70 * k
+            writer.writerow(["fixed", "morning", "9", "C", 2, "WE", start, start + green, green, 60 - green])
+    results = figures._load(folder)
+    assert figures._countdown_range(results) == (-20.0, 50.0)  # smart's -20: every controller's 99.9 %
+    plot_results(folder)
+    fixed = _rows(folder / "figures" / "maxout_histogram_fixed.csv")
+    assert float(fixed[0]["bin_low_s"]) == -22.5  # the bin of -20, not of -340
+    we = [r for r in fixed if r["group"] == "WE"]
+    assert sum(int(r["greens"]) for r in we) == 8 + 999  # the 400 s green is left out of the bins
+    assert sum(float(r["share_of_group_greens"]) for r in we) == pytest.approx(1007 / 1008)
+    countdowns = results.greens.numbers("maxout_countdown_s")
+    assert figures._below_text(countdowns, -20.0) == "1 green below -20 s not shown, the lowest -340 s"
+
+
 def test_maxout_timeline_uses_the_smallest_seed_and_clock_times(figures):
     out, _ = figures
     rows = _rows(out / "maxout_timeline_smart.csv")
