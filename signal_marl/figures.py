@@ -422,10 +422,11 @@ def _colour(results: _Results, group: str) -> str:
 
 
 def _write_csv(path: Path, header: Sequence[str], rows: Iterable[Sequence[object]]) -> Path:
+    """Write ``rows``; NaN is left empty, as in the evaluation's own CSVs."""
     with path.open("w", newline="") as handle:
         writer = csv.writer(handle)
         writer.writerow(header)
-        writer.writerows(rows)
+        writer.writerows(["" if isinstance(v, float) and math.isnan(v) else v for v in row] for row in rows)
     return path
 
 

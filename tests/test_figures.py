@@ -153,7 +153,7 @@ def test_moving_average_of_known_series(figures):
     morning_ns = [r for r in rows if r["period"] == "morning" and r["group"] == "NS"]
     assert [float(r["time_s"]) for r in morning_we] == [5.0 * k for k in range(1, 201)]
     assert morning_we[0]["clock"] == "07:00" and morning_we[-1]["clock"] == "07:17"  # 07:16:40 rounds up
-    assert all(math.isnan(float(r["moving_average_veh"])) for r in morning_we[:99])
+    assert all(r["moving_average_veh"] == "" for r in morning_we[:99])  # NaN, written empty
     assert all(float(r["moving_average_veh"]) == pytest.approx(0.5) for r in morning_we[99:])  # 0,1,0,1...
     assert all(float(r["moving_average_veh"]) == pytest.approx(2.0) for r in morning_ns[99:])  # seed 9's 2
 
