@@ -251,6 +251,11 @@ def _load(results_dir: Path) -> _Results:
         )
     summary.numbers("mean_delay_s")  # fail on a bad value before drawing anything
     greens = _read(results_dir / "greens.csv", (*GREENS_COLUMNS, GREENS_COUNTDOWN))
+    if not (results_dir / "queue_seconds.csv").is_file():
+        raise ConfigurationError(
+            f"missing results file {results_dir / 'queue_seconds.csv'}: the queue histograms count every "
+            "simulated second, which evaluations before it did not record; run the evaluation again"
+        )
     queue_seconds = _read(results_dir / "queue_seconds.csv", QUEUE_SECONDS_COLUMNS)
     queue_seconds.numbers("queue_veh"), queue_seconds.numbers("seconds")  # fail on a bad value first
     groups = _ordered([*queue_groups, *greens.text("group"), *queue_seconds.text("group")])
