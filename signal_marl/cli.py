@@ -118,7 +118,9 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"{', '.join([*controller_names(), *LOADED_CONTROLLERS])} (default max-pressure)",
     )  # fmt: skip
     run.add_argument("--checkpoint", default=None, help=_CHECKPOINT_HELP)
-    run.add_argument("--demand", default="1700", help="a period (morning/midday/evening), an hour, or train")
+    run.add_argument(
+        "--demand", default="1700", help="a period (morning/midday/evening), an hour, train or train-hours"
+    )
     run.add_argument("--seed", type=int, default=0)
     run.set_defaults(handler=_run)
 

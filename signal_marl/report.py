@@ -15,6 +15,7 @@ from __future__ import annotations
 import importlib.util
 import json
 import math
+import os
 import sys
 import time
 from collections.abc import Sequence
@@ -233,10 +234,10 @@ def _report_text(
     lines += ["", "## Comparison (means over seeds, 95% confidence intervals)", "", summary]
     lines += ["## Figures", ""]
     for png in (p for p in figures if p.suffix == ".png"):
-        lines += [f"![{png.stem}]({_relative(png, out)})", "", f"*{caption(png)}*", ""]
+        lines += [f"![{png.stem}]({_link(png, out)})", "", f"*{caption(png)}*", ""]
     curve = checkpoint.parent / "training_curve.png"
     if curve.exists():
-        lines += ["", "## Training curve", "", f"![training curve]({_relative(curve, out)})"]
+        lines += ["", "## Training curve", "", f"![training curve]({_link(curve, out)})"]
     lines += [
         "", "## Configuration", "",
         PRESET_NOTE,
@@ -249,6 +250,11 @@ def _report_text(
 
 def _mark(ok: bool) -> str:
     return "(met)" if ok else "(not met)"
+
+
+def _link(path: Path, base: Path) -> str:
+    """``path`` as a link in a Markdown file in ``base``: relative to it, wherever it lies."""
+    return Path(os.path.relpath(Path(path).resolve(), Path(base).resolve())).as_posix()
 
 
 def _relative(path: Path, base: Path) -> str:

@@ -786,8 +786,11 @@ def test_the_report_is_written_when_every_run_of_a_baseline_failed(trained, tmp_
         ("webster", p, s, "SimulationError: SUMO failed") for p in ("morning", "evening") for s in (0, 1)
     ]
     result = Evaluation([RunRecord(summary=row) for row in summary], failures)
-    text = _report_text(tmp_path, checkpoint, result, [], [], {})
+    out = tmp_path / "report"  # the checkpoint's run lies outside it
+    text = _report_text(out, checkpoint, result, [], [], {})
     assert "| morning | actuated | 1.00 ± 0.00 | 1.10 ± " in text and "| webster |" not in text
+    link = text.split("![training curve](")[1].split(")")[0]
+    assert link.startswith("../") and (out / link).resolve() == (checkpoint.parent / "training_curve.png")
     assert "- webster evening seed 1: SimulationError: SUMO failed" in text
 
 
