@@ -444,11 +444,6 @@ def _max_green_text(results: _Results) -> str:
     return f"{results.max_green_s:g} s" if results.max_green_s is not None else "max green"
 
 
-def _finite(values: np.ndarray) -> np.ndarray:
-    values = values[np.isfinite(values)]
-    return values if len(values) else np.zeros(1)
-
-
 def _countdown_range(results: _Results) -> tuple[float, float]:
     """The countdowns the max-out figures show: from the lowest one above which every controller has
     :data:`COUNTDOWN_SHOWN` of its greens (a rare green far past max green, as one resting with no
