@@ -440,7 +440,8 @@ class SignalParallelEnv(ParallelEnv):
     @property
     def queue_log(self) -> dict[str, np.ndarray]:
         """With ``measure=True``: per agent, the true queue (halting vehicles) on each of its incoming
-        lanes at every simulated second since ``reset``, shape ``(seconds, lanes)``."""
+        lanes at every simulated second since ``reset`` (the minimum green ``reset`` serves too),
+        shape ``(seconds, lanes)``."""
         if self._truth_queue_s is None:
             raise EnvStateError("the queue log is kept only with measure=True")
         log = np.array(self._queue_log, dtype=np.int32).reshape(-1, len(self._sensors.lanes))

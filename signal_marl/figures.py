@@ -80,7 +80,7 @@ FIGURE_CAPTIONS = {
     "queue_moving_average": "100-sample moving average of the queue length on a 5 s grid, per period, "
     "smallest seed",
     "delay_by_controller": "mean delay per vehicle by controller and period, 95% confidence intervals "
-    "over seeds; dashed: the no-signal floor",
+    "over seeds (none from one seed); dashed: the no-signal floor",
 }
 """What each figure shows, by file-name stem (the controller follows: ``queue_histogram_dqn``)."""
 
@@ -464,7 +464,7 @@ def _below_text(countdowns: np.ndarray, low: float) -> str:
     if not len(below):
         return ""
     greens = f"{len(below)} green{'s' if len(below) > 1 else ''}"
-    return f"{greens} below {low:g} s not shown, the lowest {below.min():g} s"
+    return f"{greens} below {low:.3g} s not shown, the lowest {below.min():g} s"
 
 
 def _countdown_limits(results: _Results) -> tuple[float, float]:
@@ -489,6 +489,7 @@ def _maxout_timeline(results: _Results, controller: str, out_dir: Path) -> list[
     axes = fig.subplots(1, n_panels, sharey=True, squeeze=False, width_ratios=_period_widths(results))[0]
     rows: list[list[object]] = []
     seeds: list[str] = []
+    limits = _countdown_limits(results)
     for ax, period in zip(axes, results.periods, strict=True):
         in_period = [i for i in mine if cols["period"][i] == period.name]
         seed = _smallest_seed(cols["seed"][i] for i in in_period)
@@ -523,13 +524,13 @@ def _maxout_timeline(results: _Results, controller: str, out_dir: Path) -> list[
             _no_data(ax, "no greens recorded")
         else:
             seeds.append(seed)
-            below = _below_text(nums[GREENS_COUNTDOWN][chosen], _countdown_range(results)[0])
+            below = _below_text(nums[GREENS_COUNTDOWN][chosen], limits[0])
             if below:
                 ax.text(0.01, 0.02, below, transform=ax.transAxes, fontsize=8, color="gray")
         ax.set_title(f"{period.label}" + (f", seed {seed}" if seed is not None else ""), fontsize=10)
         _time_axis(ax, period, max(p.nominal_s for p in results.periods), "green start time")
         ax.grid(alpha=0.3)
-        ax.set_ylim(*_countdown_limits(results))
+        ax.set_ylim(*limits)
     axes[0].set_ylabel(f"max-out countdown (s) = {_max_green_text(results)} - green")
     handles, labels = _legend_entries(axes)
     fig.legend(handles, labels, loc="outside lower center", ncols=len(labels), fontsize=9)
@@ -643,7 +644,8 @@ def _queue_histogram_figure(
         shown = np.array([seconds[group].get(int(v), 0.0) for v in values]) / total
         colour = _colour(results, group)
         offset = (j - (len(present) - 1) / 2) * width
-        label = f"{group} (mean {mean:.1f} veh" + (f"; {beyond:.1%} of the time above {hi}" if beyond else "")
+        share = f"{beyond:.1%}" if beyond >= 0.0005 else "<0.1%"
+        label = f"{group} (mean {mean:.1f} veh" + (f"; {share} of the time above {hi}" if beyond else "")
         ax.bar(values + offset, 100 * shown, width=width, color=colour, label=label + ")")
         ax.axvline(mean, color=colour, linestyle="--", linewidth=1.2, zorder=3)
         every = sorted({*values.tolist(), *observed.tolist()})
@@ -798,7 +800,7 @@ def _delay_figure(results: _Results, out_dir: Path) -> list[Path]:
     fig.legend(*ax.get_legend_handles_labels(), title="controller", loc="outside right center", fontsize=9)
     if len(seed_counts) <= 1:
         n = max(seed_counts, default=0)
-        n_text = f"{n} seed" + ("s" if n != 1 else " (too few for a confidence interval)")
+        n_text = f"{n} seed" + ("s" if n != 1 else "")
     else:
         n_text = f"{min(seed_counts)}-{max(seed_counts)} seeds (n on each bar)"
     whiskers = "whiskers = 95% confidence interval of the mean (Student t over seeds)"

@@ -164,6 +164,7 @@ def _report_text(
     config = payload["config"]
     rows = result.summary
     periods = list(dict.fromkeys(r["period"] for r in rows))
+    several = len({r["seed"] for r in rows}) > 1  # seeds enough for an interval
 
     def mean_delay(controller: str, period: str) -> float:
         values = [r["mean_delay_s"] for r in rows if r["controller"] == controller and r["period"] == period]
@@ -214,7 +215,7 @@ def _report_text(
         "interval over the seeds of the dqn's mean delay minus the baseline's and of the dqn's over the",
         "baseline's (the mean of the per-seed ratios, not the ratio of the means above), and on how many",
         "seeds the dqn's was the lower."
-        + (" One seed gives no interval." if len({r["seed"] for r in rows}) < 2 else ""),
+        + ("" if several else " One seed gives no interval."),
         "",
         "| period | baseline | dqn - baseline (s) | dqn / baseline, per seed | dqn lower on |",
         "|---|---|---|---|---|",
@@ -231,7 +232,8 @@ def _report_text(
     if result.failures:
         lines += ["", "Failed runs:", ""] + [f"- {c} {p} seed {s}: {e}" for c, p, s, e in result.failures]
     summary = summary_markdown(rows).split("\n", 2)[2].replace("\n## ", "\n### ")  # its title dropped
-    lines += ["", "## Comparison (means over seeds, 95% confidence intervals)", "", summary]
+    heading = "means over seeds, 95% confidence intervals" if several else "one seed, no intervals"
+    lines += ["", f"## Comparison ({heading})", "", summary]
     lines += ["## Figures", ""]
     for png in (p for p in figures if p.suffix == ".png"):
         lines += [f"![{png.stem}]({_link(png, out)})", "", f"*{caption(png)}*", ""]
@@ -258,6 +260,7 @@ def _link(path: Path, base: Path) -> str:
 
 
 def _relative(path: Path, base: Path) -> str:
+    """``path`` as the report names it in its text: below ``base`` relative to it, else as given."""
     try:
         return str(Path(path).resolve().relative_to(Path(base).resolve()))
     except ValueError:

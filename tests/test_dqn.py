@@ -789,6 +789,9 @@ def test_the_report_is_written_when_every_run_of_a_baseline_failed(trained, tmp_
     out = tmp_path / "report"  # the checkpoint's run lies outside it
     text = _report_text(out, checkpoint, result, [], [], {})
     assert "| morning | actuated | 1.00 ± 0.00 | 1.10 ± " in text and "| webster |" not in text
+    assert "## Comparison (means over seeds, 95% confidence intervals)" in text  # seeds 0 and 1
+    one_seed = Evaluation([RunRecord(summary=row) for row in summary if row["seed"] == 0], [])
+    assert "## Comparison (one seed, no intervals)" in _report_text(out, checkpoint, one_seed, [], [], {})
     link = text.split("![training curve](")[1].split(")")[0]
     assert link.startswith("../") and (out / link).resolve() == (checkpoint.parent / "training_curve.png")
     assert "- webster evening seed 1: SimulationError: SUMO failed" in text

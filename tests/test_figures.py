@@ -185,25 +185,20 @@ def test_queue_histogram_counts_the_seconds_pooled_over_seeds_and_periods(figure
     assert {r["queue_veh"] for r in _rows(out / "queue_histogram_fixed.csv")} == {"0", "1", "2", "3"}
 
 
-def test_queue_histogram_legend_gives_the_exact_mean_and_the_time_beyond_the_axis(tmp_path):
+def test_queue_histogram_legend_gives_the_exact_mean_and_the_time_beyond_the_axis(tmp_path, monkeypatch):
     from signal_marl import figures
 
     results = figures._load(_make_results(tmp_path))
     assert figures._queue_range(results) == (0, 3)
-    labels = {}
-    original = figures._figure
+    drawn, original = [], figures._figure
 
     def spy(*args):
-        fig = original(*args)
-        labels[len(labels)] = fig
-        return fig
+        drawn.append(original(*args))
+        return drawn[-1]
 
-    figures._figure = spy
-    try:
-        figures._queue_histogram_figure(results, "smart", tmp_path, (0, 3))
-    finally:
-        figures._figure = original
-    legend = [t.get_text() for t in labels[0].axes[0].get_legend().get_texts()]
+    monkeypatch.setattr(figures, "_figure", spy)
+    figures._queue_histogram_figure(results, "smart", tmp_path, (0, 3))
+    legend = [t.get_text() for t in drawn[0].axes[0].get_legend().get_texts()]
     # WE: (2400 x 1 + 1584 x 2 + 16 x 40) / 4000 = 1.552; NS: (1200 x 1 + 1200 x 2) / 4000 = 0.9
     assert legend == ["WE (mean 1.6 veh; 0.4% of the time above 3)", "NS (mean 0.9 veh)"]
 
