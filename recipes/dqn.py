@@ -627,7 +627,7 @@ def _restore_replay(buffer: ReplayBuffer, path: Path, scenario: str, frames: int
           file=sys.stderr)  # fmt: skip
 
 
-def validate(save, out: Path, scenario: str, in_process: bool) -> float:
+def validate(save: Callable[[Path], None], out: Path, scenario: str, in_process: bool) -> float:
     """Mean delay per vehicle (s) of the current greedy policy over the scenario's periods.
 
     ``in_process`` runs them in this process, which is free of SUMO when the collector's environments
