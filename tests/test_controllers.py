@@ -15,6 +15,7 @@ from signal_marl.controllers import (
     MaxPressureController,
     WebsterController,
     controller_names,
+    lane_readings,
     make_controller,
     webster_timing,
 )
@@ -152,18 +153,35 @@ def test_webster_controller_times_each_hour_from_its_volumes():
     assert drive(controller, [info(e, time_s=3600 + e) for e in range(10, 60)]) == 15
 
 
-def test_max_pressure_subtracts_downstream_queues():
+def extended(in_zone, halted=(0, 0, 0, 0), phase=0, elapsed=10.0):
+    """An ``extended`` observation: the paper's, then per lane the presence and the vehicles in the zone."""
+    return np.concatenate([observation(halted, phase, elapsed), np.zeros(4), in_zone]).astype(np.float32)
+
+
+def test_max_pressure_counts_every_vehicle_in_the_zone_less_the_downstream_ones():
     agents = ("J1", "J2")
     downstream = {"J1": (None, None, None, ("J2", 3)), "J2": (None, None, None, None)}
     controller = MaxPressureController()
     controller.reset(context(agents=agents, downstream=downstream))
+    assert controller.observation == "extended"
     # J1: WE lanes (1, 3) hold 2 + 6 = 8, but lane 3 feeds J2's lane 3 holding 5 -> pressure 3;
-    # NS lanes hold 2 + 2 = 4 > 3 -> change. Without the downstream queue 8 > 4 -> keep.
-    obs = {"J1": observation([2, 2, 2, 6]), "J2": observation([0, 0, 0, 5])}
+    # NS lanes hold 2 + 2 = 4 > 3 -> change. Without the downstream vehicles 8 > 4 -> keep.
+    obs = {"J1": extended([2, 2, 2, 6]), "J2": extended([0, 0, 0, 5])}
     infos = {a: info(20) for a in agents}
     assert controller.act(obs, infos) == {"J1": 1, "J2": 0}
-    obs["J2"] = observation([0, 0, 0, 0])
+    obs["J2"] = extended([0, 0, 0, 0])
     assert controller.act(obs, infos)["J1"] == 0
+    # A green's platoon still moving counts: one halted car on red does not cut it off.
+    obs = {"J1": extended([1, 5, 0, 4], halted=(1, 0, 0, 0)), "J2": extended([0, 0, 0, 0])}
+    assert controller.act(obs, infos)["J1"] == 0
+
+
+def test_lane_readings_finds_each_block_of_a_layout():
+    obs = extended([5, 6, 7, 8], halted=(1, 2, 3, 4), phase=1, elapsed=33.0)
+    assert lane_readings(obs, 2, "extended", "in_zone").tolist() == [5, 6, 7, 8]
+    assert lane_readings(obs, 2, "extended", "queue").tolist() == [1, 2, 3, 4]
+    with pytest.raises(ConfigurationError, match="the 'paper' observation has no per-lane 'in_zone'"):
+        lane_readings(observation([0] * 4), 2, "paper", "in_zone")
 
 
 def test_registry_of_controllers():
