@@ -278,8 +278,10 @@ def actuated_program_xml(
 ) -> str:
     """A SUMO ``actuated`` tlLogic for ``plan``: per phase green (min/max green), yellow, all-red.
 
-    SUMO places its own loops ``detector_gap_s`` upstream of the stop bar (at the lane speed) and
-    extends a green while vehicles pass them less than ``max_gap_s`` apart.
+    SUMO places its own loops ``detector_gap_s`` upstream of the stop bar (at the lane speed), but no
+    further than its ``passing-time`` bound allows, ``(minDur / passing-time + 0.5) * 7.5`` m (43.2 m
+    for a 10 s min green and SUMO's default), and extends a green while vehicles pass them less than
+    ``max_gap_s`` apart.
     """
     controller = SignalController(plan, timings, links)
     lines = [
