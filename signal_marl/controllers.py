@@ -27,7 +27,6 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 from signal_marl.errors import ConfigurationError, closest_hint
-from signal_marl.observation import block_size, observation_blocks
 from signal_marl.signals import CHANGE, KEEP, Timings
 
 SATURATION_FLOW_VEH_H = 1800.0
@@ -77,20 +76,6 @@ class Controller(Protocol):
     def act(self, observations: Mapping[str, np.ndarray], infos: Mapping[str, dict]) -> dict[str, int]:
         """One action per live agent; agents that are not due may get anything (taken as keep)."""
         ...
-
-
-def lane_readings(obs: np.ndarray, num_phases: int, kind: str, name: str) -> np.ndarray:
-    """The per-lane block ``name`` (e.g. ``"in_zone"``) of an observation of layout ``kind``."""
-    blocks = observation_blocks(num_phases, kind)
-    fixed = sum(block.width for block in blocks if not block.per_lane)
-    num_lanes = (len(obs) - fixed) // sum(block.width for block in blocks if block.per_lane)
-    start = 0
-    for block in blocks:
-        size = block_size(block, num_lanes)
-        if block.name == name and block.per_lane:
-            return obs[start : start + size]
-        start += size
-    raise ConfigurationError(f"the {kind!r} observation has no per-lane {name!r} readings")
 
 
 class _Base:
@@ -243,20 +228,16 @@ class MaxPressureController(_Base):
     """Varaiya's max-pressure: serve the phase whose queues, less their downstream queues, are largest.
 
     With the paper's semantics it decides every 3 s whether to keep or change to the next phase. A
-    lane's queue is every vehicle between its advance loop and its stop bar, moving or not (the
-    ``extended`` observation's ``in_zone``), as Varaiya's model counts every vehicle waiting to use
-    a movement: counting only the halted ones, a single car stopped on red would cut off a green's
-    moving platoon.
+    lane's queue is every vehicle between its advance loop and its stop bar now, moving or not (the
+    loops' count, ``infos[a]["in_zone_veh"]``, current for a downstream signal that is not due too),
+    as Varaiya's model counts every vehicle waiting to use a movement: counting only the halted ones,
+    a single car stopped on red would cut off a green's moving platoon.
     """
 
     name = "max-pressure"
-    observation = "extended"
 
     def act(self, observations, infos):
-        queues = {
-            a: lane_readings(obs, len(self.context.phase_lanes[a]), self.observation, "in_zone")
-            for a, obs in observations.items()
-        }
+        queues = {a: info["in_zone_veh"] for a, info in infos.items()}
         actions = {}
         for agent, info in infos.items():
             if not info["due"]:

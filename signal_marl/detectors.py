@@ -341,6 +341,11 @@ class SensorBank:
         """The queue on ``lanes`` (any signal's) at the last sampled second."""
         return np.array([self._halting[self._index[lane]] for lane in lanes], dtype=float)
 
+    def current_in_zone(self, lanes: Sequence[str]) -> np.ndarray:
+        """The vehicles between the advance loop and the stop bar of ``lanes`` at the last sampled
+        second (the loops' count: in first, out first)."""
+        return np.array([len(self._in_zone[self._index[lane]]) for lane in lanes], dtype=np.float32)
+
     def _presence(self, lanes: slice) -> np.ndarray:
         api = self._sim.api
         if self.mode == "oracle":

@@ -175,7 +175,8 @@ class SignalParallelEnv(ParallelEnv):
     ``"wait-change"``, ``"pressure"``, ``"paper-time-weighted"``, ``"halting-time"``, ``"time-loss"``
     or any name added by :func:`signal_marl.register_reward`. The paper's terms are in every info:
     ``queue_veh``, ``delay_ratio``, ``discharged_veh``, ``stuck_veh``, ``penalty``; with ``time_s``,
-    ``due``, ``phase``, ``elapsed_green_s``, ``counter``, ``action_mask`` and (unless
+    ``due``, ``phase``, ``elapsed_green_s``, ``counter``, ``action_mask``, ``in_zone_veh`` (per lane,
+    the vehicles between the loops now, at every step whether the agent is due or not) and (unless
     ``presence_detector=False``) ``presence_veh``. Keys are fixed from ``reset`` on.
 
     **Episode end.** The demand's duration (one hour per volume-table hour); all agents are then
@@ -518,6 +519,7 @@ class SignalParallelEnv(ParallelEnv):
             info = {"time_s": float(now), "due": 0.0, "phase": float(controller.phase),
                     "elapsed_green_s": float(controller.elapsed_green_s(now)),
                     "counter": float(controller.counter), **dict.fromkeys(TERM_KEYS, 0.0),
+                    "in_zone_veh": self._sensors.current_in_zone(self._sensor_lanes(agent)),
                     **self._presence(agent), **self._truth(agent)}  # fmt: skip
             reward = 0.0
             readings = taken.get(agent)

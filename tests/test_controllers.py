@@ -15,7 +15,6 @@ from signal_marl.controllers import (
     MaxPressureController,
     WebsterController,
     controller_names,
-    lane_readings,
     make_controller,
     webster_timing,
 )
@@ -36,9 +35,10 @@ def context(volumes=None, agents=("C",), phase_lanes=None, downstream=None) -> C
     )
 
 
-def info(elapsed, presence=(0, 0, 0, 0), phase=0, due=True, time_s=0.0):
+def info(elapsed, presence=(0, 0, 0, 0), phase=0, due=True, time_s=0.0, in_zone=(0, 0, 0, 0)):
     return {"elapsed_green_s": float(elapsed), "presence_veh": np.array(presence, dtype=float),
-            "phase": float(phase), "due": float(due), "time_s": float(time_s)}  # fmt: skip
+            "phase": float(phase), "due": float(due), "time_s": float(time_s),
+            "in_zone_veh": np.array(in_zone, dtype=np.float32)}  # fmt: skip
 
 
 def observation(queues, phase=0, elapsed=10.0):
@@ -153,35 +153,22 @@ def test_webster_controller_times_each_hour_from_its_volumes():
     assert drive(controller, [info(e, time_s=3600 + e) for e in range(10, 60)]) == 15
 
 
-def extended(in_zone, halted=(0, 0, 0, 0), phase=0, elapsed=10.0):
-    """An ``extended`` observation: the paper's, then per lane the presence and the vehicles in the zone."""
-    return np.concatenate([observation(halted, phase, elapsed), np.zeros(4), in_zone]).astype(np.float32)
-
-
 def test_max_pressure_counts_every_vehicle_in_the_zone_less_the_downstream_ones():
     agents = ("J1", "J2")
     downstream = {"J1": (None, None, None, ("J2", 3)), "J2": (None, None, None, None)}
     controller = MaxPressureController()
     controller.reset(context(agents=agents, downstream=downstream))
-    assert controller.observation == "extended"
+    halted = {"J1": observation([1, 0, 0, 0]), "J2": observation([0, 0, 0, 0])}  # not what it reads
     # J1: WE lanes (1, 3) hold 2 + 6 = 8, but lane 3 feeds J2's lane 3 holding 5 -> pressure 3;
-    # NS lanes hold 2 + 2 = 4 > 3 -> change. Without the downstream vehicles 8 > 4 -> keep.
-    obs = {"J1": extended([2, 2, 2, 6]), "J2": extended([0, 0, 0, 5])}
-    infos = {a: info(20) for a in agents}
-    assert controller.act(obs, infos) == {"J1": 1, "J2": 0}
-    obs["J2"] = extended([0, 0, 0, 0])
-    assert controller.act(obs, infos)["J1"] == 0
+    # NS lanes hold 2 + 2 = 4 > 3 -> change. Without the downstream vehicles 8 > 4 -> keep. J2 is not
+    # due (mid-change): its vehicles count as they are now.
+    infos = {"J1": info(20, in_zone=(2, 2, 2, 6)), "J2": info(20, due=False, in_zone=(0, 0, 0, 5))}
+    assert controller.act(halted, infos) == {"J1": 1, "J2": 0}
+    infos["J2"] = info(20, due=False)
+    assert controller.act(halted, infos)["J1"] == 0
     # A green's platoon still moving counts: one halted car on red does not cut it off.
-    obs = {"J1": extended([1, 5, 0, 4], halted=(1, 0, 0, 0)), "J2": extended([0, 0, 0, 0])}
-    assert controller.act(obs, infos)["J1"] == 0
-
-
-def test_lane_readings_finds_each_block_of_a_layout():
-    obs = extended([5, 6, 7, 8], halted=(1, 2, 3, 4), phase=1, elapsed=33.0)
-    assert lane_readings(obs, 2, "extended", "in_zone").tolist() == [5, 6, 7, 8]
-    assert lane_readings(obs, 2, "extended", "queue").tolist() == [1, 2, 3, 4]
-    with pytest.raises(ConfigurationError, match="the 'paper' observation has no per-lane 'in_zone'"):
-        lane_readings(observation([0] * 4), 2, "paper", "in_zone")
+    infos["J1"] = info(20, in_zone=(1, 5, 0, 4))
+    assert controller.act(halted, infos)["J1"] == 0
 
 
 def test_registry_of_controllers():

@@ -152,6 +152,23 @@ def test_the_queue_log_holds_every_second_of_each_step(make_env):
         _ = make_env(demand="1700").queue_log
 
 
+def test_infos_give_every_agent_its_vehicles_between_the_loops_at_every_step(make_env):
+    env = make_env("arterial-3-v0", demand="1700", observation="extended")
+    _, infos = env.reset(seed=0)
+    moved = set()
+    for step in range(80):
+        before = {a: infos[a]["in_zone_veh"].copy() for a in env.agents}
+        actions = {a: int((step + k) % 5 == 0) for k, a in enumerate(env.agents)}  # out of step
+        observations, _, _, _, infos = env.step(actions)
+        for agent, info in infos.items():
+            assert info["in_zone_veh"].dtype == np.float32 and info["in_zone_veh"].shape == (4,)
+            if info["due"]:  # the observation's own count (its last block), taken at this second
+                assert observations[agent][-4:].tolist() == info["in_zone_veh"].tolist()
+            elif not np.array_equal(info["in_zone_veh"], before[agent]):
+                moved.add(agent)  # a signal that is not due still sees its count change
+    assert moved
+
+
 def test_penalty_counter_grows_past_max_green(make_env):
     env = make_env(demand="1700")
     env.reset(seed=0)
@@ -411,9 +428,9 @@ def test_leaving_out_the_presence_detector_changes_nothing_but_presence(make_env
 
 
 def test_max_pressure_beats_keeping_one_phase(make_env):
-    controller = MaxPressureController()
-    env = make_env(demand="1700", observation=controller.observation)
+    env = make_env(demand="1700")
     env.reset(seed=2)
+    controller = MaxPressureController()
     controller.reset(controller_context(env))
     queue = {}
     for name, policy in (("max-pressure", controller.act), ("keep", keep)):
