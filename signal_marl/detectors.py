@@ -341,10 +341,10 @@ class SensorBank:
         """The queue on ``lanes`` (any signal's) at the last sampled second."""
         return np.array([self._halting[self._index[lane]] for lane in lanes], dtype=float)
 
-    def current_in_zone(self, lanes: Sequence[str]) -> np.ndarray:
-        """The vehicles between the advance loop and the stop bar of ``lanes`` at the last sampled
-        second (the loops' count: in first, out first)."""
-        return np.array([len(self._in_zone[self._index[lane]]) for lane in lanes], dtype=np.float32)
+    def current_in_zone(self, tls_id: str) -> np.ndarray:
+        """The vehicles between the advance loop and the stop bar of ``tls_id``'s lanes at the last
+        sampled second (the loops' count: in first, out first)."""
+        return np.array([len(zone) for zone in self._in_zone[self.slices[tls_id]]], dtype=float)
 
     def _presence(self, lanes: slice) -> np.ndarray:
         api = self._sim.api
@@ -387,7 +387,7 @@ class SensorBank:
         presence = self._presence(lanes) if self.presence else None
         waiting = self._in_zone[lanes]
         waited_s = np.array([sum(time_s - entry for entry in zone) for zone in waiting], dtype=float)
-        in_zone = np.array([len(zone) for zone in waiting], dtype=float)
+        in_zone = self.current_in_zone(tls_id)
         oldest_wait = np.array([time_s - zone[0] if zone else 0.0 for zone in waiting], dtype=float)
         since_arrival = np.minimum(time_s - np.array(self._last_arrival_s[lanes], dtype=float), GAP_CAP_S)
         counted = crossed + in_zone

@@ -255,8 +255,7 @@ class SignalParallelEnv(ParallelEnv):
         }
         self._action_spaces = {a: spaces.Discrete(2) for a in self.possible_agents}
         self._sim = Simulation(config.backend)
-        self._truth_queue_s: list[int] | None = [0] * len(self._sensors.lanes) if config.measure else None
-        self._queue_log: list[list[int]] = []
+        self._queue_log: list[list[int]] = []  # with measure=True: every second's true queue per lane
         self._step_start_s = 0
         self._rng: np.random.Generator | None = None
         # the route folder; TemporaryDirectory also removes it if the env is collected or the
@@ -355,7 +354,6 @@ class SignalParallelEnv(ParallelEnv):
         self._advance_to(self._next_decision_s())
         observations, _, infos = self._observe()
         self._last_obs = observations
-        self._clear_truth()
         self._ready = True
         return observations, infos
 
@@ -379,7 +377,6 @@ class SignalParallelEnv(ParallelEnv):
             raise
         observations, rewards, infos = self._observe()
         self._last_obs = observations
-        self._clear_truth()
         done = self._sim.time_s >= self._end_s
         terminations = dict.fromkeys(self.agents, False)
         truncations = dict.fromkeys(self.agents, done)
@@ -443,7 +440,7 @@ class SignalParallelEnv(ParallelEnv):
         """With ``measure=True``: per agent, the true queue (halting vehicles) on each of its incoming
         lanes at every simulated second since ``reset`` (the minimum green ``reset`` serves too),
         shape ``(seconds, lanes)``."""
-        if self._truth_queue_s is None:
+        if not self.config.measure:
             raise EnvStateError("the queue log is kept only with measure=True")
         log = np.array(self._queue_log, dtype=np.int32).reshape(-1, len(self._sensors.lanes))
         return {a: log[:, self._sensors.slices[a]] for a in self.possible_agents}
@@ -487,7 +484,7 @@ class SignalParallelEnv(ParallelEnv):
 
     def _advance_to(self, target_s: int) -> None:
         sim, sensors, controllers = self._sim, self._sensors, self._controllers.values()
-        truth, lanes, log = self._truth_queue_s, self._sensors.lanes, self._queue_log
+        measure, lanes, log = self.config.measure, self._sensors.lanes, self._queue_log
         self._step_start_s = sim.time_s
         with sim.guard():
             while sim.time_s < target_s:
@@ -495,11 +492,8 @@ class SignalParallelEnv(ParallelEnv):
                     controller.apply(sim.time_s, sim)
                 sim.step()
                 sensors.sample()
-                if truth is not None:
-                    halting = sim.lane_halting(lanes)
-                    log.append(halting)
-                    for i, count in enumerate(halting):
-                        truth[i] += count
+                if measure:
+                    log.append(sim.lane_halting(lanes))
 
     def _downstream_lanes(self) -> dict[str, list[str]]:
         """Per agent, its exit lanes that are incoming lanes of some signal (for ``pressure``)."""
@@ -519,7 +513,7 @@ class SignalParallelEnv(ParallelEnv):
             info = {"time_s": float(now), "due": 0.0, "phase": float(controller.phase),
                     "elapsed_green_s": float(controller.elapsed_green_s(now)),
                     "counter": float(controller.counter), **dict.fromkeys(TERM_KEYS, 0.0),
-                    "in_zone_veh": self._sensors.current_in_zone(self._sensor_lanes(agent)),
+                    "in_zone_veh": self._sensors.current_in_zone(agent).astype(np.float32),
                     **self._presence(agent), **self._truth(agent)}  # fmt: skip
             reward = 0.0
             readings = taken.get(agent)
@@ -554,21 +548,18 @@ class SignalParallelEnv(ParallelEnv):
             infos[agent] = info
         return observations, rewards, infos
 
-    def _clear_truth(self) -> None:
-        if self._truth_queue_s is not None:
-            self._truth_queue_s = [0] * len(self._sensors.lanes)
-
     def _presence(self, agent: str) -> dict[str, np.ndarray]:
         """With the presence detector: the vehicles on it per lane at the agent's last decision."""
         return {"presence_veh": self._last_presence[agent]} if agent in self._last_presence else {}
 
     def _truth(self, agent: str) -> dict[str, np.ndarray]:
         """With ``measure=True``: the true queue per lane, averaged over the step just simulated."""
-        if self._truth_queue_s is None:
+        if not self.config.measure:
             return {}
-        duration = max(self._sim.time_s - self._step_start_s, 1)
-        lanes = self._sensors.slices[agent]
-        return {"true_queue_veh": np.array(self._truth_queue_s[lanes], dtype=np.float32) / duration}
+        seconds = self._sim.time_s - self._step_start_s  # the step's rows are the log's last ones
+        step = np.array(self._queue_log[len(self._queue_log) - seconds :], dtype=np.int64)
+        totals = step.reshape(-1, len(self._sensors.lanes))[:, self._sensors.slices[agent]].sum(axis=0)
+        return {"true_queue_veh": np.array(totals, dtype=np.float32) / max(seconds, 1)}
 
     def _sensor_lanes(self, agent: str) -> list[str]:
         return self._sensors.lanes[self._sensors.slices[agent]]
