@@ -331,9 +331,11 @@ def _smallest_seed(seeds: Iterable[str]) -> str | None:
     return min(seeds, key=_seed_key) if seeds else None
 
 
-def _queue_histogram(
-    results: _Results, controller: str
-) -> tuple[dict[str, dict[int, float]], int, list[str]]:
+_QueueHistogram = tuple[dict[str, dict[int, float]], int, list[str]]
+"""Seconds at each queue length per group, the number of agents and the seeds (:func:`_queue_histogram`)."""
+
+
+def _queue_histogram(results: _Results, controller: str) -> _QueueHistogram:
     """Seconds spent at each queue length per group, pooled over periods, seeds and agents."""
     table = results.queue_seconds
     seconds: dict[str, dict[int, float]] = {}
@@ -351,12 +353,12 @@ def _queue_histogram(
     return seconds, len(agents), _ordered(seeds)
 
 
-def _queue_range(results: _Results) -> tuple[int, int]:
-    """The queue histograms' shared x range: from 0 to the smallest queue at or below which every
-    controller spent :data:`QUEUE_SHOWN` of its time, per group."""
+def _queue_range(histograms: Iterable[_QueueHistogram]) -> tuple[int, int]:
+    """The queue histograms' (of :func:`_queue_histogram`) shared x range: from 0 to the smallest
+    queue at or below which every controller spent :data:`QUEUE_SHOWN` of its time, per group."""
     high = 1
-    for controller in results.controllers:
-        for per_group in _queue_histogram(results, controller)[0].values():
+    for seconds, _, _ in histograms:
+        for per_group in seconds.values():
             values = np.array(sorted(per_group))
             covered = np.cumsum([per_group[v] for v in values]) / sum(per_group.values())
             high = max(high, int(values[np.searchsorted(covered, QUEUE_SHOWN - 1e-12)]))
@@ -467,8 +469,9 @@ def _below_text(countdowns: np.ndarray, low: float) -> str:
     return f"{greens} below {low:.3g} s not shown, the lowest {below.min():g} s"
 
 
-def _countdown_limits(results: _Results) -> tuple[float, float]:
-    lo, hi = _countdown_range(results)
+def _countdown_limits(shown: tuple[float, float]) -> tuple[float, float]:
+    """The timelines' y limits: the :func:`_countdown_range` ``shown``, padded."""
+    lo, hi = shown
     pad = max(2.0, 0.05 * (hi - lo))
     return lo - pad, hi + pad
 
@@ -479,7 +482,9 @@ def _period_widths(results: _Results) -> list[float]:
     return [max(p.length_s, longest / 2) for p in results.periods]
 
 
-def _maxout_timeline(results: _Results, controller: str, out_dir: Path) -> list[Path]:
+def _maxout_timeline(
+    results: _Results, controller: str, out_dir: Path, shown: tuple[float, float]
+) -> list[Path]:
     g = results.greens
     cols = {name: g.text(name) for name in ("controller", "period", "seed", "agent", "group")}
     nums = {name: g.numbers(name) for name in ("start_s", "end_s", "green_s", GREENS_COUNTDOWN)}
@@ -489,7 +494,7 @@ def _maxout_timeline(results: _Results, controller: str, out_dir: Path) -> list[
     axes = fig.subplots(1, n_panels, sharey=True, squeeze=False, width_ratios=_period_widths(results))[0]
     rows: list[list[object]] = []
     seeds: list[str] = []
-    limits = _countdown_limits(results)
+    limits = _countdown_limits(shown)
     for ax, period in zip(axes, results.periods, strict=True):
         in_period = [i for i in mine if cols["period"][i] == period.name]
         seed = _smallest_seed(cols["seed"][i] for i in in_period)
@@ -564,17 +569,20 @@ def _legend_entries(axes: Iterable[Any]) -> tuple[list[Any], list[str]]:
     return list(entries.values()), list(entries)
 
 
-def _maxout_bins(results: _Results) -> np.ndarray:
-    lo, hi = _countdown_range(results)
+def _maxout_bins(shown: tuple[float, float]) -> np.ndarray:
+    """Bin edges over the :func:`_countdown_range` ``shown``."""
+    lo, hi = shown
     half = MAXOUT_BIN_S / 2
     k_lo = math.floor((lo + half) / MAXOUT_BIN_S)
     k_hi = math.floor((hi + half) / MAXOUT_BIN_S)
     return MAXOUT_BIN_S * np.arange(k_lo, k_hi + 2) - half
 
 
-def _maxout_histogram(results: _Results, controller: str, out_dir: Path) -> list[Path]:
+def _maxout_histogram(
+    results: _Results, controller: str, out_dir: Path, shown: tuple[float, float]
+) -> list[Path]:
     g = results.greens
-    edges = _maxout_bins(results)
+    edges = _maxout_bins(shown)
     centres = (edges[:-1] + edges[1:]) / 2
     is_mine = np.array([c == controller for c in g.text("controller")])
     group_of = np.array(g.text("group"))
@@ -625,9 +633,13 @@ def _maxout_histogram(results: _Results, controller: str, out_dir: Path) -> list
 
 
 def _queue_histogram_figure(
-    results: _Results, controller: str, out_dir: Path, x_range: tuple[int, int]
+    results: _Results,
+    controller: str,
+    out_dir: Path,
+    x_range: tuple[int, int],
+    histogram: _QueueHistogram,
 ) -> list[Path]:
-    seconds, n_agents, seeds = _queue_histogram(results, controller)
+    seconds, n_agents, seeds = histogram
     lo, hi = x_range
     values = np.arange(lo, hi + 1)
     fig = _figure(7.5, 4.6)
@@ -831,7 +843,9 @@ def plot_results(results_dir: Path, out_dir: Path | None = None) -> list[Path]:
     out_dir = results_dir / "figures" if out_dir is None else Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
 
-    queue_range = _queue_range(results)
+    histograms = {c: _queue_histogram(results, c) for c in results.controllers}
+    queue_range = _queue_range(histograms.values())
+    countdowns = _countdown_range(results)
     averages = {
         c: {p.name: _queue_moving_average(results, c, p.name) for p in results.periods}
         for c in results.controllers
@@ -847,9 +861,9 @@ def plot_results(results_dir: Path, out_dir: Path | None = None) -> list[Path]:
 
     written: list[Path] = []
     for controller in results.controllers:
-        written += _maxout_timeline(results, controller, out_dir)
-        written += _maxout_histogram(results, controller, out_dir)
-        written += _queue_histogram_figure(results, controller, out_dir, queue_range)
+        written += _maxout_timeline(results, controller, out_dir, countdowns)
+        written += _maxout_histogram(results, controller, out_dir, countdowns)
+        written += _queue_histogram_figure(results, controller, out_dir, queue_range, histograms[controller])
         written += _queue_moving_average_figure(results, controller, out_dir, y_max, averages[controller])
     written += _delay_figure(results, out_dir)
     return written

@@ -189,7 +189,8 @@ def test_queue_histogram_legend_gives_the_exact_mean_and_the_time_beyond_the_axi
     from signal_marl import figures
 
     results = figures._load(_make_results(tmp_path))
-    assert figures._queue_range(results) == (0, 3)
+    histograms = {c: figures._queue_histogram(results, c) for c in results.controllers}
+    assert figures._queue_range(histograms.values()) == (0, 3)
     drawn, original = [], figures._figure
 
     def spy(*args):
@@ -197,7 +198,7 @@ def test_queue_histogram_legend_gives_the_exact_mean_and_the_time_beyond_the_axi
         return drawn[-1]
 
     monkeypatch.setattr(figures, "_figure", spy)
-    figures._queue_histogram_figure(results, "smart", tmp_path, (0, 3))
+    figures._queue_histogram_figure(results, "smart", tmp_path, (0, 3), histograms["smart"])
     legend = [t.get_text() for t in drawn[0].axes[0].get_legend().get_texts()]
     # WE: (2400 x 1 + 1584 x 2 + 16 x 40) / 4000 = 1.552; NS: (1200 x 1 + 1200 x 2) / 4000 = 0.9
     assert legend == ["WE (mean 1.6 veh; 0.4% of the time above 3)", "NS (mean 0.9 veh)"]
