@@ -12,6 +12,7 @@ from pathlib import Path
 from signal_marl.controllers import BASELINES, LOADED_CONTROLLERS, controller_names
 from signal_marl.errors import ConfigurationError, SignalMarlError
 from signal_marl.evaluation import evaluate, resolve_controllers, run_one
+from signal_marl.figures import FIGURE_FORMATS
 from signal_marl.registry import registered_ids
 from signal_marl.report import EVALUATION_SEEDS
 
@@ -67,7 +68,8 @@ def _evaluate(args: argparse.Namespace) -> int:
 def _plot(args: argparse.Namespace) -> int:
     from signal_marl.figures import plot_results
 
-    for path in plot_results(Path(args.results), Path(args.out) if args.out else None):
+    formats = _split(args.format or ["png"])
+    for path in plot_results(Path(args.results), Path(args.out) if args.out else None, formats):
         print(path)
     return 0
 
@@ -183,6 +185,10 @@ def build_parser() -> argparse.ArgumentParser:
     plot = commands.add_parser("plot", help="draw the paper's figures from an evaluation folder")
     plot.add_argument("results", help="folder written by 'signal-marl evaluate'")
     plot.add_argument("--out", default=None, help="folder for the figures (default: RESULTS/figures)")
+    plot.add_argument(
+        "--format", action="append", default=None,
+        help=f"{', '.join(FIGURE_FORMATS)}: PDF or SVG for a paper (default png); repeat or comma-separate",
+    )  # fmt: skip
     plot.set_defaults(handler=_plot)
     return parser
 

@@ -15,9 +15,10 @@ writes, per controller:
 
 plus ``delay_by_controller.png`` (mean delay per controller and period with 95 % Student-t intervals
 over seeds, and the no-signal floor as a dashed line when the folder holds a ``floor.csv`` from
-:func:`~signal_marl.evaluation.delay_floor`). Every PNG has a CSV of the plotted numbers with the same
-stem beside it. Direction groups are read from the ``queue_<GROUP>`` columns of ``steps.csv`` and the
-``group`` columns of ``greens.csv`` and ``queue_seconds.csv``. Axis ranges are shared across controllers
+:func:`~signal_marl.evaluation.delay_floor`). Every figure is a PNG (and a PDF or SVG too when asked,
+for a paper), with a CSV of the plotted numbers with the same stem beside it. Direction groups are
+read from the ``queue_<GROUP>`` columns of ``steps.csv`` and the ``group`` columns of ``greens.csv``
+and ``queue_seconds.csv``. Axis ranges are shared across controllers
 (histograms' x range, timelines' and moving averages' y range) so that the figures of different
 controllers can be compared side by side; the queue histograms' x axis ends where every controller
 has spent 99.5 % of its time, and each group's share of time beyond it is given in the legend; the
@@ -52,6 +53,11 @@ WINDOW = 100
 MAXOUT_BIN_S = 5.0
 """Width of the max-out countdown histogram bins; bins are centred on multiples of it."""
 DPI = 150
+FIGURE_FORMATS = ("png", "pdf", "svg")
+"""The formats :func:`plot_results` writes: PNG for the screen and the report, the others for a paper."""
+_VECTOR_RC = {"pdf.fonttype": 42, "svg.hashsalt": "signal_marl"}
+"""TrueType fonts in PDFs (journals refuse Type 3 fonts); SVG ids that do not change from run to run."""
+_NO_DATE = {".pdf": {"CreationDate": None}, ".svg": {"Date": None}}
 
 SUMMARY_COLUMNS = ("controller", "period", "seed", "mean_delay_s")
 STEPS_COLUMNS = ("controller", "period", "seed", "agent", "time_s", "step_s")
@@ -437,9 +443,41 @@ def _write_csv(path: Path, header: Sequence[str], rows: Iterable[Sequence[object
     return path
 
 
-def _save(fig: Any, path: Path) -> Path:
-    fig.savefig(path, dpi=DPI)
-    return path
+@dataclass(frozen=True)
+class _Output:
+    """Where and in which formats the figures are written: each figure in every format, and the CSV
+    of its plotted numbers beside them."""
+
+    folder: Path
+    formats: tuple[str, ...] = ("png",)
+
+    def write(
+        self, fig: Any, name: str, header: Sequence[str], rows: Iterable[Sequence[object]]
+    ) -> list[Path]:
+        from matplotlib import rc_context
+
+        stem = self.folder / name
+        paths = [stem.with_suffix(f".{kind}") for kind in self.formats]
+        with rc_context(_VECTOR_RC):
+            for path in paths:
+                fig.savefig(path, dpi=DPI, metadata=_NO_DATE.get(path.suffix, {}))
+        return [*paths, _write_csv(stem.with_suffix(".csv"), header, rows)]
+
+
+def _checked_formats(formats: Sequence[str]) -> tuple[str, ...]:
+    if isinstance(formats, str):
+        raise ConfigurationError(
+            f"formats is a sequence of format names, such as ('png', 'pdf'), got {formats!r}"
+        )
+    chosen = tuple(kind.strip().lower().lstrip(".") for kind in formats)
+    unknown = [kind for kind in chosen if kind not in FIGURE_FORMATS]
+    if unknown or not chosen:
+        given = f"unknown figure format {', '.join(map(repr, unknown))}" if unknown else "no figure format"
+        raise ConfigurationError(f"{given}: choose one or more of {', '.join(FIGURE_FORMATS)}")
+    repeated = sorted({kind for kind in chosen if chosen.count(kind) > 1})
+    if repeated:
+        raise ConfigurationError(f"figure format {', '.join(repeated)} given twice")
+    return chosen
 
 
 def _max_green_text(results: _Results) -> str:
@@ -483,7 +521,7 @@ def _period_widths(results: _Results) -> list[float]:
 
 
 def _maxout_timeline(
-    results: _Results, controller: str, out_dir: Path, shown: tuple[float, float]
+    results: _Results, controller: str, out: _Output, shown: tuple[float, float]
 ) -> list[Path]:
     g = results.greens
     cols = {name: g.text(name) for name in ("controller", "period", "seed", "agent", "group")}
@@ -540,7 +578,7 @@ def _maxout_timeline(
     handles, labels = _legend_entries(axes)
     fig.legend(handles, labels, loc="outside lower center", ncols=len(labels), fontsize=9)
     fig.suptitle(f"{controller}: max-out countdown of each green ({_seed_note(seeds)})", fontsize=11)
-    stem = out_dir / f"maxout_timeline_{_safe(controller)}"
+    name = f"maxout_timeline_{_safe(controller)}"
     header = (
         "period",
         "seed",
@@ -552,7 +590,7 @@ def _maxout_timeline(
         "green_s",
         GREENS_COUNTDOWN,
     )
-    return [_save(fig, stem.with_suffix(".png")), _write_csv(stem.with_suffix(".csv"), header, rows)]
+    return out.write(fig, name, header, rows)
 
 
 def _seed_note(seeds: Sequence[str]) -> str:
@@ -579,7 +617,7 @@ def _maxout_bins(shown: tuple[float, float]) -> np.ndarray:
 
 
 def _maxout_histogram(
-    results: _Results, controller: str, out_dir: Path, shown: tuple[float, float]
+    results: _Results, controller: str, out: _Output, shown: tuple[float, float]
 ) -> list[Path]:
     g = results.greens
     edges = _maxout_bins(shown)
@@ -627,15 +665,15 @@ def _maxout_histogram(
         f"all periods, {len(seeds)} seed{'s' if len(seeds) != 1 else ''}, {int(is_mine.sum())} greens",
         fontsize=11,
     )
-    stem = out_dir / f"maxout_histogram_{_safe(controller)}"
+    name = f"maxout_histogram_{_safe(controller)}"
     header = ("group", "bin_low_s", "bin_high_s", "bin_centre_s", "greens", "share_of_group_greens")
-    return [_save(fig, stem.with_suffix(".png")), _write_csv(stem.with_suffix(".csv"), header, rows)]
+    return out.write(fig, name, header, rows)
 
 
 def _queue_histogram_figure(
     results: _Results,
     controller: str,
-    out_dir: Path,
+    out: _Output,
     x_range: tuple[int, int],
     histogram: _QueueHistogram,
 ) -> list[Path]:
@@ -675,13 +713,13 @@ def _queue_histogram_figure(
         f"all periods, {len(seeds)} seed{'s' if len(seeds) != 1 else ''}{pooled}",
         fontsize=11,
     )
-    stem = out_dir / f"queue_histogram_{_safe(controller)}"
+    name = f"queue_histogram_{_safe(controller)}"
     header = ("group", "queue_veh", "time_s", "share_of_time")
-    return [_save(fig, stem.with_suffix(".png")), _write_csv(stem.with_suffix(".csv"), header, rows)]
+    return out.write(fig, name, header, rows)
 
 
 def _queue_moving_average_figure(
-    results: _Results, controller: str, out_dir: Path, y_max: float, computed: dict[str, tuple]
+    results: _Results, controller: str, out: _Output, y_max: float, computed: dict[str, tuple]
 ) -> list[Path]:
     n_panels = len(results.periods)
     fig = _figure(4.0 + 3.2 * n_panels, 4.4)
@@ -730,12 +768,12 @@ def _queue_moving_average_figure(
         f"resampled to a {GRID_S:g} s grid, then a trailing {WINDOW}-sample moving average",
         fontsize=11,
     )
-    stem = out_dir / f"queue_moving_average_{_safe(controller)}"
+    name = f"queue_moving_average_{_safe(controller)}"
     header = ("period", "seed", "group", "time_s", "clock", "queue_veh", "moving_average_veh")
-    return [_save(fig, stem.with_suffix(".png")), _write_csv(stem.with_suffix(".csv"), header, rows)]
+    return out.write(fig, name, header, rows)
 
 
-def _delay_figure(results: _Results, out_dir: Path) -> list[Path]:
+def _delay_figure(results: _Results, out: _Output) -> list[Path]:
     s = results.summary
     delay = s.numbers("mean_delay_s")
     values: dict[tuple[str, str], list[float]] = {}
@@ -821,27 +859,32 @@ def _delay_figure(results: _Results, out_dir: Path) -> list[Path]:
     fig.suptitle(  # over the whole figure, above the legend: a one-period plot is narrow
         f"Mean delay per controller and period over {n_text}\n{whiskers}", fontsize=11
     )
-    stem = out_dir / "delay_by_controller"
+    name = "delay_by_controller"
     header = (
         "period", "controller", "seeds", "mean_delay_s", "std_delay_s", "t_975", "ci95_half_width_s",
         "ci95_low_s", "ci95_high_s",
     )  # fmt: skip
-    return [_save(fig, stem.with_suffix(".png")), _write_csv(stem.with_suffix(".csv"), header, rows)]
+    return out.write(fig, name, header, rows)
 
 
-def plot_results(results_dir: Path, out_dir: Path | None = None) -> list[Path]:
+def plot_results(
+    results_dir: Path, out_dir: Path | None = None, formats: Sequence[str] = ("png",)
+) -> list[Path]:
     """Draw the evaluation figures of ``results_dir`` into ``out_dir`` (default ``results_dir/figures``).
 
     Reads ``summary.csv``, ``steps.csv``, ``greens.csv`` and ``queue_seconds.csv``; writes each figure
-    as PNG plus a CSV of the plotted numbers with the same stem, and returns the written paths (PNG,
-    CSV, PNG, CSV, ...).
-    Raises :class:`~signal_marl.errors.ConfigurationError` for a missing folder or file, a missing
-    column, a non-numeric value or a file without rows.
+    in every one of ``formats`` (:data:`FIGURE_FORMATS`: PNG, and PDF or SVG for a paper, the PDF's
+    fonts embedded as TrueType, neither with a creation date, so that the same results give the same
+    files) plus a CSV of the plotted numbers with the same stem, and returns the written paths (each
+    figure's files in the order of ``formats``, then its CSV).
+    Raises :class:`~signal_marl.errors.ConfigurationError` for an unknown or repeated format, a missing
+    folder or file, a missing column, a non-numeric value or a file without rows.
     """
+    chosen = _checked_formats(formats)
     results_dir = Path(results_dir)
     results = _load(results_dir)
-    out_dir = results_dir / "figures" if out_dir is None else Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    out = _Output(results_dir / "figures" if out_dir is None else Path(out_dir), chosen)
+    out.folder.mkdir(parents=True, exist_ok=True)
 
     histograms = {c: _queue_histogram(results, c) for c in results.controllers}
     queue_range = _queue_range(histograms.values())
@@ -861,9 +904,9 @@ def plot_results(results_dir: Path, out_dir: Path | None = None) -> list[Path]:
 
     written: list[Path] = []
     for controller in results.controllers:
-        written += _maxout_timeline(results, controller, out_dir, countdowns)
-        written += _maxout_histogram(results, controller, out_dir, countdowns)
-        written += _queue_histogram_figure(results, controller, out_dir, queue_range, histograms[controller])
-        written += _queue_moving_average_figure(results, controller, out_dir, y_max, averages[controller])
-    written += _delay_figure(results, out_dir)
+        written += _maxout_timeline(results, controller, out, countdowns)
+        written += _maxout_histogram(results, controller, out, countdowns)
+        written += _queue_histogram_figure(results, controller, out, queue_range, histograms[controller])
+        written += _queue_moving_average_figure(results, controller, out, y_max, averages[controller])
+    written += _delay_figure(results, out)
     return written

@@ -198,7 +198,7 @@ def test_queue_histogram_legend_gives_the_exact_mean_and_the_time_beyond_the_axi
         return drawn[-1]
 
     monkeypatch.setattr(figures, "_figure", spy)
-    figures._queue_histogram_figure(results, "smart", tmp_path, (0, 3), histograms["smart"])
+    figures._queue_histogram_figure(results, "smart", figures._Output(tmp_path), (0, 3), histograms["smart"])
     legend = [t.get_text() for t in drawn[0].axes[0].get_legend().get_texts()]
     # WE: (2400 x 1 + 1584 x 2 + 16 x 40) / 4000 = 1.552; NS: (1200 x 1 + 1200 x 2) / 4000 = 0.9
     assert legend == ["WE (mean 1.6 veh; 0.4% of the time above 3)", "NS (mean 0.9 veh)"]
@@ -336,6 +336,49 @@ def test_custom_output_folder(tmp_path):
     assert {r["group"] for r in _rows(out / "queue_histogram_fixed.csv")} == {"EW", "SN"}
     assert {r["group"] for r in _rows(out / "maxout_histogram_fixed.csv")} == {"EW", "SN"}
     assert {r["group"] for r in _rows(out / "queue_moving_average_smart.csv")} == {"EW", "SN"}
+
+
+def test_figures_for_a_paper_in_pdf_and_svg_are_the_same_for_the_same_results(tmp_path):
+    results = _make_results(tmp_path / "results")
+    first = plot_results(results, tmp_path / "a", ("pdf", "png", "svg"))
+    assert [p.suffix for p in first[:4]] == [".pdf", ".png", ".svg", ".csv"]  # each figure, then its CSV
+    assert len(first) == 9 * 4
+    for path in first:
+        data = path.read_bytes()
+        if path.suffix == ".pdf":
+            assert data.startswith(b"%PDF") and b"/FontFile2" in data  # TrueType fonts embedded
+            assert b"/Type3" not in data and b"/CreationDate" not in data
+        elif path.suffix == ".svg":
+            assert b"<svg" in data and b"<dc:date>" not in data
+        elif path.suffix == ".png":
+            assert data[:8] == PNG_MAGIC
+    again = plot_results(results, tmp_path / "b", ("pdf", "png", "svg"))
+    assert [p.read_bytes() for p in again] == [p.read_bytes() for p in first]
+
+
+@pytest.mark.parametrize(
+    ("formats", "message"),
+    [(("pdf", "jpg"), "unknown figure format 'jpg': choose one or more of png, pdf, svg"),
+     ((), "no figure format"), (("svg", "SVG"), "figure format svg given twice"),
+     ("pdf", "a sequence of format names")],
+)  # fmt: skip
+def test_a_bad_figure_format_is_refused_before_anything_is_written(tmp_path, formats, message):
+    results = _make_results(tmp_path / "results")
+    with pytest.raises(ConfigurationError, match=message):
+        plot_results(results, tmp_path / "out", formats)
+    assert not (tmp_path / "out").exists()
+
+
+def test_cli_plot_takes_the_formats_comma_separated(tmp_path, capsys):
+    from signal_marl.cli import main
+
+    results = _make_results(tmp_path / "results")
+    assert main(["plot", str(results), "--format", "png,pdf"]) == 0
+    printed = capsys.readouterr().out.split()
+    assert sorted({Path(p).suffix for p in printed}) == [".csv", ".pdf", ".png"]
+    assert all(Path(p).is_file() for p in printed) and len(printed) == 27
+    assert main(["plot", str(results), "--format", "tiff"]) == 2
+    assert "unknown figure format 'tiff'" in capsys.readouterr().err
 
 
 def test_missing_folder(tmp_path):
