@@ -157,10 +157,12 @@ _WORKER = {"in_run": False}
 """In a pool worker: whether it is in the middle of a run (see :func:`_on_sigterm`)."""
 
 
-def _start_worker() -> None:
-    """A pool worker's initializer. Ctrl-C reaches the whole process group; the evaluation's own
-    process ends the runs (:func:`_stop_workers`), so that each unwinds once. The worker was started
-    with Ctrl-C held (:func:`_ctrl_c_held`): ignored from here on."""
+def _start_worker(began: Any) -> None:
+    """A pool worker's initializer; ``began`` is the queue on which it reports each job it begins.
+    Ctrl-C reaches the whole process group; the evaluation's own process ends the runs
+    (:func:`_stop_workers`), so that each unwinds once. The worker was started with Ctrl-C held
+    (:func:`_ctrl_c_held`): ignored from here on."""
+    _WORKER["began"] = began
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     if _CAN_HOLD_SIGNALS:
         signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
@@ -174,9 +176,10 @@ def _on_sigterm(signum: int, _frame: object) -> None:
     raise _Terminated
 
 
-def _run_in_worker(*job: Any) -> RunRecord:
-    """:func:`run_one` in a pool worker. A SIGTERM (:func:`_stop_workers` sends one) ends the run as
-    an error does, then the worker."""
+def _run_in_worker(key: int, *job: Any) -> RunRecord:
+    """:func:`run_one` in a pool worker, which first reports that job ``key`` has begun. A SIGTERM
+    (:func:`_stop_workers` sends one) ends the run as an error does, then the worker."""
+    _WORKER["began"].put(key)
     _WORKER["in_run"] = True
     try:
         return run_one(*job)
@@ -200,6 +203,60 @@ def _ctrl_c_held() -> Iterator[None]:
         yield
     finally:
         signal.pthread_sigmask(signal.SIG_SETMASK, held)
+
+
+def _run_in_pool(jobs: list[tuple], count: int) -> Iterator[tuple[tuple, RunRecord | None, str | None]]:
+    """Each job's ``(job, record, None)``, or ``(job, None, error)`` for a failed run, from ``count``
+    spawned worker processes. A worker that dies (SUMO aborting, a killed process) breaks its pool:
+    the jobs it had not finished are run again in a new one, and when several had begun, each of
+    those in a pool of its own, so that the run that kills its worker is the one reported failed
+    and no other run is lost."""
+    spawn = get_context("spawn")
+    queued, alone = list(range(len(jobs))), []
+    anything_began = False
+    while queued or alone:
+        batch, queued = ([alone.pop(0)], queued) if alone else (queued, [])
+        began = spawn.SimpleQueue()
+        broken: list[int] = []
+        started: set[int] = set()
+        pool = ProcessPoolExecutor(
+            max_workers=min(count, len(batch)), mp_context=spawn, initializer=_start_worker, initargs=(began,)
+        )
+        with pool:
+            try:
+                with _ctrl_c_held():  # submitting spawns the workers
+                    futures = {pool.submit(_run_in_worker, key, *jobs[key]): key for key in batch}
+                for future in as_completed(futures):
+                    key = futures[future]
+                    while not began.empty():  # drained as runs end: a full pipe would stall the workers
+                        started.add(began.get())
+                    try:
+                        yield jobs[key], future.result(), None
+                    except BrokenProcessPool:
+                        broken.append(key)
+                    except Exception as exc:  # noqa: BLE001 - a failed seed is reported, the rest kept
+                        yield jobs[key], None, _describe(exc)
+            except BaseException:  # Ctrl-C or SIGTERM: stop now, not once the queued runs are done
+                _stop_workers(pool)
+                raise
+        while not began.empty():
+            started.add(began.get())
+        anything_began = anything_began or bool(started)
+        if not broken:
+            continue
+        if not anything_began:
+            raise SimulationError(_NO_WORKER_STARTED)
+        begun = sorted(set(broken) & started)
+        waiting = sorted(set(broken) - started)
+        if not begun:  # the workers died before these began: trying again could loop
+            for key in waiting:
+                yield jobs[key], None, "the worker processes died before the run began"
+            continue
+        if len(begun) == 1:
+            yield jobs[begun[0]], None, _WORKER_DIED
+        else:
+            alone += begun  # one of them killed the pool: each runs alone, to tell which
+        queued = waiting + queued
 
 
 def _stop_workers(pool: ProcessPoolExecutor, grace_s: float = 5.0) -> None:
@@ -459,26 +516,12 @@ def evaluate(
     index = {id(c): k for k, c in enumerate(resolved)}
     if parallel:
         count = workers or min(os.cpu_count() or 1, len(parallel))
-        spawn = get_context("spawn")
-        with ProcessPoolExecutor(max_workers=count, mp_context=spawn, initializer=_start_worker) as pool:
-            try:
-                with _ctrl_c_held():  # submitting spawns the workers
-                    futures = {pool.submit(_run_in_worker, *job): job for job in parallel}
-                for future in as_completed(futures):
-                    c, _, p, s = futures[future]
-                    try:
-                        runs[(index[id(c)], p, s)] = future.result()
-                    except BrokenProcessPool as exc:
-                        if runs or failures:  # a worker died mid-evaluation: what finished is kept
-                            failures.append((c.name, p, s, _describe(exc)))
-                        else:
-                            raise SimulationError(_NO_WORKER_STARTED) from exc
-                    except Exception as exc:  # noqa: BLE001 - a failed seed is reported, the rest kept
-                        failures.append((c.name, p, s, _describe(exc)))
-                    bar.update(1)
-            except BaseException:  # Ctrl-C or SIGTERM: stop now, not once the queued runs are done
-                _stop_workers(pool)
-                raise
+        for (c, _, p, s), record, error in _run_in_pool(parallel, count):
+            if record is not None:
+                runs[(index[id(c)], p, s)] = record
+            else:
+                failures.append((c.name, p, s, error))
+            bar.update(1)
     for c, _, p, s in local:
         try:
             runs[(index[id(c)], p, s)] = run_one(c, scenario, p, s)
@@ -531,8 +574,9 @@ def delay_floor(
     ]
 
 
+_WORKER_DIED = "its worker process died during the run (SUMO aborted, or the process was killed)"
 _NO_WORKER_STARTED = (
-    "the evaluation's worker processes ended before any run finished (their error is printed above). "
+    "the evaluation's worker processes ended before any run began (their error is printed above). "
     "Workers start by importing the main module: in a script, call evaluate() under "
     '`if __name__ == "__main__":`, or pass workers=0 to run in this process'
 )

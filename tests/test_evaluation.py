@@ -274,11 +274,20 @@ class DiesOnSeedOne(KeepPhaseZero):
             os._exit(1)
 
 
-def test_a_worker_that_dies_loses_no_finished_run(tmp_path):
-    result = evaluate(DiesOnSeedOne(), periods="morning", seeds="0-1", workers=1, progress=False)
-    assert [r["seed"] for r in result.summary] == [0]
+@pytest.mark.parametrize("workers", [1, 2])
+def test_a_worker_that_dies_fails_its_own_run_and_no_other(tmp_path, workers):
+    # the dying run breaks the pool: the runs it had not finished go on in new workers; with two
+    # workers seed 1 and another had begun, so each runs again alone, to tell which one died
+    result = evaluate(DiesOnSeedOne(), periods="morning", seeds="0-3", workers=workers, progress=False)
+    assert [r["seed"] for r in result.summary] == [0, 2, 3]
     assert [(f[0], f[2]) for f in result.failures] == [("dies-on-seed-1", 1)]
-    assert "BrokenProcessPool" in result.failures[0][3]
+    assert "its worker process died during the run" in result.failures[0][3]
+
+
+def test_a_lone_run_that_kills_its_worker_is_not_taken_for_a_missing_main_guard(tmp_path):
+    result = evaluate(DiesOnSeedOne(), periods="morning", seeds="1", workers=1, progress=False)
+    assert result.summary == [] and [f[2] for f in result.failures] == [1]
+    assert "__main__" not in result.failures[0][3]
 
 
 @pytest.mark.parametrize(
