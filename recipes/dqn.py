@@ -309,11 +309,16 @@ def _as_stored(value: object) -> object:
     return list(value) if isinstance(value, tuple) else value
 
 
-def env_factory(config: DQNConfig, first_episode: int = 0) -> functools.partial:
-    """A picklable constructor of the training environment (collector workers call it)."""
+def env_factory(
+    config: DQNConfig, first_episode: int = 0, worker: int = 0, workers: int = 1
+) -> functools.partial:
+    """A picklable constructor of the training environment of collector worker ``worker`` of
+    ``workers``: the run's episodes from ``first_episode`` on, dealt out in turn, so that no two
+    workers run the same demand."""
     timings = signal_marl.spec(config.scenario).timings.for_agent(config.decision_s, config.max_out)
     return functools.partial(
-        training_env, config.scenario, seed=config.seed * 1_000_003, first_episode=first_episode,
+        training_env, config.scenario, seed=config.seed * 1_000_003, first_episode=first_episode + worker,
+        episode_stride=workers,
         demand=config.demand,
         max_insertion_delay_s=config.max_insertion_delay_s, train_range_veh_h=config.train_range_veh_h,
         reward=config.reward, observation=config.observation, network=config.network, timings=timings,
@@ -408,21 +413,21 @@ def train(config: DQNConfig, out: Path, resume: bool = False, progress: bool = T
 
     # -- collector: the environment runs in its own process(es), concurrently with learning -------
     # (collector_workers=0 collects in this process, in turn with learning: slower, deterministic)
-    env_fn = env_factory(config, counters["episodes"])
-    workers = {"num_collectors": config.collector_workers, "sync": False} if config.collector_workers else {}
+    count = config.collector_workers
+    env_fns = [env_factory(config, counters["episodes"], worker, count) for worker in range(count)]
     with warnings.catch_warnings():
         # TorchRL 0.15 warns that its workers read the learner's weights in place until 0.16, which
         # gives them private copies instead; the loop below syncs them after every batch either way.
         warnings.filterwarnings("ignore", "SharedMemWeightSyncScheme was created without", FutureWarning)
         collector = Collector(
-            create_env_fn=env_fn if workers else env_fn(), policy=explore,
+            create_env_fn=env_fns or env_factory(config, counters["episodes"])(), policy=explore,
             frames_per_batch=config.frames_per_batch, total_frames=-1, auto_register_policy_transforms=False,
-            **workers,
+            **({"num_collectors": count, "sync": False} if env_fns else {}),
         )  # fmt: skip
 
     # -- loop ---------------------------------------------------------------------------------------
     bar = tqdm(total=config.episodes, initial=counters["episodes"], unit="episode", disable=not progress)
-    episode = {"return": 0.0, "queue": 0.0, "delay": 0.0, "steps": 0}
+    episodes_under_way: dict[int, dict] = {}  # by trajectory id: the running sums of _episode_stats
     losses: list[float] = []
     updates_due = 0.0
     open_tails: dict[int, TensorDictBase] = {}  # by trajectory id: frames of decisions still open
@@ -448,7 +453,7 @@ def train(config: DQNConfig, out: Path, resume: bool = False, progress: bool = T
                     counters["updates"] += 1
                     losses.append(value)
             collector.update_policy_weights_()
-            finished = _episode_stats(batch, episode, config.reward_scale)
+            finished = _episode_stats(batch, episodes_under_way, config.reward_scale)
             for stats in finished:
                 number = counters["episodes"] + 1  # counted once validated and logged: a stop before
                 validation = math.nan  # that saves the run without it, and the resumed run redoes it
@@ -721,23 +726,32 @@ def _guards_checked_once(compiled: Callable, compile_context: contextlib.Abstrac
     return call
 
 
-def _episode_stats(batch, running: dict, reward_scale: float) -> list[dict]:
-    """Accumulate per-step rewards and terms; return the stats of every episode that ended."""
+def _episode_stats(batch, running: dict[int, dict], reward_scale: float) -> list[dict]:
+    """Accumulate each trajectory's per-step rewards and terms (the collector's workers take turns in
+    the batches, so trajectories interleave); return the stats of every episode that ended. A step's
+    queue and delay ratio are the mean over the agents whose readings it brought: those that were
+    due, or all at the episode's end (the others' terms are 0 until their next decision)."""
     rewards = batch["next", GROUP, "reward"].sum((-1, -2)).tolist()
-    queues = batch["next", GROUP, "queue_veh"].mean((-1, -2)).tolist()
-    delays = batch["next", GROUP, "delay_ratio"].mean((-1, -2)).tolist()
+    read = (batch["next", GROUP, "due"] > 0) | batch["next", GROUP, "done"]
+    readers = read.sum((-1, -2)).clamp(min=1)
+    queues = ((batch["next", GROUP, "queue_veh"] * read).sum((-1, -2)) / readers).tolist()
+    delays = ((batch["next", GROUP, "delay_ratio"] * read).sum((-1, -2)) / readers).tolist()
     dones = batch["next", "done"].reshape(-1).tolist()
+    trajectories = batch["collector", "traj_ids"].reshape(-1).tolist()
     finished = []
-    for reward, queue, delay, done in zip(rewards, queues, delays, dones, strict=True):
-        running["return"] += reward / reward_scale
-        running["queue"] += queue
-        running["delay"] += delay
-        running["steps"] += 1
+    for trajectory, reward, queue, delay, done in zip(
+        trajectories, rewards, queues, delays, dones, strict=True
+    ):
+        episode = running.setdefault(trajectory, {"return": 0.0, "queue": 0.0, "delay": 0.0, "steps": 0})
+        episode["return"] += reward / reward_scale
+        episode["queue"] += queue
+        episode["delay"] += delay
+        episode["steps"] += 1
         if done:
-            steps = max(running["steps"], 1)
-            finished.append({"return": running["return"], "queue": running["queue"] / steps,
-                             "delay": running["delay"] / steps})  # fmt: skip
-            running.update({"return": 0.0, "queue": 0.0, "delay": 0.0, "steps": 0})
+            steps = max(episode["steps"], 1)
+            finished.append({"return": episode["return"], "queue": episode["queue"] / steps,
+                             "delay": episode["delay"] / steps})  # fmt: skip
+            del running[trajectory]
     return finished
 
 

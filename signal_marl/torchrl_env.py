@@ -18,8 +18,10 @@ key                                 shape      meaning
 ``("agents", "done")`` etc.         (n, 1)     also ``done`` / ``terminated`` / ``truncated`` at the root
 ==================================  =========  ====================================================
 
-Episode ``k`` (counted from 0 at construction, or from ``first_episode``) is reset with seed
-``seed + k``, so a run's demand sequence does not depend on how it is split or resumed.
+The environment's ``k``-th episode (from 0 at construction) is reset with seed
+``seed + first_episode + k * episode_stride``: with the defaults, ``seed + k``. Collector workers
+``i`` of ``W`` take ``first_episode = E + i`` and ``episode_stride = W``, so that they run distinct
+demands, and together the episodes ``E, E + 1, ...`` of the run.
 """
 
 from __future__ import annotations
@@ -42,8 +44,17 @@ _INFO_KEYS = ("queue_veh", "delay_ratio")
 class SignalTorchEnv(EnvBase):
     """TorchRL ``EnvBase`` of a registered scenario; ``overrides`` as for :func:`parallel_env`."""
 
-    def __init__(self, scenario_id: str, seed: int = 0, first_episode: int = 0, **overrides: Any) -> None:
+    def __init__(
+        self,
+        scenario_id: str,
+        seed: int = 0,
+        first_episode: int = 0,
+        episode_stride: int = 1,
+        **overrides: Any,
+    ) -> None:
         super().__init__(batch_size=torch.Size([]))
+        if isinstance(episode_stride, bool) or not isinstance(episode_stride, int) or episode_stride < 1:
+            raise ConfigurationError(f"episode_stride must be a whole number >= 1, got {episode_stride!r}")
         self.core = parallel_env(scenario_id, **overrides)
         self.agent_ids = list(self.core.possible_agents)
         dims = {self.core.observation_space(a).shape for a in self.agent_ids}
@@ -52,7 +63,7 @@ class SignalTorchEnv(EnvBase):
                 f"all agents of {scenario_id} must share one observation shape to form a group, got {dims}"
             )
         n, (d,) = len(self.agent_ids), dims.pop()
-        self.seed_base, self.episode = int(seed), int(first_episode)
+        self.seed_base, self.episode, self.episode_stride = int(seed), int(first_episode), episode_stride
         group = {
             "observation": Unbounded(shape=(n, d), dtype=torch.float32),
             "action_mask": Binary(n=2, shape=(n, 2), dtype=torch.bool),
@@ -85,7 +96,7 @@ class SignalTorchEnv(EnvBase):
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs: Any) -> TensorDictBase:
         observations, infos = self.core.reset(seed=self.seed_base + self.episode)
-        self.episode += 1
+        self.episode += self.episode_stride
         false = torch.zeros(1, dtype=torch.bool)
         agents_false = torch.zeros(self._n, 1, dtype=torch.bool)
         group = TensorDict(

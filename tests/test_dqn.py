@@ -273,6 +273,57 @@ def test_a_decision_open_at_a_batch_end_is_completed_by_the_next_batch():
     assert len(recipe.open_decisions(whole[:5])) == 0
 
 
+def test_collector_workers_run_distinct_demands_that_together_are_the_runs_episodes():
+    recipe = load_recipe()
+    config = recipe.make_config("default", seed=2)
+    envs = [recipe.env_factory(config, 5, worker, 3)() for worker in range(3)]
+    real = envs[0].core.reset(seed=0)  # one real reset; the spies hand its readings back
+    seen: dict[int, list[int]] = {w: [] for w in range(3)}
+    for worker, env in enumerate(envs):
+        env.core.reset = lambda seed=None, options=None, w=worker: (seen[w].append(seed), real)[1]
+        for _ in range(3):
+            env.reset()
+    envs[0].core.close()
+    base = 2 * 1_000_003
+    assert seen == {w: [base + 5 + w + 3 * k for k in range(3)] for w in range(3)}  # episodes dealt in turn
+    assert sorted(s for seeds in seen.values() for s in seeds) == list(range(base + 5, base + 14))
+    with pytest.raises(ConfigurationError, match="episode_stride must be a whole number >= 1, got 0"):
+        SignalTorchEnv("douglas-70th-v0", episode_stride=0)
+
+
+def test_episode_stats_follow_each_trajectory_and_average_the_agents_that_read():
+    """Two workers' steps interleave in a batch; a step's queue is the mean over the agents due."""
+    recipe = load_recipe()
+    # steps: trajectory, reward per agent, due per agent, queue per agent, episode done
+    steps = [
+        (0, (-1.0, -2.0), (1, 1), (4.0, 2.0), False),
+        (1, (-10.0, 0.0), (1, 0), (6.0, 0.0), False),
+        (0, (-3.0, 0.0), (1, 0), (8.0, 2.0), True),  # the end: every agent's readings count
+        (1, (-20.0, -5.0), (0, 0), (2.0, 4.0), True),
+    ]
+    n = len(steps)
+    done = torch.tensor([d for *_, d in steps]).reshape(n, 1)
+    batch = TensorDict(
+        {"collector": {"traj_ids": torch.tensor([t for t, *_ in steps])},
+         "next": {"done": done, GROUP: {
+             "reward": torch.tensor([r for _, r, *_ in steps]).reshape(n, 2, 1),
+             "due": torch.tensor([d for _, _, d, *_ in steps], dtype=torch.float32).reshape(n, 2, 1),
+             "queue_veh": torch.tensor([q for *_, q, _ in steps]).reshape(n, 2, 1),
+             "delay_ratio": torch.ones(n, 2, 1),
+             "done": done.reshape(n, 1, 1).expand(n, 2, 1)}}},
+        batch_size=[n],
+    )  # fmt: skip
+    running: dict = {}
+    finished = recipe._episode_stats(batch, running, reward_scale=0.5)
+    # trajectory 0: return (-3 - 3) / 0.5 = -12; queues (4 + 2) / 2 = 3 and (8 + 2) / 2 = 5 -> 4
+    # trajectory 1: return (-10 - 25) / 0.5 = -70; queues 6 and (2 + 4) / 2 = 3 -> 4.5
+    assert finished == [
+        {"return": -12.0, "queue": 4.0, "delay": 1.0},
+        {"return": -70.0, "queue": 4.5, "delay": 1.0},
+    ]
+    assert running == {}
+
+
 def test_every_decision_of_a_corridor_enters_the_replay_once():
     """Real collector batches of three signals, an episode's end among them, stitched as the recipe
     does: each agent's transitions are those of all the batches taken as one."""
