@@ -44,6 +44,7 @@ import signal_marl
 from signal_marl.demand import TRAIN, TRAIN_HOURS
 from signal_marl.dqn import GROUP, build_policy, load_checkpoint, observation_scale, save_checkpoint
 from signal_marl.errors import closest_hint
+from signal_marl.evaluation import parse_seeds
 from signal_marl.observation import mirror_symmetries, reads_presence
 from signal_marl.torchrl_env import training_env
 
@@ -271,7 +272,21 @@ def run_config(out: Path) -> DQNConfig | None:
     """The configuration of the training run in ``out`` (``None``: there is none; fields its
     checkpoint predates at their defaults)."""
     path = out / "checkpoint.pt"
-    return _stored_config(load_checkpoint(path), path) if path.exists() else None
+    return checkpoint_config(path) if path.exists() else None
+
+
+def checkpoint_config(path: Path) -> DQNConfig:
+    """The configuration the checkpoint at ``path`` was trained with."""
+    return _stored_config(load_checkpoint(path), path)
+
+
+def seeds_used(config: DQNConfig) -> set[int]:
+    """The demand seeds a run of ``config`` trains and validates on: episode ``k``'s
+    ``seed * 1000003 + k`` (also the few past its last episode that its collector workers may have
+    begun) and, when it validates, :data:`VALIDATION_SEEDS`."""
+    base = config.seed * 1_000_003
+    used = set(range(base, base + config.episodes + config.collector_workers))
+    return used | (set(parse_seeds(VALIDATION_SEEDS)) if config.validate_every else set())
 
 
 def _stored_config(state: dict[str, typing.Any], path: Path) -> DQNConfig:
@@ -341,7 +356,6 @@ def train(config: DQNConfig, out: Path, resume: bool = False, progress: bool = T
             if not (out / "training_curve.png").exists():  # the stop came while it was drawn
                 draw_training_curve(config, out)
             return best_path if best_path.exists() else checkpoint_path
-    out.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(config.seed)
     torch.set_num_threads(1)  # the paper's tiny network learns fastest single-threaded
     start = time.perf_counter()
@@ -357,6 +371,7 @@ def train(config: DQNConfig, out: Path, resume: bool = False, progress: bool = T
         _mirror_symmetries(probe.core.phase_lanes, num_lanes, config.observation) if config.mirror else None
     )
     probe.close()
+    out.mkdir(parents=True, exist_ok=True)  # the environment's settings were checked in building it
     scale = observation_scale(num_lanes, num_phases, config.observation) if config.normalise else None
     policy = build_policy(obs_dim, config.hidden, scale, config.dueling, symmetries)
 
@@ -830,7 +845,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=Path("runs/dqn"))
     parser.add_argument("--preset", default=None, choices=sorted(PRESETS), help="default: default")
     parser.add_argument("--episodes", type=int, default=None)
-    parser.add_argument("--scenario", default="douglas-70th-v0")
+    parser.add_argument("--scenario", default=None, help="default: douglas-70th-v0, or the resumed run's")
     parser.add_argument("--seed", type=int, default=None, help="default: 0")
     parser.add_argument("--resume", action="store_true")
     parser.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
@@ -850,15 +865,17 @@ def _run(parser: argparse.ArgumentParser, args: argparse.Namespace) -> int:
             overrides["episodes"] = args.episodes
         given = {
             key: value
-            for key, value in {"preset": args.preset, "seed": args.seed}.items()
+            for key, value in {"preset": args.preset, "seed": args.seed, "scenario": args.scenario}.items()
             if value is not None
         }
         if args.resume and (args.out / "checkpoint.pt").exists():
-            run = check_resume(args.out, given | overrides)
-            overrides.setdefault("episodes", run.episodes)  # a resumed run keeps its length unless told
-        config = make_config(
-            given.get("preset", "default"), scenario=args.scenario, seed=given.get("seed", 0), **overrides
-        )
+            # a resumed run keeps its configuration (its scenario too), and its length unless told
+            config = dataclasses.replace(check_resume(args.out, given | overrides), **overrides)
+        else:
+            config = make_config(
+                given.pop("preset", "default"),
+                **{"scenario": "douglas-70th-v0", "seed": 0, **given, **overrides},
+            )
     except ValueError as exc:  # and ConfigurationError
         parser.error(str(exc))
     try:

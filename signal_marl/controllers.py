@@ -172,7 +172,9 @@ class ActuatedController(_OneSecondSteps):
     After the minimum green, the green extends while a vehicle is on the 55 m stop-bar presence
     detector of a served lane (gap out 0 s). A waiting vehicle on the presence detector of a red lane is
     a call; the max-out timer runs only while a call waits and ends the green at ``max_green_s``
-    (60 s). Without a call the green rests.
+    (60 s). Without a call the green rests. The controller looks first when the minimum green ends: a
+    call it finds then counts from the green's start (a green can max out up to the minimum green
+    early, never late).
     """
 
     name = "actuated"

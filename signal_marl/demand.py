@@ -61,7 +61,7 @@ def load_volumes(path: Path, routes: Sequence[str]) -> VolumeTable:
     path = Path(path)
     if not path.is_file():
         raise DemandError(f"volume table {path} does not exist")
-    with open(path, newline="") as handle:
+    with open(path, newline="", encoding="utf-8-sig") as handle:  # a spreadsheet's byte-order mark too
         numbered = [
             (number, line)
             for number, line in enumerate(handle, start=1)
@@ -74,7 +74,8 @@ def load_volumes(path: Path, routes: Sequence[str]) -> VolumeTable:
     if missing:
         raise DemandError(f"volume table {path} lacks column(s) {missing}; it needs {expected}")
     rates: dict[str, dict[str, float]] = {}
-    for (line_no, _), row in zip(numbered[1:], reader, strict=True):
+    for row in reader:
+        line_no = numbered[reader.line_num - 1][0]  # the file's line where the row ends
         hour = (row["hour"] or "").strip()
         if not (len(hour) == 4 and hour.isdigit() and int(hour[:2]) < 24 and hour[2:] == "00"):
             raise DemandError(f"{path} line {line_no}: hour must look like 0700, got {hour!r}")

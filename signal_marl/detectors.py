@@ -24,6 +24,7 @@ comparison.
 
 from __future__ import annotations
 
+import numbers
 from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -66,9 +67,11 @@ class DetectorLayout:
         return self.advance_m if self.queue_m is None else self.queue_m
 
     def __post_init__(self) -> None:
-        for name in ("advance_m", "presence_m", "discharge_m", "queue_zone_m"):
+        for name in ("advance_m", "presence_m", "discharge_m", "queue_m"):
             value = getattr(self, name)
-            if not isinstance(value, int | float) or isinstance(value, bool) or not value > 0:
+            if value is None and name == "queue_m":
+                continue
+            if not isinstance(value, numbers.Real) or isinstance(value, bool | np.bool_) or not value > 0:
                 raise ConfigurationError(f"{name} must be a positive distance in metres, got {value!r}")
         if self.presence_m > self.advance_m:
             raise ConfigurationError(

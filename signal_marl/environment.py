@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 import numbers
+import os
 import tempfile
 from dataclasses import dataclass, field, fields
 from pathlib import Path
@@ -115,6 +116,16 @@ class EnvConfig:
                 raise ConfigurationError(
                     f"train_range_veh_h must satisfy 0 <= low <= high, got {(low, high)}"
                 )
+            if self.demand != TRAIN:
+                raise ConfigurationError(
+                    f"train_range_veh_h sets the range of the {TRAIN!r} demand's draws; demand "
+                    f"{self.demand!r} draws none: leave it out, or use demand={TRAIN!r}"
+                )
+        for name in ("presence_detector", "measure"):
+            if not isinstance(getattr(self, name), bool | np.bool_):
+                raise ConfigurationError(f"{name} must be True or False, got {getattr(self, name)!r}")
+        if self.output_dir is not None and not isinstance(self.output_dir, str | os.PathLike):
+            raise ConfigurationError(f"output_dir must be a folder path or None, got {self.output_dir!r}")
         delay = self.max_insertion_delay_s
         if delay is not None and (
             isinstance(delay, bool) or not isinstance(delay, numbers.Integral) or delay < 0
@@ -180,7 +191,9 @@ class SignalParallelEnv(ParallelEnv):
     ``presence_detector=False``) ``presence_veh``. Keys are fixed from ``reset`` on.
 
     **Episode end.** The demand's duration (one hour per volume-table hour); all agents are then
-    truncated. No termination otherwise. SUMO stays open (for :meth:`pending_vehicles`) until
+    truncated. At that last step every agent gets fresh readings and the reward of its interval
+    since its own previous decision, with ``due == 0`` (no decision follows). No termination
+    otherwise. SUMO stays open (for :meth:`pending_vehicles`) until
     ``reset`` or ``close``.
 
     **Start.** ``reset`` starts SUMO, shows phase 0's green and runs its minimum green, so the first

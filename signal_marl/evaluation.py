@@ -21,6 +21,7 @@ import contextlib
 import csv
 import gc
 import math
+import numbers
 import os
 import pickle
 import re
@@ -87,6 +88,30 @@ def parse_seeds(text: str) -> list[int]:
             raise ConfigurationError(f"malformed seed range {part.strip()!r}: the end is below the start")
         seeds.update(range(low, high + 1))
     return sorted(seeds)
+
+
+def checked_seeds(seeds: str | Iterable[int]) -> list[int]:
+    """Seeds as text (:func:`parse_seeds`) or whole numbers >= 0 -> a sorted list of distinct seeds;
+    anything else, or none at all, is refused."""
+    if isinstance(seeds, str):
+        chosen = parse_seeds(seeds)
+    else:
+        chosen = list(seeds)
+        for seed in chosen:
+            if isinstance(seed, bool) or not isinstance(seed, numbers.Integral) or seed < 0:
+                raise ConfigurationError(f"seeds must be whole numbers >= 0, got {seed!r} in {chosen}")
+        chosen = sorted({int(seed) for seed in chosen})
+    if not chosen:
+        raise ConfigurationError("no seeds to evaluate")
+    return chosen
+
+
+def check_workers(workers: int | None) -> None:
+    """``workers`` is ``None`` (one per core) or a whole number >= 0 (0: every run in this process)."""
+    if workers is None:
+        return
+    if isinstance(workers, bool) or not isinstance(workers, numbers.Integral) or workers < 0:
+        raise ConfigurationError(f"workers must be >= 0 (0: every run in this process), got {workers!r}")
 
 
 class PolicyController:
@@ -484,7 +509,13 @@ def evaluate(
     """
     scenario_spec = spec(scenario)
     resolved = resolve_controllers(controllers, checkpoint, scenario)
+    if not resolved:
+        raise ConfigurationError("no controller to evaluate: name one or more, or 'all' for the baselines")
     period_list = [periods] if isinstance(periods, str) else list(periods)
+    if not period_list:
+        raise ConfigurationError(
+            f"no period to evaluate: name one or more of {[*scenario_spec.periods, 'all']}"
+        )
     if period_list == ["all"]:
         period_list = list(scenario_spec.periods)
     for period in period_list:
@@ -498,11 +529,8 @@ def evaluate(
             )
     if len(set(period_list)) < len(period_list):
         raise ConfigurationError(f"a period is given more than once: {period_list}; give each once")
-    seed_list = parse_seeds(seeds) if isinstance(seeds, str) else sorted(set(int(s) for s in seeds))
-    if not seed_list:
-        raise ConfigurationError("no seeds to evaluate")
-    if workers is not None and workers < 0:
-        raise ConfigurationError(f"workers must be >= 0 (0: every run in this process), got {workers}")
+    seed_list = checked_seeds(seeds)
+    check_workers(workers)
     out = Path(out_dir) if out_dir is not None else None
     if out is not None:
         refuse_existing_results(out)

@@ -27,6 +27,8 @@ from signal_marl.errors import ConfigurationError
 from signal_marl.evaluation import (
     FLOOR_FIELDS,
     RESULT_FILES,
+    check_workers,
+    checked_seeds,
     confidence_interval,
     delay_floor,
     evaluate,
@@ -108,8 +110,16 @@ def reproduce(
     out = Path(out)
     if (out / "report.md").exists():
         raise ConfigurationError(f"{out} already holds a report; choose another folder or remove it")
+    seed_list = checked_seeds(seeds)  # bad evaluation settings are refused now, not after the training
+    check_workers(workers)
+    if checkpoint is not None and (episodes is not None or preset is not None):
+        raise ConfigurationError(
+            "episodes and preset set the training, and with a checkpoint there is none: give either"
+        )
     stages: dict[str, float] = {}
     recipe = load_recipe()
+    if checkpoint is not None:
+        _refuse_seeds_used(seed_list, recipe.seeds_used(recipe.checkpoint_config(Path(checkpoint))))
     if not resume:  # an occupied folder is found now, not after the training
         if checkpoint is None:
             recipe.refuse_existing_run(out / "training")
@@ -126,6 +136,7 @@ def reproduce(
             episodes = run.episodes if episodes is None else episodes  # the run keeps its length
         overrides = {"scenario": scenario} | ({"episodes": episodes} if episodes is not None else {})
         config = recipe.make_config(preset or "default", **overrides)
+        _refuse_seeds_used(seed_list, recipe.seeds_used(config))
         start = time.perf_counter()
         checkpoint = recipe.train(config, out / "training", resume=resume, progress=progress)
         stages["training, resumed" if resume else "training"] = time.perf_counter() - start
@@ -133,11 +144,11 @@ def reproduce(
         for path in [out / "evaluation" / name for name in (*RESULT_FILES, "floor.csv")]:
             path.unlink(missing_ok=True)
     start = time.perf_counter()
-    result = evaluate(["dqn", *BASELINES], scenario, "all", seeds, out_dir=out / "evaluation",
+    result = evaluate(["dqn", *BASELINES], scenario, "all", seed_list, out_dir=out / "evaluation",
                       workers=workers, progress=progress, checkpoint=checkpoint)  # fmt: skip
     stages["evaluation"] = time.perf_counter() - start
     start = time.perf_counter()
-    floor = delay_floor(scenario, "all", seeds, workers=workers, progress=progress)
+    floor = delay_floor(scenario, "all", seed_list, workers=workers, progress=progress)
     write_csv(out / "evaluation" / "floor.csv", FLOOR_FIELDS, floor)  # drawn on the delay figure
     stages["no-signal floor"] = time.perf_counter() - start
     start = time.perf_counter()
@@ -148,6 +159,16 @@ def reproduce(
     report = out / "report.md"
     report.write_text(_report_text(out, Path(checkpoint), result, floor, figures, stages))
     return report
+
+
+def _refuse_seeds_used(seeds: Sequence[int], used: set[int]) -> None:
+    """The agent is evaluated on seeds it never trained or was validated on."""
+    seen = sorted(used.intersection(seeds))
+    if seen:
+        raise ConfigurationError(
+            f"evaluation seed(s) {seen} are among those the agent trained or was validated on; "
+            f"choose others (the default {EVALUATION_SEEDS} never are)"
+        )
 
 
 def _report_text(

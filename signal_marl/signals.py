@@ -78,7 +78,7 @@ class Timings:
     @property
     def change_s(self) -> int:
         """Duration of a *change* step: yellow + all-red + minimum green (15 s by default)."""
-        return int(self.yellow_s + self.all_red_s + self.min_green_s)
+        return self.yellow_s + self.all_red_s + self.min_green_s
 
 
 @dataclass(frozen=True)

@@ -35,6 +35,10 @@ def test_unknown_scenario_names_the_closest():
         ({"train_range_veh_h": (900, 100)}, "train_range_veh_h must satisfy 0 <= low <= high"),
         ({"train_range_veh_h": "wide"}, "train_range_veh_h must be \\(low, high\\)"),
         ({"program": "vissim"}, "program must be one of \\('agent', 'sumo-actuated'\\)"),
+        ({"demand": "1700", "train_range_veh_h": (100, 200)}, "demand '1700' draws none: leave it out"),
+        ({"presence_detector": "no"}, "presence_detector must be True or False, got 'no'"),
+        ({"measure": "false"}, "measure must be True or False, got 'false'"),
+        ({"output_dir": 3}, "output_dir must be a folder path or None, got 3"),
     ],
 )
 def test_bad_overrides(overrides, message):

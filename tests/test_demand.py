@@ -51,6 +51,18 @@ def test_extra_columns_and_comments_are_ignored(tmp_path):
     assert dict(t.rates["0800"]) == {"N": 3.0, "S": 4.0}
 
 
+def test_a_spreadsheets_byte_order_mark_is_no_part_of_the_header(tmp_path):
+    path = tmp_path / "volumes.csv"
+    path.write_bytes("hour,N\n0700,5\n".encode("utf-8-sig"))
+    assert dict(load_volumes(path, ("N",)).rates["0700"]) == {"N": 5.0}
+
+
+def test_a_quoted_field_over_two_lines_is_reported_at_its_line(tmp_path):
+    path = write(tmp_path, 'hour,N,S,W,E\n0700,1,2,3,4\n0800,1,"2\n",x,4\n')
+    with pytest.raises(DemandError, match=r"line 4: W='x' is not a number"):
+        load_volumes(path, ROUTES)
+
+
 def test_zero_volume_is_allowed(tmp_path):
     t = load_volumes(write(tmp_path, "hour,N\n0700,0\n"), ("N",))
     assert t.rates["0700"]["N"] == 0.0

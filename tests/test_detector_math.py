@@ -52,6 +52,18 @@ def test_layout_rejects_non_positive_or_non_numbers(field, value):
         DetectorLayout(**{field: value})
 
 
+@pytest.mark.parametrize("value", [0, -5, float("nan"), "10"])
+def test_layout_names_the_queue_zone_field_it_was_given(value):
+    with pytest.raises(
+        ConfigurationError, match=f"queue_m must be a positive distance in metres, got {value!r}"
+    ):
+        DetectorLayout(queue_m=value)
+
+
+def test_layout_takes_numpy_distances():
+    assert DetectorLayout(advance_m=np.int64(100), queue_m=np.float32(80.0)).queue_zone_m == 80.0
+
+
 def test_layout_rejects_presence_beyond_advance():
     with pytest.raises(ConfigurationError, match=r"presence_m \(60\) must not reach beyond advance_m \(50\)"):
         DetectorLayout(advance_m=50, presence_m=60)

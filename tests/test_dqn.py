@@ -6,6 +6,7 @@ import csv
 import dataclasses
 import importlib.util
 import math
+import re
 import signal
 import subprocess
 import sys
@@ -639,7 +640,9 @@ def test_a_folder_that_holds_a_run_is_refused_without_resume(trained, capsys):
      ("buffer_size=10000", "replay_start (15000) must lie in [0, buffer_size (10000)]"),
      ("loss_function=huber", "loss_function must be one of ('l1', 'l2', 'smooth_l1')"),
      ("demand=morning", "demand must be a training sampler"), ("eps_end=2", "need 0 <= eps_end <= eps_start"),
-     ("seed=1", "seed has its own flag: use --seed 1"), ("preset=paper", "use --preset paper")],
+     ("seed=1", "seed has its own flag: use --seed 1"), ("preset=paper", "use --preset paper"),
+     ("reward=speed", "unknown reward 'speed'"), ("observation=camera", "observation must be one of"),
+     ("train_range_veh_h=[900,100]", "train_range_veh_h must satisfy 0 <= low <= high")],
 )  # fmt: skip
 def test_the_recipe_refuses_a_bad_setting_in_plain_words(setting, message, capsys, tmp_path):
     with pytest.raises(SystemExit) as exit_info:
@@ -674,7 +677,7 @@ def test_a_resume_refuses_settings_other_than_the_runs_own(trained, tmp_path, ca
     (tmp_path / "rep").mkdir()
     copy.rename(tmp_path / "rep" / "training")
     with pytest.raises(ConfigurationError, match="preset='default' \\(given 'paper'\\)"):
-        reproduce(tmp_path / "rep", preset="paper", seeds="0", progress=False, resume=True)
+        reproduce(tmp_path / "rep", preset="paper", seeds="10000", progress=False, resume=True)
 
 
 def test_the_stopped_reproduce_names_the_command_that_continues_it():
@@ -720,6 +723,29 @@ def test_resume_continues_with_identical_counters_and_weights(trained, tmp_path)
     # 3 frames) rather than after refilling replay_start (200) frames
     frames, updates = (int(log[2][key]) - int(log[1][key]) for key in ("frames", "updates"))
     assert abs(updates - frames / 3) <= 1
+    # the optimiser went on from its saved state: Adam's step count is the whole run's
+    steps = [float(state["optimiser"]["state"][0]["step"]) for state in (before, after)]
+    assert steps == [before["counters"]["updates"], after["counters"]["updates"]] and steps[1] > steps[0]
+
+
+def test_a_resume_takes_the_runs_own_scenario_and_settings(trained, tmp_path, monkeypatch):
+    recipe, out, _ = trained
+    state = load_checkpoint(out / "checkpoint.pt")
+    state["scenario"] = "arterial-3-v0"  # a corridor run, resumed without naming its scenario
+    state["config"] = {**state["config"], "scenario": "arterial-3-v0", "buffer_size": 1000}
+    save_checkpoint(tmp_path / "run" / "checkpoint.pt", state)
+    seen = []
+    monkeypatch.setattr(
+        recipe, "train", lambda config, out, resume: seen.append(config) or out / "checkpoint.pt"
+    )
+    assert (
+        recipe.main(["--out", str(tmp_path / "run"), "--resume", "--set", "episodes=4", "buffer_size=1000"])
+        == 0
+    )
+    (config,) = seen
+    stored = recipe.checkpoint_config(tmp_path / "run" / "checkpoint.pt")
+    assert config == dataclasses.replace(stored, episodes=4) and config.scenario == "arterial-3-v0"
+    assert (config.replay_start, config.buffer_size) == (200, 1000)  # the run's, not the preset's 15,000
 
 
 def test_a_resume_without_its_replay_buffer_says_it_starts_empty(trained, tmp_path, capsys):
@@ -782,7 +808,7 @@ def test_reproduce_resumes_an_interrupted_run_and_writes_the_report(trained, tmp
     _, out, checkpoint = trained
     rep = tmp_path / "rep"
     with pytest.raises(ConfigurationError, match=r"nothing to resume in .*no training checkpoint"):
-        reproduce(rep, seeds="0", progress=False, resume=True)
+        reproduce(rep, seeds="10000", progress=False, resume=True)
     (rep / "training").mkdir(parents=True)
     for name in ("checkpoint.pt", "best.pt", "training.csv"):  # a run stopped after its training
         (rep / "training" / name).write_bytes((out / name).read_bytes())
@@ -790,8 +816,8 @@ def test_reproduce_resumes_an_interrupted_run_and_writes_the_report(trained, tmp
     (rep / "evaluation" / "summary.csv").write_text("controller\nfrom an earlier attempt\n")
     before = {name: (rep / "training" / name).read_bytes() for name in ("checkpoint.pt", "training.csv")}
     with pytest.raises(ConfigurationError, match="continue it with --resume"):
-        reproduce(rep, episodes=2, seeds="0", progress=False)
-    report = reproduce(rep, seeds="0", progress=False, resume=True)  # its 2 episodes, not the preset's
+        reproduce(rep, episodes=2, seeds="10000", progress=False)
+    report = reproduce(rep, seeds="10000", progress=False, resume=True)  # its 2 episodes, not the preset's
     text = report.read_text()
     assert "| training, resumed |" in text
     assert {name: (rep / "training" / name).read_bytes() for name in before} == before  # finished: kept
@@ -820,7 +846,38 @@ def test_reproduce_resumes_an_interrupted_run_and_writes_the_report(trained, tmp
     controllers = {r["controller"] for r in rows(rep / "evaluation" / "summary.csv")}
     assert controllers == {"dqn", "pretimed", "webster", "actuated", "sumo-actuated", "max-pressure"}
     with pytest.raises(ConfigurationError, match="already holds a report"):
-        reproduce(rep, checkpoint=checkpoint, seeds="0", progress=False)
+        reproduce(rep, checkpoint=checkpoint, seeds="10000", progress=False)
+
+
+def test_reproduce_refuses_bad_evaluation_settings_before_it_trains(trained, tmp_path, monkeypatch):
+    from signal_marl import report
+
+    _, _, checkpoint = trained  # seed 0, 2 episodes, validated: seeds 0, 1 and 20000 are its own
+    monkeypatch.setattr(report, "load_recipe", lambda: pytest.fail("the recipe was loaded to train"))
+    for kwargs, message in [
+        ({"seeds": "9-1"}, "the end is below the start"),
+        ({"workers": -3}, "workers must be >= 0"),
+        ({"checkpoint": checkpoint, "episodes": 5}, "with a checkpoint there is none"),
+        ({"checkpoint": checkpoint, "preset": "paper"}, "with a checkpoint there is none"),
+    ]:  # fmt: skip
+        with pytest.raises(ConfigurationError, match=message):
+            report.reproduce(tmp_path / "rep", progress=False, **kwargs)
+    monkeypatch.undo()
+    for seeds, seen in [("0-4", "[0, 1]"), ("20000", "[20000]")]:
+        with pytest.raises(
+            ConfigurationError, match=rf"seed\(s\) {re.escape(seen)} are among those the agent"
+        ):
+            report.reproduce(tmp_path / "rep", checkpoint=checkpoint, seeds=seeds, progress=False)
+    recipe = load_recipe()
+    assert recipe.seeds_used(recipe.make_config("default", seed=1, episodes=3)) == {
+        1_000_003,
+        1_000_004,
+        1_000_005,
+        1_000_006,
+        1_000_007,
+        20000,
+    }  # three episodes, two workers that may begin one more each, and the validation seed
+    assert not (tmp_path / "rep").exists()
 
 
 def test_the_report_is_written_when_every_run_of_a_baseline_failed(trained, tmp_path):

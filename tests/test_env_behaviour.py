@@ -132,6 +132,24 @@ def test_paper_reward_matches_its_terms_in_infos(make_env):
         assert obs["C"][4:8].sum() == i["queue_veh"]
 
 
+def test_the_stuck_term_counts_the_vehicles_still_queued_since_the_last_decision(make_env):
+    """S = min(L, max(0, L_prev - F)) per lane, from one decision's readings to the next; the side
+    street held red keeps its queue, so S is far from zero."""
+    env = make_env(demand="1700")
+    env.reset(seed=0)
+    previous = env._previous["C"].queue.copy()
+    total = 0.0
+    for step in range(120):
+        _, _, _, _, infos = env.step({"C": int(step % 20 == 19)})
+        readings = env._previous["C"]
+        expected = np.minimum(readings.queue, np.maximum(0.0, previous - readings.discharged))
+        assert readings.stuck == pytest.approx(expected)
+        assert infos["C"]["stuck_veh"] == pytest.approx(expected.sum())
+        previous = readings.queue.copy()
+        total += infos["C"]["stuck_veh"]
+    assert total > 100
+
+
 def test_the_queue_log_holds_every_second_of_each_step(make_env):
     env = make_env(demand="1700", measure=True)
     env.reset(seed=0)

@@ -231,6 +231,17 @@ def test_a_stopped_evaluation_ends_its_workers_at_once_and_leaves_no_files(stop,
     assert not [p.name for p in scratch.iterdir()], "a worker left its run's temporary files behind"
 
 
+def test_cli_evaluate_refuses_an_empty_list_before_writing_anything(tmp_path, capsys):
+    empty = [
+        (["--controller", ","], "no controller"),
+        (["--controller", "pretimed", "--period", ","], "no period"),
+    ]
+    for flags, message in empty:
+        assert main(["evaluate", *flags, "--seeds", "0", "--out", str(tmp_path / "e"), "--quiet"]) == 2
+        assert message in capsys.readouterr().err
+    assert not (tmp_path / "e").exists()
+
+
 def test_cli_run_names_the_valid_controllers(capsys):
     assert main(["run", "--controller", "actuatd"]) == 2
     error = capsys.readouterr().err
@@ -302,6 +313,13 @@ def test_a_lone_run_that_kills_its_worker_is_not_taken_for_a_missing_main_guard(
         ({"controllers": "pretimed", "periods": ["morning", "morning"]}, "a period is given more than once"),
         ({"controllers": "pretimed", "periods": ["all", "morning"]}, "'all' stands for every period"),
         ({"controllers": "pretimed", "checkpoint": "run/best.pt"}, "no controller uses it: add dqn"),
+        ({"controllers": []}, "no controller to evaluate"),
+        ({"controllers": "pretimed", "periods": []}, "no period to evaluate"),
+        ({"controllers": "pretimed", "seeds": [0, 0.5]}, r"seeds must be whole numbers >= 0, got 0.5"),
+        ({"controllers": "pretimed", "seeds": [-1]}, r"seeds must be whole numbers >= 0, got -1"),
+        ({"controllers": "pretimed", "seeds": [True]}, r"seeds must be whole numbers >= 0, got True"),
+        ({"controllers": "pretimed", "seeds": []}, "no seeds to evaluate"),
+        ({"controllers": "pretimed", "workers": -1}, "workers must be >= 0"),
     ],
 )
 def test_bad_input(kwargs, message, tmp_path):

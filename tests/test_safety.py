@@ -33,9 +33,9 @@ def record_signal_states(env) -> dict[str, list[str]]:
 
 def check_rules(states: list[str], conflicts, timings: signal_marl.Timings) -> None:
     for t, state in enumerate(states):
-        green = {i for i, c in enumerate(state) if c in "Gg"}
-        bad = [(a, b) for a, b in conflicts if a in green and b in green]
-        assert not bad, f"t={t + 1}: conflicting greens {bad} in {state}"
+        shown = {i for i, c in enumerate(state) if c != "r"}  # a yellow still lets its movement go
+        bad = [(a, b) for a, b in conflicts if a in shown and b in shown]
+        assert not bad, f"t={t + 1}: conflicting movements {bad} shown at once in {state}"
     # Split the run into maximal blocks of one state and check the transitions.
     blocks = []
     for state in states:
@@ -47,6 +47,10 @@ def check_rules(states: list[str], conflicts, timings: signal_marl.Timings) -> N
         last = k == len(blocks) - 1
         if "y" in state:
             assert k > 0 and "G" in blocks[k - 1][0], "yellow must follow a green"
+            ending = {i for i, c in enumerate(blocks[k - 1][0]) if c in "Gg"}
+            assert {i for i, c in enumerate(state) if c != "r"} <= ending, (
+                "only the ending green turns yellow"
+            )
             if not last:
                 assert length == timings.yellow_s, f"yellow lasted {length} s"
                 assert set(blocks[k + 1][0]) == {"r"}, "all-red must follow yellow"
@@ -55,6 +59,7 @@ def check_rules(states: list[str], conflicts, timings: signal_marl.Timings) -> N
             if not last:
                 assert length == timings.all_red_s, f"all-red lasted {length} s"
                 assert "G" in blocks[k + 1][0]
+                assert blocks[k + 1][0] != blocks[k - 2][0], "a change must serve another phase"
         else:
             assert "G" in state
             if not last:
@@ -159,6 +164,17 @@ def test_checker_catches_conflicting_greens():
     try:
         check_rules(states, frozenset({(0, 1)}), signal_marl.Timings())
     except AssertionError as exc:
-        assert "conflicting greens" in str(exc)
+        assert "conflicting movements [(0, 1)] shown at once" in str(exc)
     else:
         raise AssertionError("conflicting greens went unnoticed")
+
+
+@pytest.mark.parametrize(
+    ("states", "message"),
+    [(["GrGr"] * 12 + ["yGyG"] * 4 + ["rrrr"] + ["rGrG"] * 12, "conflicting movements"),  # next green early
+     (["GrGr"] * 12 + ["yryy"] * 4 + ["rrrr"] + ["rGrG"] * 12, "only the ending green turns yellow"),
+     (["GrGr"] * 12 + ["yryr"] * 4 + ["rrrr"] + ["GrGr"] * 12, "a change must serve another phase")],
+)  # fmt: skip
+def test_checker_catches_a_yellow_beside_another_green_or_a_change_back(states, message):
+    with pytest.raises(AssertionError, match=message):
+        check_rules(states, frozenset({(0, 1)}), signal_marl.Timings())

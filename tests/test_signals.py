@@ -141,8 +141,9 @@ def test_timings_reject_max_green_below_min_green():
     assert Timings(min_green_s=10, max_green_s=10).max_green_s == 10
 
 
-def test_timings_accept_integral_floats():
-    assert Timings(min_green_s=12.0).min_green_s == 12.0
+def test_timings_accept_integral_floats_as_whole_seconds():
+    timings = Timings(min_green_s=12.0, yellow_s=4.0)
+    assert type(timings.min_green_s) is int and type(timings.change_s) is int and timings.change_s == 17
 
 
 def test_timings_reject_nan_with_configuration_error():
