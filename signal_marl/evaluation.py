@@ -320,7 +320,6 @@ def run_one(controller: Controller, scenario_id: str, period: str, seed: int) ->
             }  # fmt: skip
             label = {"controller": controller.name, "period": period, "seed": seed}
             steps, previous = [], env.time_s
-            queue_time = 0.0
             while env.agents:
                 observations, _, _, _, infos = env.step(controller.act(observations, infos))
                 step_s = env.time_s - previous
@@ -334,7 +333,6 @@ def run_one(controller: Controller, scenario_id: str, period: str, seed: int) ->
                     for lane, value in zip(lanes[agent], truth, strict=True):
                         row[f"q_{lane}"] = float(value)
                     steps.append(row)
-                    queue_time += float(truth.sum()) * step_s
             duration_s = env.time_s
             pending = env.pending_vehicles()
             greens = [
@@ -343,6 +341,7 @@ def run_one(controller: Controller, scenario_id: str, period: str, seed: int) ->
                 for g in env.green_log
             ]  # fmt: skip
             num_agents = len(env.possible_agents)
+            queued_s = sum(int(log.sum()) for log in env.queue_log.values())  # every second from t = 0
             queue_seconds = [
                 {**label, "agent": agent, "group": group, "queue_veh": queue, "seconds": seconds}
                 for agent, log in env.queue_log.items()
@@ -360,7 +359,7 @@ def run_one(controller: Controller, scenario_id: str, period: str, seed: int) ->
     summary = {
         **label,
         "mean_delay_s": _mean(v["delay_s"] for v in vehicles),
-        "mean_queue_veh": queue_time / max(duration_s, 1) / num_agents,
+        "mean_queue_veh": queued_s / max(duration_s, 1) / num_agents,
         "throughput_veh": len(arrived),
         "vehicles": counts["loaded"],
         "arrived": len(arrived),
@@ -730,10 +729,13 @@ def summary_markdown(rows: Sequence[Mapping[str, Any]]) -> str:
     controllers = list(dict.fromkeys(r["controller"] for r in rows))
     periods = list(dict.fromkeys(r["period"] for r in rows))
     seeds = sorted({r["seed"] for r in rows})
+    if not rows:
+        return "# Evaluation summary\n\nNo run finished: nothing to summarise (see failures.csv).\n"
     lines = [
         "# Evaluation summary",
         "",
-        f"Means over {len(seeds)} seeds ({_seed_text(seeds)}) with 95% confidence intervals (Student t)."
+        f"Means over {len(seeds)} seeds ({_seed_text(seeds)}) with 95% confidence intervals (Student t)"
+        "; (n = k): a mean over the k seeds whose runs finished."
         if len(seeds) > 1
         else f"Values of one seed ({_seed_text(seeds)}): one seed gives no confidence interval.",
         "",
@@ -756,7 +758,8 @@ def summary_markdown(rows: Sequence[Mapping[str, Any]]) -> str:
                 values = [
                     float(r[key]) for r in rows if r["controller"] == controller and r["period"] == period
                 ]
-                cells.append(format_interval(*confidence_interval(values)))
+                short = f" (n = {len(values)})" if len(values) != len(seeds) else ""
+                cells.append(format_interval(*confidence_interval(values)) + short)
             lines.append(f"| {controller} | " + " | ".join(cells) + " |")
         lines.append("")
     return "\n".join(lines)

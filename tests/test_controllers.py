@@ -54,11 +54,12 @@ def drive(controller, infos):
     return None
 
 
-def test_actuated_gaps_out_when_the_presence_detector_empties_and_a_call_waits():
+@pytest.mark.parametrize(("east_until", "west_until"), [(15, 13), (13, 15)])
+def test_actuated_gaps_out_when_the_presence_detector_empties_and_a_call_waits(east_until, west_until):
     controller = ActuatedController()
     controller.reset(context())
-    served_then_empty = [
-        info(e, presence=(1, 1 if e < 15 else 0, 0, 1 if e < 13 else 0)) for e in range(10, 40)
+    served_then_empty = [  # the green's lanes E (1) and W (3) empty one after the other: it waits for both
+        info(e, presence=(1, int(e < east_until), 0, int(e < west_until))) for e in range(10, 40)
     ]
     assert drive(controller, served_then_empty) == 15
 
@@ -169,6 +170,14 @@ def test_max_pressure_counts_every_vehicle_in_the_zone_less_the_downstream_ones(
     # A green's platoon still moving counts: one halted car on red does not cut it off.
     infos["J1"] = info(20, in_zone=(1, 5, 0, 4))
     assert controller.act(halted, infos)["J1"] == 0
+
+
+def test_max_pressure_keeps_its_green_on_a_tie():
+    controller = MaxPressureController()
+    controller.reset(context())
+    for in_zone in [(0, 0, 0, 0), (2, 1, 2, 3), (3, 3, 3, 3)]:  # empty, and equal pressures (N, E, S, W)
+        assert controller.act({"C": observation([0] * 4)}, {"C": info(20, in_zone=in_zone)}) == {"C": 0}
+    assert controller.act({"C": observation([0] * 4)}, {"C": info(20, in_zone=(2, 1, 2, 0))}) == {"C": 1}
 
 
 def test_registry_of_controllers():

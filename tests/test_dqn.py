@@ -905,6 +905,32 @@ def test_the_report_is_written_when_every_run_of_a_baseline_failed(trained, tmp_
     assert "- webster evening seed 1: SimulationError: SUMO failed" in text
 
 
+def test_the_reports_verdicts_and_delay_above_the_floor_by_hand(trained, tmp_path):
+    from signal_marl.evaluation import SUMMARY_FIELDS, Evaluation, RunRecord
+    from signal_marl.report import _report_text
+
+    _, _, checkpoint = trained
+    delays = {  # morning: every target met; evening: none
+        "morning": {"dqn": 12.0, "sumo-actuated": 15.0, "actuated": 13.0, "pretimed": 30.0},
+        "evening": {"dqn": 18.0, "sumo-actuated": 20.0, "actuated": 17.0, "pretimed": 30.0},
+    }
+    summary = [
+        {**dict.fromkeys(SUMMARY_FIELDS[3:], 1.0), "controller": c, "period": p, "seed": 0, "mean_delay_s": d}
+        for p, per in delays.items() for c, d in per.items()
+    ]  # fmt: skip
+    floor = [{"period": "morning", "seed": 0, "floor_delay_s": 7.0, "vehicles": 10},
+             {"period": "evening", "seed": 0, "floor_delay_s": 8.0, "vehicles": 10}]  # fmt: skip
+    text = _report_text(
+        tmp_path / "r", checkpoint, Evaluation([RunRecord(summary=r) for r in summary], []), floor, [], {}
+    )
+    # 12 / 15 = 0.80 <= 0.85, 12 < 13, 12 / 30 = 0.40 <= 0.5; 18 / 20 = 0.90, 18 > 17, 18 / 30 = 0.60
+    assert "| morning | 12.00 | 15.00 | 0.80 (met) | 13.00 | (met) | 30.00 | 0.40 (met) |" in text
+    assert "| evening | 18.00 | 20.00 | 0.90 (not met) | 17.00 | (not met) | 30.00 | 0.60 (not met) |" in text
+    # above the floor: (12 - 7) / (15 - 7) = 0.625 and (18 - 8) / (20 - 8) = 0.83
+    assert "| morning | 7.00 | 5.00 | 8.00 | 6.00 | 0.62 |" in text
+    assert "| evening | 8.00 | 10.00 | 12.00 | 9.00 | 0.83 |" in text
+
+
 @pytest.mark.skipif(not Path("/proc/self/task").is_dir(), reason="reads child processes from /proc")
 @pytest.mark.parametrize("entry", ["signal-marl reproduce", "recipes/dqn.py"])
 def test_sigterm_saves_the_training_checkpoint_and_ends_the_collector_workers(entry, tmp_path):

@@ -81,8 +81,8 @@ def test_records_of_one_run():
     steps = record.steps
     assert sum(r["step_s"] for r in steps) == 3600 - 10
     assert all(r["queue_veh"] == pytest.approx(r["queue_WE"] + r["queue_NS"], abs=1e-4) for r in steps)
-    weighted = sum(r["queue_veh"] * r["step_s"] for r in steps) / 3600
-    assert s["mean_queue_veh"] == pytest.approx(weighted)
+    weighted = sum(r["queue_veh"] * r["step_s"] for r in steps) / 3600  # the first 10 s: none queued yet
+    assert s["mean_queue_veh"] == pytest.approx(weighted, abs=1e-4)
     # Every second of the hour counts once per group, at its queue; the steps' means agree with it
     # (the first minimum green, which the steps leave out, has no vehicle halting yet).
     for group in ("WE", "NS"):
@@ -93,6 +93,16 @@ def test_records_of_one_run():
         from_steps = sum(r[f"queue_{group}"] * r["step_s"] for r in steps)
         assert queued_s == pytest.approx(from_steps, abs=0.01)
         assert len(rows) > 3
+
+
+def test_the_mean_queue_is_per_intersection_over_every_second():
+    record = run_one(make_controller("pretimed"), "arterial-3-v0", "0800", seed=0)
+    seconds = {}
+    for r in record.queue_seconds:
+        seconds[r["agent"], r["group"]] = seconds.get((r["agent"], r["group"]), 0) + r["seconds"]
+    assert set(seconds.values()) == {3600} and len(seconds) == 3 * 2  # three signals, two groups each
+    queued_s = sum(r["queue_veh"] * r["seconds"] for r in record.queue_seconds)
+    assert record.summary["mean_queue_veh"] == pytest.approx(queued_s / 3600 / 3) and queued_s > 0
 
 
 def test_a_controller_with_max_out_has_its_greens_ended_at_max_green():
@@ -353,10 +363,13 @@ def test_the_summary_gives_intervals_only_over_several_seeds():
         return {**metrics, "controller": "a", "period": "morning", "seed": seed, "mean_delay_s": delay}
 
     two = summary_markdown([row(1, 10.0), row(2, 12.0)])
-    assert "Means over 2 seeds (1, 2) with 95% confidence intervals (Student t)." in two
+    assert "Means over 2 seeds (1, 2) with 95% confidence intervals (Student t)" in two
     assert "| a | 11.00 ± 12.71 |" in two  # t(0.975, 1 dof) = 12.706 times sd 1.414 / sqrt(2)
     one = summary_markdown([row(1, 10.0)])
     assert "one seed gives no confidence interval" in one and "95%" not in one
+    short = summary_markdown([row(1, 10.0), row(2, 12.0), {**row(1, 20.0), "controller": "b"}])
+    assert "| a | 11.00 ± 12.71 |" in short and "| b | 20.00 (n = 1) |" in short  # b's seed 2 failed
+    assert "No run finished" in summary_markdown([]) and "Values of one seed ()" not in summary_markdown([])
 
 
 def test_paired_comparison_by_hand():
