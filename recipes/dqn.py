@@ -449,15 +449,7 @@ def train(config: DQNConfig, out: Path, resume: bool = False, progress: bool = T
     try:
         for batch in collector:
             batch = batch.reshape(-1)
-            if config.reward_scale != 1.0:
-                batch["next", GROUP, "reward"] = batch["next", GROUP, "reward"] * config.reward_scale
-            batch["next", GROUP, "steps_to_next_obs"] = discount_steps(
-                batch["next", GROUP, "duration_s"], config
-            )
-            # only what the loss reads (faster sampling), and the flags that delimit each agent's decisions;
-            # a decision still open at a batch's end is completed by its trajectory's next batch
-            replay = batch.select(*REPLAY_KEYS, (GROUP, "due"), ("next", GROUP, "due"))
-            per_agent = stitched_decisions(replay, batch["collector", "traj_ids"], open_tails)
+            per_agent = batch_decisions(batch, open_tails, config)
             buffer.extend(torch.cat([n_step_returns(t, config.n_step, config.gamma) for t in per_agent]))
             counters["frames"] += batch.numel()
             greedy.step(batch.numel())
@@ -554,6 +546,21 @@ def decision_transitions(batch: TensorDictBase) -> list[TensorDictBase]:
         decision = {GROUP: group.exclude("due")[starts, own], "next": {GROUP: following}}
         transitions.append(TensorDict(decision, batch_size=[len(starts)]))
     return transitions
+
+
+def batch_decisions(
+    batch: TensorDictBase, open_tails: dict[int, TensorDictBase], config: DQNConfig
+) -> list[TensorDictBase]:
+    """Each agent's decisions completed in a collected (flat) batch, for the replay buffer: its
+    rewards scaled and its discount exponents set (in ``batch`` too, which the episode statistics
+    read), only what the loss reads (faster sampling) and the flags that delimit each agent's
+    decisions kept; a decision still open at the batch's end is completed by its trajectory's next
+    batch (:func:`stitched_decisions`)."""
+    if config.reward_scale != 1.0:
+        batch["next", GROUP, "reward"] = batch["next", GROUP, "reward"] * config.reward_scale
+    batch["next", GROUP, "steps_to_next_obs"] = discount_steps(batch["next", GROUP, "duration_s"], config)
+    replay = batch.select(*REPLAY_KEYS, (GROUP, "due"), ("next", GROUP, "due"))
+    return stitched_decisions(replay, batch["collector", "traj_ids"], open_tails)
 
 
 def stitched_decisions(

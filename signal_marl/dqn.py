@@ -184,13 +184,14 @@ class DQNController:
     def __init__(self, checkpoint: Path | str, scenario_id: str | None = None) -> None:
         self.checkpoint = Path(checkpoint)
         payload = load_checkpoint(self.checkpoint, scenario_id)  # fail early on a bad or foreign file
+        self._payload = payload  # read once: the runs use the weights read here
         self.observation = payload["config"].get("observation", "paper")
         self.decision_s = payload["config"].get("decision_s")
         self.max_out = payload["config"].get("max_out", False)
         self._net: nn.Module | None = None
 
     def reset(self, context: ControllerContext) -> None:
-        payload = load_checkpoint(self.checkpoint)
+        payload = self._payload
         if payload["agents"] != list(context.agents):
             raise ConfigurationError(
                 f"checkpoint {self.checkpoint} controls {payload['agents']} "

@@ -334,7 +334,8 @@ def test_every_decision_of_a_corridor_enters_the_replay_once():
 
     recipe = load_recipe()
     torch.manual_seed(0)
-    env = recipe.env_factory(recipe.make_config("default", scenario="arterial-3-v0"))()
+    config = recipe.make_config("default", scenario="arterial-3-v0")
+    env = recipe.env_factory(config)()
     policy = signal_marl.dqn.build_policy(env.observation_spec[GROUP, "observation"].shape[-1], (8,), None)
     explore = TensorDictSequential(policy, EGreedyModule(
         spec=env.full_action_spec[GROUP, "action"], eps_init=1.0, action_key=(GROUP, "action"),
@@ -344,10 +345,8 @@ def test_every_decision_of_a_corridor_enters_the_replay_once():
                           auto_register_policy_transforms=False)  # fmt: skip
     batches, stitched, open_tails, carried = [], [], {}, 0
     for batch in collector:
-        batch["next", GROUP, "steps_to_next_obs"] = batch["next", GROUP, "duration_s"]
-        replay = batch.select(*recipe.REPLAY_KEYS, (GROUP, "due"), ("next", GROUP, "due"))
-        batches.append(replay)
-        stitched.append(recipe.stitched_decisions(replay, batch["collector", "traj_ids"], open_tails))
+        stitched.append(recipe.batch_decisions(batch, open_tails, config))  # as the recipe's loop does
+        batches.append(batch.select(*recipe.REPLAY_KEYS, (GROUP, "due"), ("next", GROUP, "due")))
         carried += sum(float(tail[GROUP, "due"].sum()) for tail in open_tails.values())
     collector.shutdown()
     whole = torch.cat(batches)
