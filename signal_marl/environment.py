@@ -357,16 +357,11 @@ class SignalParallelEnv(ParallelEnv):
         for controller in self._controllers.values():
             controller.reset(0)
         self._previous: dict[str, LaneReadings | None] = dict.fromkeys(self.possible_agents)
-        self._last_presence = (
-            {a: np.zeros(len(self._sensor_lanes(a)), dtype=np.float32) for a in self.possible_agents}
-            if self.config.presence_detector
-            else {}
-        )
         self._end_s = self.schedule.duration_s
         self.agents = list(self.possible_agents)
         self._advance_to(self._next_decision_s())
         observations, _, infos = self._observe()
-        self._last_obs = observations
+        self._last_obs = {a: o.copy() for a, o in observations.items()}  # kept apart from the caller's
         self._ready = True
         return observations, infos
 
@@ -389,7 +384,7 @@ class SignalParallelEnv(ParallelEnv):
             self._failed, self._ready, self.agents = True, False, []
             raise
         observations, rewards, infos = self._observe()
-        self._last_obs = observations
+        self._last_obs = {a: o.copy() for a, o in observations.items()}  # kept apart from the caller's
         done = self._sim.time_s >= self._end_s
         terminations = dict.fromkeys(self.agents, False)
         truncations = dict.fromkeys(self.agents, done)
@@ -531,7 +526,7 @@ class SignalParallelEnv(ParallelEnv):
             reward = 0.0
             readings = taken.get(agent)
             if readings is None:
-                observations[agent] = self._last_obs[agent]
+                observations[agent] = self._last_obs[agent].copy()  # a copy: the caller may write to it
             else:
                 counter = controller.mark_decision(now)
                 downstream = self._sensors.current_queue(self._downstream[agent])
@@ -543,8 +538,7 @@ class SignalParallelEnv(ParallelEnv):
                 info["counter"] = float(counter)
                 info["due"] = float(controller.is_due(now) and not final)
                 self._previous[agent] = readings
-                if readings.presence is not None:
-                    self._last_presence[agent] = info["presence_veh"] = readings.presence.astype(np.float32)
+                info.update(self._presence(agent))
                 observations[agent] = build_observation(
                     readings,
                     controller.phase,
@@ -563,7 +557,12 @@ class SignalParallelEnv(ParallelEnv):
 
     def _presence(self, agent: str) -> dict[str, np.ndarray]:
         """With the presence detector: the vehicles on it per lane at the agent's last decision."""
-        return {"presence_veh": self._last_presence[agent]} if agent in self._last_presence else {}
+        if not self.config.presence_detector:
+            return {}
+        previous = self._previous[agent]
+        if previous is None:  # before the first decision's readings (keys are fixed from reset on)
+            return {"presence_veh": np.zeros(len(self._sensor_lanes(agent)), dtype=np.float32)}
+        return {"presence_veh": previous.presence.astype(np.float32)}
 
     def _truth(self, agent: str) -> dict[str, np.ndarray]:
         """With ``measure=True``: the true queue per lane, averaged over the step just simulated."""

@@ -150,6 +150,23 @@ def test_the_stuck_term_counts_the_vehicles_still_queued_since_the_last_decision
     assert total > 100
 
 
+def test_an_agent_not_due_gets_its_last_observation_as_a_new_array(make_env):
+    env = make_env("arterial-3-v0", demand="1700")
+    observations, infos = env.reset(seed=0)
+    seen_not_due = 0
+    for step in range(40):
+        before = {a: o.copy() for a, o in observations.items()}
+        for o in observations.values():
+            o *= 2.0  # a caller that scales in place
+        actions = {a: int((step + k) % (4 + k) == 0) for k, a in enumerate(env.agents)}  # out of step
+        observations, _, _, _, infos = env.step(actions)
+        for agent, info in infos.items():
+            if not info["due"]:
+                seen_not_due += 1
+                assert np.array_equal(observations[agent], before[agent])  # unscaled: not the caller's array
+    assert seen_not_due > 10
+
+
 def test_the_queue_log_holds_every_second_of_each_step(make_env):
     env = make_env(demand="1700", measure=True)
     env.reset(seed=0)
