@@ -95,6 +95,44 @@ def test_td_target_discounts_by_simulated_time(time_discount):
     torch.testing.assert_close(target, expected)
 
 
+def test_double_dqn_loss_values_the_online_networks_choice_with_the_target_network():
+    """Through DQNLoss itself, with the target network apart from the online one: the TD target of
+    a step takes the action the online network would choose and the target network's value of it,
+    discounted by simulated time (a 3 s keep and a 15 s change)."""
+    recipe = load_recipe()
+    config = recipe.make_config("default", gamma=0.9, loss_function="l2")
+    assert config.double_dqn and config.time_discount  # the default preset's
+    torch.manual_seed(1)
+    policy = signal_marl.dqn.build_policy(3, (4,), None)
+    loss, _ = recipe.make_loss(policy, config)
+    obs = torch.tensor([[[1.0, 0.0, 2.0]], [[0.2, 1.0, 0.3]]])
+    next_obs = torch.tensor([[[0.5, 1.0, 0.0]], [[1.0, 0.5, 2.0]]])
+    duration = torch.tensor([[[3.0]], [[15.0]]])  # a keep step and a change step
+    sample = TensorDict(
+        {GROUP: {"observation": obs, "action": torch.tensor([[0], [1]]),
+                 "action_mask": torch.ones(2, 1, 2, dtype=torch.bool)},
+         "next": {GROUP: {"observation": next_obs, "action_mask": torch.ones(2, 1, 2, dtype=torch.bool),
+                          "reward": torch.tensor([[[-1.0]], [[-5.0]]]),
+                          "done": torch.zeros(2, 1, 1, dtype=torch.bool),
+                          "terminated": torch.zeros(2, 1, 1, dtype=torch.bool),
+                          "steps_to_next_obs": recipe.discount_steps(duration, config)}}},
+        batch_size=[2],
+    )  # fmt: skip
+    net = policy[0].module
+    with torch.no_grad():
+        for key, value in loss.target_value_network_params.items(True, True):
+            if key[-1] in ("weight", "bias"):
+                value.add_(torch.randn_like(value))  # the target network as after some learning
+        online_next = net(next_obs).reshape(2, 2)
+        with loss.target_value_network_params.to_module(loss.value_network):
+            target_next = net(next_obs).reshape(2, 2)
+        chosen = online_next.argmax(-1)
+        assert chosen.tolist() != target_next.argmax(-1).tolist()  # plain DQN's max would differ
+        target = torch.tensor([-1.0, -5.0]) + 0.9 ** torch.tensor([1.0, 5.0]) * target_next[[0, 1], chosen]
+        q = net(obs).reshape(2, 2)[[0, 1], [0, 1]]
+    torch.testing.assert_close(loss(sample.clone())["loss"].detach(), ((q - target) ** 2).mean())
+
+
 PAPER_SCALE = [60.0] * 4 + [10.0] * 4 + [1.0, 1.0] + [60.0]  # travel times, queues, phase, elapsed green
 EXTRA_SCALE = {  # then per lane: presence, vehicles in the zone, and the layout's own readings
     "paper": [],
