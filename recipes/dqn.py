@@ -411,6 +411,8 @@ def train(config: DQNConfig, out: Path, resume: bool = False, progress: bool = T
     if not resume or not log_path.exists():
         with open(log_path, "w", newline="") as handle:
             csv.writer(handle).writerow(fields)
+    else:  # after a hard kill the log may hold episodes past the checkpoint: the resumed run redoes them
+        _trim_log(log_path, counters["episodes"])
     board = _tensorboard(out)
 
     def save(path: Path = checkpoint_path, **counted: int) -> None:
@@ -464,12 +466,14 @@ def train(config: DQNConfig, out: Path, resume: bool = False, progress: bool = T
             for stats in finished:
                 number = counters["episodes"] + 1  # counted once validated and logged: a stop before
                 validation = math.nan  # that saves the run without it, and the resumed run redoes it
+                new_best = False
                 if config.validate_every and number % config.validate_every == 0:
                     in_process = bool(config.collector_workers)  # no simulation runs in this process
                     validation = validate(save, out, config.scenario, in_process)
                     if validation < counters["best_validation_delay_s"]:
                         counters["best_validation_delay_s"] = validation
                         save(best_path, episodes=number)
+                        new_best = True
                 row = [number, counters["frames"], counters["updates"], stats["return"], stats["queue"],
                        stats["delay"], float(greedy.eps), _mean(losses), validation,
                        time.perf_counter() - start]  # fmt: skip
@@ -482,8 +486,8 @@ def train(config: DQNConfig, out: Path, resume: bool = False, progress: bool = T
                         if not math.isnan(value):
                             board.add_scalar(name, value, number)
                 bar.update(1)
-                if counters["episodes"] % config.checkpoint_every == 0:
-                    save()
+                if new_best or counters["episodes"] % config.checkpoint_every == 0:
+                    save()  # with each new best.pt too: a resume after a hard kill never goes behind it
             if counters["episodes"] >= config.episodes:
                 break
     except (KeyboardInterrupt, SystemExit):  # Ctrl-C, or SIGTERM (see main)
@@ -746,6 +750,18 @@ def _guards_checked_once(compiled: Callable, compile_context: contextlib.Abstrac
             return compiled(*args)
 
     return call
+
+
+def _trim_log(log_path: Path, episodes: int) -> None:
+    """Keep the header and the rows of the first ``episodes`` episodes of ``training.csv``."""
+    with open(log_path, newline="") as handle:
+        header, *rows = list(csv.reader(handle))
+    kept = [row for row in rows if row and int(row[0]) <= episodes]
+    if len(kept) < len(rows):
+        partial = log_path.with_suffix(".csv.partial")
+        with open(partial, "w", newline="") as handle:
+            csv.writer(handle).writerows([header, *kept])
+        partial.replace(log_path)
 
 
 def _episode_stats(batch, running: dict[int, dict], reward_scale: float) -> list[dict]:

@@ -765,6 +765,43 @@ def test_resume_continues_with_identical_counters_and_weights(trained, tmp_path)
     assert steps == [before["counters"]["updates"], after["counters"]["updates"]] and steps[1] > steps[0]
 
 
+def test_a_resume_after_a_hard_kill_redoes_the_episodes_its_checkpoint_lacks(trained, tmp_path):
+    recipe, out, _ = trained
+    copy = tmp_path / "run"
+    copy.mkdir()
+    for name in ("checkpoint.pt", "replay.pt", "training.csv"):
+        (copy / name).write_bytes((out / name).read_bytes())
+    logged = (copy / "training.csv").read_text()
+    with open(copy / "training.csv", "a") as handle:  # killed after logging episodes 3 and 4, unsaved
+        handle.write("3,9999,1,-1,1,1,0.1,1,,1\n4,9999,1,-1,1,1,0.1,1,,1\n")
+    assert recipe.main(["--out", str(copy), "--resume", "--set", "episodes=3"]) == 0
+    log = rows(copy / "training.csv")
+    assert [int(r["episode"]) for r in log] == [1, 2, 3] and log[2]["frames"] != "9999"
+    assert (copy / "training.csv").read_text().startswith(logged)
+    assert recipe.load_checkpoint(copy / "checkpoint.pt")["counters"]["episodes"] == 3
+
+
+def test_a_new_best_policy_is_saved_with_a_checkpoint(tmp_path, monkeypatch):
+    recipe = load_recipe()
+    saves = []
+    original = recipe.save_checkpoint
+    monkeypatch.setattr(
+        recipe,
+        "save_checkpoint",
+        lambda path, payload: (
+            saves.append((Path(path).name, payload.get("counters", {}).get("episodes"))),
+            original(path, payload),
+        ),
+    )
+    config = tiny_config(recipe, episodes=2, validate_every=1, checkpoint_every=10)
+    recipe.train(config, tmp_path / "run", progress=False)  # validated at episodes 1 and 2
+    bests = [episodes for name, episodes in saves if name == "best.pt"]
+    assert bests and bests[0] == 1  # the first validation is a new best
+    for episode in bests:  # each followed by the run's checkpoint of that episode, before the next one
+        after = saves[saves.index(("best.pt", episode)) + 1 :]
+        assert next(e for name, e in after if name == "checkpoint.pt") == episode
+
+
 def test_a_resume_takes_the_runs_own_scenario_and_settings(trained, tmp_path, monkeypatch):
     recipe, out, _ = trained
     state = load_checkpoint(out / "checkpoint.pt")
