@@ -545,6 +545,14 @@ def tiny_config(recipe, **overrides):
     return recipe.make_config("default", **{**base, **overrides})
 
 
+def copy_run(out: Path, folder: Path) -> Path:
+    """A copy of the run in ``out`` (its checkpoint, replay buffer and log) in ``folder``."""
+    folder.mkdir()
+    for name in ("checkpoint.pt", "replay.pt", "training.csv"):
+        (folder / name).write_bytes((out / name).read_bytes())
+    return folder
+
+
 def rows(path: Path) -> list[dict]:
     with open(path) as handle:
         return list(csv.DictReader(handle))
@@ -690,10 +698,7 @@ def test_the_recipe_refuses_a_bad_setting_in_plain_words(setting, message, capsy
 
 def test_a_resume_refuses_settings_other_than_the_runs_own(trained, tmp_path, capsys):
     recipe, out, _ = trained
-    copy = tmp_path / "run"
-    copy.mkdir()
-    for name in ("checkpoint.pt", "replay.pt", "training.csv"):
-        (copy / name).write_bytes((out / name).read_bytes())
+    copy = copy_run(out, tmp_path / "run")
     before = {path.name: path.read_bytes() for path in copy.iterdir()}
     for flags, named in [
         (["--set", "lr=0.0005"], "lr=0.001 (given 0.0005)"),
@@ -740,10 +745,7 @@ def test_a_bare_word_setting_is_a_string():
 
 def test_resume_continues_with_identical_counters_and_weights(trained, tmp_path):
     recipe, out, _ = trained
-    copy = tmp_path / "run"
-    copy.mkdir()
-    for name in ("checkpoint.pt", "replay.pt", "training.csv"):
-        (copy / name).write_bytes((out / name).read_bytes())
+    copy = copy_run(out, tmp_path / "run")
     before = load_checkpoint(copy / "checkpoint.pt")
     assert recipe.main(["--out", str(copy), "--resume"]) == 0  # its own 2 episodes, not the preset's 500
     same = load_checkpoint(copy / "checkpoint.pt")
@@ -767,10 +769,7 @@ def test_resume_continues_with_identical_counters_and_weights(trained, tmp_path)
 
 def test_a_resume_after_a_hard_kill_redoes_the_episodes_its_checkpoint_lacks(trained, tmp_path):
     recipe, out, _ = trained
-    copy = tmp_path / "run"
-    copy.mkdir()
-    for name in ("checkpoint.pt", "replay.pt", "training.csv"):
-        (copy / name).write_bytes((out / name).read_bytes())
+    copy = copy_run(out, tmp_path / "run")
     logged = (copy / "training.csv").read_text()
     with open(copy / "training.csv", "a") as handle:  # killed after logging episodes 3 and 4, unsaved
         handle.write("3,9999,1,-1,1,1,0.1,1,,1\n4,9999,1,-1,1,1,0.1,1,,1\n")
