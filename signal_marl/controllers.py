@@ -282,8 +282,8 @@ _CONTROLLERS: dict[str, type] = {
     "sumo-actuated": SumoActuatedController,
     "max-pressure": MaxPressureController,
 }
-BASELINES = ("pretimed", "webster", "actuated", "sumo-actuated", "max-pressure")
-"""What ``--controller all`` evaluates."""
+BASELINES = tuple(_CONTROLLERS)
+"""What ``--controller all`` evaluates: every baseline, in this order."""
 LOADED_CONTROLLERS = ("dqn", "clairvoyant")
 """Names :func:`signal_marl.evaluation.resolve_controllers` builds from other modules: a trained
 checkpoint (:mod:`signal_marl.dqn`) and the clairvoyant bound (:mod:`signal_marl.planning`)."""

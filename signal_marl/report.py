@@ -16,6 +16,7 @@ import importlib.util
 import json
 import math
 import os
+import statistics
 import sys
 import time
 from collections.abc import Sequence
@@ -29,7 +30,6 @@ from signal_marl.evaluation import (
     RESULT_FILES,
     check_workers,
     checked_seeds,
-    confidence_interval,
     delay_floor,
     evaluate,
     format_interval,
@@ -189,7 +189,7 @@ def _report_text(
 
     def mean_delay(controller: str, period: str) -> float:
         values = [r["mean_delay_s"] for r in rows if r["controller"] == controller and r["period"] == period]
-        return confidence_interval(values)[0] if values else math.nan
+        return _mean(values)
 
     lines = [
         "# signal_marl: the paper's DQN agent against pre-timed and actuated control",
@@ -226,7 +226,7 @@ def _report_text(
         "|---|---|---|---|---|---|",
     ]  # fmt: skip
     for period in periods:
-        base = confidence_interval([f["floor_delay_s"] for f in floor if f["period"] == period])[0]
+        base = _mean([f["floor_delay_s"] for f in floor if f["period"] == period])
         dqn, sumo, act = (mean_delay(c, period) - base for c in ("dqn", "sumo-actuated", "actuated"))
         lines.append(f"| {period} | {base:.2f} | {dqn:.2f} | {sumo:.2f} | {act:.2f} | {dqn / sumo:.2f} |")
     lines += [
@@ -269,6 +269,10 @@ def _report_text(
         *[f"| {stage} | {seconds:.1f} |" for stage, seconds in stages.items()], "",
     ]  # fmt: skip
     return "\n".join(lines)
+
+
+def _mean(values: Sequence[float]) -> float:
+    return statistics.fmean(values) if values else math.nan
 
 
 def _mark(ok: bool) -> str:

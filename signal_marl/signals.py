@@ -156,6 +156,12 @@ class SignalController:
                     f"phase {phase.name!r} of signal {plan.tls_id!r} names movements the network "
                     f"does not have: {missing}; the node's movements are {sorted(known)}"
                 )
+        never = sorted(known.difference(*(phase.green for phase in plan.phases)))
+        if never:
+            raise ConfigurationError(
+                f"signal {plan.tls_id!r}'s plan never gives green to {never}: their vehicles would wait "
+                "for good; add them to a phase"
+            )
         greens = [frozenset(phase.green) for phase in plan.phases]
         self._green_states = [_state(links, g, set()) for g in greens]
         n = len(greens)

@@ -182,6 +182,14 @@ def test_controller_rejects_unknown_movement():
         SignalController(plan, Timings(), LINKS)
 
 
+def test_controller_rejects_a_plan_that_never_serves_a_movement():
+    plan = SignalPlan("C", (Phase("A", WE), Phase("B", NS[:1])))  # S2C -> C2N is in no phase
+    with pytest.raises(
+        ConfigurationError, match=r"signal 'C'.s plan never gives green to \[\('S2C', 'C2N'\)\]"
+    ):
+        SignalController(plan, Timings(), LINKS)
+
+
 # ---------------------------------------------------------------------------------- controller basics
 
 
