@@ -260,7 +260,7 @@ class SignalParallelEnv(ParallelEnv):
                 )
             )
         self._reward_fn = get_reward(config.reward)
-        self._downstream = self._downstream_lanes()
+        self._downstream = self._signalised_exit_lanes()
         self.possible_agents = sorted(self._controllers)
         self._observation_spaces = {
             a: observation_space(len(t.in_lanes), self._controllers[t.tls_id].num_phases, config.observation)
@@ -503,7 +503,7 @@ class SignalParallelEnv(ParallelEnv):
                 if measure:
                     log.append(sim.lane_halting(lanes))
 
-    def _downstream_lanes(self) -> dict[str, list[str]]:
+    def _signalised_exit_lanes(self) -> dict[str, list[str]]:
         """Per agent, its exit lanes that are incoming lanes of some signal (for ``pressure``)."""
         incoming = {lane for t in self._topologies for lane in t.in_lanes}
         return {t.tls_id: [lane for lane in t.out_lanes if lane in incoming] for t in self._topologies}
