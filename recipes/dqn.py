@@ -280,13 +280,28 @@ def checkpoint_config(path: Path) -> DQNConfig:
     return _stored_config(load_checkpoint(path), path)
 
 
-def seeds_used(config: DQNConfig) -> set[int]:
+def seeds_used(config: DQNConfig, next_episode: int | None = None) -> set[int]:
     """The demand seeds a run of ``config`` trains and validates on: episode ``k``'s
-    ``seed * 1000003 + k`` (also the few past its last episode that its collector workers may have
-    begun) and, when it validates, :data:`VALIDATION_SEEDS`."""
-    base = config.seed * 1_000_003
-    used = set(range(base, base + config.episodes + config.collector_workers))
+    ``seed * 1000003 + k`` for each ``k`` below ``next_episode`` (the first episode index no batch
+    had reached when its checkpoint was saved) and the one further episode per collector worker it
+    may have begun; without ``next_episode``, every index its workers could reach in ``episodes``
+    episodes (one worker may run ahead of the others). When it validates, also
+    :data:`VALIDATION_SEEDS`."""
+    workers = max(config.collector_workers, 1)
+    end = workers * (config.episodes + 2) if next_episode is None else next_episode + workers
+    used = set(range(_seed_base(config), _seed_base(config) + end))
     return used | (set(parse_seeds(VALIDATION_SEEDS)) if config.validate_every else set())
+
+
+def checkpoint_seeds(path: Path) -> set[int]:
+    """:func:`seeds_used` by the training of the checkpoint at ``path``, as far as it had gone."""
+    state = load_checkpoint(path)
+    return seeds_used(_stored_config(state, path), state["counters"].get("next_episode"))
+
+
+def _seed_base(config: DQNConfig) -> int:
+    """The demand seed of training episode 0 (episode ``k``'s is this plus ``k``)."""
+    return config.seed * 1_000_003
 
 
 def _stored_config(state: dict[str, typing.Any], path: Path) -> DQNConfig:
@@ -332,7 +347,7 @@ def env_factory(
     workers run the same demand."""
     timings = signal_marl.spec(config.scenario).timings.for_agent(config.decision_s, config.max_out)
     return functools.partial(
-        training_env, config.scenario, seed=config.seed * 1_000_003, first_episode=first_episode + worker,
+        training_env, config.scenario, seed=_seed_base(config), first_episode=first_episode + worker,
         episode_stride=workers,
         demand=config.demand,
         max_insertion_delay_s=config.max_insertion_delay_s, train_range_veh_h=config.train_range_veh_h,
@@ -395,12 +410,19 @@ def train(config: DQNConfig, out: Path, resume: bool = False, progress: bool = T
     # pure Python overhead otherwise.
     gradient = make_gradient(loss, compile=config.compile and _has_compiler())
 
-    counters = {"frames": 0, "episodes": 0, "updates": 0, "best_validation_delay_s": math.inf}
+    # next_episode: the first episode index no collected batch has reached (a resume starts there)
+    counters = {
+        "frames": 0,
+        "episodes": 0,
+        "next_episode": 0,
+        "updates": 0,
+        "best_validation_delay_s": math.inf,
+    }
     if state is not None:
         loss.load_state_dict(state["loss"])
         optimiser.load_state_dict(state["optimiser"])
         greedy.load_state_dict(state["exploration"])
-        counters = {**counters, **state["counters"]}
+        counters = {**counters, "next_episode": state["counters"]["episodes"], **state["counters"]}
         target_updater.counter = counters["updates"] % config.target_update  # its phase, as if never stopped
         _restore_replay(buffer, replay_path, config.scenario, counters["frames"])
 
@@ -431,13 +453,13 @@ def train(config: DQNConfig, out: Path, resume: bool = False, progress: bool = T
     # -- collector: the environment runs in its own process(es), concurrently with learning -------
     # (collector_workers=0 collects in this process, in turn with learning: slower, deterministic)
     count = config.collector_workers
-    env_fns = [env_factory(config, counters["episodes"], worker, count) for worker in range(count)]
+    env_fns = [env_factory(config, counters["next_episode"], worker, count) for worker in range(count)]
     with warnings.catch_warnings():
         # TorchRL 0.15 warns that its workers read the learner's weights in place until 0.16, which
         # gives them private copies instead; the loop below syncs them after every batch either way.
         warnings.filterwarnings("ignore", "SharedMemWeightSyncScheme was created without", FutureWarning)
         collector = Collector(
-            create_env_fn=env_fns or env_factory(config, counters["episodes"])(), policy=explore,
+            create_env_fn=env_fns or env_factory(config, counters["next_episode"])(), policy=explore,
             frames_per_batch=config.frames_per_batch, total_frames=-1, auto_register_policy_transforms=False,
             **({"num_collectors": count, "sync": False} if env_fns else {}),
         )  # fmt: skip
@@ -454,6 +476,7 @@ def train(config: DQNConfig, out: Path, resume: bool = False, progress: bool = T
             per_agent = batch_decisions(batch, open_tails, config)
             buffer.extend(torch.cat([n_step_returns(t, config.n_step, config.gamma) for t in per_agent]))
             counters["frames"] += batch.numel()
+            counters["next_episode"] = max(counters["next_episode"], int(batch["episode"].max()) + 1)
             greedy.step(batch.numel())
             if len(buffer) >= config.replay_start:
                 updates_due += batch.numel() * config.updates_per_frame

@@ -233,19 +233,20 @@ def _ctrl_c_held() -> Iterator[None]:
 def _run_in_pool(jobs: list[tuple], count: int) -> Iterator[tuple[tuple, RunRecord | None, str | None]]:
     """Each job's ``(job, record, None)``, or ``(job, None, error)`` for a failed run, from ``count``
     spawned worker processes. A worker that dies (SUMO aborting, a killed process) breaks its pool:
-    the jobs it had not finished are run again in a new one, and when several had begun, each of
-    those in a pool of its own, so that the run that kills its worker is the one reported failed
-    and no other run is lost."""
+    the jobs it had not finished go on in a new one (see :func:`_after_a_broken_pool`), so that only
+    the run that killed its worker is reported failed."""
     spawn = get_context("spawn")
     queued, alone = list(range(len(jobs))), []
     anything_began = False
     while queued or alone:
         batch, queued = ([alone.pop(0)], queued) if alone else (queued, [])
+        width = min(count, len(batch))
         began = spawn.SimpleQueue()
         broken: list[int] = []
         started: set[int] = set()
+        finished = 0
         pool = ProcessPoolExecutor(
-            max_workers=min(count, len(batch)), mp_context=spawn, initializer=_start_worker, initargs=(began,)
+            max_workers=width, mp_context=spawn, initializer=_start_worker, initargs=(began,)
         )
         with pool:
             try:
@@ -256,11 +257,16 @@ def _run_in_pool(jobs: list[tuple], count: int) -> Iterator[tuple[tuple, RunReco
                     while not began.empty():  # drained as runs end: a full pipe would stall the workers
                         started.add(began.get())
                     try:
-                        yield jobs[key], future.result(), None
+                        record = future.result()
                     except BrokenProcessPool:
                         broken.append(key)
+                        continue
                     except Exception as exc:  # noqa: BLE001 - a failed seed is reported, the rest kept
-                        yield jobs[key], None, _describe(exc)
+                        record, error = None, _describe(exc)
+                    else:
+                        error = None
+                    finished += 1
+                    yield jobs[key], record, error
             except BaseException:  # Ctrl-C or SIGTERM: stop now, not once the queued runs are done
                 _stop_workers(pool)
                 raise
@@ -271,17 +277,28 @@ def _run_in_pool(jobs: list[tuple], count: int) -> Iterator[tuple[tuple, RunReco
             continue
         if not anything_began:
             raise SimulationError(_NO_WORKER_STARTED)
-        begun = sorted(set(broken) & started)
-        waiting = sorted(set(broken) - started)
-        if not begun:  # the workers died before these began: trying again could loop
-            for key in waiting:
-                yield jobs[key], None, "the worker processes died before the run began"
-            continue
-        if len(begun) == 1:
-            yield jobs[begun[0]], None, _WORKER_DIED
-        else:
-            alone += begun  # one of them killed the pool: each runs alone, to tell which
-        queued = waiting + queued
+        failed, retried_alone, requeued = _after_a_broken_pool(width, broken, started, finished)
+        for key, error in failed:
+            yield jobs[key], None, error
+        alone += retried_alone
+        queued = requeued + queued
+
+
+def _after_a_broken_pool(
+    width: int, broken: Sequence[int], started: set[int], finished: int
+) -> tuple[list[tuple[int, str]], list[int], list[int]]:
+    """What becomes of the jobs a broken pool of ``width`` workers did not finish (``broken``), given
+    the jobs whose run had begun (``started``) and how many runs it finished: ``(failed jobs with
+    their error, jobs to run each alone, jobs to queue again)``. In a pool of one worker the run
+    under way killed it. In a larger one any worker may have died, a busy or an idle one: the runs
+    under way each run again alone, to tell which. Runs that had not begun go on, unless the pool
+    neither began nor finished any run (its workers died at start: trying again could loop)."""
+    begun = sorted(set(broken) & started)
+    waiting = sorted(set(broken) - started)
+    failed = [(key, _WORKER_DIED) for key in begun] if width == 1 else []
+    if begun or finished:
+        return failed, [] if width == 1 else begun, waiting
+    return failed + [(key, "the worker processes died before the run began") for key in waiting], [], []
 
 
 def _stop_workers(pool: ProcessPoolExecutor, grace_s: float = 5.0) -> None:

@@ -119,7 +119,7 @@ def reproduce(
     stages: dict[str, float] = {}
     recipe = load_recipe()
     if checkpoint is not None:
-        _refuse_seeds_used(seed_list, recipe.seeds_used(recipe.checkpoint_config(Path(checkpoint))))
+        _refuse_seeds_used(seed_list, recipe.checkpoint_seeds(Path(checkpoint)))
     if not resume:  # an occupied folder is found now, not after the training
         if checkpoint is None:
             recipe.refuse_existing_run(out / "training")

@@ -7,6 +7,7 @@ multi-agent modules and losses expect. Keys (``n`` agents, ``d`` observation ent
 ==================================  =========  ====================================================
 key                                 shape      meaning
 ==================================  =========  ====================================================
+``"episode"``                       (1,)       the running episode's index (its demand seed: ``seed`` plus it)
 ``("agents", "observation")``       (n, d)     the agents' observations (see :mod:`observation`)
 ``("agents", "action_mask")``       (n, 2)     keep allowed (unless a green maxes out); change only when due
 ``("agents", "due")``               (n, 1)     whether the agent decided at this step
@@ -20,8 +21,9 @@ key                                 shape      meaning
 
 The environment's ``k``-th episode (from 0 at construction) is reset with seed
 ``seed + first_episode + k * episode_stride``: with the defaults, ``seed + k``. Collector workers
-``i`` of ``W`` take ``first_episode = E + i`` and ``episode_stride = W``, so that they run distinct
-demands, and together the episodes ``E, E + 1, ...`` of the run.
+``i`` of ``W`` take ``first_episode = E + i`` and ``episode_stride = W``, so that no two run the
+same demand (the workers run at their own pace, so the indices they have reached at a time need not
+be consecutive: the ``"episode"`` key tells which each step belongs to).
 """
 
 from __future__ import annotations
@@ -71,7 +73,9 @@ class SignalTorchEnv(EnvBase):
             "duration_s": Unbounded(shape=(n, 1), dtype=torch.float32),
             **{key: Unbounded(shape=(n, 1), dtype=torch.float32) for key in _INFO_KEYS},
         }
-        self.observation_spec = Composite({GROUP: Composite(group, shape=(n,))})
+        self.observation_spec = Composite(
+            {GROUP: Composite(group, shape=(n,)), "episode": Unbounded(shape=(1,), dtype=torch.int64)}
+        )
         self.action_spec = Composite({GROUP: Composite({"action": Categorical(2, shape=(n,))}, shape=(n,))})
         self.reward_spec = Composite({GROUP: Composite({"reward": Unbounded(shape=(n, 1))}, shape=(n,))})
         flags = {k: Categorical(2, shape=(1,), dtype=torch.bool) for k in ("done", "terminated", "truncated")}
@@ -96,6 +100,7 @@ class SignalTorchEnv(EnvBase):
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs: Any) -> TensorDictBase:
         observations, infos = self.core.reset(seed=self.seed_base + self.episode)
+        self._running = torch.tensor([self.episode])
         self.episode += self.episode_stride
         false = torch.zeros(1, dtype=torch.bool)
         agents_false = torch.zeros(self._n, 1, dtype=torch.bool)
@@ -105,7 +110,8 @@ class SignalTorchEnv(EnvBase):
             batch_size=[self._n],
         )  # fmt: skip
         return TensorDict(
-            {GROUP: group, "done": false, "terminated": false, "truncated": false}, batch_size=[]
+            {GROUP: group, "episode": self._running, "done": false, "terminated": false, "truncated": false},
+            batch_size=[],
         )
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
@@ -127,6 +133,7 @@ class SignalTorchEnv(EnvBase):
         return TensorDict(
             {
                 GROUP: group,
+                "episode": self._running,
                 "done": done.any(0),
                 "terminated": terminated.any(0),
                 "truncated": truncated.any(0),

@@ -743,10 +743,19 @@ def test_a_bare_word_setting_is_a_string():
     }  # fmt: skip
 
 
-def test_resume_continues_with_identical_counters_and_weights(trained, tmp_path):
+def test_resume_continues_with_identical_counters_and_weights(trained, tmp_path, monkeypatch):
     recipe, out, _ = trained
     copy = copy_run(out, tmp_path / "run")
     before = load_checkpoint(copy / "checkpoint.pt")
+    # the batch that ended episode 2 may have begun episode index 2: it counts as reached
+    assert before["counters"]["next_episode"] in (2, 3)
+    first_episodes = []
+    factory = recipe.env_factory
+    monkeypatch.setattr(
+        recipe,
+        "env_factory",
+        lambda config, first=0, *rest: (first_episodes.append(first), factory(config, first, *rest))[1],
+    )
     assert recipe.main(["--out", str(copy), "--resume"]) == 0  # its own 2 episodes, not the preset's 500
     same = load_checkpoint(copy / "checkpoint.pt")
     assert same["counters"] == before["counters"]
@@ -755,6 +764,9 @@ def test_resume_continues_with_identical_counters_and_weights(trained, tmp_path)
     assert recipe.main(["--out", str(copy), "--resume", "--set", "episodes=3"]) == 0
     after = load_checkpoint(copy / "checkpoint.pt")
     assert after["counters"]["episodes"] == 3
+    # the probe, then the collector from the first episode no batch had reached: no demand twice
+    assert first_episodes == [0, before["counters"]["next_episode"]]
+    assert after["counters"]["next_episode"] > before["counters"]["next_episode"]
     assert after["counters"]["frames"] > before["counters"]["frames"]
     log = rows(copy / "training.csv")
     assert [int(r["episode"]) for r in log] == [1, 2, 3]
@@ -925,7 +937,7 @@ def test_reproduce_resumes_an_interrupted_run_and_writes_the_report(trained, tmp
 def test_reproduce_refuses_bad_evaluation_settings_before_it_trains(trained, tmp_path, monkeypatch):
     from signal_marl import report
 
-    _, _, checkpoint = trained  # seed 0, 2 episodes, validated: seeds 0, 1 and 20000 are its own
+    _, _, checkpoint = trained  # seed 0, 2 episodes, validated: seeds from 0 and 20000 are its own
     monkeypatch.setattr(report, "load_recipe", lambda: pytest.fail("the recipe was loaded to train"))
     for kwargs, message in [
         ({"seeds": "9-1"}, "the end is below the start"),
@@ -936,20 +948,22 @@ def test_reproduce_refuses_bad_evaluation_settings_before_it_trains(trained, tmp
         with pytest.raises(ConfigurationError, match=message):
             report.reproduce(tmp_path / "rep", progress=False, **kwargs)
     monkeypatch.undo()
-    for seeds, seen in [("0-4", "[0, 1]"), ("20000", "[20000]")]:
+    reached = load_checkpoint(checkpoint)["counters"]["next_episode"]  # best.pt's: the training so far
+    for seeds, seen in [("0-9", str(list(range(reached + 1)))), ("20000", "[20000]")]:
         with pytest.raises(
             ConfigurationError, match=rf"seed\(s\) {re.escape(seen)} are among those the agent"
         ):
             report.reproduce(tmp_path / "rep", checkpoint=checkpoint, seeds=seeds, progress=False)
     recipe = load_recipe()
+    # before training: three episodes that two workers may share unevenly (one running all three
+    # and beginning a fourth, its indices 0, 2, 4, 6, the other beginning 1), and the validation seed
+    base = 1_000_003
     assert recipe.seeds_used(recipe.make_config("default", seed=1, episodes=3)) == {
-        1_000_003,
-        1_000_004,
-        1_000_005,
-        1_000_006,
-        1_000_007,
+        *range(base, base + 10),
         20000,
-    }  # three episodes, two workers that may begin one more each, and the validation seed
+    }
+    # once trained: the indices its batches reached and one more per worker (the fixture: one in process)
+    assert recipe.checkpoint_seeds(checkpoint) == {*range(reached + 1), 20000}
     assert not (tmp_path / "rep").exists()
 
 

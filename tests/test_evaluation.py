@@ -305,6 +305,23 @@ def test_a_worker_that_dies_fails_its_own_run_and_no_other(tmp_path, workers):
     assert "its worker process died during the run" in result.failures[0][3]
 
 
+def test_after_a_broken_pool_only_a_lone_workers_run_is_blamed():
+    from signal_marl.evaluation import _WORKER_DIED, _after_a_broken_pool
+
+    # one worker: the run under way killed it; the runs not begun go on
+    assert _after_a_broken_pool(1, [3, 4, 5], {1, 2, 3}, finished=2) == ([(3, _WORKER_DIED)], [], [4, 5])
+    # two workers: either may have died, a busy or an idle one, so no run is blamed: the two under
+    # way run again alone, even when only one was (its sibling may have died idle)
+    assert _after_a_broken_pool(2, [3, 4, 5], {1, 2, 3, 4}, finished=2) == ([], [3, 4], [5])
+    assert _after_a_broken_pool(2, [4, 5], {1, 2, 3, 4}, finished=3) == ([], [4], [5])
+    # a worker died idle after runs finished: nothing is blamed, the rest go on
+    assert _after_a_broken_pool(2, [4, 5], {1, 2, 3}, finished=3) == ([], [], [4, 5])
+    # nothing began or finished: the workers die at start, trying again could loop
+    failed, alone, queued = _after_a_broken_pool(2, [0, 1], set(), finished=0)
+    assert [k for k, _ in failed] == [0, 1] and alone == queued == []
+    assert all("died before the run began" in error for _, error in failed)
+
+
 def test_a_lone_run_that_kills_its_worker_is_not_taken_for_a_missing_main_guard(tmp_path):
     result = evaluate(DiesOnSeedOne(), periods="morning", seeds="1", workers=1, progress=False)
     assert result.summary == [] and [f[2] for f in result.failures] == [1]
