@@ -44,7 +44,7 @@ import signal_marl
 from signal_marl.demand import TRAIN, TRAIN_HOURS
 from signal_marl.dqn import GROUP, build_policy, load_checkpoint, observation_scale, save_checkpoint
 from signal_marl.errors import closest_hint
-from signal_marl.evaluation import parse_seeds
+from signal_marl.evaluation import mean_or_nan, parse_seeds
 from signal_marl.observation import mirror_symmetries, reads_presence
 from signal_marl.torchrl_env import training_env
 
@@ -498,7 +498,7 @@ def train(config: DQNConfig, out: Path, resume: bool = False, progress: bool = T
                         save(best_path, episodes=number)
                         new_best = True
                 row = [number, counters["frames"], counters["updates"], stats["return"], stats["queue"],
-                       stats["delay"], float(greedy.eps), _mean(losses), validation,
+                       stats["delay"], float(greedy.eps), mean_or_nan(losses), validation,
                        time.perf_counter() - start]  # fmt: skip
                 losses.clear()
                 with open(log_path, "a", newline="") as handle:
@@ -814,10 +814,6 @@ def _episode_stats(batch, running: dict[int, dict], reward_scale: float) -> list
                              "delay": episode["delay"] / steps})  # fmt: skip
             del running[trajectory]
     return finished
-
-
-def _mean(values: list[float]) -> float:
-    return sum(values) / len(values) if values else math.nan
 
 
 def _tensorboard(out: Path):

@@ -184,26 +184,24 @@ class DQNController:
     def __init__(self, checkpoint: Path | str, scenario_id: str | None = None) -> None:
         self.checkpoint = Path(checkpoint)
         payload = load_checkpoint(self.checkpoint, scenario_id)  # fail early on a bad or foreign file
-        self._payload = payload  # read once: the runs use the weights read here
         self.observation = payload["config"].get("observation", "paper")
         self.decision_s = payload["config"].get("decision_s")
         self.max_out = payload["config"].get("max_out", False)
-        self._net: nn.Module | None = None
+        self._trained_on = payload["agents"], payload["scenario"], payload["num_phases"]
+        self._net = policy_from_checkpoint(payload)[0].module  # the weights read here serve every run
 
     def reset(self, context: ControllerContext) -> None:
-        payload = self._payload
-        if payload["agents"] != list(context.agents):
+        agents, scenario, num_phases = self._trained_on
+        if agents != list(context.agents):
             raise ConfigurationError(
-                f"checkpoint {self.checkpoint} controls {payload['agents']} "
-                f"({payload['scenario']}), not {list(context.agents)}"
+                f"checkpoint {self.checkpoint} controls {agents} ({scenario}), not {list(context.agents)}"
             )
         phase_counts = {len(lanes) for lanes in context.phase_lanes.values()}
-        if phase_counts != {payload["num_phases"]}:
+        if phase_counts != {num_phases}:
             raise ConfigurationError(
-                f"checkpoint {self.checkpoint} was trained on signals of {payload['num_phases']} phases, "
+                f"checkpoint {self.checkpoint} was trained on signals of {num_phases} phases, "
                 f"these have {sorted(phase_counts)}"
             )
-        self._net = policy_from_checkpoint(payload)[0].module
         self._agents = list(context.agents)
 
     def act(self, observations: Mapping[str, np.ndarray], infos: Mapping[str, dict]) -> dict[str, int]:

@@ -522,11 +522,11 @@ class SignalParallelEnv(ParallelEnv):
                     "elapsed_green_s": float(controller.elapsed_green_s(now)),
                     "counter": float(controller.counter), **dict.fromkeys(TERM_KEYS, 0.0),
                     "in_zone_veh": self._sensors.current_in_zone(agent).astype(np.float32),
-                    **self._presence(agent), **self._truth(agent)}  # fmt: skip
+                    **self._truth(agent)}  # fmt: skip
             reward = 0.0
             readings = taken.get(agent)
             if readings is None:
-                observations[agent] = self._last_obs[agent].copy()  # a copy: the caller may write to it
+                observations[agent] = self._last_obs[agent]  # the environment keeps a copy (see step)
             else:
                 counter = controller.mark_decision(now)
                 downstream = self._sensors.current_queue(self._downstream[agent])
@@ -538,7 +538,6 @@ class SignalParallelEnv(ParallelEnv):
                 info["counter"] = float(counter)
                 info["due"] = float(controller.is_due(now) and not final)
                 self._previous[agent] = readings
-                info.update(self._presence(agent))
                 observations[agent] = build_observation(
                     readings,
                     controller.phase,
@@ -546,6 +545,7 @@ class SignalParallelEnv(ParallelEnv):
                     controller.elapsed_green_s(now),
                     self.config.observation,
                 )
+            info.update(self._presence(agent))  # the readings of its last decision (this one, if due)
             due = bool(info["due"])
             info["action_mask"] = np.array(
                 [int(not (due and controller.must_change(now))), int(due and controller.can_change)],

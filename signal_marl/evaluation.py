@@ -375,7 +375,7 @@ def run_one(controller: Controller, scenario_id: str, period: str, seed: int) ->
     arrived = [v for v in vehicles if v["status"] == "arrived"]
     summary = {
         **label,
-        "mean_delay_s": _mean(v["delay_s"] for v in vehicles),
+        "mean_delay_s": mean_or_nan(v["delay_s"] for v in vehicles),
         "mean_queue_veh": queued_s / max(duration_s, 1) / num_agents,
         "throughput_veh": len(arrived),
         "vehicles": counts["loaded"],
@@ -383,15 +383,16 @@ def run_one(controller: Controller, scenario_id: str, period: str, seed: int) ->
         "in_network": sum(v["status"] == "in_network" for v in vehicles),
         "not_inserted": len(pending),
         "teleports": counts["teleports"],
-        "mean_travel_time_s": _mean(v["travel_time_s"] for v in arrived),
-        "mean_waiting_s": _mean(v["waiting_s"] for v in vehicles if v["status"] != "not_inserted"),
-        "mean_stops": _mean(v["stops"] for v in vehicles if v["status"] != "not_inserted"),
+        "mean_travel_time_s": mean_or_nan(v["travel_time_s"] for v in arrived),
+        "mean_waiting_s": mean_or_nan(v["waiting_s"] for v in vehicles if v["status"] != "not_inserted"),
+        "mean_stops": mean_or_nan(v["stops"] for v in vehicles if v["status"] != "not_inserted"),
         "wall_s": time.perf_counter() - start,
     }
     return RunRecord(summary, steps, greens, vehicles, queue_seconds)
 
 
-def _mean(values: Iterable[float]) -> float:
+def mean_or_nan(values: Iterable[float]) -> float:
+    """The mean of ``values``; NaN for none (a run with no vehicle of a kind, a controller with no run)."""
     values = list(values)
     return float(np.mean(values)) if values else math.nan
 
@@ -613,7 +614,12 @@ def delay_floor(
             delays = lowest.setdefault((vehicle["period"], vehicle["seed"]), {})
             delays[vehicle["vehicle"]] = min(delays.get(vehicle["vehicle"], math.inf), vehicle["delay_s"])
     return [
-        {"period": period, "seed": seed, "floor_delay_s": _mean(delays.values()), "vehicles": len(delays)}
+        {
+            "period": period,
+            "seed": seed,
+            "floor_delay_s": mean_or_nan(delays.values()),
+            "vehicles": len(delays),
+        }
         for (period, seed), delays in lowest.items()
     ]
 

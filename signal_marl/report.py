@@ -14,9 +14,7 @@ from __future__ import annotations
 
 import importlib.util
 import json
-import math
 import os
-import statistics
 import sys
 import time
 from collections.abc import Sequence
@@ -33,6 +31,7 @@ from signal_marl.evaluation import (
     delay_floor,
     evaluate,
     format_interval,
+    mean_or_nan,
     paired_comparison,
     refuse_existing_results,
     summary_markdown,
@@ -189,7 +188,7 @@ def _report_text(
 
     def mean_delay(controller: str, period: str) -> float:
         values = [r["mean_delay_s"] for r in rows if r["controller"] == controller and r["period"] == period]
-        return _mean(values)
+        return mean_or_nan(values)
 
     lines = [
         "# signal_marl: the paper's DQN agent against pre-timed and actuated control",
@@ -226,7 +225,7 @@ def _report_text(
         "|---|---|---|---|---|---|",
     ]  # fmt: skip
     for period in periods:
-        base = _mean([f["floor_delay_s"] for f in floor if f["period"] == period])
+        base = mean_or_nan([f["floor_delay_s"] for f in floor if f["period"] == period])
         dqn, sumo, act = (mean_delay(c, period) - base for c in ("dqn", "sumo-actuated", "actuated"))
         lines.append(f"| {period} | {base:.2f} | {dqn:.2f} | {sumo:.2f} | {act:.2f} | {dqn / sumo:.2f} |")
     lines += [
@@ -269,10 +268,6 @@ def _report_text(
         *[f"| {stage} | {seconds:.1f} |" for stage, seconds in stages.items()], "",
     ]  # fmt: skip
     return "\n".join(lines)
-
-
-def _mean(values: Sequence[float]) -> float:
-    return statistics.fmean(values) if values else math.nan
 
 
 def _mark(ok: bool) -> str:
