@@ -154,7 +154,10 @@ def build_parser() -> argparse.ArgumentParser:
     rep = commands.add_parser(
         "reproduce", help="train the paper's DQN agent, evaluate it with the baselines, report"
     )
-    rep.add_argument("--scenario", default="douglas-70th-v0", help=scenario_help)
+    rep.add_argument(
+        "--scenario", default=None,
+        help=f"{scenario_help} (default: the checkpoint's or resumed run's own, else douglas-70th-v0)",
+    )  # fmt: skip
     rep.add_argument(
         "--out", default="runs/reproduce", help="folder for training, evaluation, figures, report"
     )

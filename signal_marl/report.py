@@ -94,7 +94,7 @@ def load_recipe() -> ModuleType:
 
 def reproduce(
     out: Path,
-    scenario: str = "douglas-70th-v0",
+    scenario: str | None = None,
     episodes: int | None = None,
     checkpoint: Path | None = None,
     preset: str | None = None,
@@ -105,7 +105,7 @@ def reproduce(
 ) -> Path:
     """Run every stage into ``out`` and return the path of ``report.md`` (``resume``: continue an
     interrupted run in ``out``, see above; ``preset``: the recipe's, ``"default"`` unless the resumed
-    run's own)."""
+    run's own; ``scenario``: the checkpoint's or the resumed run's own, else the reference one)."""
     out = Path(out)
     if (out / "report.md").exists():
         raise ConfigurationError(f"{out} already holds a report; choose another folder or remove it")
@@ -119,6 +119,7 @@ def reproduce(
     recipe = load_recipe()
     if checkpoint is not None:
         _refuse_seeds_used(seed_list, recipe.checkpoint_seeds(Path(checkpoint)))
+        scenario = scenario or recipe.checkpoint_config(Path(checkpoint)).scenario  # else checked in loading
     if not resume:  # an occupied folder is found now, not after the training
         if checkpoint is None:
             recipe.refuse_existing_run(out / "training")
@@ -130,9 +131,11 @@ def reproduce(
                 "run without --resume, or give the --checkpoint the earlier attempt evaluated"
             )
         if resume:
-            run = recipe.check_resume(out / "training", {} if preset is None else {"preset": preset})
-            preset = run.preset
+            given = {"preset": preset, "scenario": scenario}
+            run = recipe.check_resume(out / "training", {k: v for k, v in given.items() if v is not None})
+            preset, scenario = run.preset, run.scenario
             episodes = run.episodes if episodes is None else episodes  # the run keeps its length
+        scenario = scenario or "douglas-70th-v0"
         overrides = {"scenario": scenario} | ({"episodes": episodes} if episodes is not None else {})
         config = recipe.make_config(preset or "default", **overrides)
         _refuse_seeds_used(seed_list, recipe.seeds_used(config))

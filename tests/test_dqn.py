@@ -831,6 +831,28 @@ def test_a_resume_takes_the_runs_own_scenario_and_settings(trained, tmp_path, mo
     stored = recipe.checkpoint_config(tmp_path / "run" / "checkpoint.pt")
     assert config == dataclasses.replace(stored, episodes=4) and config.scenario == "arterial-3-v0"
     assert (config.replay_start, config.buffer_size) == (200, 1000)  # the run's, not the preset's 15,000
+    # reproduce --resume too: the run's scenario unless another is named, which is refused
+    from signal_marl import report
+
+    rep = tmp_path / "rep"
+    (rep / "training").mkdir(parents=True)
+    (rep / "training" / "checkpoint.pt").write_bytes((tmp_path / "run" / "checkpoint.pt").read_bytes())
+
+    class Trained(Exception):
+        pass
+
+    def train(config, out, resume, progress):
+        seen.append(config)
+        raise Trained
+
+    monkeypatch.setattr(recipe, "train", train)
+    monkeypatch.setattr(report, "load_recipe", lambda: recipe)
+    with pytest.raises(Trained):
+        report.reproduce(rep, seeds="10000", progress=False, resume=True)
+    assert seen[-1].scenario == "arterial-3-v0" and seen[-1].episodes == stored.episodes
+    with pytest.raises(ConfigurationError, match="scenario='arterial-3-v0' \\(given 'douglas-70th-v0'\\)"):
+        report.reproduce(rep, scenario="douglas-70th-v0", seeds="10000", progress=False, resume=True)
+    assert len(seen) == 2
 
 
 def test_a_resume_without_its_replay_buffer_says_it_starts_empty(trained, tmp_path, capsys):
