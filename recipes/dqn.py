@@ -280,23 +280,44 @@ def checkpoint_config(path: Path) -> DQNConfig:
     return _stored_config(load_checkpoint(path), path)
 
 
-def seeds_used(config: DQNConfig, next_episode: int | None = None) -> set[int]:
-    """The demand seeds a run of ``config`` trains and validates on: episode ``k``'s
-    ``seed * 1000003 + k`` for each ``k`` below ``next_episode`` (the first episode index no batch
-    had reached when its checkpoint was saved) and the one further episode per collector worker it
-    may have begun; without ``next_episode``, every index its workers could reach in ``episodes``
-    episodes (one worker may run ahead of the others). When it validates, also
-    :data:`VALIDATION_SEEDS`."""
-    workers = max(config.collector_workers, 1)
-    end = workers * (config.episodes + 2) if next_episode is None else next_episode + workers
-    used = set(range(_seed_base(config), _seed_base(config) + end))
-    return used | (set(parse_seeds(VALIDATION_SEEDS)) if config.validate_every else set())
+def seeds_used(config: DQNConfig, resume: Path | None = None) -> set[int]:
+    """The demand seeds a run of ``config`` trains and validates on until it has ``config.episodes``
+    episodes: from the start, or resuming the run in the folder ``resume`` (with its own
+    configuration but the episodes). Training episode ``k`` runs seed ``seed * 1000003 + k``; the
+    collector workers run at their own pace (one may run ahead of the others), so every index of
+    which one could deliver frames counts. When it validates, also :data:`VALIDATION_SEEDS`."""
+    if resume is None:
+        return _seeds_from(config, {"episodes": 0, "next_episode": 0})
+    state = load_checkpoint(resume / "checkpoint.pt")
+    stored = _stored_config(state, resume / "checkpoint.pt")
+    return _seeds_from(dataclasses.replace(stored, episodes=config.episodes), state["counters"])
 
 
 def checkpoint_seeds(path: Path) -> set[int]:
     """:func:`seeds_used` by the training of the checkpoint at ``path``, as far as it had gone."""
     state = load_checkpoint(path)
-    return seeds_used(_stored_config(state, path), state["counters"].get("next_episode"))
+    counters = state["counters"]
+    return _seeds_from(
+        dataclasses.replace(_stored_config(state, path), episodes=counters["episodes"]), counters
+    )
+
+
+def _seeds_from(config: DQNConfig, counters: dict[str, typing.Any]) -> set[int]:
+    """The seeds of the episodes from a checkpoint with ``counters`` until ``config.episodes``: its
+    workers start at the first index no batch had reached, worker ``j`` at that plus ``j``, each
+    stepping by the number of workers, and deliver frames of at most the episodes still to run and
+    the one each has under way."""
+    workers = max(config.collector_workers, 1)
+    end = _next_episode(counters, workers) + workers * (max(config.episodes - counters["episodes"], 0) + 1)
+    used = set(range(_seed_base(config), _seed_base(config) + end))
+    return used | (set(parse_seeds(VALIDATION_SEEDS)) if config.validate_every else set())
+
+
+def _next_episode(counters: dict[str, typing.Any], workers: int) -> int:
+    """The first episode index no collected batch had reached when ``counters`` were saved. A
+    checkpoint from before it was kept gives an index no worker could have reached: its workers
+    started from the count of finished episodes, each stepping by the number of workers."""
+    return counters.get("next_episode", workers * (counters["episodes"] + 1))
 
 
 def _seed_base(config: DQNConfig) -> int:
@@ -422,7 +443,8 @@ def train(config: DQNConfig, out: Path, resume: bool = False, progress: bool = T
         loss.load_state_dict(state["loss"])
         optimiser.load_state_dict(state["optimiser"])
         greedy.load_state_dict(state["exploration"])
-        counters = {**counters, "next_episode": state["counters"]["episodes"], **state["counters"]}
+        counters = {**counters, **state["counters"]}
+        counters["next_episode"] = _next_episode(state["counters"], max(config.collector_workers, 1))
         target_updater.counter = counters["updates"] % config.target_update  # its phase, as if never stopped
         _restore_replay(buffer, replay_path, config.scenario, counters["frames"])
 
@@ -473,10 +495,12 @@ def train(config: DQNConfig, out: Path, resume: bool = False, progress: bool = T
     try:
         for batch in collector:
             batch = batch.reshape(-1)
+            # before the buffer takes its frames: a checkpoint saved between the two never has the
+            # frames of an episode it counts as not reached
+            counters["next_episode"] = max(counters["next_episode"], int(batch["episode"].max()) + 1)
             per_agent = batch_decisions(batch, open_tails, config)
             buffer.extend(torch.cat([n_step_returns(t, config.n_step, config.gamma) for t in per_agent]))
             counters["frames"] += batch.numel()
-            counters["next_episode"] = max(counters["next_episode"], int(batch["episode"].max()) + 1)
             greedy.step(batch.numel())
             if len(buffer) >= config.replay_start:
                 updates_due += batch.numel() * config.updates_per_frame

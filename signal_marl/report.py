@@ -138,7 +138,7 @@ def reproduce(
         scenario = scenario or "douglas-70th-v0"
         overrides = {"scenario": scenario} | ({"episodes": episodes} if episodes is not None else {})
         config = recipe.make_config(preset or "default", **overrides)
-        _refuse_seeds_used(seed_list, recipe.seeds_used(config))
+        _refuse_seeds_used(seed_list, recipe.seeds_used(config, out / "training" if resume else None))
         start = time.perf_counter()
         checkpoint = recipe.train(config, out / "training", resume=resume, progress=progress)
         stages["training, resumed" if resume else "training"] = time.perf_counter() - start

@@ -978,12 +978,22 @@ def test_reproduce_refuses_bad_evaluation_settings_before_it_trains(trained, tmp
             report.reproduce(tmp_path / "rep", checkpoint=checkpoint, seeds=seeds, progress=False)
     recipe = load_recipe()
     # before training: three episodes that two workers may share unevenly (one running all three
-    # and beginning a fourth, its indices 0, 2, 4, 6, the other beginning 1), and the validation seed
+    # and delivering frames of a fourth, its indices 0, 2, 4, 6, the other of 1), and the validation seed
     base = 1_000_003
-    assert recipe.seeds_used(recipe.make_config("default", seed=1, episodes=3)) == {
-        *range(base, base + 10),
-        20000,
-    }
+    three = recipe.make_config("default", seed=1, episodes=3)
+    assert recipe.seeds_used(three) == {*range(base, base + 8), 20000}
+    # resuming a run (one worker, in process) to 5 episodes from a checkpoint of 2 that had reached
+    # index 2: indices 2, 3, 4 and the one under way at the end, 5; a checkpoint from before the
+    # index was kept counts from 1 * (2 + 1) = 3 on
+    state = load_checkpoint(checkpoint)
+    state["counters"] = {**state["counters"], "episodes": 2, "next_episode": 2}
+    (tmp_path / "run").mkdir()
+    save_checkpoint(tmp_path / "run" / "checkpoint.pt", state)
+    five = recipe.make_config("default", episodes=5, seed=7)  # the run's seed (0) is the one taken
+    assert recipe.seeds_used(five, tmp_path / "run") == {*range(6), 20000}
+    del state["counters"]["next_episode"]
+    save_checkpoint(tmp_path / "run" / "checkpoint.pt", state)
+    assert recipe.seeds_used(five, tmp_path / "run") == {*range(7), 20000}
     # once trained: the indices its batches reached and one more per worker (the fixture: one in process)
     assert recipe.checkpoint_seeds(checkpoint) == {*range(reached + 1), 20000}
     assert not (tmp_path / "rep").exists()
