@@ -166,11 +166,14 @@ def load_checkpoint(path: Path, scenario_id: str | None = None) -> dict[str, Any
 
 
 def policy_from_checkpoint(payload: Mapping[str, Any]) -> TensorDictSequential:
-    """The greedy policy stored in a checkpoint."""
-    policy = build_policy(
-        payload["obs_dim"], payload["hidden"], None, payload["config"].get("dueling", False),
-        payload.get("symmetries"),
-    )  # fmt: skip
+    """The greedy policy stored in a checkpoint. The caller's random numbers are left alone: the
+    layers' initial weights, which the stored ones replace, are drawn from a forked generator (a
+    validation during training would otherwise change the minibatches that follow it)."""
+    with torch.random.fork_rng(devices=[]):
+        policy = build_policy(
+            payload["obs_dim"], payload["hidden"], None, payload["config"].get("dueling", False),
+            payload.get("symmetries"),
+        )  # fmt: skip
     policy.load_state_dict(payload["policy"])
     return policy.eval()
 

@@ -655,7 +655,11 @@ def test_with_collector_workers_the_validation_runs_in_the_learner(monkeypatch, 
 
 
 def test_the_same_seed_gives_the_same_losses(trained, tmp_path):
-    recipe, out, _ = trained
+    recipe, out, checkpoint = trained
+    state = torch.get_rng_state()
+    DQNController(checkpoint)  # as a validation loads it: the learner's random numbers are untouched
+    assert torch.equal(torch.get_rng_state(), state)
+    # so the fixture's run, validated after every episode, learns as one that never validates
     recipe.train(tiny_config(recipe), tmp_path, progress=False)
     first, again = rows(out / "training.csv"), rows(tmp_path / "training.csv")
     assert [r["loss"] for r in first] == [r["loss"] for r in again]
