@@ -11,6 +11,7 @@ import signal
 import subprocess
 import sys
 import time
+import types
 from pathlib import Path
 
 import numpy as np
@@ -783,9 +784,24 @@ def test_resume_continues_with_identical_counters_and_weights(trained, tmp_path,
     assert steps == [before["counters"]["updates"], after["counters"]["updates"]] and steps[1] > steps[0]
 
 
-def test_a_resume_after_a_hard_kill_redoes_the_episodes_its_checkpoint_lacks(trained, tmp_path):
+def test_a_resume_after_a_hard_kill_redoes_the_episodes_its_checkpoint_lacks(trained, tmp_path, monkeypatch):
     recipe, out, _ = trained
     copy = copy_run(out, tmp_path / "run")
+    writers = []  # TensorBoard, installed or not: a stand-in records how the writer is opened
+
+    class SummaryWriter:
+        def __init__(self, log_dir, purge_step=None):
+            writers.append((log_dir, purge_step))
+
+        def add_scalar(self, *args):
+            pass
+
+        def close(self):
+            writers.append("closed")
+
+    monkeypatch.setitem(
+        sys.modules, "torch.utils.tensorboard", types.SimpleNamespace(SummaryWriter=SummaryWriter)
+    )
     logged = (copy / "training.csv").read_text()
     with open(copy / "training.csv", "a") as handle:  # killed after logging episodes 3 and 4, unsaved
         handle.write("3,9999,1,-1,1,1,0.1,1,,1\n4,9999,1,-1,1,1,0.1,1,,1\n")
@@ -794,6 +810,10 @@ def test_a_resume_after_a_hard_kill_redoes_the_episodes_its_checkpoint_lacks(tra
     assert [int(r["episode"]) for r in log] == [1, 2, 3] and log[2]["frames"] != "9999"
     assert (copy / "training.csv").read_text().startswith(logged)
     assert recipe.load_checkpoint(copy / "checkpoint.pt")["counters"]["episodes"] == 3
+    assert writers == [
+        (str(copy / "tensorboard"), 3),
+        "closed",
+    ]  # its logs of episode 3 on are purged there too
 
 
 def test_a_new_best_policy_is_saved_with_a_checkpoint(tmp_path, monkeypatch):
