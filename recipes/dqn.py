@@ -457,7 +457,7 @@ def train(config: DQNConfig, out: Path, resume: bool = False, progress: bool = T
             csv.writer(handle).writerow(fields)
     else:  # after a hard kill the log may hold episodes past the checkpoint: the resumed run redoes them
         _trim_log(log_path, counters["episodes"])
-    board = _tensorboard(out, counters["episodes"] + 1)
+    board = _tensorboard(out, counters["episodes"] if state is not None else None)
 
     def save(path: Path = checkpoint_path, **counted: int) -> None:
         if path == checkpoint_path:  # the buffer, by its frame count: a resume takes the one that matches
@@ -842,15 +842,16 @@ def _episode_stats(batch, running: dict[int, dict], reward_scale: float) -> list
     return finished
 
 
-def _tensorboard(out: Path, first_episode: int):
-    """A TensorBoard writer into ``OUT/tensorboard`` (``None`` without TensorBoard) whose episodes
-    start at ``first_episode``: a resumed run's own logs of that episode on (written after its
-    checkpoint, before a hard kill) are purged, as its ``training.csv`` is trimmed."""
+def _tensorboard(out: Path, resumed_from: int | None):
+    """A TensorBoard writer into ``OUT/tensorboard`` (``None`` without TensorBoard). A run resumed
+    after ``resumed_from`` episodes purges its own logs of the episodes after those (written past its
+    checkpoint, before a hard kill), as its ``training.csv`` is trimmed."""
     try:
         from torch.utils.tensorboard import SummaryWriter
     except ImportError:
         return None
-    return SummaryWriter(str(out / "tensorboard"), purge_step=first_episode if first_episode > 1 else None)
+    purge = None if resumed_from is None else resumed_from + 1
+    return SummaryWriter(str(out / "tensorboard"), purge_step=purge)
 
 
 def plot_training_curve(log_path: Path, png_path: Path, title: str, reward: str = "paper") -> Path:
