@@ -544,10 +544,10 @@ def train(config: DQNConfig, out: Path, resume: bool = False, progress: bool = T
         )
         raise
     finally:
-        collector.shutdown()
-        bar.close()
         if board is not None:
             board.close()  # its last events are written now, not at the writer's next flush
+        bar.close()
+        collector.shutdown()
     if counters["episodes"] % config.checkpoint_every:  # else the last episode's periodic save holds this
         save()
     draw_training_curve(config, out)

@@ -787,14 +787,14 @@ def test_resume_continues_with_identical_counters_and_weights(trained, tmp_path,
 def test_a_resume_after_a_hard_kill_redoes_the_episodes_its_checkpoint_lacks(trained, tmp_path, monkeypatch):
     recipe, out, _ = trained
     copy = copy_run(out, tmp_path / "run")
-    writers = []  # TensorBoard, installed or not: a stand-in records how the writer is opened
+    writers, steps = [], set()  # TensorBoard, installed or not: a stand-in records its use
 
     class SummaryWriter:
         def __init__(self, log_dir, purge_step=None):
             writers.append((log_dir, purge_step))
 
-        def add_scalar(self, *args):
-            pass
+        def add_scalar(self, tag, value, step):
+            steps.add(step)
 
         def close(self):
             writers.append("closed")
@@ -810,10 +810,10 @@ def test_a_resume_after_a_hard_kill_redoes_the_episodes_its_checkpoint_lacks(tra
     assert [int(r["episode"]) for r in log] == [1, 2, 3] and log[2]["frames"] != "9999"
     assert (copy / "training.csv").read_text().startswith(logged)
     assert recipe.load_checkpoint(copy / "checkpoint.pt")["counters"]["episodes"] == 3
-    assert writers == [
-        (str(copy / "tensorboard"), 3),
-        "closed",
-    ]  # its logs of episode 3 on are purged there too
+    # its logs of episode 3 on are purged, at the steps it logs them at: the episodes' numbers
+    assert writers == [(str(copy / "tensorboard"), 3), "closed"] and steps == {3}
+    recipe._tensorboard(tmp_path / "fresh", None)  # a run from the start purges nothing
+    assert writers[-1] == (str(tmp_path / "fresh" / "tensorboard"), None)
 
 
 def test_a_new_best_policy_is_saved_with_a_checkpoint(tmp_path, monkeypatch):
