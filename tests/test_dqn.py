@@ -69,17 +69,12 @@ def test_torchrl_env_and_pettingzoo_env_give_identical_trajectories():
         assert r1 == pytest.approx(r2, rel=1e-6)
 
 
-@pytest.mark.parametrize("time_discount", [False, True])
-def test_td_target_discounts_by_simulated_time(time_discount):
-    recipe = load_recipe()
-    config = recipe.make_config("default", time_discount=time_discount, gamma=0.9)
-    policy = signal_marl.dqn.build_policy(3, (4,), None)
-    loss, _ = recipe.make_loss(policy, config)
-    obs, next_obs = torch.tensor([[[1.0, 0.0, 2.0]]] * 2), torch.tensor([[[0.5, 1.0, 0.0]]] * 2)
-    duration = torch.tensor([[[3.0]], [[15.0]]])  # a keep step and a change step
-    sample = TensorDict(
-        {GROUP: {"observation": obs, "action": torch.zeros(2, 1, dtype=torch.long),
-                 "action_mask": torch.ones(2, 1, 2, dtype=torch.bool)},
+def keep_and_change_sample(recipe, config, obs, action, next_obs) -> TensorDict:
+    """Two one-agent transitions for the loss: a 3 s keep with reward -1 and a 15 s change with
+    reward -5, neither ending the episode, discounted as ``config`` says."""
+    duration = torch.tensor([[[3.0]], [[15.0]]])
+    return TensorDict(
+        {GROUP: {"observation": obs, "action": action, "action_mask": torch.ones(2, 1, 2, dtype=torch.bool)},
          "next": {GROUP: {"observation": next_obs, "action_mask": torch.ones(2, 1, 2, dtype=torch.bool),
                           "reward": torch.tensor([[[-1.0]], [[-5.0]]]),
                           "done": torch.zeros(2, 1, 1, dtype=torch.bool),
@@ -87,6 +82,16 @@ def test_td_target_discounts_by_simulated_time(time_discount):
                           "steps_to_next_obs": recipe.discount_steps(duration, config)}}},
         batch_size=[2],
     )  # fmt: skip
+
+
+@pytest.mark.parametrize("time_discount", [False, True])
+def test_td_target_discounts_by_simulated_time(time_discount):
+    recipe = load_recipe()
+    config = recipe.make_config("default", time_discount=time_discount, gamma=0.9)
+    policy = signal_marl.dqn.build_policy(3, (4,), None)
+    loss, _ = recipe.make_loss(policy, config)
+    obs, next_obs = torch.tensor([[[1.0, 0.0, 2.0]]] * 2), torch.tensor([[[0.5, 1.0, 0.0]]] * 2)
+    sample = keep_and_change_sample(recipe, config, obs, torch.zeros(2, 1, dtype=torch.long), next_obs)
     with torch.no_grad():
         q_next = policy[0].module(next_obs)  # target net = online net before any update
         q_next_best = q_next.gather(-1, policy[0].module(next_obs).argmax(-1, keepdim=True))
@@ -108,17 +113,7 @@ def test_double_dqn_loss_values_the_online_networks_choice_with_the_target_netwo
     loss, _ = recipe.make_loss(policy, config)
     obs = torch.tensor([[[1.0, 0.0, 2.0]], [[0.2, 1.0, 0.3]]])
     next_obs = torch.tensor([[[0.5, 1.0, 0.0]], [[1.0, 0.5, 2.0]]])
-    duration = torch.tensor([[[3.0]], [[15.0]]])  # a keep step and a change step
-    sample = TensorDict(
-        {GROUP: {"observation": obs, "action": torch.tensor([[0], [1]]),
-                 "action_mask": torch.ones(2, 1, 2, dtype=torch.bool)},
-         "next": {GROUP: {"observation": next_obs, "action_mask": torch.ones(2, 1, 2, dtype=torch.bool),
-                          "reward": torch.tensor([[[-1.0]], [[-5.0]]]),
-                          "done": torch.zeros(2, 1, 1, dtype=torch.bool),
-                          "terminated": torch.zeros(2, 1, 1, dtype=torch.bool),
-                          "steps_to_next_obs": recipe.discount_steps(duration, config)}}},
-        batch_size=[2],
-    )  # fmt: skip
+    sample = keep_and_change_sample(recipe, config, obs, torch.tensor([[0], [1]]), next_obs)
     net = policy[0].module
     with torch.no_grad():
         for key, value in loss.target_value_network_params.items(True, True):
