@@ -18,6 +18,7 @@ import contextlib
 import csv
 import dataclasses
 import functools
+import io
 import json
 import math
 import shutil
@@ -41,6 +42,7 @@ from torchrl.objectives import DQNLoss, HardUpdate
 from tqdm.auto import tqdm
 
 import signal_marl
+from signal_marl.cache import atomic_write_text
 from signal_marl.demand import TRAIN, TRAIN_HOURS
 from signal_marl.dqn import GROUP, build_policy, load_checkpoint, observation_scale, save_checkpoint
 from signal_marl.errors import closest_hint
@@ -807,10 +809,9 @@ def _trim_log(log_path: Path, episodes: int) -> None:
         header, *rows = list(csv.reader(handle))
     kept = [row for row in rows if row and int(row[0]) <= episodes]
     if len(kept) < len(rows):
-        partial = log_path.with_suffix(".csv.partial")
-        with open(partial, "w", newline="") as handle:
-            csv.writer(handle).writerows([header, *kept])
-        partial.replace(log_path)
+        text = io.StringIO(newline="")
+        csv.writer(text).writerows([header, *kept])
+        atomic_write_text(log_path, text.getvalue())
 
 
 def _episode_stats(batch, running: dict[int, dict], reward_scale: float) -> list[dict]:
