@@ -358,10 +358,11 @@ def run_one(controller: Controller, scenario_id: str, period: str, seed: int) ->
                 for g in env.green_log
             ]  # fmt: skip
             num_agents = len(env.possible_agents)
-            queued_s = sum(int(log.sum()) for log in env.queue_log.values())  # every second from t = 0
+            queue_log = env.queue_log  # built from the per-second records at each read: read once
+            queued_s = sum(int(log.sum()) for log in queue_log.values())  # every second from t = 0
             queue_seconds = [
                 {**label, "agent": agent, "group": group, "queue_veh": queue, "seconds": seconds}
-                for agent, log in env.queue_log.items()
+                for agent, log in queue_log.items()
                 for group, members in lanes_of_group[agent].items()
                 for queue, seconds in enumerate(np.bincount(log[:, members].sum(axis=1)).tolist())
                 if seconds
