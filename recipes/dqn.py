@@ -46,7 +46,7 @@ from signal_marl.cache import atomic_write_text
 from signal_marl.demand import TRAIN, TRAIN_HOURS
 from signal_marl.dqn import GROUP, build_policy, load_checkpoint, observation_scale, save_checkpoint
 from signal_marl.errors import closest_hint
-from signal_marl.evaluation import mean_or_nan, parse_seeds
+from signal_marl.evaluation import checked_periods, checked_seeds, mean_or_nan
 from signal_marl.observation import mirror_symmetries, reads_presence
 from signal_marl.torchrl_env import training_env
 
@@ -106,8 +106,13 @@ class DQNConfig:
     (``Timings.max_out``): the agent's keep is masked there, in training and in evaluation."""
     checkpoint_every: int = 10
     validate_every: int = 0
-    """Every so many episodes, evaluate the greedy policy on the real periods (seeds
-    :data:`VALIDATION_SEEDS`) and keep the best one as ``best.pt`` (0: never; the last one is used)."""
+    """Every so many episodes, evaluate the greedy policy on the real periods and keep the best one as
+    ``best.pt`` (0: never; the last one is used)."""
+    validation_seeds: tuple[int, ...] = (20000,)
+    """The validation's demand seeds, neither the run's training seeds nor ``signal-marl reproduce``'s
+    evaluation ones; the mean delay over them and the periods picks ``best.pt``."""
+    validation_periods: tuple[str, ...] = ("all",)
+    """The scenario's periods the validation runs (``("all",)``: every one)."""
     preset: str = "paper"
 
     def __post_init__(self) -> None:
@@ -157,6 +162,20 @@ class DQNConfig:
             )
         if self.preset not in PRESETS:
             raise ValueError(f"unknown preset {self.preset!r}; valid: {sorted(PRESETS)}")
+        try:
+            checked_periods(self.validation_periods, self.scenario)
+        except signal_marl.ConfigurationError as error:
+            raise ValueError(f"validation_periods: {error}") from None
+        try:
+            validation = checked_seeds(self.validation_seeds)
+        except signal_marl.ConfigurationError as error:
+            raise ValueError(f"validation_seeds: {error}") from None
+        training = range(_seed_base(self), _seed_base(self) + _most_episode_indices(self))
+        if self.validate_every and any(seed in training for seed in validation):
+            raise ValueError(
+                f"validation_seeds {list(self.validation_seeds)} overlap the run's training seeds "
+                f"({training.start}-{training.stop - 1} for seed {self.seed}): choose others"
+            )
 
 
 LOSS_FUNCTIONS = ("l1", "l2", "smooth_l1")
@@ -182,9 +201,6 @@ def _is_instance(value: object, hint: object) -> bool:
         return isinstance(value, int) and not isinstance(value, bool)
     return isinstance(value, hint)
 
-
-VALIDATION_SEEDS = "20000"
-"""Seeds of the validation runs: neither training seeds nor ``signal-marl reproduce``'s evaluation ones."""
 
 REPLAY_KEYS = [
     (GROUP, "observation"), (GROUP, "action"), (GROUP, "action_mask"), ("next", GROUP, "observation"),
@@ -287,9 +303,9 @@ def seeds_used(config: DQNConfig, resume: Path | None = None) -> set[int]:
     episodes: from the start, or resuming the run in the folder ``resume`` (with its own
     configuration but the episodes). Training episode ``k`` runs seed ``seed * 1000003 + k``; the
     collector workers run at their own pace (one may run ahead of the others), so every index of
-    which one could deliver frames counts. When it validates, also :data:`VALIDATION_SEEDS`."""
+    which one could deliver frames counts. When it validates, also its ``validation_seeds``."""
     if resume is None:
-        return _seeds_from(config, {"episodes": 0, "next_episode": 0})
+        return _seeds_from(config, None)
     state = load_checkpoint(resume / "checkpoint.pt")
     stored = _stored_config(state, resume / "checkpoint.pt")
     return _seeds_from(dataclasses.replace(stored, episodes=config.episodes), state["counters"])
@@ -304,15 +320,22 @@ def checkpoint_seeds(path: Path) -> set[int]:
     )
 
 
-def _seeds_from(config: DQNConfig, counters: dict[str, typing.Any]) -> set[int]:
+def _seeds_from(config: DQNConfig, counters: dict[str, typing.Any] | None) -> set[int]:
     """The seeds of the episodes from a checkpoint with ``counters`` until ``config.episodes``: its
     workers start at the first index no batch had reached, worker ``j`` at that plus ``j``, each
     stepping by the number of workers, and deliver frames of at most the episodes still to run and
     the one each has under way."""
-    workers = max(config.collector_workers, 1)
-    end = _next_episode(counters, workers) + workers * (max(config.episodes - counters["episodes"], 0) + 1)
+    end = _most_episode_indices(config, counters)
     used = set(range(_seed_base(config), _seed_base(config) + end))
-    return used | (set(parse_seeds(VALIDATION_SEEDS)) if config.validate_every else set())
+    return used | (set(config.validation_seeds) if config.validate_every else set())
+
+
+def _most_episode_indices(config: DQNConfig, counters: dict[str, typing.Any] | None = None) -> int:
+    """One past the highest episode index a run of ``config`` could reach from a checkpoint with
+    ``counters`` (``None``: from the start) until it has ``config.episodes`` episodes."""
+    counters = counters or {"episodes": 0, "next_episode": 0}
+    workers = max(config.collector_workers, 1)
+    return _next_episode(counters, workers) + workers * (max(config.episodes - counters["episodes"], 0) + 1)
 
 
 def _next_episode(counters: dict[str, typing.Any], workers: int) -> int:
@@ -518,7 +541,7 @@ def train(config: DQNConfig, out: Path, resume: bool = False, progress: bool = T
                 new_best = False
                 if config.validate_every and number % config.validate_every == 0:
                     in_process = bool(config.collector_workers)  # no simulation runs in this process
-                    validation = validate(save, out, config.scenario, in_process)
+                    validation = validate(save, out, config, in_process)
                     if validation < counters["best_validation_delay_s"]:
                         counters["best_validation_delay_s"] = validation
                         save(best_path, episodes=number)
@@ -562,7 +585,12 @@ def draw_training_curve(config: DQNConfig, out: Path) -> Path:
     demand = (f"random demand U({low:g}, {high:g}) veh/h per approach" if config.demand == "train"
               else "the volume table's hours, each approach scaled by U(0.75, 1.25)")  # fmt: skip
     title = f"DQN training ({config.preset} preset) on {demand}"
-    return plot_training_curve(out / "training.csv", out / "training_curve.png", title, config.reward)
+    validated_on = f"seed(s) {', '.join(map(str, config.validation_seeds))}"
+    if list(config.validation_periods) != ["all"]:
+        validated_on += f" of {', '.join(config.validation_periods)}"
+    return plot_training_curve(
+        out / "training.csv", out / "training_curve.png", title, config.reward, validated_on
+    )
 
 
 def decision_transitions(batch: TensorDictBase) -> list[TensorDictBase]:
@@ -709,17 +737,17 @@ def _restore_replay(buffer: ReplayBuffer, path: Path, scenario: str, frames: int
           file=sys.stderr)  # fmt: skip
 
 
-def validate(save: Callable[[Path], None], out: Path, scenario: str, in_process: bool) -> float:
-    """Mean delay per vehicle (s) of the current greedy policy over the scenario's periods.
+def validate(save: Callable[[Path], None], out: Path, config: DQNConfig, in_process: bool) -> float:
+    """Mean delay per vehicle (s) of the current greedy policy over the validation's periods and seeds.
 
     ``in_process`` runs them in this process, which is free of SUMO when the collector's environments
     run in workers of their own; starting a worker costs about 4 s, most of a validation's time."""
     candidate = out / "validation.pt"
     save(candidate)
     try:
-        result = signal_marl.evaluate("dqn", scenario, periods="all", seeds=VALIDATION_SEEDS,
-                                      workers=0 if in_process else 1, progress=False,
-                                      checkpoint=candidate)  # fmt: skip
+        result = signal_marl.evaluate("dqn", config.scenario, periods=config.validation_periods,
+                                      seeds=config.validation_seeds, workers=0 if in_process else 1,
+                                      progress=False, checkpoint=candidate)  # fmt: skip
     finally:
         candidate.unlink()
     if result.failures:
@@ -855,9 +883,12 @@ def _tensorboard(out: Path, resumed_from: int | None):
     return SummaryWriter(str(out / "tensorboard"), purge_step=purge)
 
 
-def plot_training_curve(log_path: Path, png_path: Path, title: str, reward: str = "paper") -> Path:
+def plot_training_curve(
+    log_path: Path, png_path: Path, title: str, reward: str = "paper", validated_on: str = ""
+) -> Path:
     """Episode return and mean queue against episodes (with a 20-episode moving average), and the
-    validation delay when the run validated (collapsed policies marked at the top edge)."""
+    validation delay when the run validated (collapsed policies marked at the top edge; its axis
+    names ``validated_on``, the validation's seeds and periods)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -900,7 +931,7 @@ def plot_training_curve(log_path: Path, png_path: Path, title: str, reward: str 
         if found:
             ax.plot(episodes[best], validation[best], "*", color="C3", ms=14, label="kept (best.pt)")
         ax.set_ylim(0.97 * low, 1.15 * top)  # room for the legend above the top edge
-        ax.set_ylabel(f"validation mean delay (s), seeds {VALIDATION_SEEDS}")
+        ax.set_ylabel(f"validation mean delay (s){', ' if validated_on else ''}{validated_on}")
         ax.legend(loc="upper center", ncols=3, fontsize="small")
     for ax in axes:
         ax.set_xlabel("training episode (1 simulated hour each)")

@@ -36,6 +36,7 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from multiprocessing import get_context
+from multiprocessing.queues import SimpleQueue
 from pathlib import Path
 from typing import Any
 
@@ -103,6 +104,27 @@ def checked_seeds(seeds: str | Iterable[int]) -> list[int]:
         chosen = sorted({int(seed) for seed in chosen})
     if not chosen:
         raise ConfigurationError("no seeds to evaluate")
+    return chosen
+
+
+def checked_periods(periods: str | Sequence[str], scenario: str) -> list[str]:
+    """Periods of ``scenario`` by name (``"all"``, alone: every one of them) -> a list of distinct
+    periods; an unknown or repeated name, or none at all, is refused."""
+    valid = spec(scenario).periods
+    chosen = [periods] if isinstance(periods, str) else list(periods)
+    if not chosen:
+        raise ConfigurationError(f"no period to evaluate: name one or more of {[*valid, 'all']}")
+    if chosen == ["all"]:
+        return list(valid)
+    for period in chosen:
+        if period == "all":
+            raise ConfigurationError(
+                f"'all' stands for every period of {scenario}: give it alone, not among {chosen}"
+            )
+        if period not in valid:
+            raise ConfigurationError(f"unknown period {period!r} for {scenario}; valid: {[*valid, 'all']}")
+    if len(set(chosen)) < len(chosen):
+        raise ConfigurationError(f"a period is given more than once: {chosen}; give each once")
     return chosen
 
 
@@ -254,8 +276,7 @@ def _run_in_pool(jobs: list[tuple], count: int) -> Iterator[tuple[tuple, RunReco
                     futures = {pool.submit(_run_in_worker, key, *jobs[key]): key for key in batch}
                 for future in as_completed(futures):
                     key = futures[future]
-                    while not began.empty():  # drained as runs end: a full pipe would stall the workers
-                        started.add(began.get())
+                    started |= _drained(began)  # as runs end: a full pipe would stall the workers
                     try:
                         record = future.result()
                     except BrokenProcessPool:
@@ -270,8 +291,7 @@ def _run_in_pool(jobs: list[tuple], count: int) -> Iterator[tuple[tuple, RunReco
             except BaseException:  # Ctrl-C or SIGTERM: stop now, not once the queued runs are done
                 _stop_workers(pool)
                 raise
-        while not began.empty():
-            started.add(began.get())
+        started |= _drained(began)
         anything_began = anything_began or bool(started)
         if not broken:
             continue
@@ -282,6 +302,14 @@ def _run_in_pool(jobs: list[tuple], count: int) -> Iterator[tuple[tuple, RunReco
             yield jobs[key], None, error
         alone += retried_alone
         queued = requeued + queued
+
+
+def _drained(queue: SimpleQueue) -> set[int]:
+    """Everything ``queue`` holds now, taken out of it."""
+    taken = set()
+    while not queue.empty():
+        taken.add(queue.get())
+    return taken
 
 
 def _after_a_broken_pool(
@@ -525,28 +553,10 @@ def evaluate(
     pickled run in this process. Workers start by importing the main module: a script calls this
     under ``if __name__ == "__main__":``.
     """
-    scenario_spec = spec(scenario)
+    period_list = checked_periods(periods, scenario)  # an unknown scenario is refused here first
     resolved = resolve_controllers(controllers, checkpoint, scenario)
     if not resolved:
         raise ConfigurationError("no controller to evaluate: name one or more, or 'all' for the baselines")
-    period_list = [periods] if isinstance(periods, str) else list(periods)
-    if not period_list:
-        raise ConfigurationError(
-            f"no period to evaluate: name one or more of {[*scenario_spec.periods, 'all']}"
-        )
-    if period_list == ["all"]:
-        period_list = list(scenario_spec.periods)
-    for period in period_list:
-        if period == "all":
-            raise ConfigurationError(
-                f"'all' stands for every period of {scenario}: give it alone, not among {period_list}"
-            )
-        if period not in scenario_spec.periods:
-            raise ConfigurationError(
-                f"unknown period {period!r} for {scenario}; valid: {[*scenario_spec.periods, 'all']}"
-            )
-    if len(set(period_list)) < len(period_list):
-        raise ConfigurationError(f"a period is given more than once: {period_list}; give each once")
     seed_list = checked_seeds(seeds)
     check_workers(workers)
     out = Path(out_dir) if out_dir is not None else None

@@ -536,8 +536,11 @@ def test_training_curve_reads_good_validations_beside_a_collapse(tmp_path, monke
 
 
 def tiny_config(recipe, **overrides):
+    """Two episodes of the default preset, learning early, collected in process, uncompiled (the
+    fixture's run is compiled), validating on the morning alone."""
     base = {"episodes": 2, "replay_start": 200, "frames_per_batch": 64, "collector_workers": 0,
-            "checkpoint_every": 1, "eps_steps": 500}  # fmt: skip
+            "checkpoint_every": 1, "eps_steps": 500, "compile": False,
+            "validation_periods": ("morning",)}  # fmt: skip
     return recipe.make_config("default", **{**base, **overrides})
 
 
@@ -556,14 +559,25 @@ def rows(path: Path) -> list[dict]:
 
 @pytest.fixture(scope="module")
 def trained(tmp_path_factory):
+    """A compiled tiny run validated after each episode, checkpointed only with a new best policy and
+    at its end: the recipe, its folder, the policy it returned and its saves (file name, episodes)."""
     recipe = load_recipe()
     out = tmp_path_factory.mktemp("dqn")
-    checkpoint = recipe.train(tiny_config(recipe, validate_every=1), out, progress=False)
-    return recipe, out, checkpoint
+    saves, save = [], recipe.save_checkpoint
+
+    def recorded(path, payload):
+        saves.append((Path(path).name, payload.get("counters", {}).get("episodes")))
+        save(path, payload)
+
+    config = tiny_config(recipe, validate_every=1, checkpoint_every=10, compile=True)
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(recipe, "save_checkpoint", recorded)
+        checkpoint = recipe.train(config, out, progress=False)
+    return recipe, out, checkpoint, saves
 
 
 def test_a_tiny_run_writes_a_checkpoint_that_loads_and_evaluates(trained):
-    _, out, checkpoint = trained
+    _, out, checkpoint, _ = trained
     payload = load_checkpoint(out / "checkpoint.pt", "douglas-70th-v0")
     assert payload["counters"]["episodes"] == 2
     assert payload["counters"]["updates"] > 0
@@ -584,7 +598,7 @@ def test_a_tiny_run_writes_a_checkpoint_that_loads_and_evaluates(trained):
 
 
 def test_cli_run_simulates_an_hour_under_a_checkpoint(trained, capsys):
-    _, _, checkpoint = trained
+    _, _, checkpoint, _ = trained
     assert main(["run", "--controller", "dqn", "--checkpoint", str(checkpoint), "--demand", "0800"]) == 0
     printed = capsys.readouterr().out
     assert "controller=dqn" in printed and "mean delay" in printed
@@ -593,7 +607,7 @@ def test_cli_run_simulates_an_hour_under_a_checkpoint(trained, capsys):
 
 
 def test_the_dqn_controller_takes_max_out_from_its_checkpoint(trained, tmp_path):
-    _, _, checkpoint = trained
+    _, _, checkpoint, _ = trained
     payload = load_checkpoint(checkpoint)
     assert DQNController(checkpoint).max_out is True  # the default preset's
     payload["config"]["max_out"] = False
@@ -607,7 +621,7 @@ def test_the_dqn_controller_takes_max_out_from_its_checkpoint(trained, tmp_path)
 def test_a_planner_over_a_checkpoint_plans_with_its_policy(trained, tmp_path):
     from signal_marl.evaluation import resolve_controllers
 
-    _, _, checkpoint = trained
+    _, _, checkpoint, _ = trained
     [planner] = resolve_controllers("clairvoyant-time-loss-over-dqn", checkpoint, "douglas-70th-v0")
     assert isinstance(planner.base, DQNController) and planner.name == "clairvoyant-time-loss-over-dqn"
     assert (planner.observation, planner.max_out) == ("extended", True)  # the default preset's
@@ -633,40 +647,42 @@ def test_a_tiny_run_trains_the_shared_policy_of_a_corridor(tmp_path):
 
 def test_with_collector_workers_the_validation_runs_in_the_learner(monkeypatch, tmp_path):
     recipe = load_recipe()
-    evaluate, workers = signal_marl.evaluate, []
+    evaluate, validations = signal_marl.evaluate, []
 
     def spied(*args, **kwargs):
-        workers.append(kwargs["workers"])
+        validations.append((kwargs["workers"], kwargs["periods"], kwargs["seeds"]))
         return evaluate(*args, **kwargs)
 
     monkeypatch.setattr(signal_marl, "evaluate", spied)
-    config = tiny_config(recipe, episodes=1, collector_workers=1, validate_every=1)
+    config = tiny_config(recipe, episodes=1, collector_workers=1, validate_every=1, validation_seeds=[20001])
     checkpoint = recipe.train(config, tmp_path, progress=False)
-    # the learner's process runs no simulation of its own, so the validation can use it
-    assert workers == [0] and checkpoint == tmp_path / "best.pt"
+    # the learner's process runs no simulation of its own, so the validation can use it; on the
+    # configuration's periods and seeds
+    assert validations == [(0, ("morning",), [20001])] and checkpoint == tmp_path / "best.pt"
     logged = float(rows(tmp_path / "training.csv")[0]["validation_delay_s"])
-    again = evaluate("dqn", "douglas-70th-v0", periods="all", seeds=recipe.VALIDATION_SEEDS, workers=0,
-                     progress=False, checkpoint=checkpoint)  # fmt: skip
-    assert logged == sum(run["mean_delay_s"] for run in again.summary) / 3
+    again = evaluate("dqn", "douglas-70th-v0", periods="morning", seeds="20001", workers=0, progress=False,
+                     checkpoint=checkpoint)  # fmt: skip
+    (run,) = again.summary  # one run: the morning's two hours
+    assert logged == run["mean_delay_s"]
 
 
 def test_the_same_seed_gives_the_same_losses(trained, tmp_path):
-    recipe, out, checkpoint = trained
+    recipe, out, checkpoint, _ = trained
     state = torch.get_rng_state()
     DQNController(checkpoint)  # as a validation loads it: the learner's random numbers are untouched
     assert torch.equal(torch.get_rng_state(), state)
     # so the fixture's run, validated after every episode, learns as one that never validates
-    recipe.train(tiny_config(recipe), tmp_path, progress=False)
+    recipe.train(tiny_config(recipe, compile=True), tmp_path, progress=False)
     first, again = rows(out / "training.csv"), rows(tmp_path / "training.csv")
     assert [r["loss"] for r in first] == [r["loss"] for r in again]
     assert [r["return"] for r in first] == [r["return"] for r in again]
     other = tmp_path / "other"
-    recipe.train(tiny_config(recipe, seed=1), other, progress=False)
+    recipe.train(tiny_config(recipe, seed=1, compile=True), other, progress=False)
     assert [r["return"] for r in rows(other / "training.csv")] != [r["return"] for r in first]
 
 
 def test_a_folder_that_holds_a_run_is_refused_without_resume(trained, capsys):
-    recipe, out, _ = trained
+    recipe, out, _, _ = trained
     before = {path.name: path.read_bytes() for path in out.iterdir() if path.is_file()}
     with pytest.raises(SystemExit) as exit_info:
         recipe.main(["--out", str(out), "--episodes", "1"])
@@ -687,7 +703,13 @@ def test_a_folder_that_holds_a_run_is_refused_without_resume(trained, capsys):
      ("demand=morning", "demand must be a training sampler"), ("eps_end=2", "need 0 <= eps_end <= eps_start"),
      ("seed=1", "seed has its own flag: use --seed 1"), ("preset=paper", "use --preset paper"),
      ("reward=speed", "unknown reward 'speed'"), ("observation=camera", "observation must be one of"),
-     ("train_range_veh_h=[900,100]", "train_range_veh_h must satisfy 0 <= low <= high")],
+     ("train_range_veh_h=[900,100]", "train_range_veh_h must satisfy 0 <= low <= high"),
+     ("validation_periods=[\"dawn\"]", "validation_periods: unknown period 'dawn' for douglas-70th-v0"),
+     ("validation_periods=[]", "validation_periods: no period to evaluate"),
+     ("validation_periods=morning", "validation_periods must be tuple[str, ...] (a JSON list)"),
+     ("validation_seeds=[]", "validation_seeds: no seeds"),
+     ("validation_seeds=[20000,-1]", "validation_seeds: seeds must be whole numbers >= 0, got -1"),
+     ("validation_seeds=[3,20000]", "validation_seeds [3, 20000] overlap the run's training seeds (0-1001")],
 )  # fmt: skip
 def test_the_recipe_refuses_a_bad_setting_in_plain_words(setting, message, capsys, tmp_path):
     with pytest.raises(SystemExit) as exit_info:
@@ -697,7 +719,7 @@ def test_the_recipe_refuses_a_bad_setting_in_plain_words(setting, message, capsy
 
 
 def test_a_resume_refuses_settings_other_than_the_runs_own(trained, tmp_path, capsys):
-    recipe, out, _ = trained
+    recipe, out, _, _ = trained
     copy = copy_run(out, tmp_path / "run")
     before = {path.name: path.read_bytes() for path in copy.iterdir()}
     for flags, named in [
@@ -744,7 +766,7 @@ def test_a_bare_word_setting_is_a_string():
 
 
 def test_resume_continues_with_identical_counters_and_weights(trained, tmp_path, monkeypatch):
-    recipe, out, _ = trained
+    recipe, out, _, _ = trained
     copy = copy_run(out, tmp_path / "run")
     before = load_checkpoint(copy / "checkpoint.pt")
     # the batch that ended episode 2 may have begun episode index 2: it counts as reached
@@ -780,7 +802,7 @@ def test_resume_continues_with_identical_counters_and_weights(trained, tmp_path,
 
 
 def test_a_resume_after_a_hard_kill_redoes_the_episodes_its_checkpoint_lacks(trained, tmp_path, monkeypatch):
-    recipe, out, _ = trained
+    recipe, out, _, _ = trained
     copy = copy_run(out, tmp_path / "run")
     writers, steps = [], set()  # TensorBoard, installed or not: a stand-in records its use
 
@@ -811,20 +833,8 @@ def test_a_resume_after_a_hard_kill_redoes_the_episodes_its_checkpoint_lacks(tra
     assert writers[-1] == (str(tmp_path / "fresh" / "tensorboard"), None)
 
 
-def test_a_new_best_policy_is_saved_with_a_checkpoint(tmp_path, monkeypatch):
-    recipe = load_recipe()
-    saves = []
-    original = recipe.save_checkpoint
-    monkeypatch.setattr(
-        recipe,
-        "save_checkpoint",
-        lambda path, payload: (
-            saves.append((Path(path).name, payload.get("counters", {}).get("episodes"))),
-            original(path, payload),
-        ),
-    )
-    config = tiny_config(recipe, episodes=2, validate_every=1, checkpoint_every=10)
-    recipe.train(config, tmp_path / "run", progress=False)  # validated at episodes 1 and 2
+def test_a_new_best_policy_is_saved_with_a_checkpoint(trained):
+    *_, saves = trained  # validated at episodes 1 and 2, periodic checkpoints every 10 episodes
     bests = [episodes for name, episodes in saves if name == "best.pt"]
     assert bests and bests[0] == 1  # the first validation is a new best
     for episode in bests:  # each followed by the run's checkpoint of that episode, before the next one
@@ -833,7 +843,7 @@ def test_a_new_best_policy_is_saved_with_a_checkpoint(tmp_path, monkeypatch):
 
 
 def test_a_resume_takes_the_runs_own_scenario_and_settings(trained, tmp_path, monkeypatch):
-    recipe, out, _ = trained
+    recipe, out, _, _ = trained
     state = load_checkpoint(out / "checkpoint.pt")
     state["scenario"] = "arterial-3-v0"  # a corridor run, resumed without naming its scenario
     state["config"] = {**state["config"], "scenario": "arterial-3-v0", "buffer_size": 1000}
@@ -875,7 +885,7 @@ def test_a_resume_takes_the_runs_own_scenario_and_settings(trained, tmp_path, mo
 
 
 def test_a_resume_without_its_replay_buffer_says_it_starts_empty(trained, tmp_path, capsys):
-    recipe, out, _ = trained
+    recipe, out, _, _ = trained
     frames = load_checkpoint(out / "checkpoint.pt")["counters"]["frames"]
     saved = load_checkpoint(out / "replay.pt")
     assert saved["frames"] == frames
@@ -894,7 +904,7 @@ def test_a_resume_without_its_replay_buffer_says_it_starts_empty(trained, tmp_pa
 
 def test_a_stop_during_validation_leaves_the_episode_to_the_resumed_run(monkeypatch, tmp_path):
     recipe = load_recipe()
-    config = tiny_config(recipe, validate_every=1)
+    config = tiny_config(recipe, episodes=1, validate_every=1)
 
     def stopped(*args, **kwargs):
         raise KeyboardInterrupt  # Ctrl-C in the middle of the first validation
@@ -907,13 +917,12 @@ def test_a_stop_during_validation_leaves_the_episode_to_the_resumed_run(monkeypa
     assert stopped_at["episodes"] == 0 and stopped_at["frames"] > 0
     assert rows(tmp_path / "training.csv") == [] and not (tmp_path / "validation.pt").exists()
     recipe.train(config, tmp_path, resume=True, progress=False)
-    log = rows(tmp_path / "training.csv")
-    assert [int(r["episode"]) for r in log] == [1, 2]
-    assert all(0 < float(r["validation_delay_s"]) < 3600 for r in log)
+    (log,) = rows(tmp_path / "training.csv")
+    assert int(log["episode"]) == 1 and 0 < float(log["validation_delay_s"]) < 3600
 
 
 def test_bad_checkpoints_are_refused(trained, tmp_path):
-    _, _, checkpoint = trained
+    _, _, checkpoint, _ = trained
     with pytest.raises(ConfigurationError, match="was trained on 'douglas-70th-v0', not 'arterial-3-v0'"):
         DQNController(checkpoint, "arterial-3-v0")
     corrupt = tmp_path / "corrupt.pt"
@@ -931,7 +940,7 @@ def test_bad_checkpoints_are_refused(trained, tmp_path):
 def test_reproduce_resumes_an_interrupted_run_and_writes_the_report(trained, tmp_path):
     from signal_marl.report import reproduce
 
-    _, out, checkpoint = trained
+    _, out, checkpoint, _ = trained
     rep = tmp_path / "rep"
     with pytest.raises(ConfigurationError, match=r"nothing to resume in .*no training checkpoint"):
         reproduce(rep, seeds="10000", progress=False, resume=True)
@@ -978,7 +987,7 @@ def test_reproduce_resumes_an_interrupted_run_and_writes_the_report(trained, tmp
 def test_reproduce_refuses_bad_evaluation_settings_before_it_trains(trained, tmp_path, monkeypatch):
     from signal_marl import report
 
-    _, _, checkpoint = trained  # seed 0, 2 episodes, validated: seeds from 0 and 20000 are its own
+    _, _, checkpoint, _ = trained  # seed 0, 2 episodes, validated: seeds from 0 and 20000 are its own
     monkeypatch.setattr(report, "load_recipe", lambda: pytest.fail("the recipe was loaded to train"))
     for kwargs, message in [
         ({"seeds": "9-1"}, "the end is below the start"),
@@ -1001,6 +1010,8 @@ def test_reproduce_refuses_bad_evaluation_settings_before_it_trains(trained, tmp
     base = 1_000_003
     three = recipe.make_config("default", seed=1, episodes=3)
     assert recipe.seeds_used(three) == {*range(base, base + 8), 20000}
+    elsewhere = dataclasses.replace(three, validation_seeds=(30000, 30001))  # the run's own validation
+    assert recipe.seeds_used(elsewhere) == {*range(base, base + 8), 30000, 30001}
     # resuming a run (one worker, in process) to 5 episodes from a checkpoint of 2 that had reached
     # index 2: indices 2, 3, 4 and the one under way at the end, 5; a checkpoint from before the
     # index was kept counts from 1 * (2 + 1) = 3 on
@@ -1022,7 +1033,7 @@ def test_the_report_is_written_when_every_run_of_a_baseline_failed(trained, tmp_
     from signal_marl.evaluation import SUMMARY_FIELDS, Evaluation, RunRecord
     from signal_marl.report import _report_text
 
-    _, _, checkpoint = trained
+    _, _, checkpoint, _ = trained
     summary = [
         {**dict.fromkeys(SUMMARY_FIELDS[3:], 1.0), "controller": c, "period": p, "seed": s,
          "mean_delay_s": 10.0 + s + (c == "dqn")}
@@ -1047,7 +1058,7 @@ def test_the_reports_verdicts_and_delay_above_the_floor_by_hand(trained, tmp_pat
     from signal_marl.evaluation import SUMMARY_FIELDS, Evaluation, RunRecord
     from signal_marl.report import _report_text
 
-    _, _, checkpoint = trained
+    _, _, checkpoint, _ = trained
     delays = {  # morning: every target met; evening: none
         "morning": {"dqn": 12.0, "sumo-actuated": 15.0, "actuated": 13.0, "pretimed": 30.0},
         "evening": {"dqn": 18.0, "sumo-actuated": 20.0, "actuated": 17.0, "pretimed": 30.0},
