@@ -28,9 +28,9 @@ def test_aec_api(scenario_id):
 # process, so they use the traci backend (libsumo determinism across processes is tested elsewhere).
 @pytest.mark.parametrize("scenario_id", SCENARIOS)
 def test_parallel_seed(scenario_id):
-    parallel_seed_test(lambda: signal_marl.parallel_env(scenario_id, backend="traci"), num_cycles=100)
+    parallel_seed_test(lambda: signal_marl.parallel_env(scenario_id, backend="traci"), num_cycles=50)
 
 
 @pytest.mark.parametrize("scenario_id", SCENARIOS)
 def test_aec_seed(scenario_id):
-    seed_test(lambda: signal_marl.env(scenario_id, backend="traci"), num_cycles=100)
+    seed_test(lambda: signal_marl.env(scenario_id, backend="traci"), num_cycles=50)

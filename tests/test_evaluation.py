@@ -133,15 +133,12 @@ def test_the_no_signal_floor_lies_below_every_controller_and_counts_every_vehicl
 
 
 def test_actuated_and_max_pressure_beat_pretimed_in_every_period(tmp_path):
-    result = evaluate(["pretimed", "actuated", "max-pressure"], periods="all", seeds="0-1", progress=False)
+    result = evaluate(["pretimed", "actuated", "max-pressure"], periods="all", seeds="0", progress=False)
     assert not result.failures
-    delay = {}
-    for row in result.summary:
-        delay.setdefault((row["controller"], row["period"]), []).append(row["mean_delay_s"])
-    for period in ("morning", "midday", "evening"):
-        pretimed = sum(delay[("pretimed", period)]) / 2
+    delay = {(row["controller"], row["period"]): row["mean_delay_s"] for row in result.summary}
+    for period in ("morning", "midday", "evening"):  # by half or more: one seed tells
         for controller in ("actuated", "max-pressure"):
-            assert sum(delay[(controller, period)]) / 2 < pretimed, (controller, period)
+            assert delay[(controller, period)] < 0.7 * delay[("pretimed", period)], (controller, period)
 
 
 def test_a_multi_seed_evaluation_reproduces_identical_numbers():
