@@ -109,8 +109,8 @@ class DQNConfig:
     """Every so many episodes, evaluate the greedy policy on the real periods and keep the best one as
     ``best.pt`` (0: never; the last one is used)."""
     validation_seeds: tuple[int, ...] = (20000,)
-    """The validation's demand seeds, neither the run's training seeds nor ``signal-marl reproduce``'s
-    evaluation ones; the mean delay over them and the periods picks ``best.pt``."""
+    """The validation's demand seeds (never the run's training seeds; ``signal-marl reproduce``
+    evaluates on none of them); the mean delay over them and the periods picks ``best.pt``."""
     validation_periods: tuple[str, ...] = ("all",)
     """The scenario's periods the validation runs (``("all",)``: every one)."""
     preset: str = "paper"
@@ -123,6 +123,8 @@ class DQNConfig:
                 given = {bool: "true or false"}.get(hints[field.name], field.type)
                 given += " (a JSON list)" if "tuple" in given else ""
                 raise ValueError(f"{field.name} must be {given}, got {value!r}")
+            if isinstance(value, list):  # JSON's lists (from --set or a checkpoint) held as tuples
+                object.__setattr__(self, field.name, tuple(value))
         for name in ("episodes", "batch_size", "eps_steps", "n_step", "target_update", "buffer_size",
                      "frames_per_batch", "checkpoint_every"):  # fmt: skip
             if getattr(self, name) < 1:
@@ -163,19 +165,22 @@ class DQNConfig:
         if self.preset not in PRESETS:
             raise ValueError(f"unknown preset {self.preset!r}; valid: {sorted(PRESETS)}")
         try:
+            signal_marl.spec(self.scenario)
+        except signal_marl.UnknownScenarioError as error:
+            raise ValueError(str(error)) from None
+        try:
             checked_periods(self.validation_periods, self.scenario)
         except signal_marl.ConfigurationError as error:
             raise ValueError(f"validation_periods: {error}") from None
+        if not self.validation_seeds:
+            raise ValueError("validation_seeds must name one or more seeds, got []; e.g. [20000]")
         try:
-            validation = checked_seeds(self.validation_seeds)
+            checked_seeds(self.validation_seeds)
         except signal_marl.ConfigurationError as error:
             raise ValueError(f"validation_seeds: {error}") from None
-        training = range(_seed_base(self), _seed_base(self) + _most_episode_indices(self))
-        if self.validate_every and any(seed in training for seed in validation):
-            raise ValueError(
-                f"validation_seeds {list(self.validation_seeds)} overlap the run's training seeds "
-                f"({training.start}-{training.stop - 1} for seed {self.seed}): choose others"
-            )
+        overlap = validation_overlap(self)
+        if overlap:
+            raise ValueError(overlap)
 
 
 LOSS_FUNCTIONS = ("l1", "l2", "smooth_l1")
@@ -330,6 +335,22 @@ def _seeds_from(config: DQNConfig, counters: dict[str, typing.Any] | None) -> se
     return used | (set(config.validation_seeds) if config.validate_every else set())
 
 
+def validation_overlap(config: DQNConfig, counters: dict[str, typing.Any] | None = None) -> str:
+    """Why the validation seeds of ``config`` would be among its training seeds, from the start or from
+    a checkpoint with ``counters`` (``""``: they are not, or it does not validate)."""
+    if not config.validate_every:
+        return ""
+    training = range(_seed_base(config), _seed_base(config) + _most_episode_indices(config, counters))
+    among = sorted(seed for seed in set(config.validation_seeds) if seed in training)
+    if not among:
+        return ""
+    return (
+        f"validation_seeds {among} lie among the run's training seeds {training.start}-{training.stop - 1} "
+        f"(seed {config.seed}, {config.episodes} episodes, {config.collector_workers} collector workers): "
+        "choose validation seeds outside them, fewer episodes or another seed"
+    )
+
+
 def _most_episode_indices(config: DQNConfig, counters: dict[str, typing.Any] | None = None) -> int:
     """One past the highest episode index a run of ``config`` could reach from a checkpoint with
     ``counters`` (``None``: from the start) until it has ``config.episodes`` episodes."""
@@ -354,7 +375,7 @@ def _stored_config(state: dict[str, typing.Any], path: Path) -> DQNConfig:
     """The configuration the checkpoint ``state`` (read from ``path``) was trained with."""
     stored = state["config"]
     try:
-        return DQNConfig(**{**stored, "hidden": tuple(stored["hidden"])})
+        return DQNConfig(**stored)
     except (TypeError, ValueError) as exc:
         raise signal_marl.ConfigurationError(
             f"the configuration of {path} is not one this recipe runs ({exc})"
@@ -417,6 +438,9 @@ def train(config: DQNConfig, out: Path, resume: bool = False, progress: bool = T
             if not (out / "training_curve.png").exists():  # the stop came while it was drawn
                 draw_training_curve(config, out)
             return best_path if best_path.exists() else checkpoint_path
+        overlap = validation_overlap(config, state["counters"])  # its workers may have run ahead
+        if overlap:
+            raise signal_marl.ConfigurationError(overlap)
     torch.manual_seed(config.seed)
     torch.set_num_threads(1)  # the paper's tiny network learns fastest single-threaded
     start = time.perf_counter()
@@ -585,7 +609,9 @@ def draw_training_curve(config: DQNConfig, out: Path) -> Path:
     demand = (f"random demand U({low:g}, {high:g}) veh/h per approach" if config.demand == "train"
               else "the volume table's hours, each approach scaled by U(0.75, 1.25)")  # fmt: skip
     title = f"DQN training ({config.preset} preset) on {demand}"
-    validated_on = f"seed(s) {', '.join(map(str, config.validation_seeds))}"
+    seeds = sorted(config.validation_seeds)
+    listed = ", ".join(map(str, seeds)) if len(seeds) <= 3 else f"{len(seeds)} from {seeds[0]} to {seeds[-1]}"
+    validated_on = f"seed(s) {listed}"
     if list(config.validation_periods) != ["all"]:
         validated_on += f" of {', '.join(config.validation_periods)}"
     return plot_training_curve(

@@ -36,9 +36,8 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from multiprocessing import get_context
-from multiprocessing.queues import SimpleQueue
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -52,6 +51,9 @@ from signal_marl.controllers import (
 from signal_marl.environment import parallel_env
 from signal_marl.errors import ConfigurationError, SimulationError
 from signal_marl.registry import spec
+
+if TYPE_CHECKING:
+    from multiprocessing.queues import SimpleQueue
 
 SUMMARY_FIELDS = (
     "controller", "period", "seed", "mean_delay_s", "mean_queue_veh", "throughput_veh", "vehicles",

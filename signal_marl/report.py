@@ -65,7 +65,8 @@ what kept it from beating actuated control here:
 - Double DQN, observations scaled to order one, rewards scaled by 0.01, Huber loss;
 - training demand `train-hours`: an hour of the volume table per episode, every approach scaled by
   U(0.75, 1.25), on the run's own seeds (never the evaluation seeds);
-- every 25 episodes the greedy policy is run on seed 20000 of the three periods and the best one is
+- every 25 episodes the greedy policy is run on seed 20000 of the three periods (by default:
+  `validation_seeds`, `validation_periods`) and the best one is
   kept (`best.pt`, which `reproduce` evaluates after a `default` training; the `paper` preset does
   not validate, so its last policy is evaluated).
 
@@ -137,7 +138,10 @@ def reproduce(
             episodes = run.episodes if episodes is None else episodes  # the run keeps its length
         scenario = scenario or "douglas-70th-v0"
         overrides = {"scenario": scenario} | ({"episodes": episodes} if episodes is not None else {})
-        config = recipe.make_config(preset or "default", **overrides)
+        try:
+            config = recipe.make_config(preset or "default", **overrides)
+        except ValueError as error:  # the recipe's checks of its configuration, e.g. of the episodes
+            raise ConfigurationError(str(error)) from None
         _refuse_seeds_used(seed_list, recipe.seeds_used(config, out / "training" if resume else None))
         start = time.perf_counter()
         checkpoint = recipe.train(config, out / "training", resume=resume, progress=progress)
@@ -169,7 +173,7 @@ def _refuse_seeds_used(seeds: Sequence[int], used: set[int]) -> None:
     if seen:
         raise ConfigurationError(
             f"evaluation seed(s) {seen} are among those the agent trained or was validated on; "
-            f"choose others (the default {EVALUATION_SEEDS} never are)"
+            f"choose others (the default {EVALUATION_SEEDS} are none of the default validation's)"
         )
 
 

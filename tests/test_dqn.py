@@ -707,15 +707,41 @@ def test_a_folder_that_holds_a_run_is_refused_without_resume(trained, capsys):
      ("validation_periods=[\"dawn\"]", "validation_periods: unknown period 'dawn' for douglas-70th-v0"),
      ("validation_periods=[]", "validation_periods: no period to evaluate"),
      ("validation_periods=morning", "validation_periods must be tuple[str, ...] (a JSON list)"),
-     ("validation_seeds=[]", "validation_seeds: no seeds"),
+     ("validation_seeds=[]", "validation_seeds must name one or more seeds, got []"),
      ("validation_seeds=[20000,-1]", "validation_seeds: seeds must be whole numbers >= 0, got -1"),
-     ("validation_seeds=[3,20000]", "validation_seeds [3, 20000] overlap the run's training seeds (0-1001")],
+     ("validation_seeds=[3,20000]", "validation_seeds [3] lie among the run's training seeds 0-1001 (seed 0, "
+      "500 episodes, 2 collector workers): choose validation seeds outside them")],
 )  # fmt: skip
 def test_the_recipe_refuses_a_bad_setting_in_plain_words(setting, message, capsys, tmp_path):
     with pytest.raises(SystemExit) as exit_info:
         load_recipe().main(["--out", str(tmp_path / "run"), "--set", setting])
     assert exit_info.value.code == 2 and message in capsys.readouterr().err
     assert not (tmp_path / "run").exists()
+
+
+def test_an_unknown_scenario_or_too_long_a_run_is_refused_in_plain_words(tmp_path, capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        load_recipe().main(["--out", str(tmp_path / "run"), "--scenario", "douglas-70th-v9"])
+    err = capsys.readouterr().err
+    assert exit_info.value.code == 2 and "no scenario 'douglas-70th-v9' is registered" in err
+    # 10,000 episodes of seed 0 on two workers reach demand seed 20000, the validation's
+    assert main(["reproduce", "--out", str(tmp_path / "rep"), "--episodes", "10000"]) == 2
+    assert "validation_seeds [20000] lie among the run's training seeds 0-20001" in capsys.readouterr().err
+    assert not (tmp_path / "run").exists() and not (tmp_path / "rep").exists()
+
+
+def test_a_resume_whose_workers_ran_ahead_into_the_validation_seeds_is_refused(trained, tmp_path):
+    recipe, out, _, _ = trained
+    copy = copy_run(out, tmp_path / "run")
+    state = load_checkpoint(copy / "checkpoint.pt")
+    state["config"] = {**state["config"], "validation_seeds": [10]}  # beyond what 4 episodes reach afresh
+    state["counters"] = {**state["counters"], "next_episode": 8}  # but its worker had reached index 8
+    save_checkpoint(copy / "checkpoint.pt", state)
+    longer = dataclasses.replace(recipe.checkpoint_config(copy / "checkpoint.pt"), episodes=4)
+    assert recipe.validation_overlap(longer) == ""  # indices 0-4 from the start
+    with pytest.raises(ConfigurationError, match=r"validation_seeds \[10\] lie among .* seeds 0-10 "):
+        recipe.train(recipe.make_config("default", episodes=4), copy, resume=True, progress=False)
+    assert load_checkpoint(copy / "checkpoint.pt")["counters"] == state["counters"]  # untouched
 
 
 def test_a_resume_refuses_settings_other_than_the_runs_own(trained, tmp_path, capsys):
@@ -834,7 +860,8 @@ def test_a_resume_after_a_hard_kill_redoes_the_episodes_its_checkpoint_lacks(tra
 
 
 def test_a_new_best_policy_is_saved_with_a_checkpoint(trained):
-    *_, saves = trained  # validated at episodes 1 and 2, periodic checkpoints every 10 episodes
+    _, out, _, saves = trained  # validated at episodes 1 and 2, periodic checkpoints every 10 episodes
+    assert load_checkpoint(out / "checkpoint.pt")["config"]["checkpoint_every"] > 2  # so none between
     bests = [episodes for name, episodes in saves if name == "best.pt"]
     assert bests and bests[0] == 1  # the first validation is a new best
     for episode in bests:  # each followed by the run's checkpoint of that episode, before the next one
@@ -1026,6 +1053,12 @@ def test_reproduce_refuses_bad_evaluation_settings_before_it_trains(trained, tmp
     assert recipe.seeds_used(five, tmp_path / "run") == {*range(7), 20000}
     # once trained: the indices its batches reached and one more per worker (the fixture: one in process)
     assert recipe.checkpoint_seeds(checkpoint) == {*range(reached + 1), 20000}
+    state = load_checkpoint(checkpoint)  # a run validated on seeds of its own: those count instead
+    state["config"] = {**state["config"], "validation_seeds": [10000, 20005]}
+    save_checkpoint(tmp_path / "elsewhere.pt", state)
+    assert recipe.checkpoint_seeds(tmp_path / "elsewhere.pt") == {*range(reached + 1), 10000, 20005}
+    with pytest.raises(ConfigurationError, match=r"seed\(s\) \[10000\] are among those the agent"):
+        report.reproduce(tmp_path / "rep", checkpoint=tmp_path / "elsewhere.pt", progress=False)
     assert not (tmp_path / "rep").exists()
 
 
