@@ -658,7 +658,7 @@ def test_with_collector_workers_the_validation_runs_in_the_learner(monkeypatch, 
     checkpoint = recipe.train(config, tmp_path, progress=False)
     # the learner's process runs no simulation of its own, so the validation can use it; on the
     # configuration's periods and seeds
-    assert validations == [(0, ("morning",), [20001])] and checkpoint == tmp_path / "best.pt"
+    assert validations == [(0, ("morning",), (20001,))] and checkpoint == tmp_path / "best.pt"
     logged = float(rows(tmp_path / "training.csv")[0]["validation_delay_s"])
     again = evaluate("dqn", "douglas-70th-v0", periods="morning", seeds="20001", workers=0, progress=False,
                      checkpoint=checkpoint)  # fmt: skip
