@@ -136,7 +136,7 @@ def test_actuated_and_max_pressure_beat_pretimed_in_every_period(tmp_path):
     result = evaluate(["pretimed", "actuated", "max-pressure"], periods="all", seeds="0", progress=False)
     assert not result.failures
     delay = {(row["controller"], row["period"]): row["mean_delay_s"] for row in result.summary}
-    for period in ("morning", "midday", "evening"):  # by half or more: one seed tells
+    for period in ("morning", "midday", "evening"):  # by 30% or more: one seed tells
         for controller in ("actuated", "max-pressure"):
             assert delay[(controller, period)] < 0.7 * delay[("pretimed", period)], (controller, period)
 
