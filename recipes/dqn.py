@@ -165,11 +165,9 @@ class DQNConfig:
         if self.preset not in PRESETS:
             raise ValueError(f"unknown preset {self.preset!r}; valid: {sorted(PRESETS)}")
         try:
-            signal_marl.spec(self.scenario)
+            checked_periods(self.validation_periods, self.scenario)
         except signal_marl.UnknownScenarioError as error:
             raise ValueError(str(error)) from None
-        try:
-            checked_periods(self.validation_periods, self.scenario)
         except signal_marl.ConfigurationError as error:
             raise ValueError(f"validation_periods: {error}") from None
         if not self.validation_seeds:
@@ -330,8 +328,7 @@ def _seeds_from(config: DQNConfig, counters: dict[str, typing.Any] | None) -> se
     workers start at the first index no batch had reached, worker ``j`` at that plus ``j``, each
     stepping by the number of workers, and deliver frames of at most the episodes still to run and
     the one each has under way."""
-    end = _most_episode_indices(config, counters)
-    used = set(range(_seed_base(config), _seed_base(config) + end))
+    used = set(_training_seeds(config, counters))
     return used | (set(config.validation_seeds) if config.validate_every else set())
 
 
@@ -340,7 +337,7 @@ def validation_overlap(config: DQNConfig, counters: dict[str, typing.Any] | None
     a checkpoint with ``counters`` (``""``: they are not, or it does not validate)."""
     if not config.validate_every:
         return ""
-    training = range(_seed_base(config), _seed_base(config) + _most_episode_indices(config, counters))
+    training = _training_seeds(config, counters)
     among = sorted(seed for seed in set(config.validation_seeds) if seed in training)
     if not among:
         return ""
@@ -351,12 +348,13 @@ def validation_overlap(config: DQNConfig, counters: dict[str, typing.Any] | None
     )
 
 
-def _most_episode_indices(config: DQNConfig, counters: dict[str, typing.Any] | None = None) -> int:
-    """One past the highest episode index a run of ``config`` could reach from a checkpoint with
+def _training_seeds(config: DQNConfig, counters: dict[str, typing.Any] | None = None) -> range:
+    """The demand seeds of every episode index a run of ``config`` could reach from a checkpoint with
     ``counters`` (``None``: from the start) until it has ``config.episodes`` episodes."""
     counters = counters or {"episodes": 0, "next_episode": 0}
     workers = max(config.collector_workers, 1)
-    return _next_episode(counters, workers) + workers * (max(config.episodes - counters["episodes"], 0) + 1)
+    end = _next_episode(counters, workers) + workers * (max(config.episodes - counters["episodes"], 0) + 1)
+    return range(_seed_base(config), _seed_base(config) + end)
 
 
 def _next_episode(counters: dict[str, typing.Any], workers: int) -> int:
