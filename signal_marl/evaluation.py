@@ -197,8 +197,8 @@ def controller_context(env, seed: int | None = None) -> ControllerContext:
 
 
 class _Terminated(BaseException):
-    """A pool worker's SIGTERM, raised where its run is, so that the run unwinds (SUMO closes, its
-    temporary files go) before the worker ends."""
+    """A pool worker's SIGTERM, raised where its run is, so that the run unwinds (SUMO closes, a
+    planner's rollouts end) before the worker ends."""
 
 
 _CAN_HOLD_SIGNALS = hasattr(signal, "pthread_sigmask")
@@ -206,12 +206,14 @@ _WORKER = {"in_run": False}
 """In a pool worker: whether it is in the middle of a run (see :func:`_on_sigterm`)."""
 
 
-def _start_worker(began: Any) -> None:
-    """A pool worker's initializer; ``began`` is the queue on which it reports each job it begins.
-    Ctrl-C reaches the whole process group; the evaluation's own process ends the runs
-    (:func:`_stop_workers`), so that each unwinds once. The worker was started with Ctrl-C held
-    (:func:`_ctrl_c_held`): ignored from here on."""
+def _start_worker(began: Any, scratch: str) -> None:
+    """A pool worker's initializer; ``began`` is the queue on which it reports each job it begins, and
+    ``scratch`` the folder of the evaluation's process where its temporary files go (see
+    :func:`_run_in_pool`). Ctrl-C reaches the whole process group; the evaluation's own process ends
+    the runs (:func:`_stop_workers`), so that each unwinds once. The worker was started with Ctrl-C
+    held (:func:`_ctrl_c_held`): ignored from here on."""
     _WORKER["began"] = began
+    tempfile.tempdir = scratch
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     if _CAN_HOLD_SIGNALS:
         signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
@@ -258,52 +260,55 @@ def _run_in_pool(jobs: list[tuple], count: int) -> Iterator[tuple[tuple, RunReco
     """Each job's ``(job, record, None)``, or ``(job, None, error)`` for a failed run, from ``count``
     spawned worker processes. A worker that dies (SUMO aborting, a killed process) breaks its pool:
     the jobs it had not finished go on in a new one (see :func:`_after_a_broken_pool`), so that only
-    the run that killed its worker is reported failed."""
-    spawn = get_context("spawn")
-    queued, alone = list(range(len(jobs))), []
-    anything_began = False
-    while queued or alone:
-        batch, queued = ([alone.pop(0)], queued) if alone else (queued, [])
-        width = min(count, len(batch))
-        began = spawn.SimpleQueue()
-        broken: list[int] = []
-        started: set[int] = set()
-        finished = 0
-        pool = ProcessPoolExecutor(
-            max_workers=width, mp_context=spawn, initializer=_start_worker, initargs=(began,)
-        )
-        with pool:
-            try:
-                with _ctrl_c_held():  # submitting spawns the workers
-                    futures = {pool.submit(_run_in_worker, key, *jobs[key]): key for key in batch}
-                for future in as_completed(futures):
-                    key = futures[future]
-                    started |= _drained(began)  # as runs end: a full pipe would stall the workers
-                    try:
-                        record = future.result()
-                    except BrokenProcessPool:
-                        broken.append(key)
-                        continue
-                    except Exception as exc:  # noqa: BLE001 - a failed seed is reported, the rest kept
-                        record, error = None, _describe(exc)
-                    else:
-                        error = None
-                    finished += 1
-                    yield jobs[key], record, error
-            except BaseException:  # Ctrl-C or SIGTERM: stop now, not once the queued runs are done
-                _stop_workers(pool)
-                raise
-        started |= _drained(began)
-        anything_began = anything_began or bool(started)
-        if not broken:
-            continue
-        if not anything_began:
-            raise SimulationError(_NO_WORKER_STARTED)
-        failed, retried_alone, requeued = _after_a_broken_pool(width, broken, started, finished)
-        for key, error in failed:
-            yield jobs[key], None, error
-        alone += retried_alone
-        queued = requeued + queued
+    the run that killed its worker is reported failed. The workers' temporary files (SUMO's outputs
+    and log, the routes) go in a folder of this process's, removed once the workers have ended: a
+    worker that died or was stopped in the middle of a run leaves nothing behind."""
+    with tempfile.TemporaryDirectory(prefix="signal_marl-workers-") as scratch:
+        spawn = get_context("spawn")
+        queued, alone = list(range(len(jobs))), []
+        anything_began = False
+        while queued or alone:
+            batch, queued = ([alone.pop(0)], queued) if alone else (queued, [])
+            width = min(count, len(batch))
+            began = spawn.SimpleQueue()
+            broken: list[int] = []
+            started: set[int] = set()
+            finished = 0
+            pool = ProcessPoolExecutor(
+                max_workers=width, mp_context=spawn, initializer=_start_worker, initargs=(began, scratch)
+            )
+            with pool:
+                try:
+                    with _ctrl_c_held():  # submitting spawns the workers
+                        futures = {pool.submit(_run_in_worker, key, *jobs[key]): key for key in batch}
+                    for future in as_completed(futures):
+                        key = futures[future]
+                        started |= _drained(began)  # as runs end: a full pipe would stall the workers
+                        try:
+                            record = future.result()
+                        except BrokenProcessPool:
+                            broken.append(key)
+                            continue
+                        except Exception as exc:  # noqa: BLE001 - a failed seed is reported, the rest kept
+                            record, error = None, _describe(exc)
+                        else:
+                            error = None
+                        finished += 1
+                        yield jobs[key], record, error
+                except BaseException:  # Ctrl-C or SIGTERM: stop now, not once the queued runs are done
+                    _stop_workers(pool)
+                    raise
+            started |= _drained(began)
+            anything_began = anything_began or bool(started)
+            if not broken:
+                continue
+            if not anything_began:
+                raise SimulationError(_NO_WORKER_STARTED)
+            failed, retried_alone, requeued = _after_a_broken_pool(width, broken, started, finished)
+            for key, error in failed:
+                yield jobs[key], None, error
+            alone += retried_alone
+            queued = requeued + queued
 
 
 def _drained(queue: SimpleQueue) -> set[int]:

@@ -7,6 +7,7 @@ import os
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -219,7 +220,7 @@ def test_a_stopped_evaluation_ends_its_workers_at_once_and_leaves_no_files(stop,
         parent = subprocess.Popen(command, stderr=stderr, env=environment, start_new_session=True,
                                   preexec_fn=_with_ctrl_c)  # fmt: skip
         deadline = time.monotonic() + 60
-        while len(list(scratch.glob("signal_marl-eval-*"))) < 2:  # both workers are in a run
+        while len(list(scratch.glob("*/signal_marl-eval-*"))) < 2:  # both workers are in a run
             assert time.monotonic() < deadline, "the evaluation's workers never started their runs"
             time.sleep(0.1)
         workers = children(parent.pid)  # the two workers and the spawn resource tracker
@@ -293,13 +294,19 @@ class DiesOnSeedOne(KeepPhaseZero):
 
 
 @pytest.mark.parametrize("workers", [1, 2])
-def test_a_worker_that_dies_fails_its_own_run_and_no_other(tmp_path, workers):
+def test_a_worker_that_dies_fails_its_own_run_and_no_other(tmp_path, monkeypatch, workers):
+    scratch = tmp_path / "scratch"  # the temporary folder of this process and of the workers it starts
+    scratch.mkdir()
+    monkeypatch.setenv("TMPDIR", str(scratch))
+    monkeypatch.setattr(tempfile, "tempdir", str(scratch))
     # the dying run breaks the pool: the runs it had not finished go on in new workers; with two
     # workers seed 1 and another had begun, so each runs again alone, to tell which one died
     result = evaluate(DiesOnSeedOne(), periods="morning", seeds="0-3", workers=workers, progress=False)
     assert [r["seed"] for r in result.summary] == [0, 2, 3]
     assert [(f[0], f[2]) for f in result.failures] == [("dies-on-seed-1", 1)]
     assert "its worker process died during the run" in result.failures[0][3]
+    # the dead worker's routes, SUMO log and outputs went with the evaluation's own folder
+    assert not [p.name for p in scratch.iterdir()], "a dead worker's temporary files were left behind"
 
 
 def test_after_a_broken_pool_only_a_lone_workers_run_is_blamed():
