@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import contextlib
 import csv
-import gc
 import math
 import numbers
 import os
@@ -196,50 +195,29 @@ def controller_context(env, seed: int | None = None) -> ControllerContext:
     )
 
 
-class _Terminated(BaseException):
-    """A pool worker's SIGTERM, raised where its run is, so that the run unwinds (SUMO closes, a
-    planner's rollouts end) before the worker ends."""
-
-
 _CAN_HOLD_SIGNALS = hasattr(signal, "pthread_sigmask")
-_WORKER = {"in_run": False}
-"""In a pool worker: whether it is in the middle of a run (see :func:`_on_sigterm`)."""
+_WORKER: dict[str, Any] = {}
+"""In a pool worker: ``began``, the queue on which it reports each job it begins."""
 
 
 def _start_worker(began: Any, scratch: str) -> None:
     """A pool worker's initializer; ``began`` is the queue on which it reports each job it begins, and
     ``scratch`` the folder of the evaluation's process where its temporary files go (see
     :func:`_run_in_pool`). Ctrl-C reaches the whole process group; the evaluation's own process ends
-    the runs (:func:`_stop_workers`), so that each unwinds once. The worker was started with Ctrl-C
-    held (:func:`_ctrl_c_held`): ignored from here on."""
+    the workers (:func:`_stop_workers`). The worker was started with Ctrl-C held (:func:`_ctrl_c_held`):
+    ignored from here on. A SIGTERM ends it at once: what its run leaves goes with ``scratch``."""
     _WORKER["began"] = began
     tempfile.tempdir = scratch
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     if _CAN_HOLD_SIGNALS:
         signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
-    signal.signal(signal.SIGTERM, _on_sigterm)
-
-
-def _on_sigterm(signum: int, _frame: object) -> None:
-    if not _WORKER["in_run"]:
-        os._exit(128 + signum)  # idle: nothing to clean up
-    signal.signal(signal.SIGTERM, signal.SIG_IGN)  # one unwinding, never cut short by another
-    raise _Terminated
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
 
 
 def _run_in_worker(key: int, *job: Any) -> RunRecord:
-    """:func:`run_one` in a pool worker, which first reports that job ``key`` has begun. A SIGTERM
-    (:func:`_stop_workers` sends one) ends the run as an error does, then the worker."""
+    """:func:`run_one` in a pool worker, which first reports that job ``key`` has begun."""
     _WORKER["began"].put(key)
-    _WORKER["in_run"] = True
-    try:
-        return run_one(*job)
-    except _Terminated:
-        pass  # leaving this block frees the run's frames, whose finalizers remove its files
-    finally:
-        _WORKER["in_run"] = False
-    gc.collect()
-    os._exit(128 + signal.SIGTERM)
+    return run_one(*job)
 
 
 @contextlib.contextmanager
@@ -263,7 +241,7 @@ def _run_in_pool(jobs: list[tuple], count: int) -> Iterator[tuple[tuple, RunReco
     the run that killed its worker is reported failed. The workers' temporary files (SUMO's outputs
     and log, the routes) go in a folder of this process's, removed once the workers have ended: a
     worker that died or was stopped in the middle of a run leaves nothing behind."""
-    with tempfile.TemporaryDirectory(prefix="signal_marl-workers-") as scratch:
+    with tempfile.TemporaryDirectory(prefix="signal_marl-workers-", ignore_cleanup_errors=True) as scratch:
         spawn = get_context("spawn")
         queued, alone = list(range(len(jobs))), []
         anything_began = False
@@ -337,8 +315,8 @@ def _after_a_broken_pool(
 
 
 def _stop_workers(pool: ProcessPoolExecutor, grace_s: float = 5.0) -> None:
-    """Drop the runs not started and end the running ones: each unwinds (see
-    :func:`_run_in_worker`); one still running after ``grace_s`` is killed."""
+    """Drop the runs not started and end the workers (SIGTERM); one still running after ``grace_s``
+    is killed."""
     processes = list((pool._processes or {}).values())  # the workers: no public handle before 3.14
     pool.shutdown(wait=False, cancel_futures=True)
     for process in processes:

@@ -236,7 +236,9 @@ def test_a_stopped_evaluation_ends_its_workers_at_once_and_leaves_no_files(stop,
     assert code == status
     assert "Traceback" not in (tmp_path / "stderr.txt").read_text()
     assert not (tmp_path / "summary.csv").exists()
-    assert not [p.name for p in scratch.iterdir()], "a worker left its run's temporary files behind"
+    assert not [p.name for p in scratch.iterdir()], (
+        "the stopped runs' temporary files outlived the evaluation"
+    )
 
 
 def test_cli_evaluate_refuses_an_empty_list_before_writing_anything(tmp_path, capsys):
