@@ -555,6 +555,7 @@ def train(config: DQNConfig, out: Path, resume: bool = False, progress: bool = T
                 for value in learn(buffer, updates, config.batch_size, gradient, optimiser, target_updater):
                     counters["updates"] += 1
                     losses.append(value)
+            check_collector_workers(collector)
             collector.update_policy_weights_()
             finished = _episode_stats(batch, episodes_under_way, config.reward_scale)
             for stats in finished:
@@ -777,6 +778,19 @@ def validate(save: Callable[[Path], None], out: Path, config: DQNConfig, in_proc
     if result.failures:
         return math.inf
     return sum(run["mean_delay_s"] for run in result.summary) / len(result.summary)
+
+
+def check_collector_workers(collector: Collector) -> None:
+    """Refuse to go on once a collector worker has died (an error in its environment, a killed
+    process): the weight sync that follows each batch (TorchRL 0.15) waits for every worker's
+    acknowledgement with no timeout, and would wait for a dead one for good."""
+    dead = [f"worker {i} (exit code {p.exitcode})" for i, p in enumerate(getattr(collector, "procs", ()))
+            if not p.is_alive()]  # fmt: skip
+    if dead:
+        raise signal_marl.SimulationError(
+            f"the collector's {', '.join(dead)} died, its error (if it raised one) printed above; "
+            "--resume continues the run from its last checkpoint, if it has one"
+        )
 
 
 def learn(
@@ -1010,6 +1024,8 @@ def _run(parser: argparse.ArgumentParser, args: argparse.Namespace) -> int:
         path = train(config, args.out, resume=args.resume)
     except (signal_marl.ConfigurationError, signal_marl.UnknownScenarioError) as exc:
         parser.error(exc.args[0])  # e.g. a bad scenario, an occupied folder, a foreign checkpoint
+    except signal_marl.SimulationError as exc:  # e.g. a collector worker died
+        parser.exit(2, f"{parser.prog}: error: {exc}\n")
     except KeyboardInterrupt:
         return 130
     print(f"checkpoint: {path}")

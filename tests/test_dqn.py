@@ -6,6 +6,7 @@ import csv
 import dataclasses
 import importlib.util
 import math
+import os
 import re
 import signal
 import subprocess
@@ -1111,6 +1112,32 @@ def test_the_reports_verdicts_and_delay_above_the_floor_by_hand(trained, tmp_pat
     # above the floor: (12 - 7) / (15 - 7) = 0.625 and (18 - 8) / (20 - 8) = 0.83
     assert "| morning | 7.00 | 5.00 | 8.00 | 6.00 | 0.62 |" in text
     assert "| evening | 8.00 | 10.00 | 12.00 | 9.00 | 0.83 |" in text
+
+
+@pytest.mark.skipif(not Path("/proc/self/task").is_dir(), reason="reads child processes from /proc")
+def test_a_training_whose_collector_worker_dies_ends_with_an_error_instead_of_waiting_for_it(tmp_path):
+    # learning from the first batches on, four gradient steps a frame: the learner spends most of its
+    # time between a batch and the weight sync after it, which waited for a dead worker for good
+    out = tmp_path / "run"
+    log = out / "training.csv"
+    command = [sys.executable, str(load_recipe().__file__), "--out", str(out), "--set", "compile=false",
+               "replay_start=256", "updates_per_frame=4"]  # fmt: skip
+    with open(tmp_path / "stderr.txt", "w") as stderr:
+        parent = subprocess.Popen(command, stderr=stderr, stdout=subprocess.DEVNULL)
+        try:
+            deadline = time.monotonic() + 180
+            while not log.exists() or len(log.read_text().splitlines()) < 2:  # header and an episode
+                assert time.monotonic() < deadline, "the training never logged its first episode"
+                time.sleep(0.2)
+            workers = [pid for pid in children(parent.pid)
+                       if b"spawn_main" in Path(f"/proc/{pid}/cmdline").read_bytes()]  # fmt: skip
+            os.kill(workers[0], signal.SIGKILL)  # as the out-of-memory killer would
+            code = parent.wait(timeout=60)
+        finally:
+            parent.kill()
+    assert code != 0
+    # ours (before a weight sync), or TorchRL's own (a worker found dead while waiting for a batch)
+    assert re.search(r"worker \d \(exit code -9\)", (tmp_path / "stderr.txt").read_text())
 
 
 @pytest.mark.skipif(not Path("/proc/self/task").is_dir(), reason="reads child processes from /proc")
