@@ -1122,8 +1122,11 @@ def test_a_training_whose_collector_worker_dies_ends_with_an_error_instead_of_wa
     log = out / "training.csv"
     command = [sys.executable, str(load_recipe().__file__), "--out", str(out), "--set", "compile=false",
                "replay_start=256", "updates_per_frame=4"]  # fmt: skip
+    scratch = tmp_path / "scratch"  # the temporary files of the run, the killed worker's left there
+    scratch.mkdir()
+    environment = {**os.environ, "TMPDIR": str(scratch)}
     with open(tmp_path / "stderr.txt", "w") as stderr:
-        parent = subprocess.Popen(command, stderr=stderr, stdout=subprocess.DEVNULL)
+        parent = subprocess.Popen(command, stderr=stderr, stdout=subprocess.DEVNULL, env=environment)
         try:
             deadline = time.monotonic() + 180
             while not log.exists() or len(log.read_text().splitlines()) < 2:  # header and an episode
