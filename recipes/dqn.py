@@ -24,10 +24,10 @@ import math
 import shutil
 import signal
 import sys
+import tempfile
 import time
 import types
 import typing
-import warnings
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -39,6 +39,7 @@ from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, ReplayBuffer
 from torchrl.modules import EGreedyModule
 from torchrl.objectives import DQNLoss, HardUpdate
+from torchrl.weight_update import SharedMemWeightSyncScheme
 from tqdm.auto import tqdm
 
 import signal_marl
@@ -405,11 +406,15 @@ def _as_stored(value: object) -> object:
 
 
 def env_factory(
-    config: DQNConfig, first_episode: int = 0, worker: int = 0, workers: int = 1
+    config: DQNConfig,
+    first_episode: int = 0,
+    worker: int = 0,
+    workers: int = 1,
+    temporary_folder: str | None = None,
 ) -> functools.partial:
     """A picklable constructor of the training environment of collector worker ``worker`` of
     ``workers``: the run's episodes from ``first_episode`` on, dealt out in turn, so that no two
-    workers run the same demand."""
+    workers run the same demand; the worker's temporary files go in ``temporary_folder`` if given."""
     timings = signal_marl.spec(config.scenario).timings.for_agent(config.decision_s, config.max_out)
     return functools.partial(
         training_env, config.scenario, seed=_seed_base(config), first_episode=first_episode + worker,
@@ -418,6 +423,7 @@ def env_factory(
         max_insertion_delay_s=config.max_insertion_delay_s, train_range_veh_h=config.train_range_veh_h,
         reward=config.reward, observation=config.observation, network=config.network, timings=timings,
         presence_detector=reads_presence(config.observation),  # SUMO updates every lane-area detector
+        temporary_folder=temporary_folder,
     )  # fmt: skip
 
 
@@ -521,17 +527,22 @@ def train(config: DQNConfig, out: Path, resume: bool = False, progress: bool = T
 
     # -- collector: the environment runs in its own process(es), concurrently with learning -------
     # (collector_workers=0 collects in this process, in turn with learning: slower, deterministic)
+    # The workers' temporary files (each episode's routes, SUMO's log) go in a folder of this process,
+    # removed after them: a worker that died in an episode (a killed process) leaves nothing behind.
     count = config.collector_workers
-    env_fns = [env_factory(config, counters["next_episode"], worker, count) for worker in range(count)]
-    with warnings.catch_warnings():
-        # TorchRL 0.15 warns that its workers read the learner's weights in place until 0.16, which
-        # gives them private copies instead; the loop below syncs them after every batch either way.
-        warnings.filterwarnings("ignore", "SharedMemWeightSyncScheme was created without", FutureWarning)
-        collector = Collector(
-            create_env_fn=env_fns or env_factory(config, counters["next_episode"])(), policy=explore,
-            frames_per_batch=config.frames_per_batch, total_frames=-1, auto_register_policy_transforms=False,
-            **({"num_collectors": count, "sync": False} if env_fns else {}),
-        )  # fmt: skip
+    workers_folder = tempfile.TemporaryDirectory(prefix="signal_marl-collector-", ignore_cleanup_errors=True)
+    env_fns = [env_factory(config, counters["next_episode"], worker, count, workers_folder.name)
+               for worker in range(count)]  # fmt: skip
+    # Each worker keeps a private copy of the policy, replaced between two of its steps after each
+    # batch (TorchRL 0.16's default, opted into): a worker that does not take an update within TorchRL's
+    # timeout no longer holds the learner, as a dead one did for good with 0.15's default.
+    weight_sync = SharedMemWeightSyncScheme(atomic=True)
+    collector = Collector(
+        create_env_fn=env_fns or env_factory(config, counters["next_episode"])(), policy=explore,
+        frames_per_batch=config.frames_per_batch, total_frames=-1, auto_register_policy_transforms=False,
+        **({"num_collectors": count, "sync": False, "weight_sync_schemes": {"policy": weight_sync}}
+           if env_fns else {}),
+    )  # fmt: skip
 
     # -- loop ---------------------------------------------------------------------------------------
     bar = tqdm(total=config.episodes, initial=counters["episodes"], unit="episode", disable=not progress)
@@ -596,6 +607,8 @@ def train(config: DQNConfig, out: Path, resume: bool = False, progress: bool = T
             board.close()  # its last events are written now, not at the writer's next flush
         bar.close()
         collector.shutdown()
+        weight_sync.shutdown()  # now: left to the interpreter's exit, TorchRL's shutdown can hang there
+        workers_folder.cleanup()
     if counters["episodes"] % config.checkpoint_every:  # else the last episode's periodic save holds this
         save()
     draw_training_curve(config, out)
@@ -782,8 +795,8 @@ def validate(save: Callable[[Path], None], out: Path, config: DQNConfig, in_proc
 
 def check_collector_workers(collector: Collector) -> None:
     """Refuse to go on once a collector worker has died (an error in its environment, a killed
-    process): the weight sync that follows each batch (TorchRL 0.15) waits for every worker's
-    acknowledgement with no timeout, and would wait for a dead one for good."""
+    process): the weight sync that follows each batch waits for every worker's acknowledgement, a
+    dead one's for TorchRL's timeout (2 minutes; for good with TorchRL 0.15's default scheme)."""
     dead = [f"worker {i} (exit code {p.exitcode})" for i, p in enumerate(getattr(collector, "procs", ()))
             if not p.is_alive()]  # fmt: skip
     if dead:

@@ -1119,19 +1119,19 @@ def test_a_training_whose_collector_worker_dies_ends_with_an_error_instead_of_wa
     # learning from the first batches on, four gradient steps a frame: the learner spends most of its
     # time between a batch and the weight sync after it, which waited for a dead worker for good
     out = tmp_path / "run"
-    log = out / "training.csv"
     command = [sys.executable, str(load_recipe().__file__), "--out", str(out), "--set", "compile=false",
                "replay_start=256", "updates_per_frame=4"]  # fmt: skip
-    scratch = tmp_path / "scratch"  # the temporary files of the run, the killed worker's left there
+    scratch = tmp_path / "scratch"  # the system's temporary folder, for the run
     scratch.mkdir()
     environment = {**os.environ, "TMPDIR": str(scratch)}
     with open(tmp_path / "stderr.txt", "w") as stderr:
         parent = subprocess.Popen(command, stderr=stderr, stdout=subprocess.DEVNULL, env=environment)
         try:
             deadline = time.monotonic() + 180
-            while not log.exists() or len(log.read_text().splitlines()) < 2:  # header and an episode
-                assert time.monotonic() < deadline, "the training never logged its first episode"
+            while len(list(scratch.glob("**/signal_marl-routes-*"))) < 2:  # both workers' episodes began
+                assert time.monotonic() < deadline, "the collector's workers never began an episode"
                 time.sleep(0.2)
+            time.sleep(5)  # their first 256 frames are in: the learner learns
             workers = [pid for pid in children(parent.pid)
                        if b"spawn_main" in Path(f"/proc/{pid}/cmdline").read_bytes()]  # fmt: skip
             os.kill(workers[0], signal.SIGKILL)  # as the out-of-memory killer would
@@ -1141,6 +1141,8 @@ def test_a_training_whose_collector_worker_dies_ends_with_an_error_instead_of_wa
     assert code != 0
     # ours (before a weight sync), or TorchRL's own (a worker found dead while waiting for a batch)
     assert re.search(r"worker \d \(exit code -9\)", (tmp_path / "stderr.txt").read_text())
+    left = sorted(path.name for path in scratch.iterdir() if path.name.startswith("signal_marl-"))
+    assert not left, f"the killed worker's temporary files were left behind: {left}"
 
 
 @pytest.mark.skipif(not Path("/proc/self/task").is_dir(), reason="reads child processes from /proc")
