@@ -527,88 +527,98 @@ def train(config: DQNConfig, out: Path, resume: bool = False, progress: bool = T
 
     # -- collector: the environment runs in its own process(es), concurrently with learning -------
     # (collector_workers=0 collects in this process, in turn with learning: slower, deterministic)
-    # The workers' temporary files (each episode's routes, SUMO's log) go in a folder of this process,
-    # removed after them: a worker that died in an episode (a killed process) leaves nothing behind.
+    # Undone in reverse order however the loop ends: the workers' temporary files (each episode's
+    # routes, SUMO's log) go in a folder of this process, removed after them, so that a worker that died
+    # in an episode (a killed process) leaves nothing behind; each worker keeps a private copy of the
+    # policy, replaced between two of its steps after each batch (TorchRL 0.16's default, opted into),
+    # so that a worker that does not take an update within TorchRL's timeout (60 s) no longer holds the
+    # learner, as a dead one did for good with 0.15's default.
     count = config.collector_workers
-    workers_folder = tempfile.TemporaryDirectory(prefix="signal_marl-collector-", ignore_cleanup_errors=True)
-    env_fns = [env_factory(config, counters["next_episode"], worker, count, workers_folder.name)
-               for worker in range(count)]  # fmt: skip
-    # Each worker keeps a private copy of the policy, replaced between two of its steps after each
-    # batch (TorchRL 0.16's default, opted into): a worker that does not take an update within TorchRL's
-    # timeout no longer holds the learner, as a dead one did for good with 0.15's default.
-    weight_sync = SharedMemWeightSyncScheme(atomic=True)
-    collector = Collector(
-        create_env_fn=env_fns or env_factory(config, counters["next_episode"])(), policy=explore,
-        frames_per_batch=config.frames_per_batch, total_frames=-1, auto_register_policy_transforms=False,
-        **({"num_collectors": count, "sync": False, "weight_sync_schemes": {"policy": weight_sync}}
-           if env_fns else {}),
-    )  # fmt: skip
-
-    # -- loop ---------------------------------------------------------------------------------------
-    bar = tqdm(total=config.episodes, initial=counters["episodes"], unit="episode", disable=not progress)
-    episodes_under_way: dict[int, dict] = {}  # by trajectory id: the running sums of _episode_stats
-    losses: list[float] = []
-    updates_due = 0.0
-    open_tails: dict[int, TensorDictBase] = {}  # by trajectory id: frames of decisions still open
-    try:
-        for batch in collector:
-            batch = batch.reshape(-1)
-            # before the buffer takes its frames: a checkpoint saved between the two never has the
-            # frames of an episode it counts as not reached
-            counters["next_episode"] = max(counters["next_episode"], int(batch["episode"].max()) + 1)
-            per_agent = batch_decisions(batch, open_tails, config)
-            buffer.extend(torch.cat([n_step_returns(t, config.n_step, config.gamma) for t in per_agent]))
-            counters["frames"] += batch.numel()
-            greedy.step(batch.numel())
-            if len(buffer) >= config.replay_start:
-                updates_due += batch.numel() * config.updates_per_frame
-                updates, updates_due = int(updates_due), updates_due % 1
-                for value in learn(buffer, updates, config.batch_size, gradient, optimiser, target_updater):
-                    counters["updates"] += 1
-                    losses.append(value)
-            check_collector_workers(collector)
-            collector.update_policy_weights_()
-            finished = _episode_stats(batch, episodes_under_way, config.reward_scale)
-            for stats in finished:
-                number = counters["episodes"] + 1  # counted once validated and logged: a stop before
-                validation = math.nan  # that saves the run without it, and the resumed run redoes it
-                new_best = False
-                if config.validate_every and number % config.validate_every == 0:
-                    in_process = bool(config.collector_workers)  # no simulation runs in this process
-                    validation = validate(save, out, config, in_process)
-                    if validation < counters["best_validation_delay_s"]:
-                        counters["best_validation_delay_s"] = validation
-                        save(best_path, episodes=number)
-                        new_best = True
-                row = [number, counters["frames"], counters["updates"], stats["return"], stats["queue"],
-                       stats["delay"], float(greedy.eps), mean_or_nan(losses), validation,
-                       time.perf_counter() - start]  # fmt: skip
-                losses.clear()
-                with open(log_path, "a", newline="") as handle:
-                    csv.writer(handle).writerow(row)
-                counters["episodes"] = number
-                if board is not None:
-                    for name, value in zip(fields[3:9], row[3:9], strict=True):
-                        if not math.isnan(value):
-                            board.add_scalar(name, value, number)
-                bar.update(1)
-                if new_best or counters["episodes"] % config.checkpoint_every == 0:
-                    save()  # with each new best.pt too: a resume after a hard kill never goes behind it
-            if counters["episodes"] >= config.episodes:
-                break
-    except (KeyboardInterrupt, SystemExit):  # Ctrl-C, or SIGTERM (see main)
-        save()
-        print(
-            f"\ninterrupted: checkpoint saved to {checkpoint_path}; continue with --resume", file=sys.stderr
-        )
-        raise
-    finally:
+    with contextlib.ExitStack() as cleanup:
         if board is not None:
-            board.close()  # its last events are written now, not at the writer's next flush
-        bar.close()
-        collector.shutdown()
-        weight_sync.shutdown()  # now: left to the interpreter's exit, TorchRL's shutdown can hang there
-        workers_folder.cleanup()
+            cleanup.callback(board.close)  # its last events are written now, not at the writer's next flush
+        folder = cleanup.enter_context(
+            tempfile.TemporaryDirectory(prefix="signal_marl-collector-", ignore_cleanup_errors=True)
+        )
+        env_fns = [
+            env_factory(config, counters["next_episode"], worker, count, folder) for worker in range(count)
+        ]
+        weight_sync = SharedMemWeightSyncScheme(atomic=True)
+        cleanup.callback(weight_sync.shutdown)  # now: left to the interpreter's exit, it can hang there
+        collector = Collector(
+            create_env_fn=env_fns or env_factory(config, counters["next_episode"])(), policy=explore,
+            frames_per_batch=config.frames_per_batch, total_frames=-1, auto_register_policy_transforms=False,
+            **({"num_collectors": count, "sync": False, "weight_sync_schemes": {"policy": weight_sync}}
+               if env_fns else {}),
+        )  # fmt: skip
+        cleanup.callback(collector.shutdown)
+
+        # -- loop -----------------------------------------------------------------------------------
+        bar = cleanup.enter_context(
+            tqdm(total=config.episodes, initial=counters["episodes"], unit="episode", disable=not progress)
+        )
+        episodes_under_way: dict[int, dict] = {}  # by trajectory id: the running sums of _episode_stats
+        losses: list[float] = []
+        updates_due = 0.0
+        open_tails: dict[int, TensorDictBase] = {}  # by trajectory id: frames of decisions still open
+        try:
+            for batch in collector:
+                batch = batch.reshape(-1)
+                # before the buffer takes its frames: a checkpoint saved between the two never has the
+                # frames of an episode it counts as not reached
+                counters["next_episode"] = max(counters["next_episode"], int(batch["episode"].max()) + 1)
+                per_agent = batch_decisions(batch, open_tails, config)
+                buffer.extend(torch.cat([n_step_returns(t, config.n_step, config.gamma) for t in per_agent]))
+                counters["frames"] += batch.numel()
+                greedy.step(batch.numel())
+                if len(buffer) >= config.replay_start:
+                    updates_due += batch.numel() * config.updates_per_frame
+                    updates, updates_due = int(updates_due), updates_due % 1
+                    for value in learn(
+                        buffer, updates, config.batch_size, gradient, optimiser, target_updater
+                    ):
+                        counters["updates"] += 1
+                        losses.append(value)
+                check_collector_workers(collector)
+                collector.update_policy_weights_()
+                finished = _episode_stats(batch, episodes_under_way, config.reward_scale)
+                for stats in finished:
+                    number = counters["episodes"] + 1  # counted once validated and logged: a stop before
+                    validation = math.nan  # that saves the run without it, and the resumed run redoes it
+                    new_best = False
+                    if config.validate_every and number % config.validate_every == 0:
+                        in_process = bool(config.collector_workers)  # no simulation runs in this process
+                        validation = validate(save, out, config, in_process)
+                        if validation < counters["best_validation_delay_s"]:
+                            counters["best_validation_delay_s"] = validation
+                            save(best_path, episodes=number)
+                            new_best = True
+                    row = [number, counters["frames"], counters["updates"], stats["return"], stats["queue"],
+                           stats["delay"], float(greedy.eps), mean_or_nan(losses), validation,
+                           time.perf_counter() - start]  # fmt: skip
+                    losses.clear()
+                    with open(log_path, "a", newline="") as handle:
+                        csv.writer(handle).writerow(row)
+                    counters["episodes"] = number
+                    if board is not None:
+                        for name, value in zip(fields[3:9], row[3:9], strict=True):
+                            if not math.isnan(value):
+                                board.add_scalar(name, value, number)
+                    bar.update(1)
+                    if new_best or counters["episodes"] % config.checkpoint_every == 0:
+                        save()  # with each new best.pt too: a resume after a hard kill never goes behind it
+                if counters["episodes"] >= config.episodes:
+                    break
+        except (KeyboardInterrupt, SystemExit):  # Ctrl-C, or SIGTERM (see main)
+            save()
+            print(
+                f"\ninterrupted: checkpoint saved to {checkpoint_path}; continue with --resume",
+                file=sys.stderr,
+            )
+            raise
+        except Exception:  # a broken pipe or the like, when a worker died: the worker's death is the error
+            check_collector_workers(collector)
+            raise
     if counters["episodes"] % config.checkpoint_every:  # else the last episode's periodic save holds this
         save()
     draw_training_curve(config, out)
@@ -796,12 +806,13 @@ def validate(save: Callable[[Path], None], out: Path, config: DQNConfig, in_proc
 def check_collector_workers(collector: Collector) -> None:
     """Refuse to go on once a collector worker has died (an error in its environment, a killed
     process): the weight sync that follows each batch waits for every worker's acknowledgement, a
-    dead one's for TorchRL's timeout (2 minutes; for good with TorchRL 0.15's default scheme)."""
-    dead = [f"worker {i} (exit code {p.exitcode})" for i, p in enumerate(getattr(collector, "procs", ()))
-            if not p.is_alive()]  # fmt: skip
-    if dead:
+    dead one's for TorchRL's timeout (60 s; for good with TorchRL 0.15's default scheme)."""
+    ended = [(i, p.exitcode) for i, p in enumerate(getattr(collector, "procs", ())) if not p.is_alive()]
+    failed = [(i, code) for i, code in ended if code != 0] or ended  # not one that then ended cleanly
+    if failed:
+        named = ", ".join(f"worker {i} (exit code {code})" for i, code in failed)
         raise signal_marl.SimulationError(
-            f"the collector's {', '.join(dead)} died, its error (if it raised one) printed above; "
+            f"the collector's {named} died, its error (if it raised one) printed above; "
             "--resume continues the run from its last checkpoint, if it has one"
         )
 

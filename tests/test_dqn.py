@@ -1114,10 +1114,29 @@ def test_the_reports_verdicts_and_delay_above_the_floor_by_hand(trained, tmp_pat
     assert "| evening | 8.00 | 10.00 | 12.00 | 9.00 | 0.83 |" in text
 
 
+def test_a_dead_collector_worker_is_named_before_the_weight_sync_waits_for_it():
+    recipe = load_recipe()
+    alive, dead = (
+        types.SimpleNamespace(is_alive=lambda: True, exitcode=None),
+        types.SimpleNamespace(is_alive=lambda: False, exitcode=-9),
+    )
+    recipe.check_collector_workers(types.SimpleNamespace(procs=[alive, alive]))  # all running: no error
+    with pytest.raises(signal_marl.SimulationError, match=r"collector's worker 1 \(exit code -9\) died"):
+        recipe.check_collector_workers(types.SimpleNamespace(procs=[alive, dead]))
+    ended = types.SimpleNamespace(is_alive=lambda: False, exitcode=0)  # after the other's death
+    with pytest.raises(signal_marl.SimulationError, match=r"collector's worker 0 \(exit code -9\) died"):
+        recipe.check_collector_workers(types.SimpleNamespace(procs=[dead, ended]))
+
+
 @pytest.mark.skipif(not Path("/proc/self/task").is_dir(), reason="reads child processes from /proc")
-def test_a_training_whose_collector_worker_dies_ends_with_an_error_instead_of_waiting_for_it(tmp_path):
-    # learning from the first batches on, four gradient steps a frame: the learner spends most of its
-    # time between a batch and the weight sync after it, which waited for a dead worker for good
+@pytest.mark.parametrize("learning_s", [0, 5], ids=["starting", "learning"])
+def test_a_training_whose_collector_worker_dies_ends_with_an_error_instead_of_waiting_for_it(
+    learning_s, tmp_path
+):
+    # killed as the workers begin (before the first weight sync, whose shutdown, left to the
+    # interpreter's exit, hung there), or once the learner learns: from the first batches on, four
+    # gradient steps a frame, so that it spends most of its time between a batch and the weight sync
+    # after it, which waited for a dead worker for good with TorchRL 0.15's default scheme
     out = tmp_path / "run"
     command = [sys.executable, str(load_recipe().__file__), "--out", str(out), "--set", "compile=false",
                "replay_start=256", "updates_per_frame=4"]  # fmt: skip
@@ -1131,16 +1150,18 @@ def test_a_training_whose_collector_worker_dies_ends_with_an_error_instead_of_wa
             while len(list(scratch.glob("**/signal_marl-routes-*"))) < 2:  # both workers' episodes began
                 assert time.monotonic() < deadline, "the collector's workers never began an episode"
                 time.sleep(0.2)
-            time.sleep(5)  # their first 256 frames are in: the learner learns
+            time.sleep(learning_s)  # 5 s: their first 256 frames are in, the learner learns
             workers = [pid for pid in children(parent.pid)
                        if b"spawn_main" in Path(f"/proc/{pid}/cmdline").read_bytes()]  # fmt: skip
             os.kill(workers[0], signal.SIGKILL)  # as the out-of-memory killer would
-            code = parent.wait(timeout=60)
+            code = parent.wait(timeout=90)  # a death in the weight sync itself: TorchRL's 60 s timeout
         finally:
             parent.kill()
     assert code != 0
-    # ours (before a weight sync), or TorchRL's own (a worker found dead while waiting for a batch)
-    assert re.search(r"worker \d \(exit code -9\)", (tmp_path / "stderr.txt").read_text())
+    # ours (before a weight sync), or TorchRL's own (a worker found dead while waiting for a batch, or
+    # while the collector was being built)
+    said = (tmp_path / "stderr.txt").read_text()
+    assert re.search(r"worker \d \(exit code -9\)|Worker \d failed to initialize", said), said[-2000:]
     left = sorted(path.name for path in scratch.iterdir() if path.name.startswith("signal_marl-"))
     assert not left, f"the killed worker's temporary files were left behind: {left}"
 
