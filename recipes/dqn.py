@@ -410,11 +410,11 @@ def env_factory(
     first_episode: int = 0,
     worker: int = 0,
     workers: int = 1,
-    temporary_folder: str | None = None,
+    temporary_dir: str | None = None,
 ) -> functools.partial:
     """A picklable constructor of the training environment of collector worker ``worker`` of
     ``workers``: the run's episodes from ``first_episode`` on, dealt out in turn, so that no two
-    workers run the same demand; the worker's temporary files go in ``temporary_folder`` if given."""
+    workers run the same demand; the worker's temporary files go in ``temporary_dir`` if given."""
     timings = signal_marl.spec(config.scenario).timings.for_agent(config.decision_s, config.max_out)
     return functools.partial(
         training_env, config.scenario, seed=_seed_base(config), first_episode=first_episode + worker,
@@ -423,7 +423,7 @@ def env_factory(
         max_insertion_delay_s=config.max_insertion_delay_s, train_range_veh_h=config.train_range_veh_h,
         reward=config.reward, observation=config.observation, network=config.network, timings=timings,
         presence_detector=reads_presence(config.observation),  # SUMO updates every lane-area detector
-        temporary_folder=temporary_folder,
+        temporary_dir=temporary_dir,
     )  # fmt: skip
 
 

@@ -77,6 +77,10 @@ class EnvConfig:
     only observe (their action mask allows keep only)."""
     output_dir: Path | None = None
     """If set, SUMO writes ``tripinfo.xml`` and ``statistics.xml`` there when the run closes."""
+    temporary_dir: Path | None = None
+    """Where the run's temporary files go (each episode's routes, SUMO's log; removed on close):
+    ``None``, the system's temporary folder. A process that may be killed outright can be pointed at a
+    folder its parent removes."""
     train_range_veh_h: tuple[float, float] | None = None
     """Range of the training sampler's uniform volume draw (``None``: the scenario's, U(135, 2400))."""
     max_insertion_delay_s: int | None = None
@@ -124,8 +128,9 @@ class EnvConfig:
         for name in ("presence_detector", "measure"):
             if not isinstance(getattr(self, name), bool | np.bool_):
                 raise ConfigurationError(f"{name} must be True or False, got {getattr(self, name)!r}")
-        if self.output_dir is not None and not isinstance(self.output_dir, str | os.PathLike):
-            raise ConfigurationError(f"output_dir must be a folder path or None, got {self.output_dir!r}")
+        for name in ("output_dir", "temporary_dir"):
+            if getattr(self, name) is not None and not isinstance(getattr(self, name), str | os.PathLike):
+                raise ConfigurationError(f"{name} must be a folder path or None, got {getattr(self, name)!r}")
         delay = self.max_insertion_delay_s
         if delay is not None and (
             isinstance(delay, bool) or not isinstance(delay, numbers.Integral) or delay < 0
@@ -343,14 +348,14 @@ class SignalParallelEnv(ParallelEnv):
         self.sumo_seed = sumo_seed = int(self._rng.integers(0, 2**31 - 1))
         if self._routes is None:
             self._routes = tempfile.TemporaryDirectory(
-                prefix="signal_marl-routes-", ignore_cleanup_errors=True
+                prefix="signal_marl-routes-", dir=self.config.temporary_dir, ignore_cleanup_errors=True
             )
         route_file = self.route_file
         route_file.write_text(routes_xml(self.schedule, scenario.routes, self._lane_counts))
         self._ready = self._failed = False
         self._sim.start(
             self._net_file, route_file, self._additional_files, sumo_seed,
-            self.config.output_dir, self.config.max_insertion_delay_s,
+            self.config.output_dir, self.config.max_insertion_delay_s, self.config.temporary_dir,
         )  # fmt: skip
         self._sensors.reset(self._sim)
         self._queue_log = []

@@ -60,6 +60,7 @@ class Simulation:
         seed: int,
         output_dir: Path | None = None,
         max_insertion_delay_s: int | None = None,
+        temporary_dir: Path | None = None,
     ) -> None:
         """Start SUMO at time 0 with a 1 s step; closes this object's previous run first.
 
@@ -88,7 +89,7 @@ class Simulation:
                 "--tripinfo-output.write-unfinished", "true",
                 "--statistic-output", str(output_dir / "statistics.xml"),
             ]  # fmt: skip
-        fd, log = tempfile.mkstemp(prefix="signal_marl-sumo-", suffix=".log")
+        fd, log = tempfile.mkstemp(prefix="signal_marl-sumo-", suffix=".log", dir=temporary_dir)
         os.close(fd)
         self._error_log = Path(log)
         self._owner_pid = os.getpid()

@@ -28,7 +28,6 @@ be consecutive: the ``"episode"`` key tells which each step belongs to).
 
 from __future__ import annotations
 
-import tempfile
 from typing import Any
 
 import numpy as np
@@ -147,14 +146,8 @@ class SignalTorchEnv(EnvBase):
         super().close(raise_if_closed=raise_if_closed)
 
 
-def training_env(scenario_id: str, temporary_folder: str | None = None, **kwargs: Any) -> SignalTorchEnv:
+def training_env(scenario_id: str, **kwargs: Any) -> SignalTorchEnv:
     """:class:`SignalTorchEnv` for a collector worker process, with one torch thread: the paper's
-    tiny network runs fastest single-threaded, and the worker's core is busy with SUMO.
-
-    ``temporary_folder``: where the process's temporary files go (each episode's routes, SUMO's log),
-    a folder its parent removes once the worker has ended, so that a worker killed in an episode
-    leaves nothing behind."""
+    tiny network runs fastest single-threaded, and the worker's core is busy with SUMO."""
     torch.set_num_threads(1)
-    if temporary_folder is not None:
-        tempfile.tempdir = temporary_folder
     return SignalTorchEnv(scenario_id, **kwargs)

@@ -39,6 +39,7 @@ def test_unknown_scenario_names_the_closest():
         ({"presence_detector": "no"}, "presence_detector must be True or False, got 'no'"),
         ({"measure": "false"}, "measure must be True or False, got 'false'"),
         ({"output_dir": 3}, "output_dir must be a folder path or None, got 3"),
+        ({"temporary_dir": 3}, "temporary_dir must be a folder path or None, got 3"),
     ],
 )
 def test_bad_overrides(overrides, message):

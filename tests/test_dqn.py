@@ -8,9 +8,11 @@ import importlib.util
 import math
 import os
 import re
+import shutil
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 import types
 from pathlib import Path
@@ -1131,7 +1133,7 @@ def test_a_dead_collector_worker_is_named_before_the_weight_sync_waits_for_it():
 @pytest.mark.skipif(not Path("/proc/self/task").is_dir(), reason="reads child processes from /proc")
 @pytest.mark.parametrize("learning_s", [0, 5], ids=["starting", "learning"])
 def test_a_training_whose_collector_worker_dies_ends_with_an_error_instead_of_waiting_for_it(
-    learning_s, tmp_path
+    learning_s, tmp_path, request
 ):
     # killed as the workers begin (before the first weight sync, whose shutdown, left to the
     # interpreter's exit, hung there), or once the learner learns: from the first batches on, four
@@ -1140,8 +1142,9 @@ def test_a_training_whose_collector_worker_dies_ends_with_an_error_instead_of_wa
     out = tmp_path / "run"
     command = [sys.executable, str(load_recipe().__file__), "--out", str(out), "--set", "compile=false",
                "replay_start=256", "updates_per_frame=4"]  # fmt: skip
-    scratch = tmp_path / "scratch"  # the system's temporary folder, for the run
-    scratch.mkdir()
+    # the system's temporary folder, for the run: a short path, since the workers' sockets go in it too
+    scratch = Path(tempfile.mkdtemp(prefix="sm-"))
+    request.addfinalizer(lambda: shutil.rmtree(scratch, ignore_errors=True))
     environment = {**os.environ, "TMPDIR": str(scratch)}
     with open(tmp_path / "stderr.txt", "w") as stderr:
         parent = subprocess.Popen(command, stderr=stderr, stdout=subprocess.DEVNULL, env=environment)

@@ -500,6 +500,17 @@ def test_generated_files_live_outside_the_package(make_env):
     assert not folder.exists()
 
 
+def test_temporary_dir_holds_the_runs_temporary_files_until_close(make_env, tmp_path):
+    env = make_env(demand="1700", temporary_dir=tmp_path)
+    env.reset(seed=0)
+    env.step({"C": 0})
+    made = sorted(path.name.split("-")[1] for path in tmp_path.iterdir())
+    assert made == ["routes", "sumo"]  # the episode's routes folder and SUMO's log, nothing else
+    assert env.route_file.parent.parent == tmp_path and env._sim._error_log.parent == tmp_path
+    env.close()
+    assert not list(tmp_path.iterdir())
+
+
 def test_an_unclosed_environment_removes_its_files_when_collected():
     env = signal_marl.parallel_env("douglas-70th-v0", demand="1700")
     env.reset(seed=0)
