@@ -527,12 +527,11 @@ def train(config: DQNConfig, out: Path, resume: bool = False, progress: bool = T
 
     # -- collector: the environment runs in its own process(es), concurrently with learning -------
     # (collector_workers=0 collects in this process, in turn with learning: slower, deterministic)
-    # Undone in reverse order however the loop ends: the workers' temporary files (each episode's
-    # routes, SUMO's log) go in a folder of this process, removed after them, so that a worker that died
-    # in an episode (a killed process) leaves nothing behind; each worker keeps a private copy of the
-    # policy, replaced between two of its steps after each batch (TorchRL 0.16's default, opted into),
-    # so that a worker that does not take an update within TorchRL's timeout (60 s) no longer holds the
-    # learner, as a dead one did for good with 0.15's default.
+    # Everything below is undone in reverse order, however the loop ends. The workers' temporary files
+    # (each episode's routes, SUMO's log) go in a folder of this process, removed after them: a killed
+    # worker leaves nothing behind. Each worker keeps a private copy of the policy, replaced between two
+    # of its steps after each batch (TorchRL 0.16's default, opted into): a worker that does not take an
+    # update within TorchRL's timeout (60 s) no longer holds the learner for good, as with 0.15's default.
     count = config.collector_workers
     with contextlib.ExitStack() as cleanup:
         if board is not None:
@@ -616,8 +615,9 @@ def train(config: DQNConfig, out: Path, resume: bool = False, progress: bool = T
                 file=sys.stderr,
             )
             raise
-        except Exception:  # a broken pipe or the like, when a worker died: the worker's death is the error
-            check_collector_workers(collector)
+        except Exception as error:  # a broken pipe or the like, when a worker died: its death is the error
+            if not isinstance(error, signal_marl.SimulationError):  # not the check's own already
+                check_collector_workers(collector)
             raise
     if counters["episodes"] % config.checkpoint_every:  # else the last episode's periodic save holds this
         save()

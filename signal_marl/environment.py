@@ -129,8 +129,9 @@ class EnvConfig:
             if not isinstance(getattr(self, name), bool | np.bool_):
                 raise ConfigurationError(f"{name} must be True or False, got {getattr(self, name)!r}")
         for name in ("output_dir", "temporary_dir"):
-            if getattr(self, name) is not None and not isinstance(getattr(self, name), str | os.PathLike):
-                raise ConfigurationError(f"{name} must be a folder path or None, got {getattr(self, name)!r}")
+            folder = getattr(self, name)
+            if folder is not None and not isinstance(folder, str | os.PathLike):
+                raise ConfigurationError(f"{name} must be a folder path or None, got {folder!r}")
         delay = self.max_insertion_delay_s
         if delay is not None and (
             isinstance(delay, bool) or not isinstance(delay, numbers.Integral) or delay < 0
