@@ -132,7 +132,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--controller", action="append", required=True,
         help=f"{', '.join(controller_names())}, dqn (needs --checkpoint), clairvoyant (a bound that knows "
         "the future; slow; variants clairvoyant[-time-loss][-sight-<metres>m][-end-<seconds>s]"
-        "[-at-<seconds>-<seconds>...s][-window-<seconds>s][-over-dqn], "
+        "[-at-<seconds>-<seconds>...s|-base-only][-window-<seconds>s][-over-dqn], "
         "the last over the policy in --checkpoint) or all "
         f"(= {', '.join(BASELINES)}); repeat or comma-separate",
     )  # fmt: skip

@@ -73,7 +73,7 @@ class EnvConfig:
     weights: PaperWeights = field(default_factory=PaperWeights)
     program: str = "agent"
     """``"agent"``: the agents drive the signals; ``"sumo-actuated"``: SUMO's own actuated program
-    does (min / max green from ``timings``; detectors 55 m upstream, 3.5 s max gap) and the agents
+    does (min / max green from ``timings``; its loops 43.2 m upstream, 3.5 s max gap) and the agents
     only observe (their action mask allows keep only)."""
     output_dir: Path | None = None
     """If set, SUMO writes ``tripinfo.xml`` and ``statistics.xml`` there when the run closes."""
