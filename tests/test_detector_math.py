@@ -75,5 +75,7 @@ def test_layout_accepts_presence_equal_to_advance():
 
 
 def test_layout_rejects_bool():
-    with pytest.raises(ConfigurationError):
+    with pytest.raises(
+        ConfigurationError, match="discharge_m must be a positive distance in metres, got True"
+    ):
         DetectorLayout(discharge_m=True)

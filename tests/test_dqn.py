@@ -1187,7 +1187,8 @@ def test_sigterm_saves_the_training_checkpoint_and_ends_the_collector_workers(en
             time.sleep(0.2)
         first = load_checkpoint(training / "checkpoint.pt")["counters"]
         (training / "checkpoint.pt").unlink()  # so the one found after the stop is the stop's
-        workers = children(parent.pid)
+        workers = children(parent.pid)  # the collector's two workers (and the resource tracker)
+        assert len(workers) >= 2
         parent.send_signal(signal.SIGTERM)
         code = parent.wait(timeout=60)
     assert code == 128 + signal.SIGTERM

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -67,14 +68,15 @@ def test_max_insertion_delay_drops_vehicles_that_cannot_enter(make_env):
         counts[delay] = env.pending_vehicles()
         env.close()
     assert len(counts[None]) > 200
-    assert max(counts[60].values(), default=0) <= 60 < max(counts[None].values())
+    assert len(counts[60]) > 20  # still waiting, each for less than the limit: kept until then
+    assert 50 < max(counts[60].values()) <= 60 < max(counts[None].values())
 
 
 def test_records_of_one_run():
     record = run_one(make_controller("pretimed"), "douglas-70th-v0", "0800", seed=0)
     s = record.summary
     assert s["vehicles"] == s["arrived"] + s["in_network"] + s["not_inserted"]
-    assert s["throughput_veh"] == s["arrived"] > 900
+    assert s["arrived"] > 900
     # Pre-timed: every completed green lasts exactly 60 s, so the max-out countdown is 0.
     assert {g["green_s"] for g in record.greens} == {60}
     assert {g["maxout_countdown_s"] for g in record.greens} == {0}
@@ -192,10 +194,10 @@ def test_cli_evaluate_writes_results_and_refuses_to_overwrite(tmp_path, capsys):
     summary = (out / "summary.md").read_text()
     assert "Mean delay per vehicle (s)" in summary
     assert "Values of one seed (0): one seed gives no confidence interval." in summary
-    before = (out / "summary.csv").read_bytes()
+    before = {name: (out / name).read_bytes() for name in RESULT_FILES}
     assert main(["evaluate", "--controller", "pretimed", "--seeds", "0", "--out", str(out), "--quiet"]) == 2
     assert "already holds results" in capsys.readouterr().err
-    assert (out / "summary.csv").read_bytes() == before
+    assert {name: (out / name).read_bytes() for name in RESULT_FILES} == before
 
 
 def _with_ctrl_c() -> None:
@@ -224,6 +226,7 @@ def test_a_stopped_evaluation_ends_its_workers_at_once_and_leaves_no_files(stop,
             assert time.monotonic() < deadline, "the evaluation's workers never started their runs"
             time.sleep(0.1)
         workers = children(parent.pid)  # the two workers and the spawn resource tracker
+        assert len(workers) >= 2
         if stop == "SIGTERM to the command":
             parent.send_signal(signal.SIGTERM)
         else:  # a terminal sends it to the whole process group, the workers too
@@ -376,8 +379,10 @@ def test_parse_seeds():
     assert parse_seeds("5") == [5]
     assert parse_seeds("0, 2,5-6,2") == [0, 2, 5, 6]
     for bad in ("", "1-", "-1", "1..3", "x"):
-        with pytest.raises(ConfigurationError):
+        with pytest.raises(ConfigurationError, match=rf"malformed seed range '{re.escape(bad)}': use forms"):
             parse_seeds(bad)
+    with pytest.raises(ConfigurationError, match="malformed seed range '9-1': the end is below the start"):
+        parse_seeds("9-1")
 
 
 def test_the_summary_gives_intervals_only_over_several_seeds():

@@ -13,8 +13,6 @@ import pytest
 from signal_marl.errors import ConfigurationError
 from signal_marl.figures import plot_results
 
-pytest.importorskip("matplotlib")
-
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 CONTROLLERS = ("fixed", "smart")
 PERIODS = ("morning", "evening")
@@ -155,6 +153,7 @@ def test_moving_average_of_known_series(figures):
     assert morning_we[0]["clock"] == "07:00" and morning_we[-1]["clock"] == "07:17"  # 07:16:40 rounds up
     assert all(r["moving_average_veh"] == "" for r in morning_we[:99])  # NaN, written empty
     assert all(float(r["moving_average_veh"]) == pytest.approx(0.5) for r in morning_we[99:])  # 0,1,0,1...
+    assert len(morning_ns) == 200  # both groups' moving averages
     assert all(float(r["moving_average_veh"]) == pytest.approx(2.0) for r in morning_ns[99:])  # seed 9's 2
 
     rows = _rows(out / "queue_moving_average_smart.csv")

@@ -64,7 +64,9 @@ def test_scenario_id_accepted(good):
 
 
 def test_scenario_id_rejects_trailing_newline():
-    with pytest.raises(ConfigurationError):
+    with pytest.raises(
+        ConfigurationError, match=r"scenario id 'douglas-70th-v0\\n' must be lower-case words"
+    ):
         dataclasses.replace(DOUGLAS_70TH, id="douglas-70th-v0\n")
 
 

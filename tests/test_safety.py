@@ -125,7 +125,9 @@ def test_the_sumo_actuated_follower_logs_the_greens_sumo_shows():
                 shown.append((start, t))
                 start = None
         logged = [(g["start_s"], g["end_s"]) for g in env.green_log]
-        assert len(shown) > 20 and logged in (shown, shown[:-1])  # the last one may end on the last second
+        assert len(shown) > 20
+        # only a green that ends on the run's last second may be missing from the log
+        assert logged == shown or (logged == shown[:-1] and shown[-1][1] >= len(states["C"]) - 1)
         check_rules(states["C"], env._topologies[0].conflicts, env.timings)
     finally:
         env.close()
@@ -173,8 +175,13 @@ def test_checker_catches_conflicting_greens():
     ("states", "message"),
     [(["GrGr"] * 12 + ["yGyG"] * 4 + ["rrrr"] + ["rGrG"] * 12, "conflicting movements"),  # next green early
      (["GrGr"] * 12 + ["yryy"] * 4 + ["rrrr"] + ["rGrG"] * 12, "only the ending green turns yellow"),
-     (["GrGr"] * 12 + ["yryr"] * 4 + ["rrrr"] + ["GrGr"] * 12, "a change must serve another phase")],
+     (["GrGr"] * 12 + ["yryr"] * 4 + ["rrrr"] + ["GrGr"] * 12, "a change must serve another phase"),
+     (["GrGr"] * 12 + ["yryr"] * 4 + ["rGrG"] * 12, "all-red must follow yellow"),  # no all-red
+     (["GrGr"] * 12 + ["yryr"] * 4 + ["rrrr"] * 2 + ["rGrG"] * 12, "all-red lasted 2 s"),
+     (["rrrr"] + ["rGrG"] * 12, "all-red must follow a yellow"),  # an all-red of no change
+     (["yryr"] * 4 + ["rrrr"] + ["rGrG"] * 12, "yellow must follow a green"),
+     (["GrGr"] * 12 + ["rGrG"] * 12, "a green must end in yellow")],  # green straight to green
 )  # fmt: skip
-def test_checker_catches_a_yellow_beside_another_green_or_a_change_back(states, message):
+def test_checker_catches_a_broken_change(states, message):
     with pytest.raises(AssertionError, match=message):
         check_rules(states, frozenset({(0, 1)}), signal_marl.Timings())

@@ -88,10 +88,14 @@ def test_an_agents_timings_take_its_keep_step_and_max_out_and_keep_the_rest():
         scenario.for_agent(0, False)
 
 
-@pytest.mark.parametrize("field", ["min_green_s", "yellow_s", "all_red_s", "max_green_s", "decision_s"])
-def test_timings_reject_fractional_seconds(field):
-    with pytest.raises(ConfigurationError, match=field):
-        Timings(**{field: 2.5})
+@pytest.mark.parametrize(
+    ("field", "value"),
+    [("min_green_s", 2.5), ("yellow_s", 2.5), ("all_red_s", 2.5), ("max_green_s", 60.5), ("decision_s", 2.5)],
+)
+def test_timings_reject_fractional_seconds(field, value):
+    # max green above min green: its own check refuses it, not the comparison with min green
+    with pytest.raises(ConfigurationError, match=f"{field} must be a whole number of seconds"):
+        Timings(**{field: value})
 
 
 @pytest.mark.parametrize(
@@ -104,12 +108,18 @@ def test_timings_reject_fractional_seconds(field):
         ("all_red_s", -1),
         ("decision_s", 0),
         ("decision_s", -3),
-        ("max_green_s", -60),
     ],
 )
 def test_timings_reject_values_below_minimum(field, value):
-    with pytest.raises(ConfigurationError, match=field):
+    with pytest.raises(ConfigurationError, match=rf"{field} must be a whole number of seconds >= \d"):
         Timings(**{field: value})
+
+
+def test_timings_reject_max_green_below_its_own_minimum_and_below_min_green():
+    with pytest.raises(ConfigurationError, match=r"max_green_s must be a whole number of seconds >= 1"):
+        Timings(min_green_s=1, max_green_s=0)
+    with pytest.raises(ConfigurationError, match=r"max_green_s \(9\) must be >= min_green_s \(10\)"):
+        Timings(max_green_s=9)
 
 
 def test_all_red_may_be_zero():
@@ -119,8 +129,9 @@ def test_all_red_may_be_zero():
 @pytest.mark.parametrize("field", ["min_green_s", "yellow_s", "all_red_s", "max_green_s", "decision_s"])
 @pytest.mark.parametrize("value", [True, False])
 def test_timings_reject_bool(field, value):
-    with pytest.raises(ConfigurationError, match=field):
-        Timings(**{field: value})
+    # min green 1 s: a bool max green is refused as such, not as below min green
+    with pytest.raises(ConfigurationError, match=f"{field} must be a number of seconds"):
+        Timings(**{"min_green_s": 1, field: value} if field != "min_green_s" else {field: value})
 
 
 @pytest.mark.parametrize("value", ["10", None, [10]])
@@ -147,12 +158,12 @@ def test_timings_accept_integral_floats_as_whole_seconds():
 
 
 def test_timings_reject_nan_with_configuration_error():
-    with pytest.raises(ConfigurationError):
+    with pytest.raises(ConfigurationError, match="min_green_s must be a whole number of seconds"):
         Timings(min_green_s=float("nan"))
 
 
 def test_timings_reject_infinity_with_configuration_error():
-    with pytest.raises(ConfigurationError):
+    with pytest.raises(ConfigurationError, match="max_green_s must be a whole number of seconds"):
         Timings(max_green_s=float("inf"))
 
 
