@@ -456,12 +456,12 @@ class _Output:
     ) -> list[Path]:
         from matplotlib import rc_context
 
-        stem = self.folder / name
-        paths = [stem.with_suffix(f".{kind}") for kind in self.formats]
+        # the name as a whole: a controller's may hold a dot (clairvoyant-...-sight-137.9m)
+        paths = [self.folder / f"{name}.{kind}" for kind in self.formats]
         with rc_context(_VECTOR_RC):
             for path in paths:
                 fig.savefig(path, dpi=DPI, metadata=_NO_DATE.get(path.suffix, {}))
-        return [*paths, _write_csv(stem.with_suffix(".csv"), header, rows)]
+        return [*paths, _write_csv(self.folder / f"{name}.csv", header, rows)]
 
 
 def _checked_formats(formats: Sequence[str]) -> tuple[str, ...]:

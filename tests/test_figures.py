@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from signal_marl.errors import ConfigurationError
-from signal_marl.figures import plot_results
+from signal_marl.figures import caption, plot_results
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 CONTROLLERS = ("fixed", "smart")
@@ -424,3 +424,22 @@ def test_steps_without_group_queues(tmp_path):
     path.write_text(text.replace("queue_WE", "qWE", 1).replace("queue_NS", "qNS", 1))
     with pytest.raises(ConfigurationError, match="no per-group queue column"):
         plot_results(tmp_path)
+
+
+def test_controllers_whose_names_hold_a_dot_get_figures_of_their_own(tmp_path):
+    # the planners' names give their sight in metres: -sight-137.9m and -sight-137.5m must not share
+    # a file (cutting at the last dot gave both ...-sight-137.png)
+    results = _make_results(tmp_path / "results")
+    names = {"fixed": "clairvoyant-sight-137.5m", "smart": "clairvoyant-sight-137.9m"}
+    for csv_file in results.glob("*.csv"):
+        lines = csv_file.read_text().splitlines(keepends=True)
+        renamed = [names[line.split(",", 1)[0]] + "," + line.split(",", 1)[1] if k else line
+                   for k, line in enumerate(lines)]  # fmt: skip
+        csv_file.write_text("".join(renamed))
+    paths = plot_results(results)
+    assert len(set(paths)) == len(paths)
+    for name in names.values():
+        png = results / "figures" / f"queue_histogram_{name}.png"
+        assert png in paths and png.read_bytes().startswith(PNG_MAGIC)
+        assert (results / "figures" / f"queue_histogram_{name}.csv").is_file()
+        assert caption(png).startswith(f"{name}: ")
