@@ -773,7 +773,7 @@ def _restore_replay(buffer: ReplayBuffer, path: Path, scenario: str, frames: int
     """Refill ``buffer`` from the replay file saved with the checkpoint of ``frames`` frames; without
     one (a run from before replay files, or a file that does not match), say it starts empty."""
     try:
-        saved = load_checkpoint(path, scenario)
+        saved = load_checkpoint(path, scenario, holds="buffer")
     except signal_marl.ConfigurationError as error:
         reason = str(error)
     else:

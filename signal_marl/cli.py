@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import csv
 import shlex
 import signal
 import sys
@@ -84,10 +85,25 @@ def _reproduce(args: argparse.Namespace) -> int:
             seeds=args.seeds, workers=args.workers, progress=not args.quiet, resume=args.resume,
         )  # fmt: skip
     except (KeyboardInterrupt, SystemExit):
-        print(f"stopped; continue with: {_resume_command(args)}", file=sys.stderr)
+        if args.checkpoint or (Path(args.out) / "training" / "checkpoint.pt").exists():
+            print(f"stopped; continue with: {_resume_command(args)}", file=sys.stderr)
+        else:  # stopped before the training saved anything
+            print("stopped before anything was saved: run the same command again", file=sys.stderr)
         raise
     print(report.read_text())
     print(f"report written to {report}")
+    with open(report.parent / "evaluation" / "failures.csv", newline="") as handle:
+        failures = list(csv.DictReader(handle))
+    for row in failures:
+        print(
+            f"FAILED {row['controller']} {row['period']} seed {row['seed']}: {row['error']}", file=sys.stderr
+        )
+    if failures:
+        print(
+            f"{len(failures)} run(s) failed; the report's means are over the runs that finished",
+            file=sys.stderr,
+        )
+        return 1
     return 0
 
 
@@ -209,6 +225,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return args.handler(args)
     except SignalMarlError as exc:
+        print(f"signal-marl: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:  # a file where a folder should be, a folder that cannot be written, a full disk
         print(f"signal-marl: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:  # Ctrl-C: what was saved has been said

@@ -147,9 +147,15 @@ def save_checkpoint(path: Path, payload: Mapping[str, Any]) -> None:
         raise
 
 
-def load_checkpoint(path: Path, scenario_id: str | None = None) -> dict[str, Any]:
-    """Read a checkpoint; a missing, corrupted or foreign file, or another scenario's, is refused."""
+def load_checkpoint(path: Path, scenario_id: str | None = None, holds: str = "policy") -> dict[str, Any]:
+    """Read a checkpoint; a missing, corrupted or foreign file, another scenario's, or one that does
+    not hold ``holds`` (``"policy"``: a training's checkpoint or best policy; ``"buffer"``: its replay
+    buffer) is refused."""
     path = Path(path)
+    if path.is_dir():
+        raise ConfigurationError(
+            f"checkpoint {path} is a folder: give a file in it, such as {path / 'best.pt'}"
+        )
     if not path.is_file():
         raise ConfigurationError(f"checkpoint {path} does not exist")
     try:
@@ -158,6 +164,10 @@ def load_checkpoint(path: Path, scenario_id: str | None = None) -> dict[str, Any
         raise ConfigurationError(f"checkpoint {path} is not readable ({type(exc).__name__}: {exc})") from None
     if not isinstance(payload, dict) or payload.get("format") != CHECKPOINT_FORMAT:
         raise ConfigurationError(f"{path} is not a signal_marl DQN checkpoint")
+    if holds not in payload:
+        what = "a replay buffer" if "buffer" in payload else "a training's checkpoint"
+        wanted = "a trained policy (checkpoint.pt or best.pt)" if holds == "policy" else "a replay buffer"
+        raise ConfigurationError(f"{path} holds {what}, not {wanted}")
     if scenario_id is not None and payload["scenario"] != scenario_id:
         raise ConfigurationError(
             f"checkpoint {path} was trained on {payload['scenario']!r}, not {scenario_id!r}"

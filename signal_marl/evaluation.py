@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import io
 import math
 import numbers
 import os
@@ -40,6 +41,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from signal_marl.cache import atomic_write_text
 from signal_marl.controllers import (
     BASELINES,
     Controller,
@@ -496,8 +498,12 @@ def _trained(name: str, checkpoint: Path | str | None, scenario: str | None) -> 
     """The policy trained into ``checkpoint``, which controller ``name`` needs."""
     if checkpoint is None:
         raise ConfigurationError(f"controller {name!r} needs a checkpoint (--checkpoint PATH)")
-    from signal_marl.dqn import DQNController
-
+    try:
+        from signal_marl.dqn import DQNController
+    except ImportError as exc:
+        raise ConfigurationError(
+            f"controller {name!r} needs the package's train extra ({exc}): pip install -e '.[train]'"
+        ) from None
     return DQNController(checkpoint, scenario)
 
 
@@ -509,6 +515,19 @@ def refuse_existing_results(out: Path) -> None:
         raise ConfigurationError(
             f"{out} already holds results ({', '.join(existing)}); choose another folder or remove them"
         )
+
+
+def check_output_folder(out: Path) -> None:
+    """Make ``out`` if it is missing; raise :class:`ConfigurationError` unless it is a folder this
+    process can write, before any run (so that a long evaluation is not lost at its end)."""
+    if out.exists() and not out.is_dir():
+        raise ConfigurationError(f"{out} is a file, not a folder: choose a folder for the results")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=out):
+            pass
+    except OSError as exc:
+        raise ConfigurationError(f"cannot write in {out}: {exc.strerror or exc}") from None
 
 
 def _picklable(obj: Any) -> bool:
@@ -547,6 +566,7 @@ def evaluate(
     out = Path(out_dir) if out_dir is not None else None
     if out is not None:
         refuse_existing_results(out)
+        check_output_folder(out)
     jobs = [(c, scenario, p, s) for c in resolved for p in period_list for s in seed_list]
     runs: dict[tuple[int, str, int], RunRecord] = {}
     failures: list[tuple[str, str, int, str]] = []
@@ -653,16 +673,17 @@ def write_results(evaluation: Evaluation, out: Path) -> None:
         out / "failures.csv", ("controller", "period", "seed", "error"),
         [dict(zip(("controller", "period", "seed", "error"), f, strict=True)) for f in evaluation.failures],
     )  # fmt: skip
-    (out / "summary.md").write_text(summary_markdown(evaluation.summary))
+    atomic_write_text(out / "summary.md", summary_markdown(evaluation.summary))  # last: all is written
 
 
 def write_csv(path: Path, fields: Sequence[str], rows: Iterable[Mapping[str, Any]]) -> None:
     """Write ``rows`` under the header ``fields`` (floats to 6 significant digits, NaN as empty)."""
-    with open(path, "w", newline="") as handle:
-        writer = csv.DictWriter(handle, fieldnames=list(fields), extrasaction="ignore")
-        writer.writeheader()
-        for row in rows:
-            writer.writerow({k: _format(v) for k, v in row.items()})
+    text = io.StringIO(newline="")
+    writer = csv.DictWriter(text, fieldnames=list(fields), extrasaction="ignore")
+    writer.writeheader()
+    for row in rows:
+        writer.writerow({k: _format(v) for k, v in row.items()})
+    atomic_write_text(path, text.getvalue())
 
 
 def _format(value: Any) -> Any:

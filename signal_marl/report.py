@@ -21,11 +21,13 @@ from collections.abc import Sequence
 from pathlib import Path
 from types import ModuleType
 
+from signal_marl.cache import atomic_write_text
 from signal_marl.controllers import BASELINES
 from signal_marl.errors import ConfigurationError
 from signal_marl.evaluation import (
     FLOOR_FIELDS,
     RESULT_FILES,
+    check_output_folder,
     check_workers,
     checked_seeds,
     delay_floor,
@@ -89,7 +91,13 @@ def load_recipe() -> ModuleType:
     spec = importlib.util.spec_from_file_location("signal_marl_dqn_recipe", recipe_path())
     module = importlib.util.module_from_spec(spec)
     sys.modules[spec.name] = module
-    spec.loader.exec_module(module)
+    try:
+        spec.loader.exec_module(module)
+    except ImportError as exc:
+        del sys.modules[spec.name]
+        raise ConfigurationError(
+            f"training needs the package's train extra ({exc}): pip install -e '.[train]'"
+        ) from None
     return module
 
 
@@ -119,8 +127,11 @@ def reproduce(
     stages: dict[str, float] = {}
     recipe = load_recipe()
     if checkpoint is not None:
+        from signal_marl.dqn import load_checkpoint
+
+        # a bad file, or another scenario's than the one given, is refused before anything is removed
+        scenario = load_checkpoint(Path(checkpoint), scenario)["scenario"]
         _refuse_seeds_used(seed_list, recipe.checkpoint_seeds(Path(checkpoint)))
-        scenario = scenario or recipe.checkpoint_config(Path(checkpoint)).scenario  # else checked in loading
     if not resume:  # an occupied folder is found now, not after the training
         if checkpoint is None:
             recipe.refuse_existing_run(out / "training")
@@ -143,6 +154,7 @@ def reproduce(
         except ValueError as error:  # the recipe's checks of its configuration, e.g. of the episodes
             raise ConfigurationError(str(error)) from None
         _refuse_seeds_used(seed_list, recipe.seeds_used(config, out / "training" if resume else None))
+        check_output_folder(out)  # (the evaluation checks its own folder before its first run)
         start = time.perf_counter()
         checkpoint = recipe.train(config, out / "training", resume=resume, progress=progress)
         stages["training, resumed" if resume else "training"] = time.perf_counter() - start
@@ -163,7 +175,7 @@ def reproduce(
     figures = plot_results(out / "evaluation", out / "figures")
     stages["figures"] = time.perf_counter() - start
     report = out / "report.md"
-    report.write_text(_report_text(out, Path(checkpoint), result, floor, figures, stages))
+    atomic_write_text(report, _report_text(out, Path(checkpoint), result, floor, figures, stages))
     return report
 
 

@@ -788,6 +788,42 @@ def test_the_stopped_reproduce_names_the_command_that_continues_it():
     assert _resume_command(plain) == "signal-marl reproduce --out runs/reproduce --resume"
 
 
+def test_a_stop_names_the_resume_only_once_there_is_something_to_resume(tmp_path, monkeypatch, capsys):
+    from signal_marl import report
+
+    def stopped(out, **_):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(report, "reproduce", stopped)
+    out = tmp_path / "rep"
+    assert main(["reproduce", "--out", str(out), "--quiet"]) == 130  # stopped while torch was imported
+    assert capsys.readouterr().err == "stopped before anything was saved: run the same command again\n"
+    (out / "training").mkdir(parents=True)
+    (out / "training" / "checkpoint.pt").write_bytes(b"saved")
+    assert main(["reproduce", "--out", str(out), "--quiet"]) == 130
+    assert (
+        capsys.readouterr().err
+        == f"stopped; continue with: signal-marl reproduce --out {out} --resume --quiet\n"
+    )
+
+
+def test_a_reproduce_with_failed_runs_ends_with_status_1_and_names_them(tmp_path, monkeypatch, capsys):
+    from signal_marl import report
+
+    def reproduced(out, **_):
+        (out / "evaluation").mkdir(parents=True)
+        failures = "controller,period,seed,error\ndqn,evening,10003,SimulationError: SUMO failed\n"
+        (out / "evaluation" / "failures.csv").write_text(failures)
+        (out / "report.md").write_text("# report\n")
+        return out / "report.md"
+
+    monkeypatch.setattr(report, "reproduce", reproduced)
+    assert main(["reproduce", "--out", str(tmp_path), "--quiet"]) == 1
+    error = capsys.readouterr().err
+    assert "FAILED dqn evening seed 10003: SimulationError: SUMO failed" in error
+    assert "1 run(s) failed" in error
+
+
 def test_a_bare_word_setting_is_a_string():
     assert load_recipe().parse_settings(["reward=time-loss", "hidden=[64,64]"]) == {
         "reward": "time-loss", "hidden": [64, 64],
@@ -965,6 +1001,27 @@ def test_bad_checkpoints_are_refused(trained, tmp_path):
         load_checkpoint(foreign)
     with pytest.raises(ConfigurationError, match="does not exist"):
         load_checkpoint(tmp_path / "missing.pt")
+    out = checkpoint.parent  # the run's folder and its replay buffer, beside its policies
+    with pytest.raises(ConfigurationError, match=r"is a folder: give a file in it, such as .*best\.pt"):
+        DQNController(out)
+    with pytest.raises(ConfigurationError, match="holds a replay buffer, not a trained policy"):
+        DQNController(out / "replay.pt")
+    assert main(["run", "--controller", "dqn", "--checkpoint", str(out / "replay.pt")]) == 2
+    with pytest.raises(ConfigurationError, match="holds a training's checkpoint, not a replay buffer"):
+        load_checkpoint(out / "checkpoint.pt", holds="buffer")
+
+
+def test_reproduce_refuses_another_scenarios_checkpoint_before_removing_earlier_results(trained, tmp_path):
+    from signal_marl.report import reproduce
+
+    _, _, checkpoint, _ = trained
+    evaluation = tmp_path / "rep" / "evaluation"
+    evaluation.mkdir(parents=True)
+    (evaluation / "summary.csv").write_text("controller\nfrom an earlier attempt\n")
+    with pytest.raises(ConfigurationError, match="was trained on 'douglas-70th-v0', not 'arterial-3-v0'"):
+        reproduce(tmp_path / "rep", scenario="arterial-3-v0", checkpoint=checkpoint, seeds="10000",
+                  progress=False, resume=True)  # fmt: skip
+    assert (evaluation / "summary.csv").read_text() == "controller\nfrom an earlier attempt\n"
 
 
 def test_reproduce_resumes_an_interrupted_run_and_writes_the_report(trained, tmp_path):
@@ -1063,6 +1120,19 @@ def test_reproduce_refuses_bad_evaluation_settings_before_it_trains(trained, tmp
     with pytest.raises(ConfigurationError, match=r"seed\(s\) \[10000\] are among those the agent"):
         report.reproduce(tmp_path / "rep", checkpoint=tmp_path / "elsewhere.pt", progress=False)
     assert not (tmp_path / "rep").exists()
+
+
+def test_reproduce_into_a_file_is_refused_before_it_trains(tmp_path, monkeypatch):
+    from signal_marl import report
+
+    recipe = load_recipe()
+    monkeypatch.setattr(recipe, "train", lambda *args, **kwargs: pytest.fail("it trained"))
+    monkeypatch.setattr(report, "load_recipe", lambda: recipe)
+    a_file = tmp_path / "runs"
+    a_file.write_text("kept\n")
+    with pytest.raises(ConfigurationError, match="is a file, not a folder"):
+        report.reproduce(a_file, episodes=1, seeds="10000", progress=False)
+    assert a_file.read_text() == "kept\n"
 
 
 def test_the_report_is_written_when_every_run_of_a_baseline_failed(trained, tmp_path):

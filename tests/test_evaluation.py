@@ -14,6 +14,7 @@ from pathlib import Path
 
 import pytest
 
+import signal_marl.evaluation as evaluation_module
 from signal_marl import ConfigurationError
 from signal_marl.cli import main
 from signal_marl.controllers import HoldGroupController, make_controller
@@ -27,6 +28,7 @@ from signal_marl.evaluation import (
     parse_seeds,
     run_one,
     summary_markdown,
+    write_csv,
 )
 from signal_marl.signals import KEEP
 from tests.conftest import children, running
@@ -253,6 +255,41 @@ def test_cli_evaluate_refuses_an_empty_list_before_writing_anything(tmp_path, ca
         assert main(["evaluate", *flags, "--seeds", "0", "--out", str(tmp_path / "e"), "--quiet"]) == 2
         assert message in capsys.readouterr().err
     assert not (tmp_path / "e").exists()
+
+
+def test_an_evaluation_into_a_file_or_below_one_is_refused_before_any_run(tmp_path, capsys, monkeypatch):
+    monkeypatch.setattr(evaluation_module, "run_one", lambda *job: pytest.fail("a run began"))
+    a_file = tmp_path / "results.csv"
+    a_file.write_text("kept\n")
+    for out, message in [(a_file, "is a file, not a folder"), (a_file / "sub", "cannot write in")]:
+        command = [
+            "evaluate",
+            "--controller",
+            "pretimed",
+            "--seeds",
+            "0",
+            "--workers",
+            "0",
+            "--out",
+            str(out),
+        ]
+        assert main([*command, "--quiet"]) == 2
+        assert message in capsys.readouterr().err
+    assert a_file.read_text() == "kept\n"
+
+
+def test_a_result_file_is_written_whole_or_not_at_all(tmp_path):
+    path = tmp_path / "summary.csv"
+    write_csv(path, ["a"], [{"a": 1.0}])
+
+    def rows():
+        yield {"a": 2.0}
+        raise KeyboardInterrupt  # a stop midway
+
+    with pytest.raises(KeyboardInterrupt):
+        write_csv(path, ["a"], rows())
+    assert path.read_bytes() == b"a\r\n1\r\n"  # the earlier file, whole
+    assert [p.name for p in tmp_path.iterdir()] == ["summary.csv"]  # no half-written file left
 
 
 def test_cli_run_names_the_valid_controllers(capsys):

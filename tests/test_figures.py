@@ -378,6 +378,11 @@ def test_cli_plot_takes_the_formats_comma_separated(tmp_path, capsys):
     assert all(Path(p).is_file() for p in printed) and len(printed) == 27
     assert main(["plot", str(results), "--format", "tiff"]) == 2
     assert "unknown figure format 'tiff'" in capsys.readouterr().err
+    a_file = tmp_path / "figure.png"
+    a_file.write_bytes(b"kept")
+    assert main(["plot", str(results), "--out", str(a_file)]) == 2  # one line, no traceback
+    assert capsys.readouterr().err.startswith(f"signal-marl: error: [Errno 17] File exists: '{a_file}'")
+    assert a_file.read_bytes() == b"kept"
 
 
 def test_missing_folder(tmp_path):
