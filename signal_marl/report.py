@@ -90,11 +90,15 @@ def load_recipe() -> ModuleType:
     """Import the DQN recipe as a module (it is a script, not part of the package's namespace)."""
     spec = importlib.util.spec_from_file_location("signal_marl_dqn_recipe", recipe_path())
     module = importlib.util.module_from_spec(spec)
+    previous = sys.modules.get(spec.name)
     sys.modules[spec.name] = module
     try:
         spec.loader.exec_module(module)
     except ImportError as exc:
-        del sys.modules[spec.name]
+        if previous is None:
+            del sys.modules[spec.name]
+        else:  # the recipe loaded before stays the one its pickled functions are found in
+            sys.modules[spec.name] = previous
         raise ConfigurationError(
             f"training needs the package's train extra ({exc}): pip install -e '.[train]'"
         ) from None

@@ -1122,6 +1122,24 @@ def test_reproduce_refuses_bad_evaluation_settings_before_it_trains(trained, tmp
     assert not (tmp_path / "rep").exists()
 
 
+def test_without_the_train_extra_dqn_and_training_say_to_install_it(monkeypatch):
+    import sys
+
+    from signal_marl import report
+    from signal_marl.evaluation import resolve_controllers
+
+    monkeypatch.setitem(sys.modules, "signal_marl.dqn", None)  # its import fails as without torch
+    with pytest.raises(
+        ConfigurationError, match=r"controller 'dqn' needs the package's train extra .*\[train\]"
+    ):
+        resolve_controllers("dqn", checkpoint="best.pt")
+    loaded = sys.modules.get("signal_marl_dqn_recipe")
+    monkeypatch.setitem(sys.modules, "torch", None)
+    with pytest.raises(ConfigurationError, match=r"training needs the package's train extra .*\[train\]"):
+        report.load_recipe()
+    assert sys.modules.get("signal_marl_dqn_recipe") is loaded  # no half-loaded recipe left in its place
+
+
 def test_reproduce_into_a_file_is_refused_before_it_trains(tmp_path, monkeypatch):
     from signal_marl import report
 
