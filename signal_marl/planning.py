@@ -239,13 +239,19 @@ class ClairvoyantController:
             base=base,
         )
 
-    def reset(self, context: ControllerContext) -> None:
-        if len(context.agents) != 1:
+    @staticmethod
+    def refuse_unsupported(signals: int) -> None:
+        """Raise :class:`ConfigurationError` where the planner cannot run: on a scenario of ``signals``
+        signals other than one, or on a system where it cannot fork the simulation (not Linux)."""
+        if signals != 1:
             raise ConfigurationError(
-                f"the clairvoyant planner controls one signal; this scenario has {len(context.agents)}"
+                f"the clairvoyant planner controls one signal; this scenario has {signals}"
             )
         if not (hasattr(os, "fork") and os.path.isdir(_OPEN_FILES)):
             raise ConfigurationError("the clairvoyant planner forks the simulation: it needs Linux")
+
+    def reset(self, context: ControllerContext) -> None:
+        self.refuse_unsupported(len(context.agents))
         if context.backend != "libsumo":
             raise ConfigurationError(
                 "the clairvoyant planner forks the simulation in-process: run it on the libsumo backend, "

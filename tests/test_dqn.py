@@ -953,7 +953,7 @@ def test_a_resume_takes_the_runs_own_scenario_and_settings(trained, tmp_path, mo
 def test_a_resume_without_its_replay_buffer_says_it_starts_empty(trained, tmp_path, capsys):
     recipe, out, _, _ = trained
     frames = load_checkpoint(out / "checkpoint.pt")["counters"]["frames"]
-    saved = load_checkpoint(out / "replay.pt")
+    saved = load_checkpoint(out / "replay.pt", holds="buffer")
     assert saved["frames"] == frames
     buffer = recipe.ReplayBuffer(storage=recipe.LazyTensorStorage(100_000))
     recipe._restore_replay(buffer, out / "replay.pt", "douglas-70th-v0", frames)

@@ -323,3 +323,13 @@ def test_a_scenario_of_several_signals_is_refused(capsys):
         run_one(ClairvoyantController(), "arterial-3-v0", "0800", seed=0)
     assert main(["run", "--controller", "clairvoyant", "--scenario", "arterial-3-v0"]) == 2
     assert "controls one signal" in capsys.readouterr().err
+
+
+def test_an_evaluation_of_several_signals_is_refused_before_any_run(tmp_path, capsys):
+    # before: each run failed alone, and the folder of failures blocked a second try
+    out = tmp_path / "e"
+    command = ["evaluate", "--controller", "clairvoyant-time-loss-sight-137.9m", "--scenario",
+               "arterial-3-v0", "--seeds", "0-1", "--out", str(out), "--quiet"]  # fmt: skip
+    assert main(command) == 2
+    assert "controls one signal; this scenario has 3" in capsys.readouterr().err
+    assert not out.exists()
