@@ -466,14 +466,14 @@ def resolve_controllers(
         elif isinstance(item, str) and item.startswith("clairvoyant"):
             from signal_marl.planning import ClairvoyantController
 
-            if scenario is not None:  # refused now, not in every run
-                ClairvoyantController.refuse_unsupported(len(spec(scenario).plans))
             stem, over, base = item.partition("-over-")
             if over and base == "dqn":  # over the trained policy instead of actuated control
                 resolved.append(ClairvoyantController.from_name(stem, _trained(item, checkpoint, scenario)))
                 uses_checkpoint = True
             else:
                 resolved.append(ClairvoyantController.from_name(item))
+            if scenario is not None:  # refused now, not in every run
+                ClairvoyantController.refuse_unsupported(len(spec(scenario).plans))
         elif isinstance(item, str):
             resolved.append(make_controller(item))
         elif isinstance(item, Controller):
