@@ -58,12 +58,17 @@ def _evaluate(args: argparse.Namespace) -> int:
     )
     print((Path(args.out) / "summary.md").read_text())
     if result.failures:
-        for controller, period, seed, error in result.failures:
-            print(f"FAILED {controller} {period} seed {seed}: {error}", file=sys.stderr)
-        print(f"{len(result.failures)} run(s) failed; the others are in {args.out}", file=sys.stderr)
+        _print_failures(result.failures, f"the others are in {args.out}")
         return 1
     print(f"results written to {args.out}")
     return 0
+
+
+def _print_failures(failures: Sequence[Sequence[object]], then: str) -> None:
+    """Name each failed run ``(controller, period, seed, error)`` on stderr, then how many, and ``then``."""
+    for controller, period, seed, error in failures:
+        print(f"FAILED {controller} {period} seed {seed}: {error}", file=sys.stderr)
+    print(f"{len(failures)} run(s) failed; {then}", file=sys.stderr)
 
 
 def _plot(args: argparse.Namespace) -> int:
@@ -93,16 +98,9 @@ def _reproduce(args: argparse.Namespace) -> int:
     print(report.read_text())
     print(f"report written to {report}")
     with open(report.parent / "evaluation" / "failures.csv", newline="") as handle:
-        failures = list(csv.DictReader(handle))
-    for row in failures:
-        print(
-            f"FAILED {row['controller']} {row['period']} seed {row['seed']}: {row['error']}", file=sys.stderr
-        )
+        failures = list(csv.reader(handle))[1:]  # controller, period, seed, error
     if failures:
-        print(
-            f"{len(failures)} run(s) failed; the report's means are over the runs that finished",
-            file=sys.stderr,
-        )
+        _print_failures(failures, "the report's means are over the runs that finished")
         return 1
     return 0
 
@@ -224,10 +222,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     previous = signal.signal(signal.SIGTERM, _terminate)
     try:
         return args.handler(args)
-    except SignalMarlError as exc:
-        print(f"signal-marl: error: {exc}", file=sys.stderr)
-        return 2
-    except OSError as exc:  # a file where a folder should be, a folder that cannot be written, a full disk
+    # OSError: a file where a folder should be, a folder that cannot be written, a full disk
+    except (SignalMarlError, OSError) as exc:
         print(f"signal-marl: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:  # Ctrl-C: what was saved has been said
