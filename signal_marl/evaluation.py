@@ -76,12 +76,20 @@ RESULT_FILES = (
     "summary.csv", "summary.md", "steps.csv", "greens.csv", "queue_seconds.csv", "vehicles.csv",
     "failures.csv",
 )  # fmt: skip
+"""The files :func:`evaluate` writes."""
+FLOOR_FILE = "floor.csv"
+"""The no-signal floor of an evaluation folder (:func:`delay_floor`'s rows), drawn by its figures."""
 
 Policy = Callable[[Mapping[str, np.ndarray], Mapping[str, dict]], dict[str, int]]
 
 
+MAX_SEEDS = 100_000
+"""The most seeds one text of seeds may name (each is a simulated run per controller and period)."""
+
+
 def parse_seeds(text: str) -> list[int]:
-    """``"0-9"``, ``"3"``, ``"0,2,5-7"`` -> a sorted list of distinct non-negative seeds."""
+    """``"0-9"``, ``"3"``, ``"0,2,5-7"`` -> a sorted list of distinct non-negative seeds (at most
+    :data:`MAX_SEEDS`)."""
     seeds: set[int] = set()
     for part in str(text).split(","):
         match = re.fullmatch(r"\s*(\d+)\s*(?:-\s*(\d+)\s*)?", part)
@@ -90,7 +98,13 @@ def parse_seeds(text: str) -> list[int]:
         low, high = int(match[1]), int(match[2] if match[2] is not None else match[1])
         if high < low:
             raise ConfigurationError(f"malformed seed range {part.strip()!r}: the end is below the start")
-        seeds.update(range(low, high + 1))
+        if high - low + 1 <= MAX_SEEDS:  # (a longer range is refused before its seeds are listed)
+            seeds.update(range(low, high + 1))
+        if high - low + 1 > MAX_SEEDS or len(seeds) > MAX_SEEDS:
+            raise ConfigurationError(
+                f"seeds {text!r} name more than {MAX_SEEDS:,} seeds, the most one evaluation takes "
+                "(each is a simulated run per controller and period): choose a shorter range"
+            )
     return sorted(seeds)
 
 
@@ -510,9 +524,9 @@ def _trained(name: str, checkpoint: Path | str | None, scenario: str | None) -> 
 
 
 def refuse_existing_results(out: Path) -> None:
-    """Raise :class:`ConfigurationError` if ``out`` holds an evaluation's result files already: results
-    are never overwritten."""
-    existing = [name for name in RESULT_FILES if (out / name).exists()]
+    """Raise :class:`ConfigurationError` if ``out`` holds an evaluation's result files or a floor
+    already: results are never overwritten, and a stale floor would be drawn with new results."""
+    existing = [name for name in (*RESULT_FILES, FLOOR_FILE) if (out / name).exists()]
     if existing:
         raise ConfigurationError(
             f"{out} already holds results ({', '.join(existing)}); choose another folder or remove them"

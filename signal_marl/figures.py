@@ -32,6 +32,7 @@ object-oriented API only: no pyplot, no global backend switch.
 from __future__ import annotations
 
 import csv
+import io
 import itertools
 import math
 import re
@@ -43,6 +44,7 @@ from typing import Any
 
 import numpy as np
 
+from signal_marl.cache import atomic_write_text
 from signal_marl.errors import ConfigurationError
 from signal_marl.registry import PAPER_PERIODS
 
@@ -247,6 +249,11 @@ class _Results:
 def _load(results_dir: Path) -> _Results:
     if not results_dir.is_dir():
         raise ConfigurationError(f"results folder {results_dir} does not exist (or is not a folder)")
+    if not (results_dir / "summary.csv").exists() and (results_dir / "evaluation" / "summary.csv").is_file():
+        raise ConfigurationError(
+            f"{results_dir} holds a report, whose results are in {results_dir / 'evaluation'}: "
+            f"plot that folder (its figures: --out {results_dir / 'figures'})"
+        )
     summary = _read(results_dir / "summary.csv", SUMMARY_COLUMNS)
     steps_path = results_dir / "steps.csv"
     steps = _read(steps_path, STEPS_COLUMNS, lambda name: name.startswith("queue_") and name != "queue_veh")
@@ -435,11 +442,12 @@ def _colour(results: _Results, group: str) -> str:
 
 
 def _write_csv(path: Path, header: Sequence[str], rows: Iterable[Sequence[object]]) -> Path:
-    """Write ``rows``; NaN is left empty, as in the evaluation's own CSVs."""
-    with path.open("w", newline="") as handle:
-        writer = csv.writer(handle)
-        writer.writerow(header)
-        writer.writerows(["" if isinstance(v, float) and math.isnan(v) else v for v in row] for row in rows)
+    """Write ``rows``, whole or not at all; NaN is left empty, as in the evaluation's own CSVs."""
+    text = io.StringIO(newline="")
+    writer = csv.writer(text)
+    writer.writerow(header)
+    writer.writerows(["" if isinstance(v, float) and math.isnan(v) else v for v in row] for row in rows)
+    atomic_write_text(path, text.getvalue())
     return path
 
 

@@ -26,6 +26,7 @@ from signal_marl.controllers import BASELINES
 from signal_marl.errors import ConfigurationError
 from signal_marl.evaluation import (
     FLOOR_FIELDS,
+    FLOOR_FILE,
     RESULT_FILES,
     check_output_folder,
     check_workers,
@@ -163,7 +164,7 @@ def reproduce(
         checkpoint = recipe.train(config, out / "training", resume=resume, progress=progress)
         stages["training, resumed" if resume else "training"] = time.perf_counter() - start
     if resume:  # the later stages run again on the checkpoint
-        for path in [out / "evaluation" / name for name in (*RESULT_FILES, "floor.csv")]:
+        for path in [out / "evaluation" / name for name in (*RESULT_FILES, FLOOR_FILE)]:
             path.unlink(missing_ok=True)
     start = time.perf_counter()
     result = evaluate(["dqn", *BASELINES], scenario, "all", seed_list, out_dir=out / "evaluation",
@@ -171,7 +172,7 @@ def reproduce(
     stages["evaluation"] = time.perf_counter() - start
     start = time.perf_counter()
     floor = delay_floor(scenario, "all", seed_list, workers=workers, progress=progress)
-    write_csv(out / "evaluation" / "floor.csv", FLOOR_FIELDS, floor)  # drawn on the delay figure
+    write_csv(out / "evaluation" / FLOOR_FILE, FLOOR_FIELDS, floor)  # drawn on the delay figure
     stages["no-signal floor"] = time.perf_counter() - start
     start = time.perf_counter()
     from signal_marl.figures import plot_results

@@ -19,6 +19,7 @@ from signal_marl import ConfigurationError
 from signal_marl.cli import main
 from signal_marl.controllers import HoldGroupController, make_controller
 from signal_marl.evaluation import (
+    MAX_SEEDS,
     RESULT_FILES,
     SUMMARY_FIELDS,
     PolicyController,
@@ -200,6 +201,15 @@ def test_cli_evaluate_writes_results_and_refuses_to_overwrite(tmp_path, capsys):
     assert main(["evaluate", "--controller", "pretimed", "--seeds", "0", "--out", str(out), "--quiet"]) == 2
     assert "already holds results" in capsys.readouterr().err
     assert {name: (out / name).read_bytes() for name in RESULT_FILES} == before
+
+
+def test_a_folder_with_a_floor_alone_is_refused_so_no_stale_floor_is_drawn(tmp_path):
+    (tmp_path / "floor.csv").write_text("period,seed,floor_delay_s,vehicles\nmorning,0,1.0,10\n")
+    before = (tmp_path / "floor.csv").read_bytes()
+    with pytest.raises(ConfigurationError, match=r"already holds results \(floor.csv\)"):
+        evaluate("pretimed", periods="morning", seeds="0", out_dir=tmp_path, progress=False)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["floor.csv"]
+    assert (tmp_path / "floor.csv").read_bytes() == before
 
 
 def _with_ctrl_c() -> None:
@@ -420,6 +430,14 @@ def test_parse_seeds():
             parse_seeds(bad)
     with pytest.raises(ConfigurationError, match="malformed seed range '9-1': the end is below the start"):
         parse_seeds("9-1")
+
+
+def test_parse_seeds_refuses_more_seeds_than_an_evaluation_takes_before_listing_them():
+    assert len(parse_seeds(f"0-{MAX_SEEDS - 1}")) == MAX_SEEDS
+    assert len(parse_seeds(f"0-{MAX_SEEDS - 2},0-{MAX_SEEDS - 2},{10**12}")) == MAX_SEEDS  # counted once
+    for text in (f"0-{MAX_SEEDS}", f"5,7-{MAX_SEEDS + 6}", "0-1000000000000"):  # the last at once
+        with pytest.raises(ConfigurationError, match=f"name more than {MAX_SEEDS:,} seeds"):
+            parse_seeds(text)
 
 
 def test_the_summary_gives_intervals_only_over_several_seeds():

@@ -390,6 +390,13 @@ def test_missing_folder(tmp_path):
         plot_results(tmp_path / "nowhere")
 
 
+def test_a_report_folder_points_to_its_evaluation(tmp_path):
+    _make_results(tmp_path / "evaluation")
+    with pytest.raises(ConfigurationError, match=f"plot that folder .*--out {tmp_path / 'figures'}"):
+        plot_results(tmp_path)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["evaluation"]  # nothing drawn
+
+
 @pytest.mark.parametrize("name", ["summary.csv", "steps.csv", "greens.csv", "queue_seconds.csv"])
 def test_missing_file_is_named(tmp_path, name):
     (_make_results(tmp_path) / name).unlink()
