@@ -1,7 +1,11 @@
-"""Shared fixtures: every environment a test opens is closed, even when the test fails; helpers."""
+"""Shared fixtures: every environment a test opens is closed, even when the test fails; helpers for
+processes and for the training recipe's tests."""
 
 from __future__ import annotations
 
+import csv
+import importlib.util
+import sys
 from pathlib import Path
 
 import pytest
@@ -47,3 +51,30 @@ def running(pid: int) -> bool:
         return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
     except FileNotFoundError:
         return False
+
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def load_recipe():
+    """The training recipe, ``recipes/dqn.py``, as a module (it is a script, not part of the package)."""
+    spec = importlib.util.spec_from_file_location("dqn_recipe", ROOT / "recipes" / "dqn.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules["dqn_recipe"] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+def tiny_config(recipe, **overrides):
+    """Two episodes of the default preset, learning early, collected in process, uncompiled,
+    validating (when ``validate_every`` asks it) on the morning alone."""
+    base = {"episodes": 2, "replay_start": 200, "frames_per_batch": 64, "collector_workers": 0,
+            "checkpoint_every": 1, "eps_steps": 500, "compile": False,
+            "validation_periods": ("morning",)}  # fmt: skip
+    return recipe.make_config("default", **{**base, **overrides})
+
+
+def rows(path: Path) -> list[dict]:
+    """The rows of a CSV file with a header."""
+    with open(path) as handle:
+        return list(csv.DictReader(handle))
