@@ -10,8 +10,6 @@ sharing, decentralised execution).
 
 from __future__ import annotations
 
-import os
-import tempfile
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -23,6 +21,7 @@ from torch import nn
 from torchrl.data import Categorical
 from torchrl.modules import MLP, QValueModule
 
+from signal_marl.cache import atomic_path
 from signal_marl.controllers import ControllerContext
 from signal_marl.errors import ConfigurationError
 from signal_marl.observation import block_size, observation_blocks
@@ -135,16 +134,8 @@ def build_policy(
 
 def save_checkpoint(path: Path, payload: Mapping[str, Any]) -> None:
     """Write ``payload`` with torch.save to ``path`` atomically (a crash leaves the old file)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
+    with atomic_path(path) as tmp:
         torch.save({"format": CHECKPOINT_FORMAT, **payload}, tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def load_checkpoint(path: Path, scenario_id: str | None = None, holds: str = "policy") -> dict[str, Any]:

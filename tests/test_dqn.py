@@ -10,6 +10,7 @@ import os
 import re
 import shutil
 import signal
+import stat
 import subprocess
 import sys
 import tempfile
@@ -879,6 +880,16 @@ def test_a_stop_during_validation_leaves_the_episode_to_the_resumed_run(monkeypa
     recipe.train(config, tmp_path, resume=True, progress=False)
     (log,) = rows(tmp_path / "training.csv")
     assert int(log["episode"]) == 1 and 0 < float(log["validation_delay_s"]) < 3600
+
+
+def test_a_checkpoint_has_the_permissions_of_any_new_file(tmp_path):
+    before = os.umask(0o022)
+    try:
+        save_checkpoint(tmp_path / "checkpoint.pt", {"counters": {}})
+    finally:
+        os.umask(before)
+    assert stat.S_IMODE((tmp_path / "checkpoint.pt").stat().st_mode) == 0o644  # not mkstemp's 0o600
+    assert [p.name for p in tmp_path.iterdir()] == ["checkpoint.pt"]
 
 
 def test_bad_checkpoints_are_refused(trained, tmp_path):

@@ -6,6 +6,7 @@ import csv
 import os
 import re
 import signal
+import stat
 import subprocess
 import sys
 import tempfile
@@ -300,6 +301,19 @@ def test_a_result_file_is_written_whole_or_not_at_all(tmp_path):
         write_csv(path, ["a"], rows())
     assert path.read_bytes() == b"a\r\n1\r\n"  # the earlier file, whole
     assert [p.name for p in tmp_path.iterdir()] == ["summary.csv"]  # no half-written file left
+
+
+@pytest.mark.parametrize(("umask", "mode"), [(0o022, 0o644), (0o077, 0o600), (0o002, 0o664)])
+def test_a_result_file_has_the_permissions_of_any_new_file(tmp_path, umask, mode):
+    before = os.umask(umask)
+    try:
+        write_csv(tmp_path / "summary.csv", ["a"], [{"a": 1.0}])
+        assert stat.S_IMODE((tmp_path / "summary.csv").stat().st_mode) == mode
+        (tmp_path / "summary.csv").chmod(0o400)  # replaced by a new file, with a new file's mode
+        write_csv(tmp_path / "summary.csv", ["a"], [{"a": 2.0}])
+        assert stat.S_IMODE((tmp_path / "summary.csv").stat().st_mode) == mode
+    finally:
+        os.umask(before)
 
 
 def test_cli_run_names_the_valid_controllers(capsys):
