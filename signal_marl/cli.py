@@ -15,7 +15,7 @@ from signal_marl.errors import ConfigurationError, SignalMarlError
 from signal_marl.evaluation import evaluate, resolve_controllers, run_one
 from signal_marl.figures import FIGURE_FORMATS
 from signal_marl.registry import registered_ids
-from signal_marl.report import EVALUATION_SEEDS
+from signal_marl.report import EVALUATION_SEEDS, software_versions
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -124,6 +124,12 @@ def build_parser() -> argparse.ArgumentParser:
         prog="signal-marl",
         description="Train, run, evaluate and plot signal controllers on registered scenarios.",
     )
+    versions = software_versions()
+    parser.add_argument(
+        "--version", action="version",
+        version=f"signal-marl {versions['signal_marl']} (SUMO {versions['eclipse-sumo']}, "
+        f"torch {versions['torch']}, Python {versions['python']})",
+    )  # fmt: skip
     commands = parser.add_subparsers(dest="command", required=True)
     scenario_help = f"one of {registered_ids()}"
 

@@ -12,9 +12,11 @@ again, replacing what an earlier attempt of them wrote.
 
 from __future__ import annotations
 
+import importlib.metadata
 import importlib.util
 import json
 import os
+import platform
 import sys
 import time
 from collections.abc import Sequence
@@ -194,6 +196,25 @@ def _refuse_seeds_used(seeds: Sequence[int], used: set[int]) -> None:
         )
 
 
+SOFTWARE = ("signal_marl", "eclipse-sumo", "libsumo", "pettingzoo", "torch", "torchrl", "tensordict", "numpy")
+"""The distributions whose versions a report records (those that set its numbers)."""
+
+
+def software_versions() -> dict[str, str]:
+    """The installed version of each of :data:`SOFTWARE` (``"not installed"`` for one that is not),
+    and of Python, with the platform and its processor count."""
+    versions = {}
+    for name in SOFTWARE:
+        try:
+            versions[name] = importlib.metadata.version(name)
+        except importlib.metadata.PackageNotFoundError:
+            versions[name] = "not installed"
+    return versions | {
+        "python": platform.python_version(),
+        "platform": f"{platform.system()} {platform.machine()}, {os.cpu_count()} processors",
+    }
+
+
 def _report_text(
     out: Path,
     checkpoint: Path,
@@ -290,6 +311,8 @@ def _report_text(
         "", "```json", json.dumps(config, indent=2), "```", "",
         "## Wall time per stage", "", "| stage | wall time (s) |", "|---|---|",
         *[f"| {stage} | {seconds:.1f} |" for stage, seconds in stages.items()], "",
+        "## Software", "", "| | version |", "|---|---|",
+        *[f"| {name} | {version} |" for name, version in software_versions().items()], "",
     ]  # fmt: skip
     return "\n".join(lines)
 

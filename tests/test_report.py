@@ -4,6 +4,8 @@ resumes a stopped run and writes the report."""
 from __future__ import annotations
 
 import dataclasses
+import importlib.metadata
+import platform
 import re
 import sys
 from pathlib import Path
@@ -267,3 +269,17 @@ def test_the_reports_verdicts_and_delay_above_the_floor_by_hand(trained, tmp_pat
     # above the floor: (12 - 7) / (15 - 7) = 0.625 and (18 - 8) / (20 - 8) = 0.83
     assert "| morning | 7.00 | 5.00 | 8.00 | 6.00 | 0.62 |" in text
     assert "| evening | 8.00 | 10.00 | 12.00 | 9.00 | 0.83 |" in text
+    software = text.split("## Software")[1]  # the versions that set these numbers
+    for name in ("signal_marl", "eclipse-sumo", "torch", "torchrl"):
+        assert f"\n| {name} | {importlib.metadata.version(name)} |\n" in software
+    assert f"| python | {platform.python_version()} |" in software
+
+
+def test_the_command_line_names_its_version_and_sumos(capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        main(["--version"])
+    assert exit_info.value.code == 0
+    printed = capsys.readouterr().out
+    assert printed.startswith(f"signal-marl {importlib.metadata.version('signal_marl')} (SUMO ")
+    sumo, torch = importlib.metadata.version("eclipse-sumo"), importlib.metadata.version("torch")
+    assert f"(SUMO {sumo}, torch {torch}, Python {platform.python_version()})\n" in printed
