@@ -50,6 +50,7 @@ from signal_marl.errors import closest_hint
 from signal_marl.evaluation import checked_periods, checked_seeds, mean_or_nan
 from signal_marl.observation import mirror_symmetries, reads_presence
 from signal_marl.torchrl_env import training_env
+from signal_marl.versions import software_versions
 
 
 # -- configuration ---------------------------------------------------------------------------------
@@ -522,7 +523,7 @@ def train(config: DQNConfig, out: Path, resume: bool = False, progress: bool = T
             "num_phases": num_phases, "hidden": list(config.hidden), "symmetries": symmetries,
             "config": dataclasses.asdict(config), "policy": policy.state_dict(), "loss": loss.state_dict(),
             "optimiser": optimiser.state_dict(), "exploration": greedy.state_dict(),
-            "counters": {**counters, **counted},
+            "counters": {**counters, **counted}, "software": software_versions(),
         })  # fmt: skip
 
     # -- collector: the environment runs in its own process(es), concurrently with learning -------

@@ -15,7 +15,8 @@ from signal_marl.errors import ConfigurationError, SignalMarlError
 from signal_marl.evaluation import evaluate, resolve_controllers, run_one
 from signal_marl.figures import FIGURE_FORMATS
 from signal_marl.registry import registered_ids
-from signal_marl.report import EVALUATION_SEEDS, software_versions
+from signal_marl.report import EVALUATION_SEEDS
+from signal_marl.versions import software_versions
 
 
 def _run(args: argparse.Namespace) -> int:

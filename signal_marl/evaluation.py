@@ -121,6 +121,11 @@ def checked_seeds(seeds: str | Iterable[int]) -> list[int]:
         chosen = sorted({int(seed) for seed in chosen})
     if not chosen:
         raise ConfigurationError("no seeds to evaluate")
+    if len(chosen) > MAX_SEEDS:
+        raise ConfigurationError(
+            f"{len(chosen):,} seeds: one evaluation takes at most {MAX_SEEDS:,} (each is a simulated run "
+            "per controller and period)"
+        )
     return chosen
 
 

@@ -12,11 +12,9 @@ again, replacing what an earlier attempt of them wrote.
 
 from __future__ import annotations
 
-import importlib.metadata
 import importlib.util
 import json
 import os
-import platform
 import sys
 import time
 from collections.abc import Sequence
@@ -43,6 +41,7 @@ from signal_marl.evaluation import (
     write_csv,
 )
 from signal_marl.figures import caption
+from signal_marl.versions import software_versions
 
 EVALUATION_SEEDS = "10000-10004"
 """Held out: training episode ``k`` of a run with seed ``s`` uses seed ``s * 1000003 + k``."""
@@ -196,25 +195,6 @@ def _refuse_seeds_used(seeds: Sequence[int], used: set[int]) -> None:
         )
 
 
-SOFTWARE = ("signal_marl", "eclipse-sumo", "libsumo", "pettingzoo", "torch", "torchrl", "tensordict", "numpy")
-"""The distributions whose versions a report records (those that set its numbers)."""
-
-
-def software_versions() -> dict[str, str]:
-    """The installed version of each of :data:`SOFTWARE` (``"not installed"`` for one that is not),
-    and of Python, with the platform and its processor count."""
-    versions = {}
-    for name in SOFTWARE:
-        try:
-            versions[name] = importlib.metadata.version(name)
-        except importlib.metadata.PackageNotFoundError:
-            versions[name] = "not installed"
-    return versions | {
-        "python": platform.python_version(),
-        "platform": f"{platform.system()} {platform.machine()}, {os.cpu_count()} processors",
-    }
-
-
 def _report_text(
     out: Path,
     checkpoint: Path,
@@ -311,10 +291,22 @@ def _report_text(
         "", "```json", json.dumps(config, indent=2), "```", "",
         "## Wall time per stage", "", "| stage | wall time (s) |", "|---|---|",
         *[f"| {stage} | {seconds:.1f} |" for stage, seconds in stages.items()], "",
-        "## Software", "", "| | version |", "|---|---|",
-        *[f"| {name} | {version} |" for name, version in software_versions().items()], "",
+        *_software_table(payload.get("software")), "",
     ]  # fmt: skip
     return "\n".join(lines)
+
+
+def _software_table(training: dict[str, str] | None) -> list[str]:
+    """The versions this report was made with, beside those of the training's last checkpoint (which
+    a checkpoint from before they were recorded lacks)."""
+    now = software_versions()
+    if training is None:
+        header, rows = "| | this report |\n|---|---|", [f"| {k} | {v} |" for k, v in now.items()]
+    else:
+        header = "| | this report | the training (its last checkpoint) |\n|---|---|---|"
+        names = dict.fromkeys([*now, *training])
+        rows = [f"| {k} | {now.get(k, '-')} | {training.get(k, '-')} |" for k in names]
+    return ["## Software", "", header, *rows]
 
 
 def _mark(ok: bool) -> str:

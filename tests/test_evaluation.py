@@ -452,6 +452,8 @@ def test_parse_seeds_refuses_more_seeds_than_an_evaluation_takes_before_listing_
     for text in (f"0-{MAX_SEEDS}", f"5,7-{MAX_SEEDS + 6}", "0-1000000000000"):  # the last at once
         with pytest.raises(ConfigurationError, match=f"name more than {MAX_SEEDS:,} seeds"):
             parse_seeds(text)
+    with pytest.raises(ConfigurationError, match=f"{MAX_SEEDS + 1:,} seeds: one evaluation takes at most"):
+        evaluate("pretimed", seeds=range(MAX_SEEDS + 1), progress=False)  # as numbers, too
 
 
 def test_the_summary_gives_intervals_only_over_several_seeds():

@@ -191,7 +191,6 @@ def test_reproduce_refuses_bad_evaluation_settings_before_it_trains(trained, tmp
 
 
 def test_without_the_train_extra_dqn_and_training_say_to_install_it(monkeypatch):
-
     from signal_marl import report
     from signal_marl.evaluation import resolve_controllers
 
@@ -269,10 +268,19 @@ def test_the_reports_verdicts_and_delay_above_the_floor_by_hand(trained, tmp_pat
     # above the floor: (12 - 7) / (15 - 7) = 0.625 and (18 - 8) / (20 - 8) = 0.83
     assert "| morning | 7.00 | 5.00 | 8.00 | 6.00 | 0.62 |" in text
     assert "| evening | 8.00 | 10.00 | 12.00 | 9.00 | 0.83 |" in text
-    software = text.split("## Software")[1]  # the versions that set these numbers
-    for name in ("signal_marl", "eclipse-sumo", "torch", "torchrl"):
-        assert f"\n| {name} | {importlib.metadata.version(name)} |\n" in software
-    assert f"| python | {platform.python_version()} |" in software
+    software = text.split("## Software")[1]  # the versions that set these numbers, now and in training
+    assert "| | this report | the training (its last checkpoint) |" in software
+    for name in ("signal_marl", "eclipse-sumo", "libsumo", "torch", "torchrl"):
+        version = importlib.metadata.version(name)
+        assert f"\n| {name} | {version} | {version} |\n" in software
+    assert f"| python | {platform.python_version()} | {platform.python_version()} |" in software
+    older = load_checkpoint(checkpoint)  # a checkpoint from before the versions were recorded
+    del older["software"]
+    save_checkpoint(tmp_path / "older.pt", older)
+    text = _report_text(tmp_path / "r", tmp_path / "older.pt", Evaluation([], []), [], [], {})
+    software = text.split("## Software")[1]
+    assert "| | this report |\n|---|---|\n" in software
+    assert f"\n| eclipse-sumo | {importlib.metadata.version('eclipse-sumo')} |\n" in software
 
 
 def test_the_command_line_names_its_version_and_sumos(capsys):
