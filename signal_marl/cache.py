@@ -35,7 +35,8 @@ def file_lock(path: Path) -> Iterator[None]:
 def atomic_path(path: Path) -> Iterator[Path]:
     """A temporary file beside ``path`` to write. When the block ends it replaces ``path`` whole, so
     that readers see either the old file or the whole new one, with the permissions of any new file
-    (``0o666`` less the umask); if the block raises, it is removed and ``path`` is left as it was."""
+    (``0o666`` less the umask); if the block raises, it is removed and ``path`` is left as it was.
+    A symbolic link at ``path`` is replaced by the file, not followed."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")

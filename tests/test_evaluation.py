@@ -316,6 +316,29 @@ def test_a_result_file_has_the_permissions_of_any_new_file(tmp_path, umask, mode
         os.umask(before)
 
 
+def test_the_umask_is_read_without_proc_too(tmp_path, monkeypatch):
+    import builtins
+
+    from signal_marl import cache
+
+    real_open = builtins.open
+
+    def no_proc(path, *args, **kwargs):
+        if str(path).startswith("/proc/"):
+            raise FileNotFoundError(path)  # a system without /proc
+        return real_open(path, *args, **kwargs)
+
+    monkeypatch.setattr(builtins, "open", no_proc)
+    before = os.umask(0o027)
+    try:
+        assert cache._umask() == 0o027
+        assert os.umask(0o027) == 0o027  # and left as it was
+        write_csv(tmp_path / "summary.csv", ["a"], [{"a": 1.0}])
+    finally:
+        os.umask(before)
+    assert stat.S_IMODE((tmp_path / "summary.csv").stat().st_mode) == 0o640
+
+
 def test_cli_run_names_the_valid_controllers(capsys):
     assert main(["run", "--controller", "actuatd"]) == 2
     error = capsys.readouterr().err
