@@ -4,8 +4,6 @@ processes and for the training recipe's tests."""
 from __future__ import annotations
 
 import csv
-import importlib.util
-import sys
 from pathlib import Path
 
 import pytest
@@ -51,18 +49,6 @@ def running(pid: int) -> bool:
         return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
     except FileNotFoundError:
         return False
-
-
-ROOT = Path(__file__).resolve().parents[1]
-
-
-def load_recipe():
-    """The training recipe, ``recipes/dqn.py``, as a module (it is a script, not part of the package)."""
-    spec = importlib.util.spec_from_file_location("dqn_recipe", ROOT / "recipes" / "dqn.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules["dqn_recipe"] = module
-    spec.loader.exec_module(module)
-    return module
 
 
 def tiny_config(recipe, **overrides):

@@ -28,8 +28,9 @@ from signal_marl.cli import main
 from signal_marl.dqn import DQNController, load_checkpoint, save_checkpoint
 from signal_marl.evaluation import run_one
 from signal_marl.observation import OBSERVATIONS, mirror_symmetries, observation_size
+from signal_marl.report import load_recipe
 from signal_marl.torchrl_env import GROUP, SignalTorchEnv
-from tests.conftest import children, load_recipe, rows, running, tiny_config
+from tests.conftest import children, rows, running, tiny_config
 
 
 def keep_and_change_sample(recipe, config, obs, action, next_obs) -> TensorDict:

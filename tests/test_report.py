@@ -17,7 +17,8 @@ from signal_marl.cli import main
 from signal_marl.controllers import BASELINES
 from signal_marl.dqn import load_checkpoint, save_checkpoint
 from signal_marl.figures import FIGURE_CAPTIONS
-from tests.conftest import load_recipe, rows, tiny_config
+from signal_marl.report import load_recipe
+from tests.conftest import rows, tiny_config
 
 
 @pytest.fixture(scope="module")
