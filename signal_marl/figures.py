@@ -559,7 +559,9 @@ def _maxout_timeline(
             index.sort(key=lambda i: nums["start_s"][i])
             x = nums["start_s"][index]
             y = nums[GREENS_COUNTDOWN][index]
-            ax.plot(x, y, color=_colour(results, group), linewidth=0.6, alpha=0.5)
+            for agent in dict.fromkeys(cols["agent"][i] for i in index):  # one line per signal
+                own = [k for k, i in enumerate(index) if cols["agent"][i] == agent]
+                ax.plot(x[own], y[own], color=_colour(results, group), linewidth=0.6, alpha=0.5)
             marker = _GROUP_MARKERS[results.groups.index(group) % len(_GROUP_MARKERS)]
             ax.plot(x, y, marker, color=_colour(results, group), markersize=3.5, markerfacecolor="none",
                     label=f"{group} green")  # fmt: skip
@@ -585,7 +587,9 @@ def _maxout_timeline(
     axes[0].set_ylabel(f"max-out countdown (s) = {_max_green_text(results)} - green")
     handles, labels = _legend_entries(axes)
     fig.legend(handles, labels, loc="outside lower center", ncols=len(labels), fontsize=9)
-    fig.suptitle(f"{controller}: max-out countdown of each green ({_seed_note(seeds)})", fontsize=11)
+    n_agents = len(set(cols["agent"][i] for i in mine))
+    signals = f", {n_agents} signals: one line each" if n_agents > 1 else ""
+    fig.suptitle(f"{controller}: max-out countdown of each green ({_seed_note(seeds)}{signals})", fontsize=11)
     name = f"maxout_timeline_{_safe(controller)}"
     header = (
         "period",

@@ -1,4 +1,4 @@
-"""The built-in scenarios (data only): the paper's intersection and a three-signal arterial."""
+"""The built-in scenarios (data only): the paper's intersection, a three-signal arterial and a 3 x 3 grid."""
 
 from __future__ import annotations
 
@@ -66,5 +66,47 @@ ARTERIAL_3 = Scenario(
     routes=_arterial_routes(),
 )
 
+_GRID_COLUMNS = ("A", "B", "C")  # west to east
+_GRID_ROWS = ("1", "2", "3")  # north to south
+
+
+def _grid_lines() -> dict[str, tuple[str, ...]]:
+    """Each through route of the grid by its entry (``W1``: entering row 1 from the west, ``NA``:
+    column A from the north), as the chain of nodes it passes."""
+    lines = {}
+    for row in _GRID_ROWS:
+        chain = (f"W{row}", *(f"{column}{row}" for column in _GRID_COLUMNS), f"E{row}")
+        lines[f"W{row}"], lines[f"E{row}"] = chain, chain[::-1]
+    for column in _GRID_COLUMNS:
+        chain = (f"N{column}", *(f"{column}{row}" for row in _GRID_ROWS), f"S{column}")
+        lines[f"N{column}"], lines[f"S{column}"] = chain, chain[::-1]
+    return lines
+
+
+def _grid_plan(column: str, row: str) -> SignalPlan:
+    node, lines = f"{column}{row}", _grid_lines()
+
+    def through(entry: str) -> tuple[str, str]:
+        chain = lines[entry]
+        k = chain.index(node)
+        return f"{chain[k - 1]}to{node}", f"{node}to{chain[k + 1]}"
+
+    return _two_phase(
+        node, (through(f"W{row}"), through(f"E{row}")), (through(f"N{column}"), through(f"S{column}"))
+    )
+
+
+GRID_3X3 = Scenario(
+    id="grid-3x3-v0",
+    description="A 3 x 3 grid of signals 300 m apart, through-only, NEMA two-phase",
+    network="grid_3x3",
+    sources=("grid_3x3.nod.xml", "grid_3x3.edg.xml", "grid_3x3.con.xml"),
+    plans=tuple(_grid_plan(column, row) for row in _GRID_ROWS for column in _GRID_COLUMNS),
+    routes=tuple(
+        Route(entry, tuple(f"{a}to{b}" for a, b in pairwise(chain))) for entry, chain in _grid_lines().items()
+    ),
+)
+
 register(DOUGLAS_70TH)
 register(ARTERIAL_3)
+register(GRID_3X3)

@@ -455,3 +455,35 @@ def test_controllers_whose_names_hold_a_dot_get_figures_of_their_own(tmp_path):
         assert png in paths and png.read_bytes().startswith(PNG_MAGIC)
         assert (results / "figures" / f"queue_histogram_{name}.csv").is_file()
         assert caption(png).startswith(f"{name}: ")
+
+
+def test_maxout_timeline_draws_one_line_per_signal(tmp_path, monkeypatch):
+    from matplotlib.axes import Axes
+
+    from signal_marl import figures
+
+    results = _make_results(tmp_path / "results")
+    greens = _rows(results / "greens.csv")
+    second = [{**row, "agent": "J2", "start_s": float(row["start_s"]) + 1} for row in greens]
+    _write(results / "greens.csv", list(greens[0]), [list(row.values()) for row in greens + second])
+    lines, drawing, plot, timeline = [], [], Axes.plot, figures._maxout_timeline
+
+    def recording_plot(self, x, y, *args, **kwargs):
+        if drawing and not args:  # the lines joining a signal's greens (its markers pass a format)
+            lines.append(list(x))
+        return plot(self, x, y, *args, **kwargs)
+
+    def recording_timeline(*args, **kwargs):
+        drawing.append(True)
+        try:
+            return timeline(*args, **kwargs)
+        finally:
+            drawing.pop()
+
+    monkeypatch.setattr(Axes, "plot", recording_plot)
+    monkeypatch.setattr(figures, "_maxout_timeline", recording_timeline)
+    plot_results(results, tmp_path / "figures")
+    per_figure = len(PERIODS) * 2 * 2  # periods x groups x signals, in each controller's figure
+    assert len(lines) == len(CONTROLLERS) * per_figure
+    assert all(len(x) == 2 for x in lines)  # each signal's two greens of a group, not the four of both
+    assert [0.0, 130.0] in lines and [1.0, 131.0] in lines  # fixed's WE greens at C, and at J2

@@ -7,6 +7,7 @@ import shutil
 
 import pytest
 
+import signal_marl
 from signal_marl import NetworkBuildError
 from signal_marl.network import build_network, networks_root, read_topology
 
@@ -91,3 +92,23 @@ def test_malformed_source_gives_the_file_and_netconvert_message(private_cache, s
 def test_unknown_source_kind(private_cache, sources):
     with pytest.raises(NetworkBuildError, match="unknown kind"):
         build_network(sources, [*SOURCES, "volumes.csv"])
+
+
+def test_topology_of_the_grid():
+    grid = signal_marl.spec("grid-3x3-v0")
+    topologies = read_topology(build_network(networks_root() / grid.network, grid.sources))
+    assert sorted(topologies) == sorted(f"{c}{r}" for c in "ABC" for r in "123")
+    center = topologies["B2"]
+    assert sorted((link.in_edge, link.out_edge) for link in center.links) == [
+        ("A2toB2", "B2toC2"), ("B1toB2", "B2toB3"), ("B3toB2", "B2toB1"), ("C2toB2", "B2toA2"),
+    ]  # fmt: skip
+    corner = topologies["A1"]
+    assert sorted((link.in_edge, link.out_edge) for link in corner.links) == [
+        ("A2toA1", "A1toNA"), ("B1toA1", "A1toW1"), ("NAtoA1", "A1toA2"), ("W1toA1", "A1toB1"),
+    ]  # fmt: skip
+    for tls_id, topology in topologies.items():
+        assert len(topology.conflicts) == 4, tls_id  # each of 2 west-east links with each of 2 north-south
+        inside = [lane for lane in topology.in_lanes if lane[0] not in "NSWE"]  # from a neighbouring signal
+        assert all(280 < topology.lane_length_m[lane] < 300 for lane in inside), tls_id
+        entries = set(topology.in_lanes) - set(inside)
+        assert all(topology.lane_length_m[lane] > 480 for lane in entries), tls_id

@@ -8,7 +8,9 @@ import pytest
 
 import signal_marl
 from signal_marl import registry
+from signal_marl.demand import load_volumes
 from signal_marl.errors import ConfigurationError, UnknownScenarioError
+from signal_marl.network import networks_root
 from signal_marl.scenarios import DOUGLAS_70TH
 
 
@@ -24,6 +26,7 @@ def test_builtin_ids():
     ids = signal_marl.registered_ids()
     assert "douglas-70th-v0" in ids
     assert "arterial-3-v0" in ids
+    assert "grid-3x3-v0" in ids
     assert ids == sorted(ids)
 
 
@@ -32,6 +35,9 @@ def test_spec_returns_scenario():
     assert s.id == "douglas-70th-v0"
     assert [p.tls_id for p in s.plans] == ["C"]
     assert [p.tls_id for p in signal_marl.spec("arterial-3-v0").plans] == ["J1", "J2", "J3"]
+    assert sorted(p.tls_id for p in signal_marl.spec("grid-3x3-v0").plans) == [
+        "A1", "A2", "A3", "B1", "B2", "B3", "C1", "C2", "C3",
+    ]  # fmt: skip
 
 
 def test_unknown_id_suggests_closest():
@@ -108,3 +114,21 @@ def test_pprint_registry(capsys):
     assert "signals: J1, J2, J3; periods: morning, midday, evening" in out
     assert "signals: C; periods: morning, midday, evening" in out
     assert DOUGLAS_70TH.description in out
+
+
+def test_every_grid_signal_is_offered_the_reference_intersections_demand():
+    grid, reference = signal_marl.spec("grid-3x3-v0"), signal_marl.spec("douglas-70th-v0")
+    offered, wanted = (
+        load_volumes(networks_root() / s.network / s.volumes, [r.name for r in s.routes]).rates
+        for s in (grid, reference)
+    )
+    assert list(offered) == list(wanted)
+    for plan in grid.plans:
+        for phase in plan.phases:
+            for into, out_of in phase.green:
+                (route,) = [r for r in grid.routes if into in r.edges]  # through-only: one route per approach
+                assert route.edges[route.edges.index(into) + 1] == out_of
+                direction = route.name[0]  # W1 enters from the west, NA from the north, ...
+                assert phase.group == ("WE" if direction in "WE" else "NS")
+                assert all(offered[h][route.name] == wanted[h][direction] for h in wanted), into
+    assert [len(r.edges) for r in grid.routes] == [4] * 12  # each crosses three signals

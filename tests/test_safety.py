@@ -69,10 +69,15 @@ def check_rules(states: list[str], conflicts, timings: signal_marl.Timings) -> N
                 assert length < timings.max_green_s + timings.decision_s, f"green lasted {length} s"
 
 
+MOST_SIGNALS = max(len(signal_marl.spec(s).plans) for s in signal_marl.registered_ids())
+
+
 @settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(
     scenario_id=st.sampled_from(signal_marl.registered_ids()),
-    actions=st.lists(st.lists(st.integers(0, 1), min_size=3, max_size=3), min_size=20, max_size=400),
+    actions=st.lists(
+        st.lists(st.integers(0, 1), min_size=MOST_SIGNALS, max_size=MOST_SIGNALS), min_size=20, max_size=400
+    ),
 )
 def test_no_conflicting_green_yellow_and_all_red_served_min_green_held(scenario_id, actions):
     env = signal_marl.parallel_env(scenario_id, demand="1700")

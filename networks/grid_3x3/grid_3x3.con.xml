@@ -1,0 +1,40 @@
+<?xml version="1.0" encoding="UTF-8"?>
+<!-- Through movements only. -->
+<connections>
+    <connection from="W1toA1" to="A1toB1"/>
+    <connection from="A1toB1" to="B1toC1"/>
+    <connection from="B1toC1" to="C1toE1"/>
+    <connection from="E1toC1" to="C1toB1"/>
+    <connection from="C1toB1" to="B1toA1"/>
+    <connection from="B1toA1" to="A1toW1"/>
+    <connection from="W2toA2" to="A2toB2"/>
+    <connection from="A2toB2" to="B2toC2"/>
+    <connection from="B2toC2" to="C2toE2"/>
+    <connection from="E2toC2" to="C2toB2"/>
+    <connection from="C2toB2" to="B2toA2"/>
+    <connection from="B2toA2" to="A2toW2"/>
+    <connection from="W3toA3" to="A3toB3"/>
+    <connection from="A3toB3" to="B3toC3"/>
+    <connection from="B3toC3" to="C3toE3"/>
+    <connection from="E3toC3" to="C3toB3"/>
+    <connection from="C3toB3" to="B3toA3"/>
+    <connection from="B3toA3" to="A3toW3"/>
+    <connection from="NAtoA1" to="A1toA2"/>
+    <connection from="A1toA2" to="A2toA3"/>
+    <connection from="A2toA3" to="A3toSA"/>
+    <connection from="SAtoA3" to="A3toA2"/>
+    <connection from="A3toA2" to="A2toA1"/>
+    <connection from="A2toA1" to="A1toNA"/>
+    <connection from="NBtoB1" to="B1toB2"/>
+    <connection from="B1toB2" to="B2toB3"/>
+    <connection from="B2toB3" to="B3toSB"/>
+    <connection from="SBtoB3" to="B3toB2"/>
+    <connection from="B3toB2" to="B2toB1"/>
+    <connection from="B2toB1" to="B1toNB"/>
+    <connection from="NCtoC1" to="C1toC2"/>
+    <connection from="C1toC2" to="C2toC3"/>
+    <connection from="C2toC3" to="C3toSC"/>
+    <connection from="SCtoC3" to="C3toC2"/>
+    <connection from="C3toC2" to="C2toC1"/>
+    <connection from="C2toC1" to="C1toNC"/>
+</connections>

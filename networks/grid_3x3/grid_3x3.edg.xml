@@ -1,0 +1,52 @@
+<?xml version="1.0" encoding="UTF-8"?>
+<!-- One through lane per direction, 15.65 m/s; edge "AtoB" runs from A to B (B_out for exits). -->
+<edges>
+    <edge id="W1toA1" from="W1" to="A1" numLanes="1" speed="15.65"/>
+    <edge id="A1toB1" from="A1" to="B1" numLanes="1" speed="15.65"/>
+    <edge id="B1toC1" from="B1" to="C1" numLanes="1" speed="15.65"/>
+    <edge id="C1toE1" from="C1" to="E1_out" numLanes="1" speed="15.65"/>
+    <edge id="E1toC1" from="E1" to="C1" numLanes="1" speed="15.65"/>
+    <edge id="C1toB1" from="C1" to="B1" numLanes="1" speed="15.65"/>
+    <edge id="B1toA1" from="B1" to="A1" numLanes="1" speed="15.65"/>
+    <edge id="A1toW1" from="A1" to="W1_out" numLanes="1" speed="15.65"/>
+    <edge id="W2toA2" from="W2" to="A2" numLanes="1" speed="15.65"/>
+    <edge id="A2toB2" from="A2" to="B2" numLanes="1" speed="15.65"/>
+    <edge id="B2toC2" from="B2" to="C2" numLanes="1" speed="15.65"/>
+    <edge id="C2toE2" from="C2" to="E2_out" numLanes="1" speed="15.65"/>
+    <edge id="E2toC2" from="E2" to="C2" numLanes="1" speed="15.65"/>
+    <edge id="C2toB2" from="C2" to="B2" numLanes="1" speed="15.65"/>
+    <edge id="B2toA2" from="B2" to="A2" numLanes="1" speed="15.65"/>
+    <edge id="A2toW2" from="A2" to="W2_out" numLanes="1" speed="15.65"/>
+    <edge id="W3toA3" from="W3" to="A3" numLanes="1" speed="15.65"/>
+    <edge id="A3toB3" from="A3" to="B3" numLanes="1" speed="15.65"/>
+    <edge id="B3toC3" from="B3" to="C3" numLanes="1" speed="15.65"/>
+    <edge id="C3toE3" from="C3" to="E3_out" numLanes="1" speed="15.65"/>
+    <edge id="E3toC3" from="E3" to="C3" numLanes="1" speed="15.65"/>
+    <edge id="C3toB3" from="C3" to="B3" numLanes="1" speed="15.65"/>
+    <edge id="B3toA3" from="B3" to="A3" numLanes="1" speed="15.65"/>
+    <edge id="A3toW3" from="A3" to="W3_out" numLanes="1" speed="15.65"/>
+    <edge id="NAtoA1" from="NA" to="A1" numLanes="1" speed="15.65"/>
+    <edge id="A1toA2" from="A1" to="A2" numLanes="1" speed="15.65"/>
+    <edge id="A2toA3" from="A2" to="A3" numLanes="1" speed="15.65"/>
+    <edge id="A3toSA" from="A3" to="SA_out" numLanes="1" speed="15.65"/>
+    <edge id="SAtoA3" from="SA" to="A3" numLanes="1" speed="15.65"/>
+    <edge id="A3toA2" from="A3" to="A2" numLanes="1" speed="15.65"/>
+    <edge id="A2toA1" from="A2" to="A1" numLanes="1" speed="15.65"/>
+    <edge id="A1toNA" from="A1" to="NA_out" numLanes="1" speed="15.65"/>
+    <edge id="NBtoB1" from="NB" to="B1" numLanes="1" speed="15.65"/>
+    <edge id="B1toB2" from="B1" to="B2" numLanes="1" speed="15.65"/>
+    <edge id="B2toB3" from="B2" to="B3" numLanes="1" speed="15.65"/>
+    <edge id="B3toSB" from="B3" to="SB_out" numLanes="1" speed="15.65"/>
+    <edge id="SBtoB3" from="SB" to="B3" numLanes="1" speed="15.65"/>
+    <edge id="B3toB2" from="B3" to="B2" numLanes="1" speed="15.65"/>
+    <edge id="B2toB1" from="B2" to="B1" numLanes="1" speed="15.65"/>
+    <edge id="B1toNB" from="B1" to="NB_out" numLanes="1" speed="15.65"/>
+    <edge id="NCtoC1" from="NC" to="C1" numLanes="1" speed="15.65"/>
+    <edge id="C1toC2" from="C1" to="C2" numLanes="1" speed="15.65"/>
+    <edge id="C2toC3" from="C2" to="C3" numLanes="1" speed="15.65"/>
+    <edge id="C3toSC" from="C3" to="SC_out" numLanes="1" speed="15.65"/>
+    <edge id="SCtoC3" from="SC" to="C3" numLanes="1" speed="15.65"/>
+    <edge id="C3toC2" from="C3" to="C2" numLanes="1" speed="15.65"/>
+    <edge id="C2toC1" from="C2" to="C1" numLanes="1" speed="15.65"/>
+    <edge id="C1toNC" from="C1" to="NC_out" numLanes="1" speed="15.65"/>
+</edges>
