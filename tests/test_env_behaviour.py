@@ -404,6 +404,17 @@ def test_training_network_trims_only_what_no_detector_sees(make_env):
     steps = run_episode(trimmed, alternate_every(20), seed=1)
     assert sum(s[2]["C"]["discharged_veh"] for s in steps) > 900
     trimmed.close()
+    # The grid's: its approaches into the grid 320 m shorter, its exits 100 m; the links between
+    # its signals unchanged.
+    grid = {n: make_env("grid-3x3-v0", network=n).net_file for n in ("full", "training")}
+    lengths = {n: signal_marl.network.read_topology(net) for n, net in grid.items()}
+    for tls_id, topology in lengths["full"].items():
+        trimmed_lengths = lengths["training"][tls_id].lane_length_m
+        for lane, length in topology.lane_length_m.items():
+            outer = lane[0] in "NSWE" or lane.split("to")[1][0] in "NSWE"  # enters or leaves the grid
+            cut = (320 if lane[0] in "NSWE" else 100) if outer else 0
+            assert trimmed_lengths[lane] == pytest.approx(length - cut, abs=1), lane
+            assert trimmed_lengths[lane] > 137.9 + 30 or lane[0] not in "NSWE"
     # A scenario without a training network trains on its own.
     arterial = [make_env("arterial-3-v0", network=n).net_file for n in ("full", "training")]
     assert arterial[0] == arterial[1]
