@@ -41,6 +41,7 @@ from signal_marl.evaluation import (
     write_csv,
 )
 from signal_marl.figures import caption
+from signal_marl.registry import spec as scenario_spec
 from signal_marl.versions import software_versions
 
 EVALUATION_SEEDS = "10000-10004"
@@ -72,11 +73,22 @@ what kept it from beating actuated control here:
 - every 25 episodes the greedy policy is run on seed 20000 of the three periods (by default:
   `validation_seeds`, `validation_periods`) and the best one is
   kept (`best.pt`, which `reproduce` evaluates after a `default` training; the `paper` preset does
-  not validate, so its last policy is evaluated).
+  not validate, so its last policy is evaluated)."""
 
-Both presets train on the scenario's training network (approaches start 180 m out instead of 750 m,
-exits end 100 m out instead of 250 m, beyond every detector, so the agent's readings are the same)
-and drop vehicles that wait 120 s to enter it."""
+
+def training_network_note(scenario_id: str) -> str:
+    """Where the presets train on ``scenario_id``, for the report's configuration."""
+    scenario = scenario_spec(scenario_id)
+    if scenario.training_sources is None:
+        return (
+            f"`{scenario.id}` defines no training network: both presets train on its full network and "
+            "drop vehicles that wait 120 s to enter it."
+        )
+    return (
+        f"Both presets train on the training network of `{scenario.id}` (the same signals, lanes and "
+        "detectors, with shorter approaches and exits, beyond every detector, so the agent's readings are "
+        "the same) and drop vehicles that wait 120 s to enter it."
+    )
 
 
 def recipe_path() -> Path:
@@ -287,7 +299,7 @@ def _report_text(
         lines += ["", "## Training curve", "", f"![training curve]({_link(curve, out)})"]
     lines += [
         "", "## Configuration", "",
-        PRESET_NOTE,
+        PRESET_NOTE, "", training_network_note(config["scenario"]),
         "", "```json", json.dumps(config, indent=2), "```", "",
         "## Wall time per stage", "", "| stage | wall time (s) |", "|---|---|",
         *[f"| {stage} | {seconds:.1f} |" for stage, seconds in stages.items()], "",

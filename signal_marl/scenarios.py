@@ -102,7 +102,7 @@ GRID_3X3 = Scenario(
     network="grid_3x3",
     sources=("grid_3x3.nod.xml", "grid_3x3.edg.xml", "grid_3x3.con.xml"),
     training_sources=("grid_3x3_training.nod.xml", "grid_3x3.edg.xml", "grid_3x3.con.xml"),
-    plans=tuple(_grid_plan(column, row) for row in _GRID_ROWS for column in _GRID_COLUMNS),
+    plans=tuple(_grid_plan(column, row) for column in _GRID_COLUMNS for row in _GRID_ROWS),
     routes=tuple(
         Route(entry, tuple(f"{a}to{b}" for a, b in pairwise(chain))) for entry, chain in _grid_lines().items()
     ),

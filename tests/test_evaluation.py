@@ -112,6 +112,24 @@ def test_the_mean_queue_is_per_intersection_over_every_second():
     assert record.summary["mean_queue_veh"] == pytest.approx(queued_s / 3600 / 3) and queued_s > 0
 
 
+@pytest.mark.parametrize("controller", ["max-pressure", "sumo-actuated"])
+def test_every_signal_of_the_grid_is_driven_and_recorded(controller):
+    record = run_one(make_controller(controller), "grid-3x3-v0", "0800", seed=0)
+    signals = [f"{column}{row}" for column in "ABC" for row in "123"]
+    assert sorted({g["agent"] for g in record.greens}) == signals  # each signal changes its greens
+    assert sorted({r["agent"] for r in record.steps}) == signals
+    seconds = {}
+    for r in record.queue_seconds:
+        seconds[r["agent"], r["group"]] = seconds.get((r["agent"], r["group"]), 0) + r["seconds"]
+    assert set(seconds.values()) == {3600} and len(seconds) == 9 * 2
+    s = record.summary
+    assert s["vehicles"] == s["arrived"] + s["in_network"] + s["not_inserted"] and s["teleports"] == 0
+    assert s["arrived"] > 0.9 * s["vehicles"]  # 0800: 2,928 vehicles demanded in the hour
+    through = [v for v in record.vehicles if v["status"] == "arrived"]
+    # each drives the whole line: 500 m in, 2 x 300 m between the signals, 200 m out, at most 1.2 x the limit
+    assert min(v["travel_time_s"] for v in through) > 1300 / (1.2 * 15.65)
+
+
 def test_a_controller_with_max_out_has_its_greens_ended_at_max_green():
     keep = PolicyController(lambda observations, infos: dict.fromkeys(observations, KEEP), name="keep")
     keep.max_out = True

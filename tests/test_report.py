@@ -17,7 +17,7 @@ from signal_marl.cli import main
 from signal_marl.controllers import BASELINES
 from signal_marl.dqn import load_checkpoint, save_checkpoint
 from signal_marl.figures import FIGURE_CAPTIONS
-from signal_marl.report import load_recipe
+from signal_marl.report import load_recipe, training_network_note
 from tests.conftest import rows, tiny_config
 
 
@@ -292,3 +292,10 @@ def test_the_command_line_names_its_version_and_sumos(capsys):
     assert printed.startswith(f"signal-marl {importlib.metadata.version('signal_marl')} (SUMO ")
     sumo, torch = importlib.metadata.version("eclipse-sumo"), importlib.metadata.version("torch")
     assert f"(SUMO {sumo}, torch {torch}, Python {platform.python_version()})\n" in printed
+
+
+def test_the_report_says_where_the_scenario_trains():
+    assert "on the training network of `douglas-70th-v0`" in training_network_note("douglas-70th-v0")
+    assert "on the training network of `grid-3x3-v0`" in training_network_note("grid-3x3-v0")
+    note = training_network_note("arterial-3-v0")
+    assert note.startswith("`arterial-3-v0` defines no training network: both presets train on its full")

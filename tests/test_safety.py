@@ -12,6 +12,12 @@ import signal_marl
 from signal_marl.signals import KEEP
 
 
+def topologies_by_agent(env) -> dict:
+    """Each agent's signal topology, by its id (the env keeps them in the scenario's plan order)."""
+    by_id = {topology.tls_id: topology for topology in env._topologies}
+    return {agent: by_id[agent] for agent in env.possible_agents}
+
+
 def record_signal_states(env) -> dict[str, list[str]]:
     """Wrap the env's simulation so SUMO's shown state of every signal is read after each second.
 
@@ -88,7 +94,7 @@ def test_no_conflicting_green_yellow_and_all_red_served_min_green_held(scenario_
             if not env.agents:
                 break
             env.step({agent: row[k] for k, agent in enumerate(env.agents)})
-        for agent, topology in zip(env.possible_agents, env._topologies, strict=True):
+        for agent, topology in topologies_by_agent(env).items():
             check_rules(states[agent], topology.conflicts, env.timings)
             assert len(states[agent]) == env.time_s
     finally:
@@ -107,7 +113,7 @@ def test_a_green_ends_at_its_max_out_whatever_the_agents_say(scenario_id):
             masks |= {tuple(infos[a]["action_mask"]) for a in env.agents if infos[a]["due"]}
             _, _, _, _, infos = env.step(dict.fromkeys(env.agents, KEEP))
         assert masks == {(1, 1), (0, 1)}  # keep is masked when a green maxes out
-        for agent, topology in zip(env.possible_agents, env._topologies, strict=True):
+        for agent, topology in topologies_by_agent(env).items():
             check_rules(states[agent], topology.conflicts, env.timings)
             greens = [end - start for _, start, end in env._controllers[agent].greens]
             assert set(greens) == {10 + 17 * 3}, agent  # 61 s: the first 3 s decision past 60 s
