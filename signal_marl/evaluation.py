@@ -12,7 +12,9 @@ worker processes (libsumo runs one simulation per process) and returns, and with
   length (the true halting vehicles on the group's incoming lanes, read every second);
 - ``vehicles.csv``: every vehicle demanded: arrived, still in the network or never inserted, with
   travel time, delay (time loss + insertion delay), waiting time and stops;
-- ``failures.csv``: runs that failed, with their seed and error (the others are kept).
+- ``failures.csv``: runs that failed, with their seed and error (the others are kept);
+- ``evaluation.json``: what was asked (scenario, controllers, periods, seeds) and the versions of
+  the software that ran it (:func:`~signal_marl.versions.software_versions`).
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ from __future__ import annotations
 import contextlib
 import csv
 import io
+import json
 import math
 import numbers
 import os
@@ -52,6 +55,7 @@ from signal_marl.controllers import (
 from signal_marl.environment import parallel_env
 from signal_marl.errors import ConfigurationError, SimulationError
 from signal_marl.registry import spec
+from signal_marl.versions import software_versions
 
 if TYPE_CHECKING:
     from multiprocessing.queues import SimpleQueue
@@ -74,7 +78,7 @@ VEHICLE_FIELDS = (
 QUEUE_SECONDS_FIELDS = ("controller", "period", "seed", "agent", "group", "queue_veh", "seconds")
 RESULT_FILES = (
     "summary.csv", "summary.md", "steps.csv", "greens.csv", "queue_seconds.csv", "vehicles.csv",
-    "failures.csv",
+    "failures.csv", "evaluation.json",
 )  # fmt: skip
 """The files :func:`evaluate` writes."""
 FLOOR_FILE = "floor.csv"
@@ -195,6 +199,8 @@ class Evaluation:
 
     runs: list[RunRecord]
     failures: list[tuple[str, str, int, str]]
+    settings: dict[str, Any] = field(default_factory=dict)
+    """What was asked: ``scenario``, ``controllers``, ``periods``, ``seeds`` (and ``checkpoint``)."""
 
     @property
     def summary(self) -> list[dict[str, Any]]:
@@ -613,7 +619,11 @@ def evaluate(
     bar.close()
     order = {p: k for k, p in enumerate(period_list)}
     ordered = [runs[key] for key in sorted(runs, key=lambda k: (k[0], order[k[1]], k[2]))]
-    evaluation = Evaluation(ordered, sorted(failures))
+    settings = {"scenario": scenario, "controllers": [c.name for c in resolved], "periods": period_list,
+                "seeds": seed_list}  # fmt: skip
+    if checkpoint is not None:
+        settings["checkpoint"] = str(checkpoint)
+    evaluation = Evaluation(ordered, sorted(failures), settings)
     if out is not None:
         write_results(evaluation, out)
     return evaluation
@@ -694,7 +704,12 @@ def write_results(evaluation: Evaluation, out: Path) -> None:
         out / "failures.csv", ("controller", "period", "seed", "error"),
         [dict(zip(("controller", "period", "seed", "error"), f, strict=True)) for f in evaluation.failures],
     )  # fmt: skip
-    atomic_write_text(out / "summary.md", summary_markdown(evaluation.summary))  # last: all is written
+    record = {**evaluation.settings, "software": software_versions()}
+    atomic_write_text(out / "evaluation.json", json.dumps(record, indent=2) + "\n")
+    scenario = evaluation.settings.get("scenario")
+    atomic_write_text(
+        out / "summary.md", summary_markdown(evaluation.summary, scenario)
+    )  # last: all is written
 
 
 def write_csv(path: Path, fields: Sequence[str], rows: Iterable[Mapping[str, Any]]) -> None:
@@ -785,8 +800,9 @@ def format_interval(mean: float, half: float) -> str:
     return f"{mean:.2f}" + ("" if math.isnan(half) else f" ± {half:.2f}")
 
 
-def summary_markdown(rows: Sequence[Mapping[str, Any]]) -> str:
-    """Controller-by-period tables of means with 95% confidence intervals across seeds."""
+def summary_markdown(rows: Sequence[Mapping[str, Any]], scenario: str | None = None) -> str:
+    """Controller-by-period tables of means with 95% confidence intervals across seeds (of
+    ``scenario``, when it is given)."""
     controllers = list(dict.fromkeys(r["controller"] for r in rows))
     periods = list(dict.fromkeys(r["period"] for r in rows))
     seeds = sorted({r["seed"] for r in rows})
@@ -795,6 +811,7 @@ def summary_markdown(rows: Sequence[Mapping[str, Any]]) -> str:
     lines = [
         "# Evaluation summary",
         "",
+        *([f"Scenario `{scenario}`.", ""] if scenario else []),
         f"Means over {len(seeds)} seeds ({_seed_text(seeds)}) with 95% confidence intervals (Student t)"
         "; (n = k): a mean over the k seeds whose runs finished."
         if len(seeds) > 1

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import json
 import os
 import re
 import signal
@@ -33,6 +34,7 @@ from signal_marl.evaluation import (
     write_csv,
 )
 from signal_marl.signals import KEEP
+from signal_marl.versions import software_versions
 from tests.conftest import children, running
 
 
@@ -215,7 +217,13 @@ def test_cli_evaluate_writes_results_and_refuses_to_overwrite(tmp_path, capsys):
         assert (out / name).is_file()
     summary = (out / "summary.md").read_text()
     assert "Mean delay per vehicle (s)" in summary
+    assert summary.startswith("# Evaluation summary\n\nScenario `douglas-70th-v0`.\n\nValues of one seed")
     assert "Values of one seed (0): one seed gives no confidence interval." in summary
+    record = json.loads((out / "evaluation.json").read_text())
+    software = record.pop("software")
+    assert record == {"scenario": "douglas-70th-v0", "controllers": ["sumo-actuated", "webster"],
+                      "periods": ["morning"], "seeds": [0]}  # fmt: skip
+    assert software == software_versions() and software["signal_marl"] != "not installed"
     before = {name: (out / name).read_bytes() for name in RESULT_FILES}
     assert main(["evaluate", "--controller", "pretimed", "--seeds", "0", "--out", str(out), "--quiet"]) == 2
     assert "already holds results" in capsys.readouterr().err
