@@ -89,6 +89,7 @@ def _reproduce(args: argparse.Namespace) -> int:
             Path(args.out), scenario=args.scenario, episodes=args.episodes,
             checkpoint=Path(args.checkpoint) if args.checkpoint else None, preset=args.preset,
             seeds=args.seeds, workers=args.workers, progress=not args.quiet, resume=args.resume,
+            baselines_from=Path(args.baselines_from) if args.baselines_from else None,
         )  # fmt: skip
     except (KeyboardInterrupt, SystemExit):
         if args.checkpoint or (Path(args.out) / "training" / "checkpoint.pt").exists():
@@ -111,9 +112,9 @@ def _resume_command(args: argparse.Namespace) -> str:
     (a resumed training keeps its length)."""
     words = ["signal-marl", "reproduce", "--out", str(args.out), "--resume"]
     defaults = build_parser().parse_args(["reproduce"])
-    for option in ("scenario", "checkpoint", "preset", "seeds", "workers"):
+    for option in ("scenario", "checkpoint", "preset", "seeds", "workers", "baselines_from"):
         if getattr(args, option) != getattr(defaults, option):
-            words += [f"--{option}", str(getattr(args, option))]
+            words += [f"--{option.replace('_', '-')}", str(getattr(args, option))]
     return shlex.join(words + (["--quiet"] if args.quiet else []))
 
 
@@ -199,6 +200,11 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument(
         "--workers", type=int, default=None, help="evaluation worker processes (default: one per core)"
     )
+    rep.add_argument(
+        "--baselines-from", default=None, metavar="DIR",
+        help="take the baselines' runs and the floor from this earlier reproduce folder (same scenario, "
+        "seeds and software) instead of running them again",
+    )  # fmt: skip
     rep.add_argument("--quiet", action="store_true")
     rep.add_argument(
         "--resume", action="store_true",

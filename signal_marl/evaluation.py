@@ -706,10 +706,106 @@ def write_results(evaluation: Evaluation, out: Path) -> None:
     )  # fmt: skip
     record = {**evaluation.settings, "software": software_versions()}
     atomic_write_text(out / "evaluation.json", json.dumps(record, indent=2) + "\n")
-    scenario = evaluation.settings.get("scenario")
+    # summary.md last: when it is there, all is written
     atomic_write_text(
-        out / "summary.md", summary_markdown(evaluation.summary, scenario)
-    )  # last: all is written
+        out / "summary.md", summary_markdown(evaluation.summary, evaluation.settings.get("scenario"))
+    )
+
+
+_TEXT_FIELDS = frozenset({"controller", "period", "agent", "group", "vehicle", "status", "error"})
+"""Columns of the result files that hold text; every other one holds numbers."""
+_STEP_FIELDS = ("controller", "period", "seed", "agent", "time_s", "step_s", "phase", "queue_veh")
+"""The columns every ``steps.csv`` starts with (the direction groups' and lanes' follow)."""
+_FAILURE_FIELDS = ("controller", "period", "seed", "error")
+_INTEGER = re.compile(r"-?[0-9]+")
+
+
+def load_results(folder: Path | str) -> Evaluation:
+    """An evaluation folder written by :func:`evaluate`, read back: its runs (numbers as numbers, an
+    empty cell as NaN), failures and ``evaluation.json`` (``settings``, with ``"software"``).
+
+    A folder that is not whole, or whose files another program wrote, is refused with what is wrong."""
+    folder = Path(folder)
+    settings = load_record(folder)
+    runs: dict[tuple[str, str, int], RunRecord] = {}
+    for row in load_summary(folder):
+        if _run_key(row) in runs:
+            raise ConfigurationError(f"{folder / 'summary.csv'} holds the run {_run_key(row)} twice")
+        runs[_run_key(row)] = RunRecord(summary=row)
+    for name, kind, fields in (("steps.csv", "steps", _STEP_FIELDS), ("greens.csv", "greens", GREEN_FIELDS),
+                               ("queue_seconds.csv", "queue_seconds", QUEUE_SECONDS_FIELDS),
+                               ("vehicles.csv", "vehicles", VEHICLE_FIELDS)):  # fmt: skip
+        for row in _read_rows(folder / name, fields):
+            run = runs.get(_run_key(row))
+            if run is None:
+                raise ConfigurationError(f"{folder / name} holds a row of a run summary.csv does not: {row}")
+            getattr(run, kind).append(row)
+    failures = [
+        tuple(r[k] for k in _FAILURE_FIELDS) for r in _read_rows(folder / "failures.csv", _FAILURE_FIELDS)
+    ]
+    return Evaluation(list(runs.values()), failures, settings)
+
+
+def load_record(folder: Path | str) -> dict[str, Any]:
+    """The ``evaluation.json`` of an evaluation folder: what was asked and the software that ran it."""
+    record = Path(folder) / "evaluation.json"
+    if not record.is_file():
+        raise ConfigurationError(
+            f"{folder} holds no evaluation.json: give a folder written by 'signal-marl evaluate' or "
+            "'signal-marl reproduce' (DIR/evaluation) of this version"
+        )
+    try:
+        settings = json.loads(record.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as error:
+        raise ConfigurationError(f"{record} is not a readable record of an evaluation ({error})") from None
+    kinds = {"scenario": str, "controllers": list, "periods": list, "seeds": list, "software": dict}
+    if not isinstance(settings, dict) or any(not isinstance(settings.get(k), t) for k, t in kinds.items()):
+        raise ConfigurationError(
+            f"{record} is not a record of an evaluation: it needs {', '.join(kinds)} (got {settings!r:.200})"
+        )
+    return settings
+
+
+def load_summary(folder: Path | str) -> list[dict[str, Any]]:
+    """The rows of an evaluation folder's ``summary.csv`` alone (:data:`SUMMARY_FIELDS`)."""
+    return _read_rows(Path(folder) / "summary.csv", SUMMARY_FIELDS)
+
+
+def load_floor(folder: Path | str) -> list[dict[str, Any]]:
+    """The rows of an evaluation folder's ``floor.csv`` (:data:`FLOOR_FIELDS`)."""
+    return _read_rows(Path(folder) / FLOOR_FILE, FLOOR_FIELDS)
+
+
+def _run_key(row: Mapping[str, Any]) -> tuple[str, str, int]:
+    return row["controller"], row["period"], row["seed"]
+
+
+def _read_rows(path: Path, fields: Sequence[str]) -> list[dict[str, Any]]:
+    """The rows of a result file whose header starts with ``fields``, each cell back to what
+    :func:`write_csv` was given."""
+    if not path.is_file():
+        raise ConfigurationError(f"{path} is missing: the evaluation folder is not whole")
+    with open(path, newline="") as handle:
+        reader = csv.DictReader(handle)
+        rows = list(reader)
+        header = reader.fieldnames or []
+    if rows and tuple(header[: len(fields)]) != tuple(fields):  # (a file of no run may hold less)
+        raise ConfigurationError(f"{path} has the columns {header}, not {list(fields)}: not a result file")
+    for number, row in enumerate(rows, start=2):
+        if None in row or None in row.values():
+            raise ConfigurationError(f"{path} line {number} does not have the header's {len(header)} cells")
+    try:
+        return [{k: v if k in _TEXT_FIELDS else _number(v) for k, v in row.items()} for row in rows]
+    except ValueError as error:
+        raise ConfigurationError(f"{path}: {error}") from None
+
+
+def _number(text: str) -> int | float:
+    if text == "":
+        return math.nan
+    if _INTEGER.fullmatch(text) and text != "-0":  # (write_csv writes -0.0 as -0)
+        return int(text)
+    return float(text)  # (a ValueError names the cell)
 
 
 def write_csv(path: Path, fields: Sequence[str], rows: Iterable[Mapping[str, Any]]) -> None:

@@ -5,6 +5,10 @@ Stages (each timed in the report): train with ``recipes/dqn.py`` (or take ``chec
 the no-signal delay floor on the same seeds (:func:`~signal_marl.evaluation.delay_floor`,
 ``OUT/evaluation/floor.csv``), draw the paper's figures, and write ``OUT/report.md``.
 
+``baselines_from`` takes the baselines' runs and the floor from an earlier ``reproduce`` folder of
+the same scenario, seeds and software instead of running them again (they do not depend on the
+agent), so a new checkpoint is evaluated and reported in the time of its own runs.
+
 An interrupted run (Ctrl-C or SIGTERM saves the training's checkpoint first) continues with
 ``resume``: the training from its last checkpoint (a finished one is kept), then every later stage
 again, replacing what an earlier attempt of them wrote.
@@ -28,17 +32,23 @@ from signal_marl.evaluation import (
     FLOOR_FIELDS,
     FLOOR_FILE,
     RESULT_FILES,
+    Evaluation,
     check_output_folder,
     check_workers,
     checked_seeds,
     delay_floor,
     evaluate,
     format_interval,
+    load_floor,
+    load_record,
+    load_results,
+    load_summary,
     mean_or_nan,
     paired_comparison,
     refuse_existing_results,
     summary_markdown,
     write_csv,
+    write_results,
 )
 from signal_marl.figures import caption
 from signal_marl.registry import spec as scenario_spec
@@ -129,10 +139,12 @@ def reproduce(
     workers: int | None = None,
     progress: bool = True,
     resume: bool = False,
+    baselines_from: Path | None = None,
 ) -> Path:
     """Run every stage into ``out`` and return the path of ``report.md`` (``resume``: continue an
     interrupted run in ``out``, see above; ``preset``: the recipe's, ``"default"`` unless the resumed
-    run's own; ``scenario``: the checkpoint's or the resumed run's own, else the reference one)."""
+    run's own; ``scenario``: the checkpoint's or the resumed run's own, else the reference one;
+    ``baselines_from``: an earlier ``reproduce`` folder whose baselines and floor to take, see above)."""
     out = Path(out)
     if (out / "report.md").exists():
         raise ConfigurationError(f"{out} already holds a report; choose another folder or remove it")
@@ -150,6 +162,9 @@ def reproduce(
         # a bad file, or another scenario's than the one given, is refused before anything is removed
         scenario = load_checkpoint(Path(checkpoint), scenario)["scenario"]
         _refuse_seeds_used(seed_list, recipe.checkpoint_seeds(Path(checkpoint)))
+    earlier = _earlier_evaluation(Path(baselines_from), out) if baselines_from is not None else None
+    if earlier is not None and checkpoint is not None:  # (a training's scenario is checked below)
+        _check_earlier_baselines(earlier, scenario, seed_list)
     if not resume:  # an occupied folder is found now, not after the training
         if checkpoint is None:
             recipe.refuse_existing_run(out / "training")
@@ -166,6 +181,8 @@ def reproduce(
             preset, scenario = run.preset, run.scenario
             episodes = run.episodes if episodes is None else episodes  # the run keeps its length
         scenario = scenario or "douglas-70th-v0"
+        if earlier is not None:
+            _check_earlier_baselines(earlier, scenario, seed_list)
         overrides = {"scenario": scenario} | ({"episodes": episodes} if episodes is not None else {})
         try:
             config = recipe.make_config(preset or "default", **overrides)
@@ -180,13 +197,21 @@ def reproduce(
         for path in [out / "evaluation" / name for name in (*RESULT_FILES, FLOOR_FILE)]:
             path.unlink(missing_ok=True)
     start = time.perf_counter()
-    result = evaluate(["dqn", *BASELINES], scenario, "all", seed_list, out_dir=out / "evaluation",
-                      workers=workers, progress=progress, checkpoint=checkpoint)  # fmt: skip
-    stages["evaluation"] = time.perf_counter() - start
-    start = time.perf_counter()
-    floor = delay_floor(scenario, "all", seed_list, workers=workers, progress=progress)
+    if baselines_from is None:
+        result = evaluate(["dqn", *BASELINES], scenario, "all", seed_list, out_dir=out / "evaluation",
+                          workers=workers, progress=progress, checkpoint=checkpoint)  # fmt: skip
+        stages["evaluation"] = time.perf_counter() - start
+        start = time.perf_counter()
+        floor = delay_floor(scenario, "all", seed_list, workers=workers, progress=progress)
+        stages["no-signal floor"] = time.perf_counter() - start
+    else:
+        agent = evaluate("dqn", scenario, "all", seed_list, workers=workers, progress=progress,
+                         checkpoint=checkpoint)  # fmt: skip
+        result = _with_earlier_baselines(agent, earlier)
+        write_results(result, out / "evaluation")
+        floor = load_floor(earlier)
+        stages["evaluation of the dqn alone"] = time.perf_counter() - start
     write_csv(out / "evaluation" / FLOOR_FILE, FLOOR_FIELDS, floor)  # drawn on the delay figure
-    stages["no-signal floor"] = time.perf_counter() - start
     start = time.perf_counter()
     from signal_marl.figures import plot_results
 
@@ -195,6 +220,67 @@ def reproduce(
     report = out / "report.md"
     atomic_write_text(report, _report_text(out, Path(checkpoint), result, floor, figures, stages))
     return report
+
+
+_SAME_SOFTWARE = ("signal_marl", "signal_marl source", "eclipse-sumo", "libsumo", "numpy", "python")
+"""What must not have changed for the baselines' runs to stand for today's."""
+
+
+def _earlier_evaluation(folder: Path, out: Path) -> Path:
+    """The evaluation folder of an earlier ``reproduce`` folder (or that folder itself), never the
+    one this report writes into (which a resumed run clears)."""
+    evaluation = folder / "evaluation" if (folder / "evaluation").is_dir() else folder
+    if evaluation.resolve() == (out / "evaluation").resolve():
+        raise ConfigurationError(
+            f"--baselines-from {folder} is this run's own folder: give the folder of an earlier report"
+        )
+    return evaluation
+
+
+def _check_earlier_baselines(evaluation: Path, scenario: str, seeds: Sequence[int]) -> None:
+    """Refuse an earlier evaluation whose baselines and floor cannot stand for this report's: another
+    scenario, seeds, periods or software, a baseline missing, a run missing or failed, no floor."""
+    asked = load_record(evaluation)
+    periods = list(scenario_spec(scenario).periods)
+    for key, value in {"scenario": scenario, "seeds": list(seeds), "periods": periods}.items():
+        if asked[key] != value:
+            raise ConfigurationError(
+                f"the baselines of {evaluation} ran with {key} {asked[key]!r}, this report needs "
+                f"{value!r}: give a folder evaluated so, or leave --baselines-from out"
+            )
+    now = software_versions()
+    changed = [f"{n} {asked['software'].get(n)} (now {now[n]})" for n in _SAME_SOFTWARE
+               if asked["software"].get(n) != now[n]]  # fmt: skip
+    if changed:
+        raise ConfigurationError(f"the baselines of {evaluation} ran on other software: {', '.join(changed)}")
+    wanted = {(b, p, s) for b in BASELINES for p in periods for s in seeds}
+    summary = load_summary(evaluation)
+    missing = sorted(wanted - {(r["controller"], r["period"], r["seed"]) for r in summary})
+    if missing:
+        raise ConfigurationError(f"{evaluation} lacks {len(missing)} baseline run(s), e.g. {missing[0]}")
+    floor = {(r["period"], r["seed"]) for r in load_floor(evaluation)}
+    if floor != {(p, s) for p in periods for s in seeds}:
+        raise ConfigurationError(
+            f"{evaluation / FLOOR_FILE} does not hold the floor of every period and seed"
+        )
+
+
+def _with_earlier_baselines(agent: Evaluation, evaluation: Path) -> Evaluation:
+    """The dqn's evaluation with the baselines' runs of an earlier one, in the order of a whole one."""
+    earlier = load_results(evaluation)
+    order = {name: k for k, name in enumerate(BASELINES)}
+    periods = {p: k for k, p in enumerate(agent.settings["periods"])}
+    baselines = sorted(
+        (run for run in earlier.runs if run.summary["controller"] in order),
+        key=lambda run: (
+            order[run.summary["controller"]],
+            periods[run.summary["period"]],
+            run.summary["seed"],
+        ),
+    )
+    settings = {**agent.settings, "controllers": ["dqn", *BASELINES], "baselines_from": str(evaluation),
+                "baselines_software": earlier.settings["software"]}  # fmt: skip
+    return Evaluation(agent.runs + baselines, agent.failures, settings)
 
 
 def _refuse_seeds_used(seeds: Sequence[int], used: set[int]) -> None:
@@ -233,7 +319,14 @@ def _report_text(
         f"Scenario `{payload['scenario']}`; DQN checkpoint `{_relative(checkpoint, out)}` "
         f"(the policy after {payload['counters']['episodes']} of {config['episodes']} training episodes, "
         f"{payload['counters']['frames']} decisions; preset `{config['preset']}`). Evaluation seeds were "
-        "never used in training.",
+        "never used in training."
+        + (
+            f" The baselines' runs and the no-signal floor are those of "
+            f"`{result.settings['baselines_from']}` (`--baselines-from`: the same scenario, seeds, periods "
+            "and software)."
+            if result.settings.get("baselines_from")
+            else ""
+        ),
         "",
         "## Targets (mean delay per vehicle)",
         "",

@@ -21,17 +21,22 @@ from signal_marl import ConfigurationError
 from signal_marl.cli import main
 from signal_marl.controllers import HoldGroupController, make_controller
 from signal_marl.evaluation import (
+    GREEN_FIELDS,
     MAX_SEEDS,
+    QUEUE_SECONDS_FIELDS,
     RESULT_FILES,
     SUMMARY_FIELDS,
+    VEHICLE_FIELDS,
     PolicyController,
     delay_floor,
     evaluate,
+    load_results,
     paired_comparison,
     parse_seeds,
     run_one,
     summary_markdown,
     write_csv,
+    write_results,
 )
 from signal_marl.signals import KEEP
 from signal_marl.versions import software_versions
@@ -557,3 +562,62 @@ def test_paired_comparison_by_hand():
         paired_comparison(rows, "a", "c")
     with pytest.raises(ConfigurationError, match="two rows of 'a', period 'evening', seed 1"):
         paired_comparison([*rows, row("a", "evening", "1", 21.0)], "a", "b")
+
+
+def test_an_evaluation_folder_reads_back_as_it_was_written(tmp_path):
+    written = evaluate(["pretimed", "actuated"], periods="morning", seeds="0", out_dir=tmp_path / "a",
+                       workers=0, progress=False)  # fmt: skip
+    loaded = load_results(tmp_path / "a")
+    assert loaded.settings.pop("software") == software_versions()
+    assert loaded.settings == written.settings == {
+        "scenario": "douglas-70th-v0", "controllers": ["pretimed", "actuated"], "periods": ["morning"],
+        "seeds": [0],
+    }  # fmt: skip
+    assert [run.summary["controller"] for run in loaded.runs] == ["pretimed", "actuated"]
+    first = loaded.runs[0]
+    assert first.summary["seed"] == 0 and first.summary["vehicles"] == len(first.vehicles) > 1500
+    assert first.summary["mean_delay_s"] == pytest.approx(written.runs[0].summary["mean_delay_s"], rel=1e-5)
+    assert len(first.greens) == len(written.runs[0].greens) and first.steps[0]["phase"] in (0, 1)
+    write_results(loaded, tmp_path / "b")
+    for name in RESULT_FILES:  # the same files again, to the byte
+        assert (tmp_path / "b" / name).read_bytes() == (tmp_path / "a" / name).read_bytes(), name
+
+
+def test_a_folder_that_is_not_a_whole_evaluation_is_refused_by_name(tmp_path):
+    with pytest.raises(ConfigurationError, match=r"holds no evaluation\.json"):
+        load_results(tmp_path)
+    record = tmp_path / "evaluation.json"
+    for text in ("{not json", "[1, 2]", '{"scenario": "douglas-70th-v0"}'):
+        record.write_text(text)
+        with pytest.raises(ConfigurationError, match=r"evaluation\.json is not a (readable )?record of an"):
+            load_results(tmp_path)
+    record.write_text(
+        json.dumps({"scenario": "x", "controllers": [], "periods": [], "seeds": [], "software": {}})
+    )
+    with pytest.raises(ConfigurationError, match=r"summary\.csv is missing: the evaluation folder"):
+        load_results(tmp_path)
+    summary = {**dict.fromkeys(SUMMARY_FIELDS, 1.5), "controller": "pretimed", "period": "0800", "seed": 3}
+    write_csv(tmp_path / "summary.csv", SUMMARY_FIELDS, [summary])
+    for name, fields in (("steps.csv", ["controller", "period", "seed", "agent", "time_s", "step_s", "phase",
+                                        "queue_veh"]), ("greens.csv", GREEN_FIELDS),
+                         ("queue_seconds.csv", QUEUE_SECONDS_FIELDS), ("vehicles.csv", VEHICLE_FIELDS),
+                         ("failures.csv", ["controller", "period", "seed", "error"])):  # fmt: skip
+        write_csv(tmp_path / name, fields, [])
+    assert load_results(tmp_path).runs[0].summary == summary  # a whole folder of one run
+    write_csv(tmp_path / "greens.csv", ["controller", "period", "seed", "start"],
+              [{"controller": "pretimed", "period": "0800", "seed": 3, "start": 13}])  # fmt: skip
+    with pytest.raises(ConfigurationError, match=r"greens\.csv has the columns .* not a result file"):
+        load_results(tmp_path)
+    write_csv(tmp_path / "greens.csv", GREEN_FIELDS, [{**dict.fromkeys(GREEN_FIELDS, 1), "seed": 4}])
+    with pytest.raises(ConfigurationError, match=r"greens\.csv holds a row of a run summary\.csv does not"):
+        load_results(tmp_path)
+    lines = (tmp_path / "summary.csv").read_text().splitlines()
+    bad = [
+        (lines[1], r"summary\.csv holds the run \('pretimed', '0800', 3\) twice"),
+        ("pretimed,0800,x3", r"summary\.csv line 3 does not have the header's 15 cells"),
+        ("pretimed,0800,x3" + ",1" * 12, r"summary\.csv: could not convert string to float: 'x3'"),
+    ]
+    for extra, message in bad:
+        (tmp_path / "summary.csv").write_text("\n".join([*lines, extra, ""]))
+        with pytest.raises(ConfigurationError, match=message):
+            load_results(tmp_path)

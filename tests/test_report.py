@@ -5,8 +5,10 @@ from __future__ import annotations
 
 import dataclasses
 import importlib.metadata
+import json
 import platform
 import re
+import shutil
 import sys
 from pathlib import Path
 
@@ -42,6 +44,10 @@ def test_the_stopped_reproduce_names_the_command_that_continues_it():
     )
     plain = build_parser().parse_args(["reproduce"])
     assert _resume_command(plain) == "signal-marl reproduce --out runs/reproduce --resume"
+    reuse = build_parser().parse_args(["reproduce", "--baselines-from", "runs/old", "--quiet"])
+    assert _resume_command(reuse) == (
+        "signal-marl reproduce --out runs/reproduce --resume --baselines-from runs/old --quiet"
+    )
 
 
 def test_a_stop_names_the_resume_only_once_there_is_something_to_resume(tmp_path, monkeypatch, capsys):
@@ -138,6 +144,58 @@ def test_reproduce_resumes_an_interrupted_run_and_writes_the_report(trained, tmp
     assert controllers == {"dqn", "pretimed", "webster", "actuated", "sumo-actuated", "max-pressure"}
     with pytest.raises(ConfigurationError, match="already holds a report"):
         reproduce(rep, checkpoint=checkpoint, seeds="10000", progress=False)
+    # Another report of the same policy, its baselines and floor taken from this one
+    kept = {path.name: path.read_bytes() for path in (rep / "evaluation").iterdir()}
+    again = tmp_path / "again"
+    text = reproduce(
+        again, checkpoint=checkpoint, seeds="10000", progress=False, baselines_from=rep
+    ).read_text()
+    assert {path.name: path.read_bytes() for path in (rep / "evaluation").iterdir()} == kept  # untouched
+    assert (again / "evaluation" / "floor.csv").read_bytes() == kept["floor.csv"]
+    for name in ("greens.csv", "vehicles.csv", "queue_seconds.csv"):  # the same runs, the dqn's run again
+        assert (again / "evaluation" / name).read_bytes() == kept[name], name
+    without_wall = [
+        {k: v for k, v in r.items() if k != "wall_s"} for r in rows(again / "evaluation" / "summary.csv")
+    ]
+    assert without_wall == [
+        {k: v for k, v in r.items() if k != "wall_s"} for r in rows(rep / "evaluation" / "summary.csv")
+    ]
+    merged = json.loads((again / "evaluation" / "evaluation.json").read_text())
+    assert merged["baselines_from"] == str(rep / "evaluation") and merged["controllers"] == [
+        "dqn",
+        *BASELINES,
+    ]
+    assert "| evaluation of the dqn alone |" in text and "| no-signal floor |" not in text
+    assert f"The baselines' runs and the no-signal floor are those of `{rep / 'evaluation'}`" in text
+    # ... and refused, before anything is written, where they cannot stand for the new report
+    record = json.loads((rep / "evaluation" / "evaluation.json").read_text())
+    shutil.copytree(rep / "evaluation", tmp_path / "old")
+    (tmp_path / "old" / "evaluation.json").write_text(
+        json.dumps({**record, "software": {**record["software"], "libsumo": "1.0.0"}})
+    )
+    (tmp_path / "short").mkdir()
+    for path in (rep / "evaluation").glob("*.*"):  # the same folder without its webster runs
+        lines = path.read_text().splitlines(keepends=True)
+        kept_lines = [line for line in lines if not line.startswith("webster,")]
+        (tmp_path / "short" / path.name).write_text("".join(kept_lines))
+    bad = [("10001", tmp_path / "old", r"ran with seeds \[10000\], this report needs \[10001\]"),
+           ("10000", tmp_path / "old", r"ran on other software: libsumo 1\.0\.0 \(now "),
+           ("10000", tmp_path / "short", r"lacks 3 baseline run\(s\), e\.g\. \('webster', 'evening'"),
+           ("10000", out, r"holds no evaluation\.json")]  # fmt: skip
+    for seeds, folder, message in bad:
+        with pytest.raises(ConfigurationError, match=message):
+            reproduce(
+                tmp_path / "refused",
+                checkpoint=checkpoint,
+                seeds=seeds,
+                progress=False,
+                baselines_from=folder,
+            )
+        assert not (tmp_path / "refused").exists()
+    (rep / "report.md").unlink()  # a resume, which clears the evaluation, cannot take it from there
+    with pytest.raises(ConfigurationError, match=r"is this run's own folder"):
+        reproduce(rep, seeds="10000", progress=False, resume=True, baselines_from=rep)
+    assert {path.name: path.read_bytes() for path in (rep / "evaluation").iterdir()} == kept
 
 
 def test_reproduce_refuses_bad_evaluation_settings_before_it_trains(trained, tmp_path, monkeypatch):
