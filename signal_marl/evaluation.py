@@ -76,6 +76,7 @@ VEHICLE_FIELDS = (
     "delay_s", "waiting_s", "stops",
 )  # fmt: skip
 QUEUE_SECONDS_FIELDS = ("controller", "period", "seed", "agent", "group", "queue_veh", "seconds")
+FAILURE_FIELDS = ("controller", "period", "seed", "error")
 RESULT_FILES = (
     "summary.csv", "summary.md", "steps.csv", "greens.csv", "queue_seconds.csv", "vehicles.csv",
     "failures.csv", "evaluation.json",
@@ -701,8 +702,8 @@ def write_results(evaluation: Evaluation, out: Path) -> None:
     write_csv(out / "queue_seconds.csv", QUEUE_SECONDS_FIELDS, queue_seconds)
     write_csv(out / "vehicles.csv", VEHICLE_FIELDS, [v for run in evaluation.runs for v in run.vehicles])
     write_csv(
-        out / "failures.csv", ("controller", "period", "seed", "error"),
-        [dict(zip(("controller", "period", "seed", "error"), f, strict=True)) for f in evaluation.failures],
+        out / "failures.csv", FAILURE_FIELDS,
+        [dict(zip(FAILURE_FIELDS, f, strict=True)) for f in evaluation.failures],
     )  # fmt: skip
     record = {**evaluation.settings, "software": software_versions()}
     atomic_write_text(out / "evaluation.json", json.dumps(record, indent=2) + "\n")
@@ -716,7 +717,6 @@ _TEXT_FIELDS = frozenset({"controller", "period", "agent", "group", "vehicle", "
 """Columns of the result files that hold text; every other one holds numbers."""
 _STEP_FIELDS = ("controller", "period", "seed", "agent", "time_s", "step_s", "phase", "queue_veh")
 """The columns every ``steps.csv`` starts with (the direction groups' and lanes' follow)."""
-_FAILURE_FIELDS = ("controller", "period", "seed", "error")
 _INTEGER = re.compile(r"-?[0-9]+")
 
 
@@ -741,7 +741,7 @@ def load_results(folder: Path | str) -> Evaluation:
                 raise ConfigurationError(f"{folder / name} holds a row of a run summary.csv does not: {row}")
             getattr(run, kind).append(row)
     failures = [
-        tuple(r[k] for k in _FAILURE_FIELDS) for r in _read_rows(folder / "failures.csv", _FAILURE_FIELDS)
+        tuple(r[k] for k in FAILURE_FIELDS) for r in _read_rows(folder / "failures.csv", FAILURE_FIELDS)
     ]
     return Evaluation(list(runs.values()), failures, settings)
 
