@@ -205,6 +205,7 @@ def reproduce(
         floor = delay_floor(scenario, "all", seed_list, workers=workers, progress=progress)
         stages["no-signal floor"] = time.perf_counter() - start
     else:
+        check_output_folder(out / "evaluation")  # as evaluate does with its own out_dir, before the runs
         agent = evaluate("dqn", scenario, "all", seed_list, workers=workers, progress=progress,
                          checkpoint=checkpoint)  # fmt: skip
         result = _with_earlier_baselines(agent, earlier)

@@ -192,6 +192,11 @@ def test_reproduce_resumes_an_interrupted_run_and_writes_the_report(trained, tmp
                 baselines_from=folder,
             )
         assert not (tmp_path / "refused").exists()
+    (tmp_path / "blocked").mkdir()
+    (tmp_path / "blocked" / "evaluation").write_text("a file where the results would go")
+    with pytest.raises(ConfigurationError, match=r"evaluation is a file, not a folder"):
+        reproduce(tmp_path / "blocked", checkpoint=checkpoint, seeds="10000", progress=False,
+                  baselines_from=rep)  # fmt: skip
     (rep / "report.md").unlink()  # a resume, which clears the evaluation, cannot take it from there
     with pytest.raises(ConfigurationError, match=r"is this run's own folder"):
         reproduce(rep, seeds="10000", progress=False, resume=True, baselines_from=rep)
