@@ -15,11 +15,16 @@ name                      rule
 ``sumo-actuated``         SUMO's own actuated program (an outside reference)
 ``max-pressure``          Varaiya's max-pressure with the paper's 3 s keep / change decisions (at an
                           isolated intersection: change when more vehicles queue at red than at green)
+``coordinated``           coordinated actuated control, as on an arterial: one cycle for every signal
+                          (Webster's for the busiest), Webster's splits, offsets for a green wave, the
+                          side street actuated and forced off, the main street resting in green
 ========================  =============================================================================
 """
 
 from __future__ import annotations
 
+import dataclasses
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Protocol, runtime_checkable
@@ -53,6 +58,8 @@ class ControllerContext:
     """The episode's simulated length (``None``: not known)."""
     backend: str = "libsumo"
     """The simulation backend the episode runs on (see ``EnvConfig.backend``)."""
+    lane_travel_s: Mapping[str, tuple[float, ...]] = field(default_factory=dict)
+    """Per agent and incoming lane, its free-flow travel time from the upstream junction (length / speed)."""
 
 
 @runtime_checkable
@@ -166,6 +173,16 @@ class WebsterController(FixedTimeController):
         return hours[min(int(time_s // 3600), len(hours) - 1)]
 
 
+def _presence(info: Mapping) -> np.ndarray:
+    """The stop-bar presence detector's vehicles per lane, which the actuated controllers read."""
+    if "presence_veh" not in info:
+        raise ConfigurationError(
+            "the actuated controllers read the presence detector: the environment needs "
+            "presence_detector=True"
+        )
+    return info["presence_veh"]
+
+
 class ActuatedController(_OneSecondSteps):
     """The paper's fully actuated control, decided every second.
 
@@ -197,14 +214,9 @@ class ActuatedController(_OneSecondSteps):
             if not info["due"]:
                 actions[agent] = KEEP
                 continue
-            if "presence_veh" not in info:
-                raise ConfigurationError(
-                    "the actuated controller reads the presence detector: the environment needs "
-                    "presence_detector=True"
-                )
+            presence = _presence(info)
             phases = self.context.phase_lanes[agent]
             served = list(phases[int(info["phase"])])
-            presence = info["presence_veh"]
             others = [i for i in range(len(presence)) if i not in served]
             call = bool(np.any(presence[others] > 0))
             if call:
@@ -213,6 +225,180 @@ class ActuatedController(_OneSecondSteps):
             gap_out = not np.any(presence[served] > 0)
             max_out = self._timer[agent] >= t.max_green_s
             actions[agent] = CHANGE if call and (gap_out or max_out) else KEEP
+        return actions
+
+
+@dataclass(frozen=True)
+class CoordinationPlan:
+    """One signal's timing in a coordinated system, for one hour of demand."""
+
+    cycle_s: int
+    greens_s: tuple[int, ...]
+    """Green time of each phase (its split less yellow and all-red)."""
+    offset_s: int
+    """When, modulo the cycle, the coordinated phase's green starts (the signal's local zero)."""
+    coordinated_phase: int
+    change_s: float
+    """Yellow plus all-red after each green."""
+
+    def start_s(self, phase: int) -> float:
+        """When ``phase``'s green starts, after the local zero."""
+        n = len(self.greens_s)
+        before = [(self.coordinated_phase + k) % n for k in range((phase - self.coordinated_phase) % n)]
+        return sum(self.greens_s[k] + self.change_s for k in before)
+
+
+def _webster_cycle_over_minimum_greens(ratios: Sequence[float], lost_s: float, min_green_s: float) -> int:
+    """Webster's cycle, with each phase whose share would fall below the minimum green counted as lost
+    time at its minimum (else those phases' minimums eat the others' greens), rounded up to the second."""
+    held = [False] * len(ratios)
+    while True:
+        fixed = lost_s + sum(min_green_s for h in held if h)
+        free = [y for y, h in zip(ratios, held, strict=True) if not h]
+        cycle, greens = webster_timing(free, fixed, min_green_s)
+        short = [
+            k
+            for k, g in zip([k for k, h in enumerate(held) if not h], greens, strict=True)
+            if g <= min_green_s
+        ]
+        if not short or len(short) == len(free):
+            return math.ceil(cycle - 1e-9)
+        for k in short:
+            held[k] = True
+
+
+def coordination_plans(
+    context: ControllerContext,
+    hour: int,
+    cycle_s: int | None = None,
+    saturation_flow_veh_h: float = SATURATION_FLOW_VEH_H,
+) -> dict[str, CoordinationPlan]:
+    """Every signal's :class:`CoordinationPlan` for one hour of ``context``'s demand.
+
+    The cycle is Webster's for the signal that needs the longest, rounded up to the second, and is
+    shared by every signal; each signal splits it by Webster's flow ratios, no green below the minimum.
+    The coordinated group is the direction group with the most critical volume over all signals.
+    Offsets make a green wave: the links between signals are taken in order of their volume (the
+    coordinated group's first), and each that joins two signals not yet timed together sets the
+    green of the phase it feeds to start one free-flow travel time after the green of the phase that
+    feeds it (a maximum spanning forest, so the heavier direction of each street gets the wave).
+    """
+    t = context.timings
+    change = t.yellow_s + t.all_red_s
+    agents = context.agents
+    ratios = {
+        a: [max(context.lane_volumes_veh_h[a][hour][list(lanes)], default=0.0) / saturation_flow_veh_h
+            for lanes in context.phase_lanes[a]]
+        for a in agents
+    }  # fmt: skip
+    lost = {a: len(context.phase_lanes[a]) * change for a in agents}
+    cycle = cycle_s or max(
+        _webster_cycle_over_minimum_greens(ratios[a], lost[a], t.min_green_s) for a in agents
+    )
+    groups = {a: context.phase_groups.get(a) or tuple(str(k) for k in range(len(ratios[a]))) for a in agents}
+    critical: dict[str, float] = {}
+    for a in agents:
+        for group, y in zip(groups[a], ratios[a], strict=True):
+            critical[group] = critical.get(group, 0.0) + y
+    coordinated_group = max(critical, key=critical.get)
+    plans = {}
+    for a in agents:
+        y = np.asarray(ratios[a])
+        spare = cycle - lost[a] - len(y) * t.min_green_s
+        weights = np.maximum((cycle - lost[a]) * y / max(y.sum(), 1e-12) - t.min_green_s, 0.0)
+        shares = weights / weights.sum() if weights.sum() > 0 else np.full(len(y), 1 / len(y))
+        coordinated = groups[a].index(coordinated_group) if coordinated_group in groups[a] else 0
+        greens = [round(t.min_green_s + spare * share) for share in shares]
+        others = sum(g for k, g in enumerate(greens) if k != coordinated)
+        greens[coordinated] = cycle - round(lost[a]) - others
+        plans[a] = CoordinationPlan(cycle, tuple(greens), 0, coordinated, change)
+    offsets = _green_wave_offsets(context, hour, plans, coordinated_group, groups)
+    return {a: dataclasses.replace(plans[a], offset_s=offsets[a]) for a in agents}
+
+
+def _green_wave_offsets(context, hour, plans, coordinated_group, groups) -> dict[str, int]:
+    """Offsets of :func:`coordination_plans` (each group of signals joined by links: the first at 0)."""
+    links = []
+    for u in context.agents:
+        for i, target in enumerate(context.downstream.get(u, ())):
+            if target is None or target[0] not in plans:
+                continue
+            v, j = target
+            if v not in context.lane_travel_s:
+                raise ConfigurationError(
+                    "the coordinated controller times its offsets from the links' travel times: the "
+                    "controller context needs lane_travel_s"
+                )
+            phase_u = next(k for k, lanes in enumerate(context.phase_lanes[u]) if i in lanes)
+            phase_v = next(k for k, lanes in enumerate(context.phase_lanes[v]) if j in lanes)
+            lag = plans[u].start_s(phase_u) + context.lane_travel_s[v][j] - plans[v].start_s(phase_v)
+            weight = (groups[v][phase_v] == coordinated_group, context.lane_volumes_veh_h[v][hour][j])
+            links.append((weight, u, v, lag))
+    offset = dict.fromkeys(context.agents, 0.0)
+    members = {a: [a] for a in context.agents}
+    root = {a: a for a in context.agents}
+    for _, u, v, lag in sorted(links, key=lambda link: link[0], reverse=True):
+        if root[u] == root[v]:
+            continue
+        shift = offset[u] + lag - offset[v]
+        joined = members.pop(root[v])
+        for a in joined:
+            offset[a] += shift
+            root[a] = root[u]
+        members[root[u]] += joined
+    first = {r: min(m, key=context.agents.index) for r, m in members.items()}
+    return {a: round(offset[a] - offset[first[root[a]]]) % plans[a].cycle_s for a in context.agents}
+
+
+class CoordinatedActuatedController(_OneSecondSteps):
+    """Coordinated actuated control, as an arterial's signals run (see :func:`coordination_plans`).
+
+    The coordinated phase is green at least until its split ends (the yield point) and rests in
+    green while no other phase has a call; it yields to a call on the stop-bar presence detector of a
+    red lane only while the next phase can still be given its minimum green before its own split ends.
+    Every other phase gaps out as ``actuated``'s do (gap out 0 s), returning its unused time to the
+    coordinated phase, and is forced off where its split ends. Each green is placed in the cycle by
+    its start: the local zero (or the phase's start in the cycle) nearest to it. Re-timed every hour.
+    """
+
+    name = "coordinated"
+
+    def __init__(self, cycle_s: int | None = None) -> None:
+        self.cycle_s = cycle_s
+
+    def reset(self, context: ControllerContext) -> None:
+        super().reset(context)
+        hours = len(next(iter(context.lane_volumes_veh_h.values())))
+        self.plans = [coordination_plans(context, hour, self.cycle_s) for hour in range(hours)]
+
+    def act(self, observations, infos):
+        actions = {}
+        for agent, info in infos.items():
+            if not info["due"]:
+                actions[agent] = KEEP
+                continue
+            presence = _presence(info)
+            time_s = info["time_s"]
+            plan = self.plans[min(int(time_s // 3600), len(self.plans) - 1)][agent]
+            phase = int(info["phase"])
+            green_start = time_s - info["elapsed_green_s"]
+            nominal = plan.offset_s + plan.start_s(phase)
+            late = (green_start - nominal + plan.cycle_s / 2) % plan.cycle_s - plan.cycle_s / 2
+            since = time_s - (green_start - late)  # since this green's nominal start
+            phases = self.context.phase_lanes[agent]
+            if phase == plan.coordinated_phase:
+                red = {i for lanes in phases for i in lanes} - set(phases[phase])
+                call = bool(np.any(presence[sorted(red)] > 0))
+                next_green = plan.greens_s[(phase + 1) % len(phases)]
+                last_yield = plan.greens_s[phase] + next_green - self.context.timings.min_green_s
+                window = (
+                    since >= plan.greens_s[phase]
+                    and plan.greens_s[phase] <= since % plan.cycle_s <= last_yield
+                )
+                actions[agent] = CHANGE if call and window else KEEP
+            else:
+                gap_out = not np.any(presence[list(phases[phase])] > 0)
+                actions[agent] = CHANGE if gap_out or since >= plan.greens_s[phase] else KEEP
         return actions
 
 
@@ -281,6 +467,7 @@ _CONTROLLERS: dict[str, type] = {
     "actuated": ActuatedController,
     "sumo-actuated": SumoActuatedController,
     "max-pressure": MaxPressureController,
+    "coordinated": CoordinatedActuatedController,
 }
 BASELINES = tuple(_CONTROLLERS)
 """What ``--controller all`` evaluates: every baseline, in this order."""

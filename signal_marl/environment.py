@@ -329,6 +329,17 @@ class SignalParallelEnv(ParallelEnv):
         return result
 
     @property
+    def lane_travel_s(self) -> dict[str, tuple[float, ...]]:
+        """Per agent and incoming lane (in observation order), its free-flow travel time: length / speed."""
+        result = {}
+        for plan, topology in zip(self.scenario.plans, self._topologies, strict=True):
+            lanes = self._sensor_lanes(plan.tls_id)
+            result[plan.tls_id] = tuple(
+                topology.lane_length_m[lane] / topology.lane_speed_m_s[lane] for lane in lanes
+            )
+        return result
+
+    @property
     def time_s(self) -> int:
         """Current simulated time."""
         return self._sim.time_s

@@ -216,6 +216,7 @@ def controller_context(env, seed: int | None = None) -> ControllerContext:
         phase_lanes=env.phase_lanes,
         lane_volumes_veh_h=env.lane_volumes_veh_h(),
         downstream=env.downstream_lanes,
+        lane_travel_s=env.lane_travel_s,
         seed=seed,
         phase_groups=env.phase_groups,
         duration_s=float(env.schedule.duration_s),
@@ -578,7 +579,7 @@ def evaluate(
 ) -> Evaluation:
     """Run every (controller, period, seed); write the result files to ``out_dir`` if given.
 
-    ``controllers`` is a name (``"actuated"``, ``"all"`` for the five baselines), a
+    ``controllers`` is a name (``"actuated"``, ``"all"`` for every baseline), a
     :class:`~signal_marl.controllers.Controller`, a ``policy(observations, infos)`` callable, or a list
     of those; ``"dqn"`` is the policy trained into ``checkpoint``. Runs go to ``workers`` processes
     (default: one per core; ``0``: none, every run in this process); controllers that cannot be

@@ -108,10 +108,11 @@ _GROUP_MARKERS = ("o", "x", "s", "+", "^", "v")
 """Hollow or open markers, one per group, so a group's greens stay visible under another's."""
 _CONTROLLER_COLOURS = {
     "dqn": "tab:red", "pretimed": "tab:gray", "webster": "tab:brown", "actuated": "tab:blue",
-    "sumo-actuated": "tab:green", "max-pressure": "tab:purple", "clairvoyant": "black",
+    "sumo-actuated": "tab:green", "max-pressure": "tab:purple", "coordinated": "tab:cyan",
+    "clairvoyant": "black",
 }  # fmt: skip
 """Each known controller keeps its colour in every figure of every run (so figures sit side by side)."""
-_OTHER_CONTROLLER_COLOURS = ("tab:orange", "tab:pink", "tab:olive", "tab:cyan")
+_OTHER_CONTROLLER_COLOURS = ("tab:orange", "tab:pink", "tab:olive")
 
 
 # ----------------------------------------------------------------------------------------------------

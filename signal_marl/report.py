@@ -1,7 +1,7 @@
 """``signal-marl reproduce``: train the paper's agent, evaluate it beside every baseline, write a report.
 
 Stages (each timed in the report): train with ``recipes/dqn.py`` (or take ``checkpoint``), evaluate
-``dqn`` and the five baselines on the three periods over seeds the agent never trained on, measure
+``dqn`` and every baseline on the three periods over seeds the agent never trained on, measure
 the no-signal delay floor on the same seeds (:func:`~signal_marl.evaluation.delay_floor`,
 ``OUT/evaluation/floor.csv``), draw the paper's figures, and write ``OUT/report.md``.
 

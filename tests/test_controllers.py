@@ -10,11 +10,13 @@ from signal_marl.controllers import (
     BASELINES,
     ActuatedController,
     ControllerContext,
+    CoordinatedActuatedController,
     FixedTimeController,
     HoldGroupController,
     MaxPressureController,
     WebsterController,
     controller_names,
+    coordination_plans,
     make_controller,
     webster_timing,
 )
@@ -23,7 +25,9 @@ from signal_marl.controllers import (
 PHASE_LANES = ((1, 3), (0, 2))
 
 
-def context(volumes=None, agents=("C",), phase_lanes=None, downstream=None) -> ControllerContext:
+def context(
+    volumes=None, agents=("C",), phase_lanes=None, downstream=None, travel_s=None
+) -> ControllerContext:
     phase_lanes = phase_lanes or dict.fromkeys(agents, PHASE_LANES)
     return ControllerContext(
         agents=tuple(agents),
@@ -32,6 +36,7 @@ def context(volumes=None, agents=("C",), phase_lanes=None, downstream=None) -> C
         lane_volumes_veh_h={a: np.array(volumes if volumes is not None else [[0.0] * 4]) for a in agents},
         downstream=downstream or {a: (None,) * 4 for a in agents},
         phase_groups=dict.fromkeys(agents, ("WE", "NS")),
+        lane_travel_s=travel_s if travel_s is not None else {a: (30.0,) * 4 for a in agents},
     )
 
 
@@ -152,6 +157,88 @@ def test_webster_controller_times_each_hour_from_its_volumes():
     assert list(controller.greens_s("C", 100.0)) == [18, 10]
     assert list(controller.greens_s("C", 3700.0)) == [15, 15]
     assert drive(controller, [info(e, time_s=3600 + e) for e in range(10, 60)]) == 15
+
+
+def test_coordination_counts_a_phase_held_at_its_minimum_green_as_lost_time():
+    # WE y = 566/1800 = 0.3144, NS y = 65/1800 = 0.0361, L = 2 * (4 + 1) = 10 s. Webster: C0 = 20 /
+    # 0.6494 = 30.8 s, where NS's share (20.8 * 0.0361 / 0.3506 = 2.1 s) is below the 10 s minimum;
+    # held there and counted as lost time: C0 = (1.5 * 20 + 5) / (1 - 0.3144) = 51.05 -> 52 s,
+    # WE green 52 - 10 - 10 = 32 s.
+    (plan,) = coordination_plans(context(volumes=[[65, 566, 59, 430]]), 0).values()
+    assert (plan.cycle_s, plan.greens_s, plan.offset_s, plan.coordinated_phase) == (52, (32, 10), 0, 0)
+    assert (plan.start_s(0), plan.start_s(1)) == (0, 37)
+    (plan,) = coordination_plans(context(volumes=[[65, 566, 59, 430]]), 0, cycle_s=80).values()
+    assert (plan.cycle_s, plan.greens_s) == (80, (60, 10))
+
+
+# Two signals, J1 west of J2: J1's west approach (lane 3) feeds J2's (eastbound), J2's east
+# approach (lane 1) feeds J1's (westbound), 18.24 s of free flow each way.
+CORRIDOR = {"J1": (None, None, None, ("J2", 3)), "J2": (None, ("J1", 1), None, None)}
+CORRIDOR_TRAVEL_S = {a: (30.0, 18.24, 30.0, 18.24) for a in ("J1", "J2")}
+
+
+@pytest.mark.parametrize(("east", "west", "offset"), [(600, 400, 18), (400, 600, 53 - 18)])
+def test_coordination_offsets_give_the_heavier_direction_its_green_wave(east, west, offset):
+    # y = 600 / 1800 = 0.333 (WE), 100 / 1800 = 0.056 (NS, held at 10 s): C0 = 35 / 0.667 = 52.5 -> 53 s.
+    # Eastbound heavier: J2's WE green starts 18.24 s after J1's; westbound heavier: 18.24 s before.
+    volumes = [[100, west, 100, east]]
+    c = context(volumes=volumes, agents=("J1", "J2"), downstream=CORRIDOR, travel_s=CORRIDOR_TRAVEL_S)
+    plans = coordination_plans(c, 0)
+    assert {a: (p.cycle_s, p.greens_s, p.offset_s) for a, p in plans.items()} == {
+        "J1": (53, (33, 10), 0),
+        "J2": (53, (33, 10), offset),
+    }
+
+
+def test_coordination_needs_the_links_travel_times():
+    c = context(agents=("J1", "J2"), downstream=CORRIDOR, travel_s={}, volumes=[[100, 400, 100, 600]])
+    with pytest.raises(ConfigurationError, match="needs lane_travel_s"):
+        coordination_plans(c, 0)
+
+
+def _coordinated(cycle_s=None):
+    # WE y = 460 / 1800 = 0.256, NS 0.244, Y = 0.5: C0 = 20 / 0.5 = 40 s, greens 15 / 15; WE, the
+    # heavier, is coordinated: its green from the local zero 0 s (offset 0) to its yield point at 15 s,
+    # NS's from 20 s to its force-off at 35 s. WE may yield from 15 s to 15 + 15 - 10 = 20 s.
+    controller = CoordinatedActuatedController(cycle_s)
+    controller.reset(context(volumes=[[440, 460, 440, 460]]))
+    assert (controller.plans[0]["C"].cycle_s, controller.plans[0]["C"].greens_s) == (40, (15, 15))
+    return controller
+
+
+NS_CALL = (1, 0, 0, 0)
+
+
+@pytest.mark.parametrize(("call_from", "changes_at"), [(0, 15), (18, 18), (20, 20), (21, 55), (70, 95)])
+def test_coordinated_phase_yields_to_a_call_only_in_its_window(call_from, changes_at):
+    controller = _coordinated()
+    infos = [
+        info(e, phase=0, time_s=e, presence=NS_CALL if e >= call_from else (0, 0, 0, 0))
+        for e in range(10, 200)
+    ]
+    assert drive(controller, infos) == changes_at
+
+
+def test_coordinated_phase_rests_in_green_without_a_call():
+    assert (
+        drive(_coordinated(), [info(e, phase=0, time_s=e, presence=(0, 1, 0, 1)) for e in range(10, 500)])
+        is None
+    )
+
+
+def test_coordinated_side_street_gaps_out_or_is_forced_off_at_its_split_end():
+    controller = _coordinated()
+    side = [info(e, phase=1, time_s=20 + e, presence=(1, 1, 1, 1)) for e in range(10, 60)]
+    assert drive(controller, side) == 15  # forced off at 35 s although vehicles remain
+    empties = [
+        info(e, phase=1, time_s=20 + e, presence=NS_CALL if e < 12 else (0, 1, 0, 1)) for e in range(10, 60)
+    ]
+    assert drive(controller, empties) == 12  # gapped out: WE green from 37 s, early
+    late = [info(e, phase=1, time_s=23 + e, presence=(1, 1, 1, 1)) for e in range(10, 60)]
+    assert drive(controller, late) == 12  # started 3 s late (a late yield): still forced off at 35 s
+    # After an early return, WE keeps its green to its yield point (55 s), not 15 s on from its start.
+    back = [info(e, phase=0, time_s=37 + e, presence=NS_CALL) for e in range(10, 60)]
+    assert drive(controller, back) == 18
 
 
 def test_max_pressure_counts_every_vehicle_in_the_zone_less_the_downstream_ones():

@@ -137,6 +137,29 @@ def test_every_signal_of_the_grid_is_driven_and_recorded(controller):
     assert min(v["travel_time_s"] for v in through) > 1300 / (1.2 * 15.65)
 
 
+def test_coordinated_signals_keep_their_cycle_and_offsets_on_the_arterial():
+    controller = make_controller("coordinated")
+    record = run_one(controller, "arterial-3-v0", "0800", seed=0)
+    (plans,) = controller.plans
+    travel = round(controller.context.lane_travel_s["J2"][2])  # J1 -> J2, 300 m less the junctions
+    assert 15 <= travel <= 22 and {plans[a].cycle_s for a in plans} == {plans["J1"].cycle_s}
+    assert [plans[a].offset_s for a in ("J1", "J2", "J3")] in (
+        [0, travel, 2 * travel],
+        [0, -travel % plans["J1"].cycle_s, -2 * travel % plans["J1"].cycle_s],
+    )  # a green wave one way or the other
+    ends = {"WE": [], "NS": []}
+    for green in record.greens:
+        plan = plans[green["agent"]]
+        if green["start_s"] < plan.cycle_s:  # the first cycle moves the greens into place
+            continue
+        since = (green["start_s"] - plan.offset_s - plan.start_s(int(green["phase"]))) % plan.cycle_s
+        if green["group"] == "NS":  # started in the window the WE green yields in, ended by its split's end
+            assert since <= plan.greens_s[1] - 10 and since + green["green_s"] <= plan.greens_s[1]
+        ends[green["group"]].append((since + green["green_s"]) % plan.cycle_s)
+    we_green, ns_green = plans["J1"].greens_s
+    assert len(ends["NS"]) > 100 and all(we_green <= end <= we_green + ns_green - 10 for end in ends["WE"])
+
+
 def test_a_controller_with_max_out_has_its_greens_ended_at_max_green():
     keep = PolicyController(lambda observations, infos: dict.fromkeys(observations, KEEP), name="keep")
     keep.max_out = True

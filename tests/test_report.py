@@ -141,7 +141,7 @@ def test_reproduce_resumes_an_interrupted_run_and_writes_the_report(trained, tmp
     (floor,) = [r for r in rows(rep / "evaluation" / "floor.csv") if r["period"] == "evening"]
     assert 0 < float(floor["floor_delay_s"]) < 15
     controllers = {r["controller"] for r in rows(rep / "evaluation" / "summary.csv")}
-    assert controllers == {"dqn", "pretimed", "webster", "actuated", "sumo-actuated", "max-pressure"}
+    assert controllers == {"dqn", *BASELINES} and "coordinated" in controllers
     with pytest.raises(ConfigurationError, match="already holds a report"):
         reproduce(rep, checkpoint=checkpoint, seeds="10000", progress=False)
     # Another report of the same policy, its baselines and floor taken from this one
