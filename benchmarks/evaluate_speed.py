@@ -1,8 +1,8 @@
-"""Wall time of the full baseline evaluation: five controllers x three periods x ten seeds.
+"""Wall time of the full baseline evaluation: every baseline x three periods x ten seeds.
 
 Run: ``python benchmarks/evaluate_speed.py [--seeds 0-9] [--workers 2]``. Target: under 4 minutes on
 2 cores. For scale it also times bare SUMO (libsumo, its default fixed-time program, no detector
-reads) over the same demand, once per (period, seed), times five controllers, in the same workers.
+reads) over the same demand, once per (period, seed), times the number of baselines, in the same workers.
 """
 
 from __future__ import annotations
@@ -70,7 +70,8 @@ def main() -> None:
           f"{simulated_h:.0f} simulated hours, {args.workers} workers")  # fmt: skip
     print(f"  evaluation wall time          : {wall:7.1f} s  (target < 240 s)")
     print(f"  median run (in its worker)    : {per_run:7.2f} s")
-    print(f"  bare SUMO for the same work   : {raw_wall:7.1f} s  (sum of one run per period and seed x 5)")
+    per_controller = f"one run per period and seed x {len(BASELINES)}"
+    print(f"  bare SUMO for the same work   : {raw_wall:7.1f} s  (sum of {per_controller})")
     print(f"  ratio evaluation / bare SUMO  : {wall / raw_wall:7.2f}")
     print(f"  bare SUMO per (period, seed)  : median {statistics.median(raw):.2f} s")
 
