@@ -249,22 +249,35 @@ class CoordinationPlan:
 
 
 def _webster_cycle_over_minimum_greens(ratios: Sequence[float], lost_s: float, min_green_s: float) -> int:
-    """Webster's cycle, with each phase whose share would fall below the minimum green counted as lost
-    time at its minimum (else those phases' minimums eat the others' greens), rounded up to the second."""
+    """Webster's cycle, adjusted so that minimum greens do not eat the other phases' greens: each phase
+    whose share would fall below the minimum is held there and counted as lost time (our adjustment,
+    not Webster's), and the cycle is Webster's for the others; rounded up to the second."""
     held = [False] * len(ratios)
     while True:
-        fixed = lost_s + sum(min_green_s for h in held if h)
-        free = [y for y, h in zip(ratios, held, strict=True) if not h]
-        cycle, greens = webster_timing(free, fixed, min_green_s)
-        short = [
-            k
-            for k, g in zip([k for k, h in enumerate(held) if not h], greens, strict=True)
-            if g <= min_green_s
-        ]
+        free = [k for k, h in enumerate(held) if not h]
+        fixed = lost_s + min_green_s * (len(ratios) - len(free))
+        cycle, greens = webster_timing([ratios[k] for k in free], fixed, min_green_s)
+        short = [k for k, g in zip(free, greens, strict=True) if g <= min_green_s]
         if not short or len(short) == len(free):
             return math.ceil(cycle - 1e-9)
         for k in short:
             held[k] = True
+
+
+def _split(cycle_s: int, lost_s: float, ratios: Sequence[float], min_green_s: float) -> list[int]:
+    """Whole-second greens filling ``cycle_s`` less the lost time: each phase its minimum plus a share
+    of the rest in proportion to what Webster's split gives it above the minimum (largest remainders)."""
+    y = np.asarray(ratios, dtype=float)
+    usable = cycle_s - lost_s
+    webster = usable * y / y.sum() if y.sum() > 0 else np.full(len(y), usable / len(y))
+    weights = np.maximum(webster - min_green_s, 0.0)
+    shares = weights / weights.sum() if weights.sum() > 0 else np.full(len(y), 1 / len(y))
+    spare = math.floor(usable + 1e-9) - round(len(y) * min_green_s)
+    exact = spare * shares
+    extra = np.floor(exact).astype(int)
+    for k in np.argsort(extra - exact, kind="stable")[: spare - int(extra.sum())]:
+        extra[k] += 1
+    return [round(min_green_s) + int(e) for e in extra]
 
 
 def coordination_plans(
@@ -275,13 +288,16 @@ def coordination_plans(
 ) -> dict[str, CoordinationPlan]:
     """Every signal's :class:`CoordinationPlan` for one hour of ``context``'s demand.
 
-    The cycle is Webster's for the signal that needs the longest, rounded up to the second, and is
-    shared by every signal; each signal splits it by Webster's flow ratios, no green below the minimum.
-    The coordinated group is the direction group with the most critical volume over all signals.
-    Offsets make a green wave: the links between signals are taken in order of their volume (the
-    coordinated group's first), and each that joins two signals not yet timed together sets the
-    green of the phase it feeds to start one free-flow travel time after the green of the phase that
-    feeds it (a maximum spanning forest, so the heavier direction of each street gets the wave).
+    The cycle (``cycle_s`` unless given) is the longest of the signals' Webster cycles, each with its
+    phases held at the minimum green counted as lost time, and is shared by every signal; each signal
+    splits it by Webster's flow ratios, no green below the minimum (:func:`_split`). The coordinated
+    group is the direction group with the largest critical flow ratio summed over the signals (on a
+    tie, the first signal's first), and each signal's coordinated phase is that group's phase with the
+    largest flow ratio there (the signal's largest, where the group has no phase). Offsets make a
+    green wave: the links between signals are taken heaviest first (the coordinated group's before
+    the others), and each that joins two signals not yet timed together sets the green of the phase
+    it feeds to start one free-flow travel time of its lane after the green of the phase that feeds
+    it (a maximum spanning forest: on a corridor, each segment's heavier direction gets the wave).
     """
     t = context.timings
     change = t.yellow_s + t.all_red_s
@@ -292,9 +308,15 @@ def coordination_plans(
         for a in agents
     }  # fmt: skip
     lost = {a: len(context.phase_lanes[a]) * change for a in agents}
-    cycle = cycle_s or max(
-        _webster_cycle_over_minimum_greens(ratios[a], lost[a], t.min_green_s) for a in agents
-    )
+    shortest = max(math.ceil(lost[a] + len(ratios[a]) * t.min_green_s - 1e-9) for a in agents)
+    if cycle_s is None:
+        cycle = max(_webster_cycle_over_minimum_greens(ratios[a], lost[a], t.min_green_s) for a in agents)
+    elif cycle_s < shortest:
+        raise ConfigurationError(
+            f"cycle_s={cycle_s} is shorter than the lost time and minimum greens of a signal ({shortest} s)"
+        )
+    else:
+        cycle = cycle_s
     groups = {a: context.phase_groups.get(a) or tuple(str(k) for k in range(len(ratios[a]))) for a in agents}
     critical: dict[str, float] = {}
     for a in agents:
@@ -303,20 +325,21 @@ def coordination_plans(
     coordinated_group = max(critical, key=critical.get)
     plans = {}
     for a in agents:
-        y = np.asarray(ratios[a])
-        spare = cycle - lost[a] - len(y) * t.min_green_s
-        weights = np.maximum((cycle - lost[a]) * y / max(y.sum(), 1e-12) - t.min_green_s, 0.0)
-        shares = weights / weights.sum() if weights.sum() > 0 else np.full(len(y), 1 / len(y))
-        coordinated = groups[a].index(coordinated_group) if coordinated_group in groups[a] else 0
-        greens = [round(t.min_green_s + spare * share) for share in shares]
-        others = sum(g for k, g in enumerate(greens) if k != coordinated)
-        greens[coordinated] = cycle - round(lost[a]) - others
+        candidates = [k for k, g in enumerate(groups[a]) if g == coordinated_group] or range(len(ratios[a]))
+        coordinated = max(candidates, key=lambda k: ratios[a][k])
+        greens = _split(cycle, lost[a], ratios[a], t.min_green_s)
         plans[a] = CoordinationPlan(cycle, tuple(greens), 0, coordinated, change)
     offsets = _green_wave_offsets(context, hour, plans, coordinated_group, groups)
     return {a: dataclasses.replace(plans[a], offset_s=offsets[a]) for a in agents}
 
 
-def _green_wave_offsets(context, hour, plans, coordinated_group, groups) -> dict[str, int]:
+def _green_wave_offsets(
+    context: ControllerContext,
+    hour: int,
+    plans: Mapping[str, CoordinationPlan],
+    coordinated_group: str,
+    groups: Mapping[str, Sequence[str]],
+) -> dict[str, int]:
     """Offsets of :func:`coordination_plans` (each group of signals joined by links: the first at 0)."""
     links = []
     for u in context.agents:
@@ -353,17 +376,22 @@ def _green_wave_offsets(context, hour, plans, coordinated_group, groups) -> dict
 class CoordinatedActuatedController(_OneSecondSteps):
     """Coordinated actuated control, as an arterial's signals run (see :func:`coordination_plans`).
 
-    The coordinated phase is green at least until its split ends (the yield point) and rests in
-    green while no other phase has a call; it yields to a call on the stop-bar presence detector of a
-    red lane only while the next phase can still be given its minimum green before its own split ends.
-    Every other phase gaps out as ``actuated``'s do (gap out 0 s), returning its unused time to the
-    coordinated phase, and is forced off where its split ends. Each green is placed in the cycle by
-    its start: the local zero (or the phase's start in the cycle) nearest to it. Re-timed every hour.
+    Each signal counts the cycle from its local zero. The coordinated phase is green at least until
+    its split ends (the yield point) and rests in green while no other phase has a call; it yields to
+    a call on the stop-bar presence detector of a red lane only where the next phase can still be
+    given its minimum green before its own split ends, and only once it has been green at the
+    cycle's yield point (so a green that began early, after a gap out, keeps to the yield point).
+    Every other phase gaps out as ``actuated``'s do (gap out 0 s), handing its unused time to the
+    next phase (the coordinated one, in a two-phase plan), and is forced off where its split ends.
+    Re-timed every hour: the plans change on the hour, and the first cycle of an hour moves the
+    greens into place (a green may run long or short once).
     """
 
     name = "coordinated"
 
     def __init__(self, cycle_s: int | None = None) -> None:
+        if cycle_s is not None and (isinstance(cycle_s, bool) or not isinstance(cycle_s, int) or cycle_s < 1):
+            raise ConfigurationError(f"cycle_s must be a whole number of seconds or None, got {cycle_s!r}")
         self.cycle_s = cycle_s
 
     def reset(self, context: ControllerContext) -> None:
@@ -381,24 +409,22 @@ class CoordinatedActuatedController(_OneSecondSteps):
             time_s = info["time_s"]
             plan = self.plans[min(int(time_s // 3600), len(self.plans) - 1)][agent]
             phase = int(info["phase"])
-            green_start = time_s - info["elapsed_green_s"]
-            nominal = plan.offset_s + plan.start_s(phase)
-            late = (green_start - nominal + plan.cycle_s / 2) % plan.cycle_s - plan.cycle_s / 2
-            since = time_s - (green_start - late)  # since this green's nominal start
+            green = plan.greens_s[phase]
+            since = (time_s - plan.offset_s - plan.start_s(phase)) % plan.cycle_s  # the phase's split
             phases = self.context.phase_lanes[agent]
             if phase == plan.coordinated_phase:
                 red = {i for lanes in phases for i in lanes} - set(phases[phase])
                 call = bool(np.any(presence[sorted(red)] > 0))
-                next_green = plan.greens_s[(phase + 1) % len(phases)]
-                last_yield = plan.greens_s[phase] + next_green - self.context.timings.min_green_s
-                window = (
-                    since >= plan.greens_s[phase]
-                    and plan.greens_s[phase] <= since % plan.cycle_s <= last_yield
+                last_yield = (
+                    green + plan.greens_s[(phase + 1) % len(phases)] - self.context.timings.min_green_s
                 )
-                actions[agent] = CHANGE if call and window else KEEP
+                green_at_yield_point = info["elapsed_green_s"] >= since - green
+                actions[agent] = (
+                    CHANGE if call and green <= since <= last_yield and green_at_yield_point else KEEP
+                )
             else:
                 gap_out = not np.any(presence[list(phases[phase])] > 0)
-                actions[agent] = CHANGE if gap_out or since >= plan.greens_s[phase] else KEEP
+                actions[agent] = CHANGE if gap_out or since >= green else KEEP
         return actions
 
 

@@ -11,6 +11,7 @@ from signal_marl.controllers import (
     ActuatedController,
     ControllerContext,
     CoordinatedActuatedController,
+    CoordinationPlan,
     FixedTimeController,
     HoldGroupController,
     MaxPressureController,
@@ -196,20 +197,47 @@ def test_coordination_needs_the_links_travel_times():
         coordination_plans(c, 0)
 
 
-def _coordinated(cycle_s=None):
-    # WE y = 460 / 1800 = 0.256, NS 0.244, Y = 0.5: C0 = 20 / 0.5 = 40 s, greens 15 / 15; WE, the
-    # heavier, is coordinated: its green from the local zero 0 s (offset 0) to its yield point at 15 s,
-    # NS's from 20 s to its force-off at 35 s. WE may yield from 15 s to 15 + 15 - 10 = 20 s.
-    controller = CoordinatedActuatedController(cycle_s)
-    controller.reset(context(volumes=[[440, 460, 440, 460]]))
-    assert (controller.plans[0]["C"].cycle_s, controller.plans[0]["C"].greens_s) == (40, (15, 15))
+def test_coordination_picks_the_heaviest_phase_of_the_coordinated_group_and_keeps_minimum_greens():
+    # Phases NS (lanes N, S), WE-east, WE-west: y = 100, 200, 600 / 1800 = 0.056, 0.111, 0.333;
+    # L = 3 * 5 = 15 s. Webster: C0 = (22.5 + 5) / 0.5 = 55 s, where NS's and WE-east's shares (40 *
+    # 0.111 = 4.4 s, 8.9 s) fall below 10 s: held there, C0 = (1.5 * 35 + 5) / 0.667 = 86.25 -> 87 s.
+    # Of the 87 - 15 - 30 = 42 s above the minimums, WE-east's Webster green of 72 * 0.222 = 16.0 s
+    # claims 6.0 and WE-west's 48.0 s 38.0: 42 * 6 / 44 = 5.73 and 36.27 -> 10, 16, 46 (largest
+    # remainder). WE is the coordinated group (0.444 > 0.056), WE-west its heavier phase.
+    c = ControllerContext(
+        agents=("C",), timings=Timings(decision_s=1), phase_lanes={"C": ((0, 2), (1,), (3,))},
+        lane_volumes_veh_h={"C": np.array([[100.0, 200.0, 100.0, 600.0]])}, downstream={"C": (None,) * 4},
+        phase_groups={"C": ("NS", "WE", "WE")},
+    )  # fmt: skip
+    (plan,) = coordination_plans(c, 0).values()
+    assert (plan.cycle_s, plan.greens_s, plan.coordinated_phase) == (87, (10, 16, 46), 2)
+    assert [plan.start_s(k) for k in range(3)] == [51, 66, 0]  # the cycle counts from WE-west's green
+    (plan,) = coordination_plans(c, 0, cycle_s=60).values()  # 45 s of green: only WE-west's above 10 s
+    assert plan.greens_s == (10, 10, 25)
+    with pytest.raises(ConfigurationError, match=r"cycle_s=44 is shorter than .* a signal \(45 s\)"):
+        coordination_plans(c, 0, cycle_s=44)
+
+
+@pytest.mark.parametrize("cycle_s", [0, -60, 80.0, True, "80"])
+def test_coordinated_refuses_a_cycle_that_is_not_a_positive_whole_number(cycle_s):
+    with pytest.raises(ConfigurationError, match="cycle_s must be a whole number of seconds"):
+        CoordinatedActuatedController(cycle_s)
+
+
+def _coordinated():
+    # WE y = 540 / 1800 = 0.3, NS 0.2, Y = 0.5: C0 = 20 / 0.5 = 40 s, greens 30 * 0.6 = 18 and 12 s; WE,
+    # the heavier, is coordinated: its green from the local zero (offset 0) to its yield point at 18 s,
+    # NS's from 23 s to its force-off at 35 s. WE may yield from 18 s to 18 + 12 - 10 = 20 s.
+    controller = CoordinatedActuatedController()
+    controller.reset(context(volumes=[[360, 540, 360, 540]]))
+    assert (controller.plans[0]["C"].cycle_s, controller.plans[0]["C"].greens_s) == (40, (18, 12))
     return controller
 
 
 NS_CALL = (1, 0, 0, 0)
 
 
-@pytest.mark.parametrize(("call_from", "changes_at"), [(0, 15), (18, 18), (20, 20), (21, 55), (70, 95)])
+@pytest.mark.parametrize(("call_from", "changes_at"), [(0, 18), (19, 19), (20, 20), (21, 58), (70, 98)])
 def test_coordinated_phase_yields_to_a_call_only_in_its_window(call_from, changes_at):
     controller = _coordinated()
     infos = [
@@ -228,17 +256,27 @@ def test_coordinated_phase_rests_in_green_without_a_call():
 
 def test_coordinated_side_street_gaps_out_or_is_forced_off_at_its_split_end():
     controller = _coordinated()
-    side = [info(e, phase=1, time_s=20 + e, presence=(1, 1, 1, 1)) for e in range(10, 60)]
-    assert drive(controller, side) == 15  # forced off at 35 s although vehicles remain
+    side = [info(e, phase=1, time_s=23 + e, presence=(1, 1, 1, 1)) for e in range(10, 60)]
+    assert drive(controller, side) == 12  # forced off at 35 s although vehicles remain
     empties = [
-        info(e, phase=1, time_s=20 + e, presence=NS_CALL if e < 12 else (0, 1, 0, 1)) for e in range(10, 60)
+        info(e, phase=1, time_s=23 + e, presence=NS_CALL if e < 11 else (0, 1, 0, 1)) for e in range(10, 60)
     ]
-    assert drive(controller, empties) == 12  # gapped out: WE green from 37 s, early
-    late = [info(e, phase=1, time_s=23 + e, presence=(1, 1, 1, 1)) for e in range(10, 60)]
-    assert drive(controller, late) == 12  # started 3 s late (a late yield): still forced off at 35 s
-    # After an early return, WE keeps its green to its yield point (55 s), not 15 s on from its start.
-    back = [info(e, phase=0, time_s=37 + e, presence=NS_CALL) for e in range(10, 60)]
-    assert drive(controller, back) == 18
+    assert drive(controller, empties) == 11  # gapped out: WE green from 39 s, early
+    late = [info(e, phase=1, time_s=24 + e, presence=(1, 1, 1, 1)) for e in range(10, 60)]
+    assert drive(controller, late) == 11  # started 1 s late (a late yield): still forced off at 35 s
+    # After an early return, WE keeps its green to its yield point (58 s), not 18 s on from its start.
+    back = [info(e, phase=0, time_s=38 + e, presence=NS_CALL) for e in range(10, 60)]
+    assert drive(controller, back) == 20
+
+
+def test_coordinated_phase_back_more_than_half_a_cycle_early_keeps_to_its_yield_point():
+    # Cycle 70 s, WE 10 s from the local zero, NS 50 s from 15 s to its force-off at 65 s. NS gaps out
+    # at 25 s: WE is green from 30 s, 40 s early, and holds to its yield point at 80 s.
+    controller = _coordinated()
+    controller.plans = [{"C": CoordinationPlan(70, (10, 50), 0, 0, 5)}]
+    assert (
+        drive(controller, [info(e, phase=0, time_s=30 + e, presence=NS_CALL) for e in range(10, 100)]) == 50
+    )
 
 
 def test_max_pressure_counts_every_vehicle_in_the_zone_less_the_downstream_ones():

@@ -139,25 +139,32 @@ def test_every_signal_of_the_grid_is_driven_and_recorded(controller):
 
 def test_coordinated_signals_keep_their_cycle_and_offsets_on_the_arterial():
     controller = make_controller("coordinated")
-    record = run_one(controller, "arterial-3-v0", "0800", seed=0)
-    (plans,) = controller.plans
-    travel = round(controller.context.lane_travel_s["J2"][2])  # J1 -> J2, 300 m less the junctions
-    assert 15 <= travel <= 22 and {plans[a].cycle_s for a in plans} == {plans["J1"].cycle_s}
-    assert [plans[a].offset_s for a in ("J1", "J2", "J3")] in (
-        [0, travel, 2 * travel],
-        [0, -travel % plans["J1"].cycle_s, -2 * travel % plans["J1"].cycle_s],
-    )  # a green wave one way or the other
+    record = run_one(controller, "arterial-3-v0", "morning", seed=0)  # two hours: two plans
+    travel = controller.context.lane_travel_s  # lanes: from the east, south, west, north
+    into_j1, into_j2 = travel["J1"][0], travel["J2"][0]  # westbound: J3 -> J2 -> J1
+    assert 15 < into_j1 < 22 and into_j2 == pytest.approx(into_j1, abs=0.01)  # 300 m less the junctions
     ends = {"WE": [], "NS": []}
-    for green in record.greens:
-        plan = plans[green["agent"]]
-        if green["start_s"] < plan.cycle_s:  # the first cycle moves the greens into place
-            continue
-        since = (green["start_s"] - plan.offset_s - plan.start_s(int(green["phase"]))) % plan.cycle_s
-        if green["group"] == "NS":  # started in the window the WE green yields in, ended by its split's end
-            assert since <= plan.greens_s[1] - 10 and since + green["green_s"] <= plan.greens_s[1]
-        ends[green["group"]].append((since + green["green_s"]) % plan.cycle_s)
-    we_green, ns_green = plans["J1"].greens_s
-    assert len(ends["NS"]) > 100 and all(we_green <= end <= we_green + ns_green - 10 for end in ends["WE"])
+    for hour, plans in enumerate(controller.plans):  # westbound is the heavier at 0700 and 0800
+        cycle = plans["J1"].cycle_s
+        assert {p.cycle_s for p in plans.values()} == {cycle} and 40 < cycle < 60
+        assert [plans[a].offset_s for a in ("J1", "J2", "J3")] == [
+            0, round(-into_j1) % cycle, round(-into_j1 - into_j2) % cycle
+        ]  # fmt: skip
+        for green in record.greens:
+            plan = plans[green["agent"]]
+            if int(green["start_s"] // 3600) != hour or green["start_s"] % 3600 < cycle:
+                continue  # another hour's, or the hour's first cycle, which moves the greens into place
+            if int(green["end_s"] // 3600) != hour:
+                continue
+            we_green, ns_green = plan.greens_s
+            since = (green["start_s"] - plan.offset_s - plan.start_s(int(green["phase"]))) % cycle
+            end = since + green["green_s"]
+            if green["group"] == "NS":  # began in the window where WE yields, ended by its force-off
+                assert since <= ns_green - 10 and end <= ns_green
+            else:  # ended in its window
+                assert we_green <= end % cycle <= we_green + ns_green - 10
+            ends[green["group"]].append(end)
+    assert len(ends["NS"]) > 200 and len(ends["WE"]) > 200
 
 
 def test_a_controller_with_max_out_has_its_greens_ended_at_max_green():
