@@ -16,7 +16,7 @@ name                      rule
 ``max-pressure``          Varaiya's max-pressure with the paper's 3 s keep / change decisions (at an
                           isolated intersection: change when more vehicles queue at red than at green)
 ``coordinated``           coordinated actuated control, as on an arterial: one cycle for every signal
-                          (Webster's for the busiest), Webster's splits, offsets for a green wave, the
+                          (the longest Webster's), Webster's splits, offsets for a green wave, the
                           side street actuated and forced off, the main street resting in green
 ========================  =============================================================================
 """
@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Protocol, runtime_checkable
@@ -243,9 +244,17 @@ class CoordinationPlan:
 
     def start_s(self, phase: int) -> float:
         """When ``phase``'s green starts, after the local zero."""
+        return sum(self.greens_s[k] + self.change_s for k in self._after_coordinated(phase))
+
+    def head_start_s(self, phase: int, min_green_s: float) -> float:
+        """How much earlier than its start ``phase``'s green can begin: the phases between the
+        coordinated one and it all gapped out at their minimum greens."""
+        return sum(self.greens_s[k] - min_green_s for k in self._after_coordinated(phase)[1:])
+
+    def _after_coordinated(self, phase: int) -> list[int]:
+        """The phases from the coordinated one up to ``phase``, in cycle order (``phase`` left out)."""
         n = len(self.greens_s)
-        before = [(self.coordinated_phase + k) % n for k in range((phase - self.coordinated_phase) % n)]
-        return sum(self.greens_s[k] + self.change_s for k in before)
+        return [(self.coordinated_phase + k) % n for k in range((phase - self.coordinated_phase) % n)]
 
 
 def _webster_cycle_over_minimum_greens(ratios: Sequence[float], lost_s: float, min_green_s: float) -> int:
@@ -280,6 +289,13 @@ def _split(cycle_s: int, lost_s: float, ratios: Sequence[float], min_green_s: fl
     return [round(min_green_s) + int(e) for e in extra]
 
 
+def _check_cycle(cycle_s: object) -> None:
+    if cycle_s is not None and (
+        isinstance(cycle_s, bool) or not isinstance(cycle_s, numbers.Integral) or cycle_s < 1
+    ):
+        raise ConfigurationError(f"cycle_s must be a whole number of seconds or None, got {cycle_s!r}")
+
+
 def coordination_plans(
     context: ControllerContext,
     hour: int,
@@ -309,6 +325,7 @@ def coordination_plans(
     }  # fmt: skip
     lost = {a: len(context.phase_lanes[a]) * change for a in agents}
     shortest = max(math.ceil(lost[a] + len(ratios[a]) * t.min_green_s - 1e-9) for a in agents)
+    _check_cycle(cycle_s)
     if cycle_s is None:
         cycle = max(_webster_cycle_over_minimum_greens(ratios[a], lost[a], t.min_green_s) for a in agents)
     elif cycle_s < shortest:
@@ -316,7 +333,7 @@ def coordination_plans(
             f"cycle_s={cycle_s} is shorter than the lost time and minimum greens of a signal ({shortest} s)"
         )
     else:
-        cycle = cycle_s
+        cycle = int(cycle_s)
     groups = {a: context.phase_groups.get(a) or tuple(str(k) for k in range(len(ratios[a]))) for a in agents}
     critical: dict[str, float] = {}
     for a in agents:
@@ -390,8 +407,7 @@ class CoordinatedActuatedController(_OneSecondSteps):
     name = "coordinated"
 
     def __init__(self, cycle_s: int | None = None) -> None:
-        if cycle_s is not None and (isinstance(cycle_s, bool) or not isinstance(cycle_s, int) or cycle_s < 1):
-            raise ConfigurationError(f"cycle_s must be a whole number of seconds or None, got {cycle_s!r}")
+        _check_cycle(cycle_s)
         self.cycle_s = cycle_s
 
     def reset(self, context: ControllerContext) -> None:
@@ -423,6 +439,8 @@ class CoordinatedActuatedController(_OneSecondSteps):
                     CHANGE if call and green <= since <= last_yield and green_at_yield_point else KEEP
                 )
             else:
+                if since >= plan.cycle_s - plan.head_start_s(phase, self.context.timings.min_green_s):
+                    since -= plan.cycle_s  # began early, the phases before it having gapped out
                 gap_out = not np.any(presence[list(phases[phase])] > 0)
                 actions[agent] = CHANGE if gap_out or since >= green else KEEP
         return actions

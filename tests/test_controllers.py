@@ -16,6 +16,7 @@ from signal_marl.controllers import (
     HoldGroupController,
     MaxPressureController,
     WebsterController,
+    _split,  # the splits of a coordinated plan, tested on their own
     controller_names,
     coordination_plans,
     make_controller,
@@ -197,6 +198,15 @@ def test_coordination_needs_the_links_travel_times():
         coordination_plans(c, 0)
 
 
+def three_phase_context() -> ControllerContext:
+    """Phases NS (lanes N, S), WE-east (lane E), WE-west (lane W)."""
+    return ControllerContext(
+        agents=("C",), timings=Timings(decision_s=1), phase_lanes={"C": ((0, 2), (1,), (3,))},
+        lane_volumes_veh_h={"C": np.array([[100.0, 200.0, 100.0, 600.0]])}, downstream={"C": (None,) * 4},
+        phase_groups={"C": ("NS", "WE", "WE")},
+    )  # fmt: skip
+
+
 def test_coordination_picks_the_heaviest_phase_of_the_coordinated_group_and_keeps_minimum_greens():
     # Phases NS (lanes N, S), WE-east, WE-west: y = 100, 200, 600 / 1800 = 0.056, 0.111, 0.333;
     # L = 3 * 5 = 15 s. Webster: C0 = (22.5 + 5) / 0.5 = 55 s, where NS's and WE-east's shares (40 *
@@ -204,11 +214,7 @@ def test_coordination_picks_the_heaviest_phase_of_the_coordinated_group_and_keep
     # Of the 87 - 15 - 30 = 42 s above the minimums, WE-east's Webster green of 72 * 0.222 = 16.0 s
     # claims 6.0 and WE-west's 48.0 s 38.0: 42 * 6 / 44 = 5.73 and 36.27 -> 10, 16, 46 (largest
     # remainder). WE is the coordinated group (0.444 > 0.056), WE-west its heavier phase.
-    c = ControllerContext(
-        agents=("C",), timings=Timings(decision_s=1), phase_lanes={"C": ((0, 2), (1,), (3,))},
-        lane_volumes_veh_h={"C": np.array([[100.0, 200.0, 100.0, 600.0]])}, downstream={"C": (None,) * 4},
-        phase_groups={"C": ("NS", "WE", "WE")},
-    )  # fmt: skip
+    c = three_phase_context()
     (plan,) = coordination_plans(c, 0).values()
     assert (plan.cycle_s, plan.greens_s, plan.coordinated_phase) == (87, (10, 16, 46), 2)
     assert [plan.start_s(k) for k in range(3)] == [51, 66, 0]  # the cycle counts from WE-west's green
@@ -218,10 +224,35 @@ def test_coordination_picks_the_heaviest_phase_of_the_coordinated_group_and_keep
         coordination_plans(c, 0, cycle_s=44)
 
 
+def test_coordination_splits_by_largest_remainders_never_below_the_minimum():
+    # 42 s of green, 2 s above four 10 s minimums. Webster's greens 10.6, 10.6, 10.8 and 10.0 s
+    # claim 0.6, 0.6, 0.8 and 0 of them: 0.6, 0.6, 0.8, 0 s -> the largest remainders take the two
+    # seconds, the first of the tied 0.6 before the second. (Each rounded, and the last phase given
+    # what is left, the greens would be 11, 11, 11 and 9 s.)
+    assert _split(62, 20, [10.6, 10.6, 10.8, 10.0], 10) == [11, 10, 11, 10]
+    assert _split(62, 20, [1, 1, 1, 1], 10) == [11, 11, 10, 10]  # 0.5 s each: the first two
+    assert _split(30, 10, [0.0, 0.0], 10) == [10, 10]  # no demand: the minimums
+
+
 @pytest.mark.parametrize("cycle_s", [0, -60, 80.0, True, "80"])
 def test_coordinated_refuses_a_cycle_that_is_not_a_positive_whole_number(cycle_s):
     with pytest.raises(ConfigurationError, match="cycle_s must be a whole number of seconds"):
         CoordinatedActuatedController(cycle_s)
+    with pytest.raises(ConfigurationError, match="cycle_s must be a whole number of seconds"):
+        coordination_plans(three_phase_context(), 0, cycle_s)
+    assert CoordinatedActuatedController(np.int64(80)).cycle_s == 80
+
+
+@pytest.mark.parametrize(("starts_at", "changes_after"), [(70, 15), (65, 20), (55, 30), (50, 35)])
+def test_coordinated_side_phase_that_begins_early_keeps_to_its_force_off(starts_at, changes_after):
+    # Cycle 90 s: WE-west (coordinated) green 0-30 s, NS 35-60 s, WE-east 65-85 s. NS gapping out
+    # after its 10 s minimum lets WE-east begin up to 15 s early (at 50 s); late or early, vehicles
+    # on its lane keep it to its force-off at 85 s.
+    controller = CoordinatedActuatedController()
+    controller.reset(three_phase_context())
+    controller.plans = [{"C": CoordinationPlan(90, (25, 20, 30), 0, 2, 5)}]
+    infos = [info(e, phase=1, time_s=starts_at + e, presence=(0, 1, 0, 1)) for e in range(10, 60)]
+    assert drive(controller, infos) == changes_after
 
 
 def _coordinated():
