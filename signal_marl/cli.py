@@ -139,7 +139,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--scenario", default="douglas-70th-v0", help=scenario_help)
     run.add_argument(
         "--controller", default="max-pressure",
-        help=f"{', '.join([*controller_names(), *LOADED_CONTROLLERS])} (default max-pressure)",
+        help=f"{', '.join([*controller_names(), *LOADED_CONTROLLERS])} or coordinated-<seconds>s "
+        "(default max-pressure)",
     )  # fmt: skip
     run.add_argument("--checkpoint", default=None, help=_CHECKPOINT_HELP)
     run.add_argument(
@@ -152,7 +153,8 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--scenario", default="douglas-70th-v0", help=scenario_help)
     ev.add_argument(
         "--controller", action="append", required=True,
-        help=f"{', '.join(controller_names())}, dqn (needs --checkpoint), clairvoyant (a bound that knows "
+        help=f"{', '.join(controller_names())}, coordinated-<seconds>s (coordinated on that cycle), "
+        "dqn (needs --checkpoint), clairvoyant (a bound that knows "
         "the future; slow; variants clairvoyant[-time-loss][-sight-<metres>m][-end-<seconds>s]"
         "[-at-<seconds>-<seconds>...s|-base-only][-window-<seconds>s][-over-dqn], "
         "the last over the policy in --checkpoint) or all "

@@ -26,6 +26,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import numbers
+import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Protocol, runtime_checkable
@@ -289,11 +290,21 @@ def _split(cycle_s: int, lost_s: float, ratios: Sequence[float], min_green_s: fl
     return [round(min_green_s) + int(e) for e in extra]
 
 
-def _check_cycle(cycle_s: object) -> None:
-    if cycle_s is not None and (
-        isinstance(cycle_s, bool) or not isinstance(cycle_s, numbers.Integral) or cycle_s < 1
-    ):
+def _check_cycle(cycle_s: object, timings: Timings | None = None, phase_counts: Sequence[int] = ()) -> None:
+    """Refuse a cycle that is not a whole number of seconds, or (given the timings and each signal's
+    number of phases) one shorter than some signal's lost time and minimum greens."""
+    if cycle_s is None:
+        return
+    if isinstance(cycle_s, bool) or not isinstance(cycle_s, numbers.Integral) or cycle_s < 1:
         raise ConfigurationError(f"cycle_s must be a whole number of seconds or None, got {cycle_s!r}")
+    if timings is not None and phase_counts:
+        t = timings
+        shortest = max(math.ceil(n * (t.yellow_s + t.all_red_s + t.min_green_s) - 1e-9) for n in phase_counts)
+        if cycle_s < shortest:
+            raise ConfigurationError(
+                f"cycle_s={cycle_s} is shorter than the lost time and minimum greens of a signal "
+                f"({shortest} s)"
+            )
 
 
 def coordination_plans(
@@ -324,14 +335,9 @@ def coordination_plans(
         for a in agents
     }  # fmt: skip
     lost = {a: len(context.phase_lanes[a]) * change for a in agents}
-    shortest = max(math.ceil(lost[a] + len(ratios[a]) * t.min_green_s - 1e-9) for a in agents)
-    _check_cycle(cycle_s)
+    _check_cycle(cycle_s, t, [len(phases) for phases in context.phase_lanes.values()])
     if cycle_s is None:
         cycle = max(_webster_cycle_over_minimum_greens(ratios[a], lost[a], t.min_green_s) for a in agents)
-    elif cycle_s < shortest:
-        raise ConfigurationError(
-            f"cycle_s={cycle_s} is shorter than the lost time and minimum greens of a signal ({shortest} s)"
-        )
     else:
         cycle = int(cycle_s)
     groups = {a: context.phase_groups.get(a) or tuple(str(k) for k in range(len(ratios[a]))) for a in agents}
@@ -409,6 +415,12 @@ class CoordinatedActuatedController(_OneSecondSteps):
     def __init__(self, cycle_s: int | None = None) -> None:
         _check_cycle(cycle_s)
         self.cycle_s = cycle_s
+        if cycle_s is not None:  # its rows apart from those of the default cycle and of other cycles
+            self.name = f"coordinated-{cycle_s}s"
+
+    def check_cycle_fits(self, timings: Timings, phase_counts: Sequence[int]) -> None:
+        """Refuse, before any run, a cycle shorter than some signal's lost time and minimum greens."""
+        _check_cycle(self.cycle_s, timings, phase_counts)
 
     def reset(self, context: ControllerContext) -> None:
         super().reset(context)
@@ -525,11 +537,14 @@ def controller_names() -> list[str]:
 
 
 def make_controller(name: str) -> Controller:
-    """A fresh controller by name."""
+    """A fresh controller by name; ``coordinated-80s`` is ``coordinated`` on an 80 s cycle."""
+    if cycle := re.fullmatch(r"coordinated-([0-9]+)s", name):
+        return CoordinatedActuatedController(int(cycle[1]))
     try:
         return _CONTROLLERS[name]()
     except KeyError:
         valid = [*controller_names(), *LOADED_CONTROLLERS]
         raise ConfigurationError(
-            f"unknown controller {name!r}; valid: {valid}.{closest_hint(name, valid)}"
+            f"unknown controller {name!r}; valid: {valid} (and coordinated-<cycle>s, e.g. "
+            f"coordinated-80s).{closest_hint(name, valid)}"
         ) from None

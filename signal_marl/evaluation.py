@@ -49,6 +49,7 @@ from signal_marl.controllers import (
     BASELINES,
     Controller,
     ControllerContext,
+    CoordinatedActuatedController,
     HoldGroupController,
     make_controller,
 )
@@ -509,6 +510,12 @@ def resolve_controllers(
             resolved.append(PolicyController(item, getattr(item, "name", "policy")))
         else:
             raise ConfigurationError(f"not a controller, controller name or policy: {item!r}")
+    if scenario is not None:  # a cycle too short for the scenario's signals is refused now, not in every run
+        for controller in resolved:
+            if isinstance(controller, CoordinatedActuatedController):
+                controller.check_cycle_fits(
+                    spec(scenario).timings, [len(p.phases) for p in spec(scenario).plans]
+                )
     names = [c.name for c in resolved]
     if twice := sorted({name for name in names if names.count(name) > 1}):
         raise ConfigurationError(

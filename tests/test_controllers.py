@@ -243,6 +243,21 @@ def test_coordinated_refuses_a_cycle_that_is_not_a_positive_whole_number(cycle_s
     assert CoordinatedActuatedController(np.int64(80)).cycle_s == 80
 
 
+def test_a_coordinated_cycle_is_named_so_that_its_rows_stay_apart():
+    assert (make_controller("coordinated").name, make_controller("coordinated").cycle_s) == (
+        "coordinated",
+        None,
+    )
+    eighty = make_controller("coordinated-80s")
+    assert (eighty.name, eighty.cycle_s) == ("coordinated-80s", 80)
+    assert CoordinatedActuatedController(100).name == "coordinated-100s"
+    with pytest.raises(ConfigurationError, match="cycle_s must be a whole number of seconds or None, got 0"):
+        make_controller("coordinated-0s")
+    for name in ("coordinated-80", "coordinated-s", "coordinated-8.5s"):
+        with pytest.raises(ConfigurationError, match=f"unknown controller '{name}'.*coordinated-<cycle>s"):
+            make_controller(name)
+
+
 @pytest.mark.parametrize(("starts_at", "changes_after"), [(70, 15), (65, 20), (55, 30), (50, 35)])
 def test_coordinated_side_phase_that_begins_early_keeps_to_its_force_off(starts_at, changes_after):
     # Cycle 90 s: WE-west (coordinated) green 0-30 s, NS 35-60 s, WE-east 65-85 s. NS gapping out

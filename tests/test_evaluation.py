@@ -501,6 +501,14 @@ def test_a_lone_run_that_kills_its_worker_is_not_taken_for_a_missing_main_guard(
         ({"controllers": "pretimed", "seeds": [True]}, r"seeds must be whole numbers >= 0, got True"),
         ({"controllers": "pretimed", "seeds": []}, "no seeds to evaluate"),
         ({"controllers": "pretimed", "workers": -1}, "workers must be >= 0"),
+        (
+            {"controllers": "coordinated-29s"},
+            r"cycle_s=29 is shorter than .* minimum greens of a signal \(30 s\)",
+        ),
+        (
+            {"controllers": ["coordinated-80s", "coordinated-80s"]},
+            r"\['coordinated-80s'\] given more than once",
+        ),
     ],
 )
 def test_bad_input(kwargs, message, tmp_path):
