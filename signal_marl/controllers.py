@@ -29,12 +29,15 @@ import numbers
 import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Protocol, runtime_checkable
 
 import numpy as np
 
 from signal_marl.errors import ConfigurationError, closest_hint
 from signal_marl.signals import CHANGE, KEEP, Timings
+
+if TYPE_CHECKING:
+    from signal_marl.registry import Scenario
 
 SATURATION_FLOW_VEH_H = 1800.0
 """Saturation flow per through lane used by Webster's method."""
@@ -85,6 +88,9 @@ class Controller(Protocol):
     def act(self, observations: Mapping[str, np.ndarray], infos: Mapping[str, dict]) -> dict[str, int]:
         """One action per live agent; agents that are not due may get anything (taken as keep)."""
         ...
+
+    # A controller may also have ``check_scenario(scenario)``, which the evaluation calls before any
+    # run to refuse a scenario (a :class:`~signal_marl.registry.Scenario`) it cannot run on.
 
 
 class _Base:
@@ -418,9 +424,9 @@ class CoordinatedActuatedController(_OneSecondSteps):
         if cycle_s is not None:  # its rows apart from those of the default cycle and of other cycles
             self.name = f"coordinated-{cycle_s}s"
 
-    def check_cycle_fits(self, timings: Timings, phase_counts: Sequence[int]) -> None:
+    def check_scenario(self, scenario: Scenario) -> None:
         """Refuse, before any run, a cycle shorter than some signal's lost time and minimum greens."""
-        _check_cycle(self.cycle_s, timings, phase_counts)
+        _check_cycle(self.cycle_s, scenario.timings, [len(plan.phases) for plan in scenario.plans])
 
     def reset(self, context: ControllerContext) -> None:
         super().reset(context)

@@ -49,7 +49,6 @@ from signal_marl.controllers import (
     BASELINES,
     Controller,
     ControllerContext,
-    CoordinatedActuatedController,
     HoldGroupController,
     make_controller,
 )
@@ -500,8 +499,6 @@ def resolve_controllers(
                 uses_checkpoint = True
             else:
                 resolved.append(ClairvoyantController.from_name(item))
-            if scenario is not None:  # refused now, not in every run
-                ClairvoyantController.refuse_unsupported(len(spec(scenario).plans))
         elif isinstance(item, str):
             resolved.append(make_controller(item))
         elif isinstance(item, Controller):
@@ -510,12 +507,10 @@ def resolve_controllers(
             resolved.append(PolicyController(item, getattr(item, "name", "policy")))
         else:
             raise ConfigurationError(f"not a controller, controller name or policy: {item!r}")
-    if scenario is not None:  # a cycle too short for the scenario's signals is refused now, not in every run
+    if scenario is not None:  # what a controller cannot run on is refused now, not in every run
         for controller in resolved:
-            if isinstance(controller, CoordinatedActuatedController):
-                controller.check_cycle_fits(
-                    spec(scenario).timings, [len(p.phases) for p in spec(scenario).plans]
-                )
+            if check := getattr(controller, "check_scenario", None):
+                check(spec(scenario))
     names = [c.name for c in resolved]
     if twice := sorted({name for name in names if names.count(name) > 1}):
         raise ConfigurationError(

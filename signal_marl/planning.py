@@ -56,6 +56,7 @@ import struct
 import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -71,6 +72,9 @@ from signal_marl.simulation import (
     signal_links,
     vehicles_within,
 )
+
+if TYPE_CHECKING:
+    from signal_marl.registry import Scenario
 
 OBJECTIVES = ("stopped-delay", "time-loss")
 """The rollouts' costs; the first is the default."""
@@ -249,6 +253,10 @@ class ClairvoyantController:
             )
         if not (hasattr(os, "fork") and os.path.isdir(_OPEN_FILES)):
             raise ConfigurationError("the clairvoyant planner forks the simulation: it needs Linux")
+
+    def check_scenario(self, scenario: Scenario) -> None:
+        """Refuse, before any run, a scenario of several signals (or a system that cannot fork)."""
+        self.refuse_unsupported(len(scenario.plans))
 
     def reset(self, context: ControllerContext) -> None:
         self.refuse_unsupported(len(context.agents))
