@@ -432,6 +432,10 @@ class CoordinatedActuatedController(_OneSecondSteps):
         super().reset(context)
         hours = len(next(iter(context.lane_volumes_veh_h.values())))
         self.plans = [coordination_plans(context, hour, self.cycle_s) for hour in range(hours)]
+        self._red_lanes = {  # per agent and phase, the lanes on which a waiting vehicle calls
+            agent: [sorted({i for lanes in phases for i in lanes} - set(served)) for served in phases]
+            for agent, phases in context.phase_lanes.items()
+        }
 
     def act(self, observations, infos):
         actions = {}
@@ -447,8 +451,7 @@ class CoordinatedActuatedController(_OneSecondSteps):
             since = (time_s - plan.offset_s - plan.start_s(phase)) % plan.cycle_s  # the phase's split
             phases = self.context.phase_lanes[agent]
             if phase == plan.coordinated_phase:
-                red = {i for lanes in phases for i in lanes} - set(phases[phase])
-                call = bool(np.any(presence[sorted(red)] > 0))
+                call = bool(np.any(presence[self._red_lanes[agent][phase]] > 0))
                 last_yield = (
                     green + plan.greens_s[(phase + 1) % len(phases)] - self.context.timings.min_green_s
                 )
