@@ -24,8 +24,8 @@ comparison.
 
 from __future__ import annotations
 
+import math
 import numbers
-from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -128,38 +128,98 @@ def stuck_vehicles(previous_queue: np.ndarray, discharged: np.ndarray, queue: np
     return np.minimum(queue, np.maximum(0.0, previous_queue - discharged))
 
 
-def check_layout(topology: SignalTopology, layout: DetectorLayout) -> None:
-    """Refuse a layout that does not fit the signal's lanes."""
+STOP_BAR_SETBACK_M = 0.1
+"""The stop-bar loop sits this far upstream of the lane's end."""
+MIN_APPROACH_M = 7.5
+"""The shortest approach detectors can cover: one vehicle (5 m) and its gap (2.5 m), SUMO's defaults."""
+STALE_ORACLE_S = 10
+"""The oracle forgets a vehicle last seen upstream on an approach and missing this long (it left the
+approach, or turned off it, without crossing a stop bar)."""
+
+Segment = tuple[str, float, float]
+"""A stretch of one lane: ``(lane id, start position, end position)`` in metres along the lane."""
+
+
+@dataclass(frozen=True)
+class LanePlacement:
+    """Where one incoming lane's detectors sit: distances from its stop bar upstream, along its
+    approach (:attr:`~signal_marl.network.SignalTopology.approaches`). Each zone is cut where the
+    approach ends; ``advance_m`` is then the real distance of the advance loop, not the layout's."""
+
+    lane: str
+    approach: tuple[str, ...]
+    lengths_m: tuple[float, ...]
+    advance_m: float
+    presence_m: float
+    queue_m: float
+    exit_lanes: tuple[str, ...]
+
+    @property
+    def length_m(self) -> float:
+        return sum(self.lengths_m)
+
+    def point(self, distance_m: float) -> tuple[str, float]:
+        """The lane and position ``distance_m`` upstream of the stop bar (within the approach)."""
+        for lane, length in zip(self.approach, self.lengths_m, strict=True):
+            if distance_m <= length:
+                return lane, length - distance_m
+            distance_m -= length
+        return self.approach[-1], 0.0
+
+    def stretch(self, near_m: float, far_m: float) -> list[Segment]:
+        """The lane stretches from ``far_m`` to ``near_m`` upstream of the stop bar, in driving order."""
+        segments, start = [], 0.0
+        for lane, length in zip(self.approach, self.lengths_m, strict=True):
+            end = start + length  # this lane spans [start, end] upstream of the stop bar
+            if far_m > start and near_m < end:
+                segments.append((lane, max(0.0, end - far_m), length - max(0.0, near_m - start)))
+            start = end
+        return segments[::-1]
+
+
+def lane_placements(topology: SignalTopology, layout: DetectorLayout) -> list[LanePlacement]:
+    """Every incoming lane's :class:`LanePlacement`; a lane whose approach cannot hold a vehicle
+    between its detectors is refused by name."""
+    placements = []
     for lane in topology.in_lanes:
-        if topology.lane_length_m[lane] <= layout.advance_m:
+        approach = topology.approaches.get(lane, (lane,))
+        lengths = tuple(topology.lane_length_m[member] for member in approach)
+        reach = sum(lengths)
+        if reach < MIN_APPROACH_M:
             raise ConfigurationError(
-                f"lane {lane} of signal {topology.tls_id} is {topology.lane_length_m[lane]:.1f} m long, "
-                f"too short for an advance detector {layout.advance_m} m upstream of the stop bar"
+                f"signal {topology.tls_id}: incoming lane {lane} is {reach:.1f} m long from where its road "
+                f"begins to its stop bar, shorter than every detector needs ({MIN_APPROACH_M} m, one "
+                "vehicle); lengthen it in the network"
             )
-        if topology.lane_length_m[lane] < layout.queue_zone_m:
-            raise ConfigurationError(
-                f"lane {lane} of signal {topology.tls_id} is {topology.lane_length_m[lane]:.1f} m long, "
-                f"shorter than the {layout.queue_zone_m} m queue detector"
-            )
-    for lane in topology.out_lanes:
-        if topology.lane_length_m[lane] <= layout.discharge_m:
-            raise ConfigurationError(f"exit lane {lane} is too short for the discharge detector")
-    exits = [_exit_lane(topology, lane) for lane in topology.in_lanes]
-    if len(set(exits)) != len(exits):
-        raise ConfigurationError(
-            f"signal {topology.tls_id}: an exit lane is fed by several incoming lanes, so its "
-            "discharge detector cannot be attributed to one lane (only through movements are supported)"
+        exits = tuple(dict.fromkeys(link.out_lane for link in topology.links if link.in_lane == lane))
+        advance = min(layout.advance_m, reach)
+        queue = advance if layout.queue_m is None else min(layout.queue_m, reach)
+        placements.append(
+            LanePlacement(lane, approach, lengths, advance, min(layout.presence_m, reach), queue, exits)
         )
+    return placements
 
 
-def _exit_lane(topology: SignalTopology, in_lane: str) -> str:
-    outs = [link.out_lane for link in topology.links if link.in_lane == in_lane]
-    if len(outs) != 1:
-        raise ConfigurationError(
-            f"lane {in_lane} of signal {topology.tls_id} feeds {len(outs)} exit lanes; "
-            "only one movement per incoming lane is supported"
-        )
-    return outs[0]
+def _area_detector(detector_id: str, segments: Sequence[Segment], extra: str = "") -> str:
+    """A lane-area detector over ``segments`` (one lane, or a chain of lanes SUMO joins through the
+    junctions between them)."""
+    if len(segments) == 1:
+        lane, start, end = segments[0]
+        where = f'lane="{lane}" endPos="{end:.2f}" length="{end - start:.2f}"'
+    else:
+        lanes = " ".join(lane for lane, _, _ in segments)
+        where = f'lanes="{lanes}" pos="{segments[0][1]:.2f}" endPos="{segments[-1][2]:.2f}"'
+    return f'    <laneAreaDetector id="{detector_id}" {where} period="1" file="NUL"{extra}/>'
+
+
+def _advance_loops(placements: Sequence[LanePlacement]) -> dict[tuple[str, float], list[int]]:
+    """Each advance loop's ``(lane, position)`` with the indices of the incoming lanes it counts for
+    (several, where their approaches share the lane it lies on)."""
+    loops: dict[tuple[str, float], list[int]] = {}
+    for i, placement in enumerate(placements):
+        lane, pos = placement.point(placement.advance_m)
+        loops.setdefault((lane, round(pos, 2)), []).append(i)
+    return loops
 
 
 def write_detector_file(
@@ -173,56 +233,96 @@ def write_detector_file(
     presence detectors only with ``presence``, the cells only with ``cells``)."""
     lines = ["<additional>"]
     for topology in topologies:
-        check_layout(topology, layout)
-        for lane in topology.in_lanes:
-            end = topology.lane_length_m[lane]
-            advance = end - layout.advance_m
-            stop_bar = end - 0.1
-            out = _exit_lane(topology, lane)
+        placements = lane_placements(topology, layout)
+        for (lane, pos), fed in _advance_loops(placements).items():
             lines.append(
-                f'    <inductionLoop id="adv_{lane}" lane="{lane}" pos="{advance:.2f}" '
+                f'    <inductionLoop id="adv_{placements[fed[0]].lane}" lane="{lane}" pos="{pos:.2f}" '
                 'period="1" file="NUL"/>'
             )
+        for placement in placements:
+            lane = placement.lane
+            end = topology.lane_length_m[lane]
             if presence:
-                lines.append(
-                    f'    <laneAreaDetector id="pres_{lane}" lane="{lane}" endPos="{end:.2f}" '
-                    f'length="{layout.presence_m:.2f}" period="1" file="NUL"/>'
-                )
+                lines.append(_area_detector(f"pres_{lane}", placement.stretch(0.0, placement.presence_m)))
             if cells:
-                cell_m = layout.advance_m / CELLS
+                cell_m = placement.advance_m / CELLS
                 lines += [
-                    f'    <laneAreaDetector id="cell{k}_{lane}" lane="{lane}" '
-                    f'endPos="{end - k * cell_m:.2f}" length="{cell_m:.2f}" period="1" file="NUL"/>'
+                    _area_detector(f"cell{k}_{lane}", placement.stretch(k * cell_m, (k + 1) * cell_m))
                     for k in range(CELLS)
                 ]
             lines += [
-                f'    <laneAreaDetector id="q_{lane}" lane="{lane}" endPos="{end:.2f}" '
-                f'length="{layout.queue_zone_m:.2f}" period="1" file="NUL" timeThreshold="0" '
-                f'speedThreshold="{HALTING_SPEED_M_S:.4f}"/>',
-                f'    <inductionLoop id="sb_{lane}" lane="{lane}" pos="{stop_bar:.2f}" '
+                _area_detector(
+                    f"q_{lane}", placement.stretch(0.0, placement.queue_m),
+                    f' timeThreshold="0" speedThreshold="{HALTING_SPEED_M_S:.4f}"',
+                ),
+                f'    <inductionLoop id="sb_{lane}" lane="{lane}" pos="{end - STOP_BAR_SETBACK_M:.2f}" '
                 'period="1" file="NUL"/>',
-                f'    <inductionLoop id="dis_{lane}" lane="{out}" pos="{layout.discharge_m:.2f}" '
-                'period="1" file="NUL"/>',
-            ]
+            ]  # fmt: skip
+        for out in dict.fromkeys(out for placement in placements for out in placement.exit_lanes):
+            pos = min(layout.discharge_m, topology.lane_length_m[out] / 2)  # an exit lane may be short
+            lines.append(
+                f'    <inductionLoop id="dis_{out}" lane="{out}" pos="{pos:.2f}" period="1" file="NUL"/>'
+            )
     lines.append("</additional>")
     return write_by_content(folder, "detectors", ".add.xml", "\n".join(lines) + "\n")
 
 
-def _entries(on_loops: dict[str, tuple[str, ...]], loop_id: str, now_on: tuple[str, ...]) -> int:
-    """Vehicles that reached the loop in the last second, given the vehicles on it now (a field loop
-    counts the rising edges of its presence signal; SUMO's interval count would count a vehicle
+def _entering(on_loops: dict[str, tuple[str, ...]], loop_id: str, now_on: tuple[str, ...]) -> list[str]:
+    """The vehicles that reached the loop in the last second, given the vehicles on it now (a field
+    loop counts the rising edges of its presence signal; SUMO's interval count would count a vehicle
     standing on the loop again in every 1 s interval, so queues over a loop would count many times)."""
     before = on_loops[loop_id]
     on_loops[loop_id] = now_on
     if not before:
-        return len(now_on)
-    return sum(vehicle not in before for vehicle in now_on) if now_on else 0
+        return list(now_on)
+    return [vehicle for vehicle in now_on if vehicle not in before]
+
+
+def _groups(placements: Sequence[LanePlacement], edge_of: Sequence[str]) -> list[int]:
+    """Per incoming lane, the index of its pairing group: lanes on one edge, or whose approaches share
+    a lane, in one group (a vehicle may change lanes between them before the stop bar)."""
+    parent = list(range(len(placements)))
+
+    def root(i: int) -> int:
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    first: dict[str, int] = {}
+    for i, placement in enumerate(placements):
+        for key in (f"edge {edge_of[i]}", *placement.approach):
+            if key in first:
+                parent[root(i)] = root(first[key])
+            else:
+                first[key] = i
+    return [root(i) for i in range(len(placements))]
+
+
+def _oracle_lanes(placement: LanePlacement) -> list[tuple[str, float, float]]:
+    """The lanes the oracle reads for one incoming lane, each with where on it the zone between the
+    loops and the queue detector's zone begin (``inf``: not on this lane)."""
+    zone = {lane: start for lane, start, _ in placement.stretch(0.0, placement.advance_m)}
+    queue = {lane: start for lane, start, _ in placement.stretch(0.0, placement.queue_m)}
+    return [
+        (lane, zone.get(lane, math.inf), queue.get(lane, math.inf)) for lane in dict.fromkeys([*zone, *queue])
+    ]
 
 
 class SensorBank:
     """Samples every detector each simulated second and serves each agent its interval readings
     (the presence readings only with ``presence``, the cells only with ``cells``; the detector file
-    must match)."""
+    must match).
+
+    Travel times pair each vehicle's stop-bar crossing with its passage of the advance loop. On a lane
+    that no vehicle joins or leaves between the loops this is first-in, first-out pairing of the two
+    loops' counts, as input-output counting does in the field; where vehicles change lanes between
+    them (an approach of several lanes, a turn bay) the pairing re-identifies the vehicle, as
+    signature-matching loops, Bluetooth or plate readers do, and credits the lane of its stop bar. A
+    vehicle counts as between the loops of the lane whose advance loop counted it, until it crosses
+    any stop bar of its approach; a zone whose queue detector (covering it whole) reads empty is
+    emptied, so a vehicle that left between the loops is not counted for ever.
+    """
 
     def __init__(
         self,
@@ -240,23 +340,37 @@ class SensorBank:
         self.layout = layout
         self.lanes: list[str] = []
         self.exit_lanes: list[str] = []
+        """Per incoming lane, its first exit lane (by link index)."""
+        self.placements: list[LanePlacement] = []
         self.slices: dict[str, slice] = {}
         self._speed_limit: list[float] = []
-        self._advance_pos: dict[str, float] = {}
-        self._queue_zone_start: dict[str, float] = {}
+        self._advance_loops: list[tuple[str, list[int]]] = []
+        self._edges: list[str] = []
         for topology in topologies:
-            check_layout(topology, layout)
             start = len(self.lanes)
-            for lane in topology.in_lanes:
-                self.lanes.append(lane)
-                self.exit_lanes.append(_exit_lane(topology, lane))
-                self._speed_limit.append(topology.lane_speed_m_s[lane])
-                self._advance_pos[lane] = topology.lane_length_m[lane] - layout.advance_m
-                self._queue_zone_start[lane] = topology.lane_length_m[lane] - layout.queue_zone_m
+            placements = lane_placements(topology, layout)
+            for (_, _), fed in _advance_loops(placements).items():
+                self._advance_loops.append((f"adv_{placements[fed[0]].lane}", [start + i for i in fed]))
+            for placement in placements:
+                self.lanes.append(placement.lane)
+                self.exit_lanes.append(placement.exit_lanes[0])
+                self._speed_limit.append(topology.lane_speed_m_s[placement.lane])
+                self._edges.append(next(k.in_edge for k in topology.links if k.in_lane == placement.lane))
+            self.placements += placements
             self.slices[topology.tls_id] = slice(start, len(self.lanes))
-        self.free_flow_travel_time_s = layout.advance_m / np.array(self._speed_limit)
+        self.advance_m = np.array([p.advance_m for p in self.placements])
+        """Per incoming lane, the distance of its advance loop upstream of the stop bar (the layout's,
+        or less where the approach is shorter)."""
+        self.free_flow_travel_time_s = self.advance_m / np.array(self._speed_limit)
         self._index = {lane: i for i, lane in enumerate(self.lanes)}
-        self._ids = [(f"sb_{lane}", f"q_{lane}", f"dis_{lane}", f"adv_{lane}") for lane in self.lanes]
+        self._group = _groups(self.placements, self._edges)
+        self._stop_bars = [(f"sb_{lane}", f"q_{lane}") for lane in self.lanes]
+        self._exits = [
+            f"dis_{out}" for out in dict.fromkeys(o for p in self.placements for o in p.exit_lanes)
+        ]
+        # a zone's count can be reconciled with its queue detector only where that detector covers it
+        self._reconciles = [p.queue_m >= p.advance_m for p in self.placements]
+        self._oracle_lanes = [_oracle_lanes(p) for p in self.placements]
         self.reset(None)
 
     def reset(self, sim: Simulation | None) -> None:
@@ -271,14 +385,16 @@ class SensorBank:
         self._snapshots = {tls: np.zeros((6, n)) for tls in self.slices}
         self._previous_queue = np.zeros(n)
         self._last_decision_s = dict.fromkeys(self.slices, 0)
-        # Entry times at the advance detector of the vehicles still between it and the stop bar.
-        # One lane is first-in first-out, so loop counts alone pair each crossing with its entry.
-        self._in_zone: list[deque[int]] = [deque() for _ in range(n)]
+        # The vehicles between the advance loops and the stop bars: per pairing group, each vehicle's
+        # entry time and the lanes whose advance loop counted it; per lane, its vehicles by entry time.
+        self._entries: dict[int, dict[str, tuple[int, list[int]]]] = {g: {} for g in set(self._group)}
+        self._in_zone: list[dict[str, int]] = [{} for _ in range(n)]
+        self._crossed_at: dict[str, int] = {}  # vehicles past a stop bar, not yet at their exit's loop
         self._last_arrival_s = [-GAP_CAP_S] * n
-        self._on_loops: dict[str, tuple[str, ...]] = {
-            loop: () for ids in self._ids for loop in (ids[0], ids[2], ids[3])
-        }
-        self._entered: dict[str, dict[str, int]] = {lane: {} for lane in self.lanes}
+        self._on_loops: dict[str, tuple[str, ...]] = dict.fromkeys(
+            [loop for loop, _ in self._advance_loops] + [sb for sb, _ in self._stop_bars] + self._exits, ()
+        )
+        self._seen: list[dict[str, tuple[int, bool]]] = [{} for _ in range(n)]  # oracle: last seen, where
 
     def sample(self) -> None:
         """Read every detector for the second just simulated."""
@@ -289,56 +405,98 @@ class SensorBank:
         now = self._sim.time_s
         e2, e1 = api.lanearea, api.inductionloop
         tt_sum, crossed_total, discharged, arrivals, halting_s, time_loss_s = self._totals
-        halting_now, speed_limit = self._halting, self._speed_limit
-        on_loops, entries = self._on_loops, _entries
-        ids_on = e1.getLastStepVehicleIDs
-        for i, (sb_id, q_id, dis_id, adv_id) in enumerate(self._ids):
-            zone = self._in_zone[i]
-            entering = entries(on_loops, adv_id, ids_on(adv_id))
-            if entering:
-                arrivals[i] += entering
-                zone.extend([now] * entering)
+        halting_now, speed_limit, group = self._halting, self._speed_limit, self._group
+        on_loops, entering, ids_on = self._on_loops, _entering, e1.getLastStepVehicleIDs
+        entries, in_zone, crossed_at = self._entries, self._in_zone, self._crossed_at
+        for loop_id, fed in self._advance_loops:
+            vehicles = entering(on_loops, loop_id, ids_on(loop_id))
+            if not vehicles:
+                continue
+            pending = entries[group[fed[0]]]
+            for vehicle in vehicles:
+                record = pending.get(vehicle)
+                if record is None:
+                    pending[vehicle] = (now, list(fed))
+                else:  # counted again (by a second approach's loop): it is between both
+                    record[1].extend(i for i in fed if i not in record[1])
+                for i in fed:
+                    in_zone[i].setdefault(vehicle, now)
+            for i in fed:
+                arrivals[i] += len(vehicles)
                 self._last_arrival_s[i] = now
-            crossed = entries(on_loops, sb_id, ids_on(sb_id))
-            if crossed:
-                crossed_total[i] += crossed
-                for _ in range(crossed):
-                    tt_sum[i] += now - (zone.popleft() if zone else now)
-            discharged[i] += entries(on_loops, dis_id, ids_on(dis_id))
+        for i, (sb_id, q_id) in enumerate(self._stop_bars):
+            vehicles = entering(on_loops, sb_id, ids_on(sb_id))
+            if vehicles:
+                pending = entries[group[i]]
+                crossed_total[i] += len(vehicles)
+                for vehicle in vehicles:
+                    crossed_at[vehicle] = i
+                    record = pending.pop(vehicle, None)
+                    if record is None:
+                        continue  # not counted in: its travel time reads 0
+                    tt_sum[i] += now - record[0]
+                    for k in record[1]:
+                        in_zone[k].pop(vehicle, None)
             halting = e2.getLastStepHaltingNumber(q_id)
             halting_now[i] = halting
             halting_s[i] += halting
             on_zone = e2.getLastStepVehicleNumber(q_id)
             if on_zone:
                 time_loss_s[i] += on_zone * max(0.0, 1.0 - e2.getLastStepMeanSpeed(q_id) / speed_limit[i])
+            elif in_zone[i] and self._reconciles[i]:
+                self._forget(i)
+        for dis_id in self._exits:
+            for vehicle in entering(on_loops, dis_id, ids_on(dis_id)):
+                lane = crossed_at.pop(vehicle, None)
+                if lane is not None:
+                    discharged[lane] += 1
+
+    def _forget(self, i: int) -> None:
+        """Empty lane ``i``'s zone (its queue detector reads no vehicle on it)."""
+        pending = self._entries[self._group[i]]
+        for vehicle in self._in_zone[i]:
+            record = pending.get(vehicle)
+            if record is not None:
+                record[1].remove(i)
+                if not record[1]:
+                    del pending[vehicle]
+        self._in_zone[i].clear()
 
     def _sample_oracle(self) -> None:
         api = self._sim.api
         now = self._sim.time_s
         totals = self._totals
-        for i, lane in enumerate(self.lanes):
-            entered = self._entered[lane]
-            ids = api.lane.getLastStepVehicleIDs(lane)
-            present = set(ids)
-            halting, lost = 0, 0.0
-            for vid in ids:
-                position = api.vehicle.getLanePosition(vid)
-                if vid not in entered and position >= self._advance_pos[lane]:
-                    entered[vid] = now
-                    totals[3][i] += 1
-                    self._last_arrival_s[i] = now
-                speed = api.vehicle.getSpeed(vid)
-                halting += speed < HALTING_SPEED_M_S
-                if position >= self._queue_zone_start[lane]:  # on the queue detector
-                    lost += max(0.0, 1.0 - speed / api.vehicle.getAllowedSpeed(vid))
-            for vid in [v for v in entered if v not in present]:
-                totals[0][i] += now - entered.pop(vid)
-                totals[1][i] += 1
-                totals[2][i] += 1
+        for i, placement in enumerate(self.placements):
+            seen, zone = self._seen[i], self._in_zone[i]
+            halting, lost, present = 0, 0.0, set()
+            for lane, zone_start, queue_start in self._oracle_lanes[i]:
+                at_stop_bar = lane == placement.lane
+                for vid in api.lane.getLastStepVehicleIDs(lane):
+                    position = api.vehicle.getLanePosition(vid)
+                    if position >= zone_start:
+                        present.add(vid)
+                        if vid not in seen:
+                            totals[3][i] += 1
+                            self._last_arrival_s[i] = now
+                            zone[vid] = now
+                        seen[vid] = (now, at_stop_bar)
+                    if at_stop_bar or position >= queue_start:  # the whole lane's queue, beyond the zone too
+                        speed = api.vehicle.getSpeed(vid)
+                        halting += speed < HALTING_SPEED_M_S
+                        if position >= queue_start:  # on the queue detector
+                            lost += max(0.0, 1.0 - speed / api.vehicle.getAllowedSpeed(vid))
+            for vid in [v for v in seen if v not in present]:
+                last_s, at_stop_bar = seen[vid]
+                if at_stop_bar:  # it left the lane over the stop bar
+                    totals[0][i] += now - zone.pop(vid)
+                    totals[1][i] += 1
+                    totals[2][i] += 1
+                    del seen[vid]
+                elif now - last_s >= STALE_ORACLE_S:  # it left the approach upstream
+                    del zone[vid], seen[vid]
             self._halting[i] = halting
             totals[4][i] += halting
             totals[5][i] += lost
-            self._in_zone[i] = deque(entered.values())
 
     def current_queue(self, lanes: Sequence[str]) -> np.ndarray:
         """The queue on ``lanes`` (any signal's) at the last sampled second."""
@@ -350,34 +508,37 @@ class SensorBank:
         return np.array([len(zone) for zone in self._in_zone[self.slices[tls_id]]], dtype=float)
 
     def _presence(self, lanes: slice) -> np.ndarray:
-        api = self._sim.api
         if self.mode == "oracle":
-            counts = []
-            for lane in self.lanes[lanes]:
-                start = self._advance_pos[lane] + self.layout.advance_m - self.layout.presence_m
-                ids = api.lane.getLastStepVehicleIDs(lane)
-                counts.append(sum(api.vehicle.getLanePosition(v) >= start for v in ids))
-            return np.array(counts, dtype=float)
-        return np.array(
-            [api.lanearea.getLastStepVehicleNumber(f"pres_{lane}") for lane in self.lanes[lanes]], dtype=float
-        )
+            return np.array(
+                [self._vehicles_within(p, 0.0, p.presence_m) for p in self.placements[lanes]], dtype=float
+            )
+        count = self._sim.api.lanearea.getLastStepVehicleNumber
+        return np.array([count(f"pres_{lane}") for lane in self.lanes[lanes]], dtype=float)
 
     def _cells(self, lanes: slice) -> np.ndarray:
-        api = self._sim.api
         if self.mode == "oracle":  # each vehicle in the zone its front is on
-            cell_m = self.layout.advance_m / CELLS
-            counts = np.zeros((len(self.lanes[lanes]), CELLS))
-            for row, lane in enumerate(self.lanes[lanes]):
-                end = self._advance_pos[lane] + self.layout.advance_m
-                for v in api.lane.getLastStepVehicleIDs(lane):
-                    k = int((end - api.vehicle.getLanePosition(v)) // cell_m)
-                    if 0 <= k < CELLS:
-                        counts[row, k] += 1
-            return counts
-        count = api.lanearea.getLastStepVehicleNumber
+            return np.array(
+                [[self._vehicles_within(p, k * p.advance_m / CELLS, (k + 1) * p.advance_m / CELLS, front=True)
+                  for k in range(CELLS)] for p in self.placements[lanes]],
+                dtype=float,
+            )  # fmt: skip
+        count = self._sim.api.lanearea.getLastStepVehicleNumber
         return np.array(
             [[count(f"cell{k}_{lane}") for k in range(CELLS)] for lane in self.lanes[lanes]], dtype=float
         )
+
+    def _vehicles_within(
+        self, placement: LanePlacement, near_m: float, far_m: float, front: bool = False
+    ) -> int:
+        """Ground truth: vehicles from ``far_m`` to ``near_m`` upstream of the stop bar (by their front
+        with ``front``, else any part of them past ``far_m``'s point)."""
+        api = self._sim.api
+        count = 0
+        for lane, start, end in placement.stretch(near_m, far_m):
+            for vid in api.lane.getLastStepVehicleIDs(lane):
+                position = api.vehicle.getLanePosition(vid)
+                count += start <= position < end if front else position >= start
+        return count
 
     def take(self, tls_id: str, time_s: int) -> LaneReadings:
         """Readings of ``tls_id``'s lanes since its previous ``take``; starts its next interval."""
@@ -389,9 +550,11 @@ class SensorBank:
         queue = np.array(self._halting[lanes], dtype=float)
         presence = self._presence(lanes) if self.presence else None
         waiting = self._in_zone[lanes]
-        waited_s = np.array([sum(time_s - entry for entry in zone) for zone in waiting], dtype=float)
+        waited_s = np.array([sum(time_s - entry for entry in zone.values()) for zone in waiting], dtype=float)
         in_zone = self.current_in_zone(tls_id)
-        oldest_wait = np.array([time_s - zone[0] if zone else 0.0 for zone in waiting], dtype=float)
+        oldest_wait = np.array(
+            [time_s - next(iter(zone.values())) if zone else 0.0 for zone in waiting], dtype=float
+        )
         since_arrival = np.minimum(time_s - np.array(self._last_arrival_s[lanes], dtype=float), GAP_CAP_S)
         counted = crossed + in_zone
         travel_time = np.where(counted > 0, (tt_sum + waited_s) / np.maximum(counted, 1), 0.0)

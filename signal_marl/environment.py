@@ -22,7 +22,14 @@ from pettingzoo.utils.conversions import parallel_to_aec
 from signal_marl.demand import TRAIN, DemandSchedule, demand_names, load_volumes, resolve_demand, routes_xml
 from signal_marl.detectors import SENSOR_MODES, DetectorLayout, LaneReadings, SensorBank, write_detector_file
 from signal_marl.errors import ActionError, ConfigurationError, EnvStateError, SimulationError, closest_hint
-from signal_marl.network import build_network, lane_counts, networks_root, read_net, signal_topologies
+from signal_marl.network import (
+    build_network,
+    imported_folder,
+    lane_counts,
+    networks_root,
+    read_net,
+    signal_topologies,
+)
 from signal_marl.observation import (
     OBSERVATIONS,
     build_observation,
@@ -40,22 +47,36 @@ from signal_marl.signals import (
     SignalController,
     SumoProgramFollower,
     Timings,
+    check_plan_safety,
     write_actuated_programs,
 )
 from signal_marl.simulation import BACKENDS, Simulation
+from signal_marl.sumo_files import ROUTE_FILES_DEMAND, edge_volumes_veh_h
 
 NETWORKS = ("full", "training")
+
+
+def _check_whole_or_none(name: str, value: object, minimum: int) -> None:
+    if value is not None and (
+        isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < minimum
+    ):
+        raise ConfigurationError(f"{name} must be a whole number >= {minimum} or None, got {value!r}")
 
 
 @dataclass(frozen=True)
 class EnvConfig:
     """Overrides accepted by :func:`parallel_env` and :func:`env` (``None`` = the scenario's own)."""
 
-    demand: str = TRAIN
+    demand: str | None = None
     """``"train"`` (each direction U(135, 2400) veh/h, drawn per episode from the seed),
     ``"train-hours"`` (an hour of the volume table drawn per episode, each direction scaled by
     U(0.75, 1.25)), a period
-    (``"morning"``, ``"midday"``, ``"evening"``) or one hour of the volume table (``"1700"``)."""
+    (``"morning"``, ``"midday"``, ``"evening"``) or one hour of the volume table (``"1700"``);
+    ``"routes"`` for a scenario built from SUMO files (its route files over its time window).
+    ``None``: the scenario's default (``"train"``, or ``"routes"``)."""
+    duration_s: int | None = None
+    """End every episode after this many simulated seconds (``None``: the demand's whole length, one
+    hour per volume-table hour or the SUMO files' window), for short runs and API checks."""
     reward: str = "paper"
     observation: str = "paper"
     """``"paper"`` (the paper's state), ``"extended"`` (also presence and vehicles in the zone per
@@ -97,8 +118,9 @@ class EnvConfig:
     :attr:`SignalParallelEnv.queue_log` holds every second's."""
 
     def __post_init__(self) -> None:
-        if not isinstance(self.demand, str):
-            raise ConfigurationError(f"demand must be a string, got {self.demand!r}")
+        if self.demand is not None and not isinstance(self.demand, str):
+            raise ConfigurationError(f"demand must be a string or None, got {self.demand!r}")
+        _check_whole_or_none("duration_s", self.duration_s, 1)
         if self.reward not in reward_names():
             raise ConfigurationError(f"unknown reward {self.reward!r}; valid: {reward_names()}")
         if self.observation not in OBSERVATIONS:
@@ -120,7 +142,7 @@ class EnvConfig:
                 raise ConfigurationError(
                     f"train_range_veh_h must satisfy 0 <= low <= high, got {(low, high)}"
                 )
-            if self.demand != TRAIN:
+            if self.demand not in (None, TRAIN):
                 raise ConfigurationError(
                     f"train_range_veh_h sets the range of the {TRAIN!r} demand's draws; demand "
                     f"{self.demand!r} draws none: leave it out, or use demand={TRAIN!r}"
@@ -132,13 +154,7 @@ class EnvConfig:
             folder = getattr(self, name)
             if folder is not None and not isinstance(folder, str | os.PathLike):
                 raise ConfigurationError(f"{name} must be a folder path or None, got {folder!r}")
-        delay = self.max_insertion_delay_s
-        if delay is not None and (
-            isinstance(delay, bool) or not isinstance(delay, numbers.Integral) or delay < 0
-        ):
-            raise ConfigurationError(
-                f"max_insertion_delay_s must be a whole number >= 0 or None, got {delay!r}"
-            )
+        _check_whole_or_none("max_insertion_delay_s", self.max_insertion_delay_s, 0)
         if reads_presence(self.observation) and not self.presence_detector:
             raise ConfigurationError(
                 f"the {self.observation} observation reads the presence detector: it needs "
@@ -220,22 +236,37 @@ class SignalParallelEnv(ParallelEnv):
         self.render_mode = None
         self.timings = config.timings or scenario.timings
         layout = config.layout or scenario.layout
-        source_dir = networks_root() / scenario.network
-        sources = scenario.sources
-        if config.network == "training" and scenario.training_sources is not None:
-            sources = scenario.training_sources
-        self._net_file = build_network(source_dir, sources)
-        self._volumes = load_volumes(source_dir / scenario.volumes, [r.name for r in scenario.routes])
-        for period, hours in scenario.periods.items():
-            missing_hours = [h for h in hours if h not in self._volumes.rates]
-            if missing_hours:
+        files = scenario.files
+        self._demand = config.demand or scenario.default_demand
+        if files is not None:
+            self._net_file = files.net_file
+            self._volumes = None
+            if self._demand != ROUTE_FILES_DEMAND:
                 raise ConfigurationError(
-                    f"period {period!r} of {scenario.id} names hours {missing_hours} missing from "
-                    f"{scenario.volumes}"
+                    f"unknown demand {self._demand!r}; {scenario.id} runs its own route files: "
+                    f"valid: {[ROUTE_FILES_DEMAND]}"
                 )
-        valid_demand = demand_names(self._volumes, scenario.periods)
-        if config.demand not in valid_demand:
-            raise ConfigurationError(f"unknown demand {config.demand!r}; valid: {valid_demand}")
+            if config.train_range_veh_h is not None:
+                raise ConfigurationError(f"train_range_veh_h: {scenario.id} has no training sampler")
+            derived = imported_folder(files.net_file)
+        else:
+            source_dir = networks_root() / scenario.network
+            sources = scenario.sources
+            if config.network == "training" and scenario.training_sources is not None:
+                sources = scenario.training_sources
+            self._net_file = build_network(source_dir, sources)
+            derived = self._net_file.parent
+            self._volumes = load_volumes(source_dir / scenario.volumes, [r.name for r in scenario.routes])
+            for period, hours in scenario.periods.items():
+                missing_hours = [h for h in hours if h not in self._volumes.rates]
+                if missing_hours:
+                    raise ConfigurationError(
+                        f"period {period!r} of {scenario.id} names hours {missing_hours} missing from "
+                        f"{scenario.volumes}"
+                    )
+            valid_demand = demand_names(self._volumes, scenario.periods)
+            if self._demand not in valid_demand:
+                raise ConfigurationError(f"unknown demand {self._demand!r}; valid: {valid_demand}")
         net = read_net(self._net_file)
         topology = signal_topologies(net)
         self._lane_counts = lane_counts(net)
@@ -246,20 +277,23 @@ class SignalParallelEnv(ParallelEnv):
         controller_type = SumoProgramFollower if config.program == "sumo-actuated" else SignalController
         self._controllers: dict[str, SignalController] = {}
         for plan, topo in zip(scenario.plans, self._topologies, strict=True):
-            links = [(link.in_edge, link.out_edge) for link in topo.links]
-            self._controllers[plan.tls_id] = controller_type(plan, self.timings, links)
-            _check_no_conflicts(plan, topo, links)
+            links: list[tuple[str, str] | None] = [None] * topo.num_link_indices
+            for link in topo.links:
+                links[link.index] = links[link.index] or (link.in_edge, link.out_edge)
+            controller = controller_type(plan, self.timings, links)
+            check_plan_safety(controller, topo)
+            self._controllers[plan.tls_id] = controller
         cells = reads_cells(config.observation)  # declared only where read: SUMO updates each one every step
         self._sensors = SensorBank(self._topologies, layout, config.sensors, config.presence_detector, cells)
         self._detector_file = write_detector_file(
-            self._net_file.parent, self._topologies, layout, config.presence_detector, cells
+            derived, self._topologies, layout, config.presence_detector, cells
         )
-        self._additional_files = [self._detector_file]
+        self._additional_files = [*(files.additional_files if files else ()), self._detector_file]
         if config.program == "sumo-actuated":
             speed = min(s for t in self._topologies for s in t.lane_speed_m_s.values())
             self._additional_files.append(
                 write_actuated_programs(
-                    self._net_file.parent,
+                    derived,
                     list(self._controllers.values()),
                     detector_gap_s=layout.presence_m / speed,
                     max_gap_s=MAX_HEADWAY_S,
@@ -283,6 +317,7 @@ class SignalParallelEnv(ParallelEnv):
         self.agents: list[str] = []
         self._ready = self._failed = False
         self.schedule: DemandSchedule | None = None
+        self._file_volumes: list[dict[str, float]] | None = None
         self.sumo_seed: int | None = None
         """The seed SUMO was started with at the last reset (drawn from the env's seed)."""
 
@@ -304,11 +339,29 @@ class SignalParallelEnv(ParallelEnv):
         return self._detector_file
 
     @property
+    def duration_s(self) -> int:
+        """The episode's simulated length (set at ``reset``: the demand's, or ``duration_s``)."""
+        if self.schedule is None:
+            raise EnvStateError("call reset() first: the episode's length is set at reset")
+        return self._end_s
+
+    @property
     def route_file(self) -> Path:
-        """The episode's SUMO route file, in a temporary folder that ``close()`` removes."""
+        """The episode's SUMO route file, in a temporary folder that ``close()`` removes (a scenario
+        of SUMO files writes none: it simulates ``scenario.files.route_files``)."""
         if self._routes is None:
             raise EnvStateError("call reset() first: the routes are written at reset")
         return Path(self._routes.name) / "routes.rou.xml"
+
+    @property
+    def advance_m(self) -> dict[str, tuple[float, ...]]:
+        """Per agent and incoming lane (in observation order), how far upstream of the stop bar its
+        advance loop lies: the layout's distance, or less where the road begins closer (the loop is
+        then at the road's start)."""
+        return {
+            agent: tuple(float(d) for d in self._sensors.advance_m[self._sensors.slices[agent]])
+            for agent in self.possible_agents
+        }
 
     @property
     def sensor_lanes(self) -> dict[str, list[str]]:
@@ -317,15 +370,20 @@ class SignalParallelEnv(ParallelEnv):
 
     @property
     def phase_lanes(self) -> dict[str, tuple[tuple[int, ...], ...]]:
-        """Per agent and phase, the indices (into the agent's lanes) of the lanes that phase serves."""
+        """Per agent and phase, the indices (into the agent's lanes) of the lanes that phase serves: those
+        with a movement green (protected or permissive) in it."""
         result = {}
         for plan, topology in zip(self.scenario.plans, self._topologies, strict=True):
             lanes = list(topology.in_lanes)
+            states = self._controllers[plan.tls_id].green_states
             result[plan.tls_id] = tuple(
-                tuple(sorted({lanes.index(link.in_lane) for link in topology.links
-                              if (link.in_edge, link.out_edge) in phase.green}))
-                for phase in plan.phases
-            )  # fmt: skip
+                tuple(
+                    sorted(
+                        {lanes.index(link.in_lane) for link in topology.links if state[link.index] in "Gg"}
+                    )
+                )
+                for state in states
+            )
         return result
 
     @property
@@ -352,29 +410,38 @@ class SignalParallelEnv(ParallelEnv):
             self._rng = np.random.default_rng(int(seed))
         elif self._rng is None:
             self._rng = np.random.default_rng()
-        scenario = self.scenario
-        self.schedule = resolve_demand(
-            self.config.demand, self._volumes, scenario.periods, [r.name for r in scenario.routes],
-            self._rng, self.config.train_range_veh_h or scenario.train_range_veh_h,
-        )  # fmt: skip
+        scenario, files = self.scenario, self.scenario.files
+        if files is None:
+            self.schedule = resolve_demand(
+                self._demand, self._volumes, scenario.periods, [r.name for r in scenario.routes],
+                self._rng, self.config.train_range_veh_h or scenario.train_range_veh_h,
+            )  # fmt: skip
+            demand_s = self.schedule.duration_s
+        else:
+            self.schedule = DemandSchedule(ROUTE_FILES_DEMAND, ())
+            demand_s = files.duration_s
         self.sumo_seed = sumo_seed = int(self._rng.integers(0, 2**31 - 1))
         if self._routes is None:
             self._routes = tempfile.TemporaryDirectory(
                 prefix="signal_marl-routes-", dir=self.config.temporary_dir, ignore_cleanup_errors=True
             )
-        route_file = self.route_file
-        route_file.write_text(routes_xml(self.schedule, scenario.routes, self._lane_counts))
+        if files is None:
+            route_files = [self.route_file]
+            self.route_file.write_text(routes_xml(self.schedule, scenario.routes, self._lane_counts))
+        else:
+            route_files = list(files.route_files)
         self._ready = self._failed = False
         self._sim.start(
-            self._net_file, route_file, self._additional_files, sumo_seed,
+            self._net_file, route_files, self._additional_files, sumo_seed,
             self.config.output_dir, self.config.max_insertion_delay_s, self.config.temporary_dir,
+            begin_s=files.begin_s if files else 0, extra_args=files.sumo_args() if files else (),
         )  # fmt: skip
         self._sensors.reset(self._sim)
         self._queue_log = []
         for controller in self._controllers.values():
             controller.reset(0)
         self._previous: dict[str, LaneReadings | None] = dict.fromkeys(self.possible_agents)
-        self._end_s = self.schedule.duration_s
+        self._end_s = min(demand_s, self.config.duration_s or demand_s)
         self.agents = list(self.possible_agents)
         self._advance_to(self._next_decision_s())
         observations, _, infos = self._observe()
@@ -431,16 +498,28 @@ class SignalParallelEnv(ParallelEnv):
         """Per agent, the current episode's demand per hour block and incoming lane (veh/h)."""
         if self.schedule is None:
             raise EnvStateError("call reset() first: the demand is drawn at reset")
+        files = self.scenario.files
+        if files is None:
+            blocks = [
+                {
+                    edge: sum(block[r.name] for r in self.scenario.routes if edge in r.edges)
+                    for edge in self._lane_counts
+                }
+                for block in self.schedule.blocks
+            ]
+        else:
+            if self._file_volumes is None:
+                self._file_volumes = edge_volumes_veh_h(files.route_files, files.begin_s, files.end_s)
+            blocks = self._file_volumes
         result = {}
         for agent in self.possible_agents:
             edges = [lane.rsplit("_", 1)[0] for lane in self._sensor_lanes(agent)]
-            volumes = np.zeros((len(self.schedule.blocks), len(edges)))
-            for h, block in enumerate(self.schedule.blocks):
-                for route in self.scenario.routes:
-                    for i, edge in enumerate(edges):
-                        if edge in route.edges:
-                            volumes[h, i] += block[route.name]
-            result[agent] = volumes
+            result[agent] = np.array(
+                [
+                    [block.get(edge, 0.0) / self._lane_counts.get(edge, 1) for edge in edges]
+                    for block in blocks
+                ]
+            ).reshape(len(blocks), len(edges))
         return result
 
     # -- measurement (ground truth for evaluation; agents never see it) ---------------------------
@@ -594,24 +673,13 @@ class SignalParallelEnv(ParallelEnv):
         return self._sensors.lanes[self._sensors.slices[agent]]
 
 
-def _check_no_conflicts(plan, topology, links) -> None:
-    for phase in plan.phases:
-        movements = set(phase.green)
-        green = {i for i, m in enumerate(links) if m in movements}
-        clashes = [(a, b) for a, b in topology.conflicts if a in green and b in green]
-        if clashes:
-            named = [(links[a], links[b]) for a, b in clashes]
-            raise ConfigurationError(
-                f"phase {phase.name!r} of signal {plan.tls_id!r} gives green to conflicting movements {named}"
-            )
-
-
-def parallel_env(scenario_id: str, **overrides: Any) -> SignalParallelEnv:
-    """The PettingZoo ``ParallelEnv`` of a registered scenario, with :class:`EnvConfig` overrides."""
+def parallel_env(scenario_id: str | os.PathLike, **overrides: Any) -> SignalParallelEnv:
+    """The PettingZoo ``ParallelEnv`` of a registered scenario, or of the ``.sumocfg`` at a path, with
+    :class:`EnvConfig` overrides."""
     scenario = spec(scenario_id)
     return SignalParallelEnv(scenario, EnvConfig.from_overrides(overrides))
 
 
-def env(scenario_id: str, **overrides: Any):
+def env(scenario_id: str | os.PathLike, **overrides: Any):
     """The AEC form of :func:`parallel_env` (agents act in turn; the step runs once all have acted)."""
     return parallel_to_aec(parallel_env(scenario_id, **overrides))

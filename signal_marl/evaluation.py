@@ -219,7 +219,7 @@ def controller_context(env, seed: int | None = None) -> ControllerContext:
         lane_travel_s=env.lane_travel_s,
         seed=seed,
         phase_groups=env.phase_groups,
-        duration_s=float(env.schedule.duration_s),
+        duration_s=float(env.duration_s),
         backend=env.config.backend,
     )
 

@@ -11,7 +11,7 @@ import hashlib
 import os
 import subprocess
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from importlib import metadata
 from pathlib import Path
 from typing import Any
@@ -82,6 +82,19 @@ def build_network(source_dir: Path, sources: Sequence[str]) -> Path:
     return net_file
 
 
+APPROACH_REACH_M = 1000.0
+"""How far upstream of a stop bar :func:`signal_topologies` follows an approach's lanes."""
+
+
+def imported_folder(net_file: Path) -> Path:
+    """The cache folder for what is derived from a ready ``.net.xml`` (its detector files), keyed by
+    the network's bytes."""
+    digest = hashlib.sha256(Path(net_file).read_bytes()).hexdigest()[:16]
+    folder = cache_dir() / "imported" / f"{Path(net_file).name.removesuffix('.net.xml')}-{digest}"
+    folder.mkdir(parents=True, exist_ok=True)
+    return folder
+
+
 @dataclass(frozen=True)
 class Link:
     """One signal-controlled connection: its SUMO link index and the lanes it joins."""
@@ -95,14 +108,21 @@ class Link:
 
 @dataclass(frozen=True)
 class SignalTopology:
-    """The static layout of one signalised node, read from the built network."""
+    """The static layout of one signal (one or several joined nodes), read from the built network."""
 
     tls_id: str
     links: tuple[Link, ...]
     conflicts: frozenset[tuple[int, int]]
-    """Pairs of link indices (low, high) that must never be green together."""
+    """Pairs of link indices (low, high) whose movements cross or merge (SUMO's foes)."""
     lane_length_m: Mapping[str, float]
     lane_speed_m_s: Mapping[str, float]
+    yields: frozenset[tuple[int, int]] = frozenset()
+    """Pairs ``(a, b)`` of conflicting link indices where ``a`` yields to ``b`` when both are green
+    (SUMO's response matrix: ``a``'s request is answered by ``b``)."""
+    approaches: Mapping[str, tuple[str, ...]] = field(default_factory=dict)
+    """Per incoming lane, the lanes from its stop bar upstream that every vehicle on them drives on
+    to one of this signal's stop bars (the lane itself first; up to :data:`APPROACH_REACH_M`, or to
+    where the road begins, merges or leaves the approach). ``lane_length_m`` has each of them."""
 
     @property
     def in_lanes(self) -> tuple[str, ...]:
@@ -112,12 +132,21 @@ class SignalTopology:
     def out_lanes(self) -> tuple[str, ...]:
         return tuple(dict.fromkeys(link.out_lane for link in self.links))
 
+    @property
+    def num_link_indices(self) -> int:
+        """Length of the signal's SUMO link-state string."""
+        return max(link.index for link in self.links) + 1
+
+    def approach_length_m(self, lane: str) -> float:
+        """The length of ``lane``'s approach: how far upstream of its stop bar detectors can go."""
+        return sum(self.lane_length_m[member] for member in self.approaches.get(lane, (lane,)))
+
 
 def read_net(net_file: Path) -> Any:
     """``net_file`` parsed by sumolib (without internal lanes): read once, query with the functions below."""
     import sumolib
 
-    return sumolib.net.readNet(str(net_file), withInternal=False)
+    return sumolib.net.readNet(str(net_file), withInternal=False, withPrograms=True)
 
 
 def read_topology(net_file: Path) -> dict[str, SignalTopology]:
@@ -138,22 +167,79 @@ def signal_topologies(net: Any) -> dict[str, SignalTopology]:
             node = in_lane.getEdge().getToNode()
             connection = next(c for c in in_lane.getOutgoing() if c.getToLane() is out_lane)
             junction_index[index] = (node, node.getLinkIndex(connection))
-        conflicts = set()
+        if not links:
+            continue
+        conflicts, yields = set(), set()
         for a, (node_a, ja) in junction_index.items():
             for b, (node_b, jb) in junction_index.items():
-                if a < b and node_a is node_b and (node_a.areFoes(ja, jb) or node_a.areFoes(jb, ja)):
+                if a == b or node_a is not node_b or ja < 0 or jb < 0:
+                    continue
+                if a < b and (node_a.areFoes(ja, jb) or node_a.areFoes(jb, ja)):
                     conflicts.add((a, b))
-        lanes = {lane for link in links for lane in (link.in_lane, link.out_lane)}
+                if _responds(node_a, ja, jb):
+                    yields.add((a, b))
+        approaches = _approaches(net, [link.in_lane for link in links])
+        lanes = {link.out_lane for link in links} | {lane for chain in approaches.values() for lane in chain}
         result[tls.getID()] = SignalTopology(
             tls.getID(),
             tuple(links),
             frozenset(conflicts),
             {lane: net.getLane(lane).getLength() for lane in sorted(lanes)},
             {lane: net.getLane(lane).getSpeed() for lane in sorted(lanes)},
+            frozenset(yields),
+            approaches,
         )
     return result
+
+
+def _responds(node: Any, request: int, other: int) -> bool:
+    """Whether link ``request`` of ``node`` yields to link ``other`` (SUMO's ``<request response>``)."""
+    response = node._prohibits.get(request, "")  # sumolib keeps the response strings by request index
+    return 0 <= other < len(response) and response[len(response) - other - 1] == "1"
+
+
+def _approaches(net: Any, in_lanes: Sequence[str]) -> dict[str, tuple[str, ...]]:
+    """Each incoming lane's approach (see :attr:`SignalTopology.approaches`): a lane's one upstream
+    lane is added while its connection is no signal's and every lane it feeds is on the approach."""
+    chains = {lane: [net.getLane(lane)] for lane in dict.fromkeys(in_lanes)}
+    members = {lane for lane in chains}
+    growing = True
+    while growing:
+        growing = False
+        for chain in chains.values():
+            if sum(lane.getLength() for lane in chain) >= APPROACH_REACH_M:
+                continue
+            upstream = chain[-1].getIncomingConnections()
+            if len(upstream) != 1 or upstream[0].getTLSID():
+                continue
+            before = upstream[0].getFromLane()
+            fed = {c.getToLane().getID() for c in before.getOutgoing()}
+            if before in chain or not fed <= members:
+                continue
+            chain.append(before)
+            members.add(before.getID())
+            growing = True
+    return {lane: tuple(member.getID() for member in chain) for lane, chain in chains.items()}
 
 
 def lane_counts(net: Any) -> dict[str, int]:
     """Lanes of every (non-internal) edge of a parsed network (:func:`read_net`)."""
     return {edge.getID(): edge.getLaneNumber() for edge in net.getEdges()}
+
+
+def program_green_states(net: Any) -> dict[str, tuple[tuple[int, str], ...]]:
+    """Per traffic light, the green phases of its first program in the network: each phase's index in
+    that program and its SUMO link-state string. A green phase shows some green (``G`` or ``g``) and
+    no yellow; a state that repeats is kept once."""
+    result = {}
+    for tls in net.getTrafficLights():
+        programs = list(tls.getPrograms().values())
+        if not programs:
+            continue
+        greens: dict[str, int] = {}
+        for index, phase in enumerate(programs[0].getPhases()):
+            state = phase.state
+            if any(c in state for c in "Gg") and not any(c in state for c in "yYu"):
+                greens.setdefault(state, index)
+        result[tls.getID()] = tuple((index, state) for state, index in greens.items())
+    return result

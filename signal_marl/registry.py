@@ -6,15 +6,19 @@ detector layout, timings and demand. Bump the ``-vN`` suffix whenever any of it 
 
 from __future__ import annotations
 
+import os
 import re
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from pathlib import Path
 from types import MappingProxyType
+from typing import Any
 
 from signal_marl.demand import Route
 from signal_marl.detectors import DetectorLayout
 from signal_marl.errors import ConfigurationError, UnknownScenarioError, closest_hint
 from signal_marl.signals import SignalPlan, Timings
+from signal_marl.sumo_files import ROUTE_FILES_DEMAND, SumoFiles
 
 _ID = re.compile(r"^[a-z0-9][a-z0-9-]*-v\d+$")
 
@@ -25,14 +29,19 @@ PAPER_PERIODS: Mapping[str, tuple[str, ...]] = MappingProxyType(
 
 @dataclass(frozen=True)
 class Scenario:
-    """A registered scenario; ``network`` is a folder of ``networks/`` holding the sources."""
+    """A registered scenario: a network with its signal plans, detectors, timings and demand.
+
+    A built-in scenario names a folder of ``networks/`` (``network``) holding plain XML ``sources``
+    and an hourly volume table over named ``routes``. One built from SUMO files (``files``, see
+    :meth:`from_sumo`) simulates a ready ``.net.xml`` with its own route files over its own time
+    window, its one demand :data:`~signal_marl.sumo_files.ROUTE_FILES_DEMAND`."""
 
     id: str
     description: str
-    network: str
-    sources: tuple[str, ...]
-    plans: tuple[SignalPlan, ...]
-    routes: tuple[Route, ...]
+    network: str = ""
+    sources: tuple[str, ...] = ()
+    plans: tuple[SignalPlan, ...] = ()
+    routes: tuple[Route, ...] = ()
     volumes: str = "volumes.csv"
     periods: Mapping[str, tuple[str, ...]] = field(default_factory=lambda: PAPER_PERIODS)
     timings: Timings = field(default_factory=Timings)
@@ -42,9 +51,11 @@ class Scenario:
     """Sources of a cheaper network for training (``network="training"``): the same signals, lanes
     and detectors with shorter approaches, so SUMO simulates fewer vehicles the sensors cannot see.
     ``None``: training uses ``sources``."""
+    files: SumoFiles | None = None
+    """The SUMO files of a scenario built from them (:meth:`from_sumo`); ``None`` for a built-in one."""
 
     def __post_init__(self) -> None:
-        if not isinstance(self.id, str) or not _ID.fullmatch(self.id):
+        if not isinstance(self.id, str) or not (_ID.fullmatch(self.id) or self.files is not None):
             raise ConfigurationError(
                 f"scenario id {self.id!r} must be lower-case words joined by '-' ending in a "
                 "version, like 'douglas-70th-v0'"
@@ -52,6 +63,14 @@ class Scenario:
         ids = [plan.tls_id for plan in self.plans]
         if not ids or len(set(ids)) != len(ids):
             raise ConfigurationError(f"scenario {self.id!r} needs distinct signal plans, got {ids}")
+        if self.files is not None:
+            object.__setattr__(self, "periods", MappingProxyType({ROUTE_FILES_DEMAND: ()}))
+            return
+        if not self.network or not self.sources or not self.routes:
+            raise ConfigurationError(
+                f"scenario {self.id!r} needs a network folder, its sources and routes, or SUMO files "
+                "(Scenario.from_sumo)"
+            )
         for name, hours in self.periods.items():
             if not hours or any(not isinstance(h, str) for h in hours):
                 raise ConfigurationError(f"period {name!r} of {self.id!r} must list hours like '0700'")
@@ -59,28 +78,73 @@ class Scenario:
         if not 0 <= low <= high:
             raise ConfigurationError(f"train_range_veh_h must satisfy 0 <= low <= high, got {(low, high)}")
 
+    @property
+    def default_demand(self) -> str:
+        """The demand an environment runs when none is given: the training sampler of a built-in
+        scenario, the route files of one built from SUMO files."""
+        return ROUTE_FILES_DEMAND if self.files is not None else "train"
+
+    @classmethod
+    def from_sumo(cls, sumocfg: str | Path | None = None, **kwargs: Any) -> Scenario:
+        """A scenario from SUMO files: a ``.sumocfg``, or ``net_file=`` and ``route_files=``; see
+        :func:`signal_marl.imported.scenario_from_sumo` for every argument. Register it to use it by id."""
+        from signal_marl.imported import scenario_from_sumo  # reads the network: a later stage
+
+        return scenario_from_sumo(sumocfg, **kwargs)
+
 
 _REGISTRY: dict[str, Scenario] = {}
 
 
-def register(scenario: Scenario) -> None:
-    """Add a scenario; an id can be registered once."""
+_FROM_FILES: dict[tuple[str, int, int], Scenario] = {}
+"""Scenarios built from a ``.sumocfg`` path by :func:`spec`, by path, size and modification time."""
+
+
+def register(scenario: Scenario, replace: bool = False) -> None:
+    """Add a scenario; an id can be registered once, unless ``replace`` (a notebook's second run)."""
     if not isinstance(scenario, Scenario):
         raise ConfigurationError(f"register() takes a Scenario, got {scenario!r}")
-    if scenario.id in _REGISTRY:
-        raise ConfigurationError(f"scenario {scenario.id!r} is already registered")
+    if not _ID.fullmatch(scenario.id):
+        raise ConfigurationError(
+            f"scenario id {scenario.id!r} must be lower-case words joined by '-' ending in a "
+            "version, like 'my-junction-v0'"
+        )
+    if scenario.id in _REGISTRY and not replace:
+        raise ConfigurationError(
+            f"scenario {scenario.id!r} is already registered (register(..., replace=True) replaces it)"
+        )
     _REGISTRY[scenario.id] = scenario
+
+
+def unregister(scenario_id: str) -> None:
+    """Remove a registered scenario."""
+    if scenario_id not in _REGISTRY:
+        raise UnknownScenarioError(f"no scenario {scenario_id!r} is registered")
+    del _REGISTRY[scenario_id]
+
+
+def is_sumo_config(name: object) -> bool:
+    """Whether ``name`` is a path to a ``.sumocfg`` (which :func:`spec` accepts beside ids)."""
+    return isinstance(name, str | os.PathLike) and str(name).endswith(".sumocfg")
 
 
 def registered_ids() -> list[str]:
     return sorted(_REGISTRY)
 
 
-def spec(scenario_id: str) -> Scenario:
-    """The scenario registered as ``scenario_id``; an unknown id names the closest one."""
+def spec(scenario_id: str | os.PathLike) -> Scenario:
+    """The scenario registered as ``scenario_id``, or the one a ``.sumocfg`` at that path describes
+    (:meth:`Scenario.from_sumo`, built once per file version); an unknown id names the closest one."""
+    if is_sumo_config(scenario_id):
+        path = Path(scenario_id).expanduser().resolve()
+        stat = path.stat() if path.is_file() else None
+        key = (str(path), stat.st_size if stat else -1, stat.st_mtime_ns if stat else -1)
+        if key not in _FROM_FILES:
+            _FROM_FILES[key] = Scenario.from_sumo(path, id=str(scenario_id))
+        return _FROM_FILES[key]
     try:
         return _REGISTRY[scenario_id]
-    except KeyError:
+    except (KeyError, TypeError):
         pass
     hint = closest_hint(scenario_id, registered_ids(), cutoff=0.0)
     raise UnknownScenarioError(

@@ -19,6 +19,7 @@ import numpy as np
 
 from signal_marl.cache import write_by_content
 from signal_marl.errors import ConfigurationError
+from signal_marl.network import SignalTopology
 
 KEEP = 0
 CHANGE = 1
@@ -81,23 +82,64 @@ class Timings:
         return self.yellow_s + self.all_red_s + self.min_green_s
 
 
+GREEN_STATES = "Ggs"
+"""SUMO's link states that let vehicles pass: ``G`` protected (priority), ``g`` permissive (yielding),
+``s`` stop then go (a right turn on red, say: the vehicle stops at the line, then yields)."""
+
+
 @dataclass(frozen=True)
 class Phase:
     """A signal phase: a name (``"2+6"``), the movements that get green together, and the direction
-    group its movements belong to (``"WE"``), used to report queues and greens by direction."""
+    group its movements belong to (``"WE"``), used to report queues and greens by direction.
+
+    ``green`` movements are protected (SUMO's ``G``); ``permissive`` ones are green but yield to every
+    conflicting movement SUMO's junction gives the right of way (``g``: a left turn across oncoming
+    traffic, say). Instead of movements, ``state`` may give the phase as a SUMO link-state string over
+    the signal's links (``"GGgrr..."``), as a network's own program does."""
 
     name: str
-    green: tuple[Movement, ...]
+    green: tuple[Movement, ...] = ()
     group: str = ""
+    permissive: tuple[Movement, ...] = ()
+    state: str = ""
 
     def __post_init__(self) -> None:
-        if not self.green:
+        if self.state:
+            if self.green or self.permissive:
+                raise ConfigurationError(
+                    f"phase {self.name!r} gives a state and movements: give one or the other"
+                )
+            odd = sorted(set(self.state) - set(GREEN_STATES + "r"))
+            if odd:
+                raise ConfigurationError(
+                    f"phase {self.name!r} has link states {odd} in {self.state!r}; a green phase shows "
+                    "only G (protected), g (permissive), s (stop, then yield) and r"
+                )
+            if not set(self.state) & set(GREEN_STATES):
+                raise ConfigurationError(f"phase {self.name!r} has no green movement")
+            return
+        if not self.green and not self.permissive:
             raise ConfigurationError(f"phase {self.name!r} has no green movement")
+        both = sorted(set(self.green) & set(self.permissive))
+        if both:
+            raise ConfigurationError(f"phase {self.name!r} lists {both} as protected and as permissive")
+
+    def link_states(self, links: Sequence[Movement | None]) -> str:
+        """The phase's SUMO link-state string for a signal whose link ``i`` serves ``links[i]``."""
+        if self.state:
+            if len(self.state) != len(links):
+                raise ConfigurationError(
+                    f"phase {self.name!r} has {len(self.state)} link states; the signal has "
+                    f"{len(links)} links"
+                )
+            return self.state
+        green, permissive = set(self.green), set(self.permissive)
+        return "".join("G" if m in green else "g" if m in permissive else "r" for m in links)
 
 
 @dataclass(frozen=True)
 class SignalPlan:
-    """The phase sequence of one signalised node; a change moves to the next phase, cyclically."""
+    """The phases of one signal; a change moves to the next phase, cyclically."""
 
     tls_id: str
     phases: tuple[Phase, ...]
@@ -115,6 +157,18 @@ class SignalPlan:
     def groups(self) -> tuple[str, ...]:
         """The direction group of each phase (its name when it has none)."""
         return tuple(p.group or p.name for p in self.phases)
+
+    @classmethod
+    def from_program(cls, tls_id: str, green_states: Sequence[tuple[int, str]]) -> SignalPlan:
+        """The plan of a network's own program: its green phases (``(index, state)`` pairs, see
+        :func:`signal_marl.network.program_green_states`), each named by its index there."""
+        if len(green_states) < 2:
+            raise ConfigurationError(
+                f"signal {tls_id!r}: its program has {len(green_states)} green phase(s) "
+                f"{[state for _, state in green_states]}; an agent needs at least two to choose between "
+                "(leave the signal to its own program: pass signals= without it)"
+            )
+        return cls(tls_id, tuple(Phase(str(index), state=state) for index, state in green_states))
 
 
 PROGRAMS = ("agent", "sumo-actuated")
@@ -136,42 +190,62 @@ class SignalWriter(Protocol):
 
 
 class SignalController:
-    """Runs one node's phase plan and writes its signal state; pure bookkeeping apart from ``writer``.
+    """Runs one signal's phase plan and writes its signal state; pure bookkeeping apart from ``writer``.
 
-    ``links`` gives, per SUMO link index of the node, the movement it serves.
+    ``links`` gives, per SUMO link index of the signal, the movement it serves (``None`` for an index
+    no connection uses).
     """
 
     can_change = True
     """Whether the agent's *change* action has any effect."""
 
-    def __init__(self, plan: SignalPlan, timings: Timings, links: Sequence[Movement]) -> None:
+    def __init__(self, plan: SignalPlan, timings: Timings, links: Sequence[Movement | None]) -> None:
         self.plan = plan
         self.timings = timings
         self.links = tuple(links)
-        known = set(links)
+        known = {m for m in links if m is not None}
         for phase in plan.phases:
-            missing = [m for m in phase.green if m not in known]
+            missing = [m for m in (*phase.green, *phase.permissive) if m not in known]
             if missing:
                 raise ConfigurationError(
                     f"phase {phase.name!r} of signal {plan.tls_id!r} names movements the network "
                     f"does not have: {missing}; the node's movements are {sorted(known)}"
                 )
-        never = sorted(known.difference(*(phase.green for phase in plan.phases)))
+        self._green_states = [phase.link_states(self.links) for phase in plan.phases]
+        never = sorted(
+            {m for i, m in enumerate(self.links)
+             if m is not None and all(s[i] not in GREEN_STATES for s in self._green_states)}
+        )  # fmt: skip
         if never:
             raise ConfigurationError(
                 f"signal {plan.tls_id!r}'s plan never gives green to {never}: their vehicles would wait "
                 "for good; add them to a phase"
             )
-        greens = [frozenset(phase.green) for phase in plan.phases]
-        self._green_states = [_state(links, g, set()) for g in greens]
-        n = len(greens)
-        self._yellow_states = [_state(links, greens[i] & greens[(i + 1) % n], greens[i]) for i in range(n)]
-        self._red_states = [_state(links, greens[i] & greens[(i + 1) % n], set()) for i in range(n)]
+        self._transitions: dict[tuple[int, int], tuple[str, str]] = {}
         self.reset(0)
 
     @property
     def num_phases(self) -> int:
         return len(self.plan.phases)
+
+    @property
+    def green_states(self) -> tuple[str, ...]:
+        """Each phase's SUMO link-state string."""
+        return tuple(self._green_states)
+
+    def transition_states(self, current: int, following: int) -> tuple[str, str]:
+        """The yellow and the all-red states shown between two phases' greens: a link green in both
+        keeps its current state; a link that loses its green shows yellow, then red."""
+        key = (current, following)
+        if key not in self._transitions:
+            now, then = self._green_states[current], self._green_states[following]
+            kept = [
+                a if a in GREEN_STATES and b in GREEN_STATES else None for a, b in zip(now, then, strict=True)
+            ]
+            yellow = "".join(k or ("y" if a in GREEN_STATES else "r") for k, a in zip(kept, now, strict=True))
+            red = "".join(k or "r" for k in kept)
+            self._transitions[key] = (yellow, red)
+        return self._transitions[key]
 
     def reset(self, time_s: int) -> None:
         """Start phase 0's green at ``time_s``; the first decision follows its minimum green."""
@@ -209,11 +283,12 @@ class SignalController:
             current = self.phase
             self.greens.append((current, self.green_start_s, time_s))
             self.phase = (current + 1) % self.num_phases
+            yellow, red = self.transition_states(current, self.phase)
             self.green_start_s = time_s + t.yellow_s + t.all_red_s
             self.counter = 0
-            self._pending = [(time_s, self._yellow_states[current])]
+            self._pending = [(time_s, yellow)]
             if t.all_red_s:
-                self._pending.append((time_s + t.yellow_s, self._red_states[current]))
+                self._pending.append((time_s + t.yellow_s, red))
             self._pending.append((self.green_start_s, self._green_states[self.phase]))
             self.next_decision_s = self.green_start_s + t.min_green_s
         else:
@@ -231,9 +306,41 @@ class SignalController:
             writer.set_signal_state(self.plan.tls_id, self._pending.pop(0)[1])
 
 
-def _state(links: Sequence[Movement], green: set | frozenset, yellow: set | frozenset) -> str:
-    """SUMO link-state string: 'G' for ``green`` movements, 'y' for ``yellow`` ones, 'r' otherwise."""
-    return "".join("G" if m in green else "y" if m in yellow else "r" for m in links)
+def unsafe_greens(topology: SignalTopology, state: str) -> tuple[int, int, str] | None:
+    """The first pair of links that a SUMO link-state string gives green unsafely, with the reason, or
+    ``None``. Two conflicting movements (SUMO's foes) may be green together only where one yields by
+    SUMO's junction logic: a permissive ``g`` one that its response matrix makes yield to the other, or
+    a ``s`` one, which stops and yields to every foe. Two protected (``G``) foes are never green
+    together, except two lanes of one road merging into one lane beyond the junction (a lane drop,
+    which SUMO's merging resolves like any other merge)."""
+    by_index = {link.index: link for link in topology.links}
+    for a, b in sorted(topology.conflicts):
+        sa, sb = state[a], state[b]
+        if sa not in GREEN_STATES or sb not in GREEN_STATES:
+            continue
+        if sa == sb == "G":
+            la, lb = by_index[a], by_index[b]
+            if la.in_edge == lb.in_edge and la.out_lane == lb.out_lane:
+                continue
+            return a, b, "gives protected green (G) to conflicting movements"
+        if any(s == "s" or (s == "g" and (x, y) in topology.yields) for s, x, y in ((sa, a, b), (sb, b, a))):
+            continue
+        return a, b, "gives green to conflicting movements, and the permissive one does not yield"
+    return None
+
+
+def check_plan_safety(controller: SignalController, topology: SignalTopology) -> None:
+    """Refuse a plan any of whose phases gives green unsafely (see :func:`unsafe_greens`)."""
+    plan, links = controller.plan, controller.links
+    for phase, state in zip(plan.phases, controller.green_states, strict=True):
+        unsafe = unsafe_greens(topology, state)
+        if unsafe is not None:
+            a, b, problem = unsafe
+            raise ConfigurationError(
+                f"phase {phase.name!r} of signal {plan.tls_id!r} {problem}: link {a} {links[a]} "
+                f"({state[a]}) and link {b} {links[b]} ({state[b]}); make one of them permissive (g) "
+                "where it yields by the junction's right of way, or serve them in different phases"
+            )
 
 
 class SumoProgramFollower(SignalController):
@@ -295,16 +402,15 @@ def actuated_program_xml(
         f'        <param key="detector-gap" value="{detector_gap_s:g}"/>',
         f'        <param key="max-gap" value="{max_gap_s:g}"/>',
     ]
-    for i in range(controller.num_phases):
+    for i, green in enumerate(controller.green_states):
+        yellow, red = controller.transition_states(i, (i + 1) % controller.num_phases)
         lines += [
             f'        <phase duration="{timings.min_green_s}" minDur="{timings.min_green_s}" '
-            f'maxDur="{timings.max_green_s}" state="{controller._green_states[i]}"/>',
-            f'        <phase duration="{timings.yellow_s}" state="{controller._yellow_states[i]}"/>',
+            f'maxDur="{timings.max_green_s}" state="{green}"/>',
+            f'        <phase duration="{timings.yellow_s}" state="{yellow}"/>',
         ]
         if timings.all_red_s:
-            lines.append(
-                f'        <phase duration="{timings.all_red_s}" state="{controller._red_states[i]}"/>'
-            )
+            lines.append(f'        <phase duration="{timings.all_red_s}" state="{red}"/>')
     lines.append("    </tlLogic>")
     return "\n".join(lines)
 

@@ -55,14 +55,18 @@ class Simulation:
     def start(
         self,
         net_file: Path,
-        route_file: Path,
+        route_files: Path | Sequence[Path],
         additional_files: Sequence[Path],
         seed: int,
         output_dir: Path | None = None,
         max_insertion_delay_s: int | None = None,
         temporary_dir: Path | None = None,
+        begin_s: int = 0,
+        extra_args: Sequence[str] = (),
     ) -> None:
-        """Start SUMO at time 0 with a 1 s step; closes this object's previous run first.
+        """Start SUMO at ``begin_s`` with a 1 s step; closes this object's previous run first.
+        ``time_s`` counts the seconds simulated since ``begin_s``; ``extra_args`` are further SUMO
+        options (a scenario's own).
 
         With ``output_dir``, SUMO writes ``tripinfo.xml`` (every vehicle, finished or not) and
         ``statistics.xml`` there when the run is closed. With ``max_insertion_delay_s``, vehicles that
@@ -70,11 +74,15 @@ class Simulation:
         """
         global _libsumo_owner
         self.close()
+        routes = [route_files] if isinstance(route_files, str | os.PathLike) else list(route_files)
+        defaults = {"--time-to-teleport": "-1", "--no-step-log": "true", "--no-warnings": "true",
+                    "--duration-log.disable": "true"}  # fmt: skip
+        given = set(extra_args[::2])
         args = [
-            "-n", str(net_file), "-r", str(route_file), "-a", ",".join(map(str, additional_files)),
-            "--seed", str(int(seed)), "--begin", "0", "--step-length", "1",
-            "--time-to-teleport", "-1", "--no-step-log", "true", "--no-warnings", "true",
-            "--duration-log.disable", "true",
+            "-n", str(net_file), "-r", ",".join(map(str, routes)), "-a", ",".join(map(str, additional_files)),
+            "--seed", str(int(seed)), "--begin", str(int(begin_s)), "--step-length", "1",
+            *(arg for name, value in defaults.items() if name not in given for arg in (name, value)),
+            *extra_args,
         ]  # fmt: skip
         if max_insertion_delay_s is not None:
             args += ["--max-depart-delay", str(int(max_insertion_delay_s))]

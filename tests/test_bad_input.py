@@ -28,8 +28,6 @@ def test_unknown_scenario_names_the_closest():
         ({"sensors": "camera"}, "sensors must be one of \\('detector', 'oracle'\\)"),
         ({"backend": "gpu"}, "backend must be one of \\('libsumo', 'traci'\\)"),
         ({"timings": {"min_green_s": 5}}, "timings must be a Timings"),
-        ({"layout": signal_marl.DetectorLayout(advance_m=900.0)}, "too short for an advance detector"),
-        ({"layout": signal_marl.DetectorLayout(queue_m=800.0)}, "shorter than the 800.0 m queue detector"),
         ({"weights": None}, "weights must be a PaperWeights"),
         ({"max_insertion_delay_s": -5}, "max_insertion_delay_s must be a whole number >= 0"),
         ({"train_range_veh_h": (900, 100)}, "train_range_veh_h must satisfy 0 <= low <= high"),
@@ -45,6 +43,18 @@ def test_unknown_scenario_names_the_closest():
 def test_bad_overrides(overrides, message):
     with pytest.raises(ConfigurationError, match=message):
         signal_marl.parallel_env("douglas-70th-v0", **overrides)
+
+
+def test_detectors_beyond_the_road_start_where_it_begins():
+    """The reference approaches begin 750 m out: a 900 m advance loop (and an 800 m queue detector)
+    is placed where the road begins, and the real distance is reported."""
+    env = signal_marl.parallel_env(
+        "douglas-70th-v0", layout=signal_marl.DetectorLayout(advance_m=900.0, queue_m=800.0)
+    )
+    distances = env.advance_m["C"]
+    assert len(distances) == 4
+    assert all(720.0 < d < 750.0 for d in distances)
+    assert signal_marl.parallel_env("douglas-70th-v0").advance_m["C"] == (137.9,) * 4
 
 
 def test_step_before_reset(make_env):
