@@ -14,7 +14,8 @@ name                      rule
                           detector is occupied (gap out 0 s), max out at 60 s counted while a call waits
 ``sumo-actuated``         SUMO's own actuated program (an outside reference)
 ``max-pressure``          Varaiya's max-pressure with the paper's 3 s keep / change decisions (at an
-                          isolated intersection: change when more vehicles queue at red than at green)
+                          isolated intersection: change when more vehicles queue at some red phase
+                          than at the green one)
 ``coordinated``           coordinated actuated control, as on an arterial: one cycle for every signal
                           (the longest Webster's), Webster's splits, offsets for a green wave, the
                           side street actuated and forced off, the main street resting in green
@@ -480,7 +481,9 @@ class SumoActuatedController(_Base):
 class MaxPressureController(_Base):
     """Varaiya's max-pressure: serve the phase whose queues, less their downstream queues, are largest.
 
-    With the paper's semantics it decides every 3 s whether to keep or change to the next phase. A
+    With the paper's semantics it decides every 3 s whether to keep or change to the next phase: it
+    changes when another phase has a greater pressure (the next one, in a two-phase plan; in a longer
+    cycle, the change passes through the phases before it, each for its minimum green). A
     lane's queue is every vehicle between its advance loop and its stop bar now, moving or not (the
     loops' count, ``infos[a]["in_zone_veh"]``, current for a downstream signal that is not due too),
     as Varaiya's model counts every vehicle waiting to use a movement: counting only the halted ones,
@@ -502,8 +505,8 @@ class MaxPressureController(_Base):
                     net[i] -= queues[target[0]][target[1]]
             pressure = [net[list(lanes)].sum() for lanes in self.context.phase_lanes[agent]]
             phase = int(info["phase"])
-            next_phase = (phase + 1) % len(pressure)
-            actions[agent] = CHANGE if pressure[next_phase] > pressure[phase] else KEEP
+            others = [p for k, p in enumerate(pressure) if k != phase]
+            actions[agent] = CHANGE if max(others) > pressure[phase] else KEEP
         return actions
 
 
