@@ -14,12 +14,20 @@ from signal_marl.controllers import BASELINES, LOADED_CONTROLLERS, controller_na
 from signal_marl.errors import ConfigurationError, SignalMarlError
 from signal_marl.evaluation import evaluate, resolve_controllers, run_one
 from signal_marl.figures import FIGURE_FORMATS
-from signal_marl.registry import registered_ids
+from signal_marl.registry import load_scenario_plugins, registered_ids, spec
 from signal_marl.report import EVALUATION_SEEDS
+from signal_marl.sumo_files import ROUTE_FILES_DEMAND
 from signal_marl.versions import software_versions
 
 
+def _own_demand(scenario_id: str, built_in_default: str) -> str:
+    """A scenario's demand when the command names none: a built-in scenario's ``built_in_default``,
+    the route files of one built from SUMO files."""
+    return ROUTE_FILES_DEMAND if spec(scenario_id).files is not None else built_in_default
+
+
 def _run(args: argparse.Namespace) -> int:
+    args.demand = args.demand or _own_demand(args.scenario, "1700")
     controllers = resolve_controllers(args.controller, args.checkpoint, args.scenario)
     if len(controllers) != 1:
         raise ConfigurationError(
@@ -50,7 +58,7 @@ def _evaluate(args: argparse.Namespace) -> int:
     result = evaluate(
         _split(args.controller),
         scenario=args.scenario,
-        periods=_split(args.period or ["evening"]),
+        periods=_split(args.period or [_own_demand(args.scenario, "evening")]),
         seeds=args.seeds,
         out_dir=args.out,
         workers=args.workers,
@@ -132,8 +140,12 @@ def build_parser() -> argparse.ArgumentParser:
         version=f"signal-marl {versions['signal_marl']} (SUMO {versions['eclipse-sumo']}, "
         f"torch {versions['torch']}, Python {versions['python']})",
     )  # fmt: skip
+    parser.add_argument(
+        "--import", dest="imports", action="append", default=[], metavar="MODULE",
+        help="import MODULE first, which registers its scenarios (repeat for several)",
+    )  # fmt: skip
     commands = parser.add_subparsers(dest="command", required=True)
-    scenario_help = f"one of {registered_ids()}"
+    scenario_help = f"a registered id, one of {registered_ids()}, or the path of a .sumocfg"
 
     run = commands.add_parser("run", help="simulate one episode under a controller and print its statistics")
     run.add_argument("--scenario", default="douglas-70th-v0", help=scenario_help)
@@ -144,8 +156,10 @@ def build_parser() -> argparse.ArgumentParser:
     )  # fmt: skip
     run.add_argument("--checkpoint", default=None, help=_CHECKPOINT_HELP)
     run.add_argument(
-        "--demand", default="1700", help="a period (morning/midday/evening), an hour, train or train-hours"
-    )
+        "--demand", default=None,
+        help="a period (morning/midday/evening), an hour, train or train-hours (default 1700; a "
+        "scenario of SUMO files: routes, its own route files)",
+    )  # fmt: skip
     run.add_argument("--seed", type=int, default=0)
     run.set_defaults(handler=_run)
 
@@ -161,8 +175,9 @@ def build_parser() -> argparse.ArgumentParser:
         f"(= {', '.join(BASELINES)}); repeat or comma-separate",
     )  # fmt: skip
     ev.add_argument(
-        "--period", action="append", default=None, help="morning, midday, evening or all (default evening)"
-    )
+        "--period", action="append", default=None,
+        help="morning, midday, evening or all (default evening; a scenario of SUMO files: routes)",
+    )  # fmt: skip
     ev.add_argument("--seeds", default="0-9", help="e.g. 0-9, 4 or 0,2,5-7")
     ev.add_argument("--out", required=True, help="folder for the results (must not hold results already)")
     ev.add_argument(
@@ -233,6 +248,13 @@ def _terminate(signum: int, _frame: object) -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    imports = argparse.ArgumentParser(add_help=False)
+    imports.add_argument("--import", dest="imports", action="append", default=[])
+    try:  # before the parser is built: its help lists the scenarios the imports register
+        load_scenario_plugins(imports.parse_known_args(argv)[0].imports)
+    except SignalMarlError as exc:
+        print(f"signal-marl: error: {exc}", file=sys.stderr)
+        return 2
     args = build_parser().parse_args(argv)
     previous = signal.signal(signal.SIGTERM, _terminate)
     try:

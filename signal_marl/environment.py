@@ -673,13 +673,13 @@ class SignalParallelEnv(ParallelEnv):
         return self._sensors.lanes[self._sensors.slices[agent]]
 
 
-def parallel_env(scenario_id: str | os.PathLike, **overrides: Any) -> SignalParallelEnv:
-    """The PettingZoo ``ParallelEnv`` of a registered scenario, or of the ``.sumocfg`` at a path, with
-    :class:`EnvConfig` overrides."""
+def parallel_env(scenario_id: str | os.PathLike | Scenario, **overrides: Any) -> SignalParallelEnv:
+    """The PettingZoo ``ParallelEnv`` of a registered scenario, of the ``.sumocfg`` at a path, or of a
+    :class:`~signal_marl.registry.Scenario`, with :class:`EnvConfig` overrides."""
     scenario = spec(scenario_id)
     return SignalParallelEnv(scenario, EnvConfig.from_overrides(overrides))
 
 
-def env(scenario_id: str | os.PathLike, **overrides: Any):
+def env(scenario_id: str | os.PathLike | Scenario, **overrides: Any):
     """The AEC form of :func:`parallel_env` (agents act in turn; the step runs once all have acted)."""
     return parallel_to_aec(parallel_env(scenario_id, **overrides))

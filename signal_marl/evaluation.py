@@ -54,7 +54,7 @@ from signal_marl.controllers import (
 )
 from signal_marl.environment import parallel_env
 from signal_marl.errors import ConfigurationError, SimulationError
-from signal_marl.registry import spec
+from signal_marl.registry import Scenario, spec
 from signal_marl.versions import software_versions
 
 if TYPE_CHECKING:
@@ -357,8 +357,9 @@ def _stop_workers(pool: ProcessPoolExecutor, grace_s: float = 5.0) -> None:
             process.kill()
 
 
-def run_one(controller: Controller, scenario_id: str, period: str, seed: int) -> RunRecord:
-    """Run one episode of ``period`` (any ``demand`` value) with ``controller`` and collect its records."""
+def run_one(controller: Controller, scenario_id: str | Scenario, period: str, seed: int) -> RunRecord:
+    """Run one episode of ``period`` (any ``demand`` value) with ``controller`` and collect its records;
+    the scenario is an id, a ``.sumocfg`` path or a :class:`~signal_marl.registry.Scenario`."""
     scenario = spec(scenario_id)
     timings = scenario.timings.for_agent(controller.decision_s, controller.max_out)
     start, owner = time.perf_counter(), os.getpid()
@@ -589,6 +590,7 @@ def evaluate(
     under ``if __name__ == "__main__":``.
     """
     period_list = checked_periods(periods, scenario)  # an unknown scenario is refused here first
+    scenario_spec = spec(scenario)  # workers get the scenario itself: one a notebook registered too
     resolved = resolve_controllers(controllers, checkpoint, scenario)
     if not resolved:
         raise ConfigurationError("no controller to evaluate: name one or more, or 'all' for the baselines")
@@ -598,7 +600,7 @@ def evaluate(
     if out is not None:
         refuse_existing_results(out)
         check_output_folder(out)
-    jobs = [(c, scenario, p, s) for c in resolved for p in period_list for s in seed_list]
+    jobs = [(c, scenario_spec, p, s) for c in resolved for p in period_list for s in seed_list]
     runs: dict[tuple[int, str, int], RunRecord] = {}
     failures: list[tuple[str, str, int, str]] = []
     bar = _progress(len(jobs), progress)
@@ -616,15 +618,15 @@ def evaluate(
             bar.update(1)
     for c, _, p, s in local:
         try:
-            runs[(index[id(c)], p, s)] = run_one(c, scenario, p, s)
+            runs[(index[id(c)], p, s)] = run_one(c, scenario_spec, p, s)
         except Exception as exc:  # noqa: BLE001
             failures.append((c.name, p, s, _describe(exc)))
         bar.update(1)
     bar.close()
     order = {p: k for k, p in enumerate(period_list)}
     ordered = [runs[key] for key in sorted(runs, key=lambda k: (k[0], order[k[1]], k[2]))]
-    settings = {"scenario": scenario, "controllers": [c.name for c in resolved], "periods": period_list,
-                "seeds": seed_list}  # fmt: skip
+    settings = {"scenario": scenario_spec.id, "controllers": [c.name for c in resolved],
+                "periods": period_list, "seeds": seed_list}  # fmt: skip
     if checkpoint is not None:
         settings["checkpoint"] = str(checkpoint)
     evaluation = Evaluation(ordered, sorted(failures), settings)

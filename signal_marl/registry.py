@@ -6,10 +6,12 @@ detector layout, timings and demand. Bump the ``-vN`` suffix whenever any of it 
 
 from __future__ import annotations
 
+import importlib
 import os
 import re
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from importlib import metadata
 from pathlib import Path
 from types import MappingProxyType
 from typing import Any
@@ -78,6 +80,13 @@ class Scenario:
         if not 0 <= low <= high:
             raise ConfigurationError(f"train_range_veh_h must satisfy 0 <= low <= high, got {(low, high)}")
 
+    def __getstate__(self) -> dict[str, Any]:  # a mapping proxy does not pickle; a worker process needs it
+        return {**self.__dict__, "periods": dict(self.periods)}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        for name, value in state.items():
+            object.__setattr__(self, name, MappingProxyType(value) if name == "periods" else value)
+
     @property
     def default_demand(self) -> str:
         """The demand an environment runs when none is given: the training sampler of a built-in
@@ -132,9 +141,13 @@ def registered_ids() -> list[str]:
     return sorted(_REGISTRY)
 
 
-def spec(scenario_id: str | os.PathLike) -> Scenario:
+def spec(scenario_id: str | os.PathLike | Scenario) -> Scenario:
     """The scenario registered as ``scenario_id``, or the one a ``.sumocfg`` at that path describes
-    (:meth:`Scenario.from_sumo`, built once per file version); an unknown id names the closest one."""
+    (:meth:`Scenario.from_sumo`, built once per file version); a :class:`Scenario` is returned as it is.
+    An id not yet registered is looked for in the installed packages' ``signal_marl.scenarios`` entry
+    points (:func:`load_scenario_plugins`); an unknown id names the closest one."""
+    if isinstance(scenario_id, Scenario):
+        return scenario_id
     if is_sumo_config(scenario_id):
         path = Path(scenario_id).expanduser().resolve()
         stat = path.stat() if path.is_file() else None
@@ -142,14 +155,41 @@ def spec(scenario_id: str | os.PathLike) -> Scenario:
         if key not in _FROM_FILES:
             _FROM_FILES[key] = Scenario.from_sumo(path, id=str(scenario_id))
         return _FROM_FILES[key]
+    if isinstance(scenario_id, str) and scenario_id not in _REGISTRY:
+        load_scenario_plugins()
     try:
         return _REGISTRY[scenario_id]
     except (KeyError, TypeError):
         pass
-    hint = closest_hint(scenario_id, registered_ids(), cutoff=0.0)
+    hint = closest_hint(str(scenario_id), registered_ids(), cutoff=0.0)
     raise UnknownScenarioError(
-        f"no scenario {scenario_id!r} is registered.{hint} Registered: {registered_ids()}"
+        f"no scenario {scenario_id!r} is registered.{hint} Registered: {registered_ids()} (a package's "
+        f"scenarios are registered when it is imported: signal-marl --import MODULE, or its "
+        f"{ENTRY_POINT_GROUP!r} entry point)"
     )
+
+
+ENTRY_POINT_GROUP = "signal_marl.scenarios"
+"""The entry-point group through which an installed package registers its scenarios: each entry
+point names a module (importing it registers them) or a function (called without arguments)."""
+
+_PLUGINS_LOADED: list[bool] = []
+
+
+def load_scenario_plugins(modules: Sequence[str] = ()) -> None:
+    """Register the scenarios of the installed packages' :data:`ENTRY_POINT_GROUP` entry points (once
+    per process) and of ``modules`` (imported by name, as ``signal-marl --import MODULE`` does)."""
+    if not _PLUGINS_LOADED:
+        _PLUGINS_LOADED.append(True)
+        for entry_point in metadata.entry_points(group=ENTRY_POINT_GROUP):
+            loaded = entry_point.load()
+            if callable(loaded):
+                loaded()
+    for module in modules:
+        try:
+            importlib.import_module(module)
+        except ImportError as exc:
+            raise ConfigurationError(f"cannot import {module!r} to register its scenarios: {exc}") from exc
 
 
 def pprint_registry() -> None:
