@@ -371,6 +371,13 @@ class SensorBank:
         # a zone's count can be reconciled with its queue detector only where that detector covers it
         self._reconciles = [p.queue_m >= p.advance_m for p in self.placements]
         self._oracle_lanes = [_oracle_lanes(p) for p in self.placements]
+        self._zone_lanes: dict[str, list[tuple[int, float]]] = {}
+        """Per lane of some zone between the loops: each incoming lane whose zone it is in, and where on
+        it that zone begins."""
+        for i, lanes in enumerate(self._oracle_lanes):
+            for lane, zone_start, _ in lanes:
+                if zone_start != math.inf:
+                    self._zone_lanes.setdefault(lane, []).append((i, zone_start))
         self.reset(None)
 
     def reset(self, sim: Simulation | None) -> None:
@@ -412,18 +419,15 @@ class SensorBank:
             vehicles = entering(on_loops, loop_id, ids_on(loop_id))
             if not vehicles:
                 continue
-            pending = entries[group[fed[0]]]
-            for vehicle in vehicles:
-                record = pending.get(vehicle)
-                if record is None:
-                    pending[vehicle] = (now, list(fed))
-                else:  # counted again (by a second approach's loop): it is between both
-                    record[1].extend(i for i in fed if i not in record[1])
-                for i in fed:
-                    in_zone[i].setdefault(vehicle, now)
+            self._count_in(vehicles, fed, now)
             for i in fed:
                 arrivals[i] += len(vehicles)
                 self._last_arrival_s[i] = now
+        if self._zone_lanes:
+            for vehicle in api.simulation.getDepartedIDList():
+                fed = self._zones_at(api.vehicle.getLaneID(vehicle), api.vehicle.getLanePosition(vehicle))
+                if fed:  # inserted between the loops, where the network's edge cuts the approach
+                    self._count_in([vehicle], fed, now)
         for i, (sb_id, q_id) in enumerate(self._stop_bars):
             vehicles = entering(on_loops, sb_id, ids_on(sb_id))
             if vehicles:
@@ -450,6 +454,22 @@ class SensorBank:
                 lane = crossed_at.pop(vehicle, None)
                 if lane is not None:
                     discharged[lane] += 1
+
+    def _count_in(self, vehicles: Sequence[str], fed: Sequence[int], now: int) -> None:
+        """Count ``vehicles`` into the zones of incoming lanes ``fed`` (one pairing group) at ``now``."""
+        pending = self._entries[self._group[fed[0]]]
+        for vehicle in vehicles:
+            record = pending.get(vehicle)
+            if record is None:
+                pending[vehicle] = (now, list(fed))
+            else:  # counted again (by a second approach's loop): it is between both
+                record[1].extend(i for i in fed if i not in record[1])
+            for i in fed:
+                self._in_zone[i].setdefault(vehicle, now)
+
+    def _zones_at(self, lane: str, position_m: float) -> list[int]:
+        """The incoming lanes whose zone between the loops holds ``position_m`` on ``lane``."""
+        return [i for i, start in self._zone_lanes.get(lane, ()) if position_m >= start]
 
     def _forget(self, i: int) -> None:
         """Empty lane ``i``'s zone (its queue detector reads no vehicle on it)."""
