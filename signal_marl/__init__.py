@@ -16,7 +16,7 @@ from signal_marl.errors import (
     UnknownScenarioError,
 )
 from signal_marl.evaluation import evaluate
-from signal_marl.registry import Scenario, pprint_registry, register, registered_ids, spec
+from signal_marl.registry import Scenario, pprint_registry, register, registered_ids, spec, unregister
 from signal_marl.rewards import PaperWeights, RewardInputs, register_reward
 from signal_marl.signals import Phase, SignalPlan, Timings
 
@@ -52,4 +52,5 @@ __all__ = [
     "register_reward",
     "registered_ids",
     "spec",
+    "unregister",
 ]

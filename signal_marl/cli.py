@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import os
 import shlex
 import signal
 import sys
@@ -250,8 +251,11 @@ def _terminate(signum: int, _frame: object) -> None:
 def main(argv: Sequence[str] | None = None) -> int:
     imports = argparse.ArgumentParser(add_help=False)
     imports.add_argument("--import", dest="imports", action="append", default=[])
+    modules = imports.parse_known_args(argv)[0].imports
+    if modules and os.getcwd() not in sys.path:  # as python -m does: a module in this folder is found
+        sys.path.insert(0, os.getcwd())
     try:  # before the parser is built: its help lists the scenarios the imports register
-        load_scenario_plugins(imports.parse_known_args(argv)[0].imports)
+        load_scenario_plugins(modules)
     except SignalMarlError as exc:
         print(f"signal-marl: error: {exc}", file=sys.stderr)
         return 2

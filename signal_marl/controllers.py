@@ -11,11 +11,12 @@ name                      rule
 ``pretimed``              fixed 60 s greens every cycle (the paper's pre-timed plan)
 ``webster``               fixed greens from Webster's cycle and splits, re-timed every hour of demand
 ``actuated``              the paper's fully actuated logic: min green, extension while the 55 m presence
-                          detector is occupied (gap out 0 s), max out at 60 s counted while a call waits
+                          detector is occupied (gap out 0 s), max out at 60 s counted while a call
+                          waits; the next phase with a call follows (uncalled phases are skipped)
 ``sumo-actuated``         SUMO's own actuated program (an outside reference)
-``max-pressure``          Varaiya's max-pressure with the paper's 3 s keep / change decisions (at an
-                          isolated intersection: change when more vehicles queue at some red phase
-                          than at the green one)
+``max-pressure``          Varaiya's max-pressure decided every 3 s: the phase of greatest pressure (at
+                          an isolated two-phase intersection: change when more vehicles queue at red
+                          than at green)
 ``coordinated``           coordinated actuated control, as on an arterial: one cycle for every signal
                           (the longest Webster's), Webster's splits, offsets for a green wave, the
                           side street actuated and forced off, the main street resting in green
@@ -79,6 +80,9 @@ class Controller(Protocol):
     """Whether greens end at ``max_green_s`` whatever the controller says (``Timings.max_out``)."""
     program: str
     """``"agent"`` (acts through the signal controller) or ``"sumo-actuated"``."""
+    action: str
+    """The actions it sends: ``"keep-change"`` (0 keep, 1 change to the next phase) or ``"phase"``
+    (the next green phase), see ``EnvConfig.action``."""
     observation: str
     """The observation layout the controller reads (see :mod:`signal_marl.observation`)."""
 
@@ -102,6 +106,7 @@ class _Base:
     max_out = False
     program = "agent"
     observation = "paper"
+    action = "keep-change"
 
     def reset(self, context: ControllerContext) -> None:
         self.context = context
@@ -193,17 +198,19 @@ def _presence(info: Mapping) -> np.ndarray:
 
 
 class ActuatedController(_OneSecondSteps):
-    """The paper's fully actuated control, decided every second.
+    """The paper's fully actuated control, decided every second, over any number of phases.
 
     After the minimum green, the green extends while a vehicle is on the 55 m stop-bar presence
     detector of a served lane (gap out 0 s). A waiting vehicle on the presence detector of a red lane is
-    a call; the max-out timer runs only while a call waits and ends the green at ``max_green_s``
-    (60 s). Without a call the green rests. The controller looks first when the minimum green ends: a
-    call it finds then counts from the green's start (a green can max out up to the minimum green
-    early, never late).
+    a call for the phases that serve that lane; the max-out timer runs only while a call waits and ends
+    the green at ``max_green_s`` (60 s). Without a call the green rests. The green goes to the next
+    phase in the cycle that has a call: phases without one are skipped. The controller looks first
+    when the minimum green ends: a call it finds then counts from the green's start (a green can max
+    out up to the minimum green early, never late).
     """
 
     name = "actuated"
+    action = "phase"
 
     def reset(self, context: ControllerContext) -> None:
         super().reset(context)
@@ -225,15 +232,18 @@ class ActuatedController(_OneSecondSteps):
                 continue
             presence = _presence(info)
             phases = self.context.phase_lanes[agent]
-            served = list(phases[int(info["phase"])])
-            others = [i for i in range(len(presence)) if i not in served]
-            call = bool(np.any(presence[others] > 0))
-            if call:
+            phase = int(info["phase"])
+            served = set(phases[phase])
+            called = [
+                k for k in (*range(phase + 1, len(phases)), *range(phase))  # in cycle order
+                if any(presence[i] > 0 for i in phases[k] if i not in served)
+            ]  # fmt: skip
+            if called:
                 self._timer[agent] += elapsed - self._last_elapsed[agent]
             self._last_elapsed[agent] = elapsed
-            gap_out = not np.any(presence[served] > 0)
+            gap_out = not any(presence[i] > 0 for i in served)
             max_out = self._timer[agent] >= t.max_green_s
-            actions[agent] = CHANGE if call and (gap_out or max_out) else KEEP
+            actions[agent] = called[0] if called and (gap_out or max_out) else phase
         return actions
 
 
@@ -481,9 +491,9 @@ class SumoActuatedController(_Base):
 class MaxPressureController(_Base):
     """Varaiya's max-pressure: serve the phase whose queues, less their downstream queues, are largest.
 
-    With the paper's semantics it decides every 3 s whether to keep or change to the next phase: it
-    changes when another phase has a greater pressure (the next one, in a two-phase plan; in a longer
-    cycle, the change passes through the phases before it, each for its minimum green). A
+    It decides every 3 s, as the paper's agent does, choosing the phase of greatest pressure (the
+    current one on a tie with it; else the first in cycle order): in a two-phase plan, a change when
+    the other phase's pressure is greater. A
     lane's queue is every vehicle between its advance loop and its stop bar now, moving or not (the
     loops' count, ``infos[a]["in_zone_veh"]``, current for a downstream signal that is not due too),
     as Varaiya's model counts every vehicle waiting to use a movement: counting only the halted ones,
@@ -491,6 +501,7 @@ class MaxPressureController(_Base):
     """
 
     name = "max-pressure"
+    action = "phase"
 
     def act(self, observations, infos):
         queues = {a: info["in_zone_veh"] for a, info in infos.items()}
@@ -505,8 +516,9 @@ class MaxPressureController(_Base):
                     net[i] -= queues[target[0]][target[1]]
             pressure = [net[list(lanes)].sum() for lanes in self.context.phase_lanes[agent]]
             phase = int(info["phase"])
-            others = [p for k, p in enumerate(pressure) if k != phase]
-            actions[agent] = CHANGE if max(others) > pressure[phase] else KEEP
+            order = [*range(phase + 1, len(pressure)), *range(phase)]  # on a tie, the next in the cycle
+            best = max(order, key=lambda k: pressure[k])
+            actions[agent] = best if pressure[best] > pressure[phase] else phase
         return actions
 
 

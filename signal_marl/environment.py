@@ -40,8 +40,6 @@ from signal_marl.observation import (
 from signal_marl.registry import Scenario, spec
 from signal_marl.rewards import TERM_KEYS, PaperWeights, RewardInputs, get_reward, reward_names, reward_terms
 from signal_marl.signals import (
-    CHANGE,
-    KEEP,
     MAX_HEADWAY_S,
     PROGRAMS,
     SignalController,
@@ -54,6 +52,7 @@ from signal_marl.simulation import BACKENDS, Simulation
 from signal_marl.sumo_files import ROUTE_FILES_DEMAND, edge_volumes_veh_h
 
 NETWORKS = ("full", "training")
+ACTIONS = ("keep-change", "phase")
 
 
 def _check_whole_or_none(name: str, value: object, minimum: int) -> None:
@@ -92,6 +91,9 @@ class EnvConfig:
     timings: Timings | None = None
     layout: DetectorLayout | None = None
     weights: PaperWeights = field(default_factory=PaperWeights)
+    action: str = "keep-change"
+    """``"keep-change"`` (the paper's ``Discrete(2)``: keep the phase, or change to the next one) or
+    ``"phase"`` (``Discrete(p)``: the next green phase; the current one keeps it)."""
     program: str = "agent"
     """``"agent"``: the agents drive the signals; ``"sumo-actuated"``: SUMO's own actuated program
     does (min / max green from ``timings``; its loops 43.2 m upstream, 3.5 s max gap) and the agents
@@ -162,6 +164,8 @@ class EnvConfig:
             )
         if self.program not in PROGRAMS:
             raise ConfigurationError(f"program must be one of {PROGRAMS}, got {self.program!r}")
+        if self.action not in ACTIONS:
+            raise ConfigurationError(f"action must be one of {ACTIONS}, got {self.action!r}")
         if not isinstance(self.weights, PaperWeights):
             raise ConfigurationError(f"weights must be a PaperWeights, got {self.weights!r}")
         for name, kind in (("timings", Timings), ("layout", DetectorLayout)):
@@ -306,7 +310,11 @@ class SignalParallelEnv(ParallelEnv):
             a: observation_space(len(t.in_lanes), self._controllers[t.tls_id].num_phases, config.observation)
             for a, t in zip([p.tls_id for p in scenario.plans], self._topologies, strict=True)
         }
-        self._action_spaces = {a: spaces.Discrete(2) for a in self.possible_agents}
+        self._choose_phase = config.action == "phase"
+        self._action_spaces = {
+            a: spaces.Discrete(self._controllers[a].num_phases if self._choose_phase else 2)
+            for a in self.possible_agents
+        }
         self._sim = Simulation(config.backend)
         self._queue_log: list[list[int]] = []  # with measure=True: every second's true queue per lane
         self._step_start_s = 0
@@ -461,7 +469,10 @@ class SignalParallelEnv(ParallelEnv):
         for agent, action in decided.items():
             controller = self._controllers[agent]
             if controller.is_due(now):
-                controller.decide(now, action)
+                if self._choose_phase:
+                    controller.choose(now, action)
+                else:
+                    controller.decide(now, action)
         try:
             self._advance_to(self._next_decision_s())
         except SimulationError:
@@ -572,14 +583,10 @@ class SignalParallelEnv(ParallelEnv):
         decided = {}
         for agent, action in actions.items():
             value = np.asarray(action)
-            if (
-                value.size != 1
-                or not np.issubdtype(value.dtype, np.integer)
-                or value.item() not in (KEEP, CHANGE)
-            ):
-                raise ActionError(
-                    f"action for agent {agent!r} must be 0 (keep) or 1 (change), got {action!r}"
-                )
+            valid = self._action_spaces[agent].n
+            if value.size != 1 or not np.issubdtype(value.dtype, np.integer) or not 0 <= value.item() < valid:
+                meaning = f"a phase, 0 to {valid - 1}" if self._choose_phase else "0 (keep) or 1 (change)"
+                raise ActionError(f"action for agent {agent!r} must be {meaning}, got {action!r}")
             decided[agent] = int(value.item())
         return decided
 
@@ -642,14 +649,21 @@ class SignalParallelEnv(ParallelEnv):
                     self.config.observation,
                 )
             info.update(self._presence(agent))  # the readings of its last decision (this one, if due)
-            due = bool(info["due"])
-            info["action_mask"] = np.array(
-                [int(not (due and controller.must_change(now))), int(due and controller.can_change)],
-                dtype=np.int8,
-            )
+            info["action_mask"] = self._action_mask(controller, bool(info["due"]), now)
             rewards[agent] = reward
             infos[agent] = info
         return observations, rewards, infos
+
+    def _action_mask(self, controller: SignalController, due: bool, now: int) -> np.ndarray:
+        """What the agent may choose: keep and change, or the phases; an agent that is not due may only
+        keep, and one whose green has maxed out may not keep it."""
+        keep_allowed = not (due and controller.must_change(now))
+        change_allowed = due and controller.can_change
+        if not self._choose_phase:
+            return np.array([int(keep_allowed), int(change_allowed)], dtype=np.int8)
+        mask = np.full(controller.num_phases, int(change_allowed), dtype=np.int8)
+        mask[controller.phase] = int(keep_allowed)
+        return mask
 
     def _presence(self, agent: str) -> dict[str, np.ndarray]:
         """With the presence detector: the vehicles on it per lane at the agent's last decision."""

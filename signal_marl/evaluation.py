@@ -366,6 +366,7 @@ def run_one(controller: Controller, scenario_id: str | Scenario, period: str, se
     with tempfile.TemporaryDirectory(prefix="signal_marl-eval-") as folder:
         env = parallel_env(
             scenario_id, demand=period, timings=timings, program=controller.program,
+            action=getattr(controller, "action", "keep-change"),
             observation=controller.observation, output_dir=Path(folder), measure=True,
         )  # fmt: skip
         try:

@@ -282,7 +282,7 @@ class ClairvoyantController:
     def act(self, observations, infos):
         if self._rollout is not None:  # a child: follow the plan until the window is over
             return _in_child(lambda: self._rollout_step(observations, infos))
-        base_actions = self.base.act(observations, infos)  # every step, so its timers stay current
+        base_actions = self._base_actions(observations, infos)  # every step, so its timers stay current
         [(agent, info)] = infos.items()
         mask = info["action_mask"]
         if not (info["due"] and mask[KEEP] and mask[CHANGE]):
@@ -301,6 +301,13 @@ class ClairvoyantController:
         self.plans_made += 1
         best = self.plans[int(np.argmin(costs))]
         return {agent: CHANGE if best == 0 else base_actions[agent] if best is None else KEEP}
+
+    def _base_actions(self, observations, infos) -> dict[str, int]:
+        """The base controller's actions as keep / change: its choice of another phase is a change."""
+        actions = self.base.act(observations, infos)
+        if getattr(self.base, "action", "keep-change") == "phase":
+            return {a: int(action != int(infos[a]["phase"])) for a, action in actions.items()}
+        return actions
 
     def _require_sumo(self) -> None:
         try:
@@ -326,7 +333,7 @@ class ClairvoyantController:
         return start, frozenset(lane for _, out, via in links for lane in (out, via))
 
     def _rollout_step(self, observations, infos) -> dict[str, int]:
-        base_actions = self.base.act(observations, infos)
+        base_actions = self._base_actions(observations, infos)
         [(agent, info)] = infos.items()
         if self._rollout.add_step(info):
             os.write(self._rollout.pipe, _COST.pack(self._rollout.cost()))

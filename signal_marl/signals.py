@@ -277,22 +277,30 @@ class SignalController:
     def decide(self, time_s: int, action: int) -> None:
         """Apply a keep (0) or change (1) decision taken at ``time_s``; the agent must be due. A keep
         past a maxed-out green (:meth:`must_change`) is taken as a change."""
-        assert self.is_due(time_s), "decide() called for an agent that is not due"
+        self.choose(time_s, (self.phase + 1) % self.num_phases if action == CHANGE else self.phase)
+
+    def choose(self, time_s: int, phase: int) -> None:
+        """Apply the choice of the next green phase at ``time_s`` (the current one: keep it for the keep
+        step); the agent must be due. Keeping a maxed-out green (:meth:`must_change`) is taken as a
+        change to the next phase."""
+        assert self.is_due(time_s), "a decision for an agent that is not due"
         t = self.timings
-        if action == CHANGE or self.must_change(time_s):
-            current = self.phase
-            self.greens.append((current, self.green_start_s, time_s))
-            self.phase = (current + 1) % self.num_phases
-            yellow, red = self.transition_states(current, self.phase)
-            self.green_start_s = time_s + t.yellow_s + t.all_red_s
-            self.counter = 0
-            self._pending = [(time_s, yellow)]
-            if t.all_red_s:
-                self._pending.append((time_s + t.yellow_s, red))
-            self._pending.append((self.green_start_s, self._green_states[self.phase]))
-            self.next_decision_s = self.green_start_s + t.min_green_s
-        else:
+        if phase == self.phase and self.must_change(time_s):
+            phase = (phase + 1) % self.num_phases
+        if phase == self.phase:
             self.next_decision_s = time_s + t.decision_s
+            return
+        current = self.phase
+        self.greens.append((current, self.green_start_s, time_s))
+        self.phase = phase
+        yellow, red = self.transition_states(current, phase)
+        self.green_start_s = time_s + t.yellow_s + t.all_red_s
+        self.counter = 0
+        self._pending = [(time_s, yellow)]
+        if t.all_red_s:
+            self._pending.append((time_s + t.yellow_s, red))
+        self._pending.append((self.green_start_s, self._green_states[phase]))
+        self.next_decision_s = self.green_start_s + t.min_green_s
 
     def mark_decision(self, time_s: int) -> int:
         """Update and return the counter of decisions taken beyond the recommended max green."""
@@ -359,8 +367,8 @@ class SumoProgramFollower(SignalController):
         self._installed = False
         self._in_green = True
 
-    def decide(self, time_s: int, action: int) -> None:
-        assert self.is_due(time_s), "decide() called for an agent that is not due"
+    def choose(self, time_s: int, phase: int) -> None:
+        assert self.is_due(time_s), "a decision for an agent that is not due"
         self.next_decision_s = time_s + self.timings.decision_s
 
     def apply(self, time_s: int, writer: SignalWriter) -> None:

@@ -38,6 +38,8 @@ def test_unknown_scenario_names_the_closest():
         ({"measure": "false"}, "measure must be True or False, got 'false'"),
         ({"output_dir": 3}, "output_dir must be a folder path or None, got 3"),
         ({"temporary_dir": 3}, "temporary_dir must be a folder path or None, got 3"),
+        ({"action": "skip"}, "action must be one of \\('keep-change', 'phase'\\), got 'skip'"),
+        ({"duration_s": 0}, "duration_s must be a whole number >= 1 or None, got 0"),
     ],
 )
 def test_bad_overrides(overrides, message):
@@ -61,6 +63,16 @@ def test_step_before_reset(make_env):
     env = make_env()
     with pytest.raises(EnvStateError, match="reset"):
         env.step({"C": 0})
+
+
+def test_a_phase_outside_the_plan_is_refused_and_changes_nothing(make_env):
+    env = make_env(demand="1700", action="phase")
+    env.reset(seed=0)
+    with pytest.raises(ActionError, match="must be a phase, 0 to 1, got 2"):
+        env.step({"C": 2})
+    assert env.time_s == 10
+    env.step({"C": 1})
+    assert env.time_s == 25
 
 
 @pytest.mark.parametrize(

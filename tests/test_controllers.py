@@ -22,6 +22,7 @@ from signal_marl.controllers import (
     make_controller,
     webster_timing,
 )
+from signal_marl.signals import CHANGE
 
 # Lanes of the reference intersection in observation order: N, E, S, W; phase 0 = WE, phase 1 = NS.
 PHASE_LANES = ((1, 3), (0, 2))
@@ -54,9 +55,11 @@ def observation(queues, phase=0, elapsed=10.0):
 
 
 def drive(controller, infos):
-    """Feed one info per second; return the elapsed green at which the controller changed first."""
+    """Feed one info per second; return the elapsed green at which the controller changed first (chose
+    another phase than the current one)."""
     for i in infos:
-        if controller.act({"C": observation([0] * 4)}, {"C": i})["C"] == 1:
+        action = controller.act({"C": observation([0] * 4)}, {"C": i})["C"]
+        if (action != int(i["phase"])) if controller.action == "phase" else action == CHANGE:
             return i["elapsed_green_s"]
     return None
 
@@ -127,6 +130,35 @@ def test_actuated_ignores_agents_that_are_not_due():
     assert controller.act({"C": observation([0] * 4)}, {"C": info(20, presence=(1, 0, 0, 0), due=False)}) == {
         "C": 0
     }
+
+
+# Three phases over the lanes N, E, S, W: WE through (E, W), a north-south left phase serving N only,
+# NS through (N, S).
+THREE_PHASES = {"C": ((1, 3), (0,), (0, 2))}
+
+
+def test_actuated_skips_a_phase_without_a_call():
+    controller = ActuatedController()
+    controller.reset(context(phase_lanes=THREE_PHASES))
+    assert controller.action == "phase"
+    # WE gaps out with a call on S only: the N-only phase has none and is skipped.
+    assert controller.act({"C": observation([0] * 4)}, {"C": info(12, presence=(0, 0, 1, 0))}) == {"C": 2}
+    # A call on N calls both the N-only phase and NS: the next in the cycle comes first.
+    assert controller.act({"C": observation([0] * 4)}, {"C": info(13, presence=(1, 0, 1, 0))}) == {"C": 1}
+    # From NS (serving N and S), a call on E and W: back to phase 0 past the end of the cycle.
+    nxt = info(12, presence=(0, 1, 0, 1), phase=2)
+    assert controller.act({"C": observation([0] * 4)}, {"C": nxt}) == {"C": 0}
+
+
+def test_max_pressure_chooses_the_phase_of_greatest_pressure():
+    controller = MaxPressureController()
+    controller.reset(context(phase_lanes=THREE_PHASES))
+    # WE: 1 + 1 = 2; N only: 4; NS: 4 + 3 = 7 -> NS, straight from WE.
+    assert controller.act({"C": observation([0] * 4)}, {"C": info(20, in_zone=(4, 1, 3, 1))}) == {"C": 2}
+    # a tie between the two others: the next in the cycle
+    assert controller.act({"C": observation([0] * 4)}, {"C": info(20, in_zone=(4, 1, 0, 1))}) == {"C": 1}
+    # WE holds the most: keep
+    assert controller.act({"C": observation([0] * 4)}, {"C": info(20, in_zone=(4, 3, 0, 2))}) == {"C": 0}
 
 
 def test_pretimed_changes_at_exactly_60_s_of_green():

@@ -474,9 +474,9 @@ def test_leaving_out_the_presence_detector_changes_nothing_but_presence(make_env
 
 
 def test_max_pressure_beats_keeping_one_phase(make_env):
-    env = make_env(demand="1700")
-    env.reset(seed=2)
     controller = MaxPressureController()
+    env = make_env(demand="1700", action=controller.action)  # it chooses phases; 0 keeps phase 0
+    env.reset(seed=2)
     controller.reset(controller_context(env))
     queue = {}
     for name, policy in (("max-pressure", controller.act), ("keep", keep)):

@@ -326,6 +326,41 @@ def test_cycles_through_three_phases():
     assert c.phase == 0
 
 
+def test_a_phase_choice_goes_straight_to_that_phase_and_the_current_one_keeps_it():
+    m = [("a", "x"), ("b", "x2"), ("c", "y"), ("d", "z")]
+    plan = SignalPlan("J", (Phase("P0", (m[0], m[1])), Phase("P1", (m[1], m[2])), Phase("P2", (m[3],))))
+    c = SignalController(plan, Timings(), m)
+    writer = RecordingWriter()
+    choices = {10: 0, 13: 2, 28: 0, 43: 0}  # keep P0, then P2 (skipping P1), back to P0, keep it
+    for t in range(45):
+        writer.now = t
+        if c.is_due(t):
+            c.choose(t, choices[t])
+        c.apply(t, writer)
+    assert writer.calls == [
+        (0, "J", "GGrr"),
+        (13, "J", "yyrr"),  # P0 -> P2: nothing of P0 stays green
+        (17, "J", "rrrr"),
+        (18, "J", "rrrG"),
+        (28, "J", "rrry"),
+        (32, "J", "rrrr"),
+        (33, "J", "GGrr"),
+    ]
+    assert c.greens == [(0, 0, 13), (2, 18, 28)]
+    assert c.next_decision_s == 46
+
+
+def test_keeping_a_maxed_out_green_by_phase_choice_is_a_change_to_the_next_phase():
+    c = SignalController(two_phase_plan(), Timings(max_out=True), LINKS)
+    t = 10
+    while t < 60:
+        c.choose(t, 0)
+        t = c.next_decision_s
+    assert c.must_change(t)
+    c.choose(t, 0)
+    assert c.phase == 1
+
+
 def test_counter_beyond_max_green():
     c = SignalController(two_phase_plan(), Timings(), LINKS)
     counters = {}

@@ -20,6 +20,7 @@ def test_every_baseline_runs_safely(name, controller_name, make_env):
     getattr(controller, "check_scenario", lambda _: None)(scenario)
     env = make_env(
         sumocfg(name), duration_s=900, program=controller.program, observation=controller.observation,
+        action=controller.action,
         timings=scenario.timings.for_agent(controller.decision_s, controller.max_out),
     )  # fmt: skip
     states = record_signal_states(env)

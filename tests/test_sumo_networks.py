@@ -13,9 +13,24 @@ from tests.sumo_networks import NETWORKS, check_link_rules, sumocfg
 from tests.test_safety import record_signal_states, topologies_by_agent
 
 
+@pytest.mark.parametrize("action", ["keep-change", "phase"])
 @pytest.mark.parametrize("name", NETWORKS)
-def test_parallel_api(name, make_env):
-    parallel_api_test(make_env(sumocfg(name), duration_s=120), num_cycles=100)
+def test_parallel_api(name, action, make_env):
+    parallel_api_test(make_env(sumocfg(name), duration_s=120, action=action), num_cycles=100)
+
+
+def test_phase_choice_gives_each_agent_its_own_phases(make_env):
+    env = make_env(sumocfg("cologne8"), action="phase", duration_s=120)
+    _, infos = env.reset(seed=0)
+    sizes = {agent: env.action_space(agent).n for agent in env.agents}
+    assert sizes == {agent: len(env.phase_lanes[agent]) for agent in env.agents}
+    assert len(set(sizes.values())) > 1  # heterogeneous signals
+    for agent, info in infos.items():
+        mask = info["action_mask"]
+        assert len(mask) == sizes[agent]
+        assert list(mask) == (
+            [1] * sizes[agent] if info["due"] else [int(k == 0) for k in range(sizes[agent])]
+        )
 
 
 @pytest.mark.parametrize("name", NETWORKS)
@@ -39,14 +54,15 @@ def random_run(env, seed: int) -> list:
     return trajectory
 
 
+@pytest.mark.parametrize("action", ["keep-change", "phase"])
 @pytest.mark.parametrize("name", NETWORKS)
-def test_random_actions_keep_every_safety_rule(name, make_env):
-    env = make_env(sumocfg(name), duration_s=600)
+def test_random_actions_keep_every_safety_rule(name, action, make_env):
+    env = make_env(sumocfg(name), duration_s=400, action=action)
     states = record_signal_states(env)
     random_run(env, seed=3)
-    assert env.time_s == 600
+    assert env.time_s == 400
     for agent, topology in topologies_by_agent(env).items():
-        assert len(states[agent]) == 600
+        assert len(states[agent]) == 400
         check_link_rules(states[agent], topology, env.timings)
         assert len(env._controllers[agent].greens) >= 4, f"{agent} hardly changed under random actions"
 

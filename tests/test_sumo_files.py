@@ -1,0 +1,131 @@
+"""Scenarios from SUMO files a user brings: each bad input named in the issue is refused, with what is
+wrong and where, before any episode starts; a .sumocfg's window, options and seed."""
+
+from __future__ import annotations
+
+import shutil
+import warnings
+
+import pytest
+
+import signal_marl
+from signal_marl.errors import ConfigurationError
+from tests.sumo_networks import networks_folder
+
+SINGLE = "single-intersection/single-intersection"
+
+
+@pytest.fixture
+def single(tmp_path):
+    """A copy of sumo-rl's single intersection (one signal ``t``: phases GGrr and rrGG) to edit."""
+    for suffix in (".net.xml", ".rou.xml"):
+        shutil.copy(networks_folder() / f"{SINGLE}{suffix}", tmp_path / f"single{suffix}")
+    return tmp_path
+
+
+def write_config(folder, *, net="single.net.xml", routes="single.rou.xml", extra="", end=900):
+    path = folder / "single.sumocfg"
+    path.write_text(
+        f'<configuration><input><net-file value="{net}"/><route-files value="{routes}"/></input>'
+        f'<time><begin value="0"/><end value="{end}"/>{extra}</time></configuration>'
+    )
+    return path
+
+
+def edit(path, old: str, new: str) -> None:
+    text = path.read_text()
+    assert old in text
+    path.write_text(text.replace(old, new))
+
+
+def test_a_sumocfg_runs_its_own_window_and_duration_s_shortens_it(single, make_env):
+    config = write_config(single, end=900)
+    env = make_env(config)
+    env.reset(seed=0)
+    assert env.possible_agents == ["t"] and env.duration_s == 900
+    assert signal_marl.spec(config).periods.keys() == {"routes"}
+    env.close()
+    short = make_env(config, duration_s=120)
+    short.reset(seed=0)
+    while short.agents:
+        short.step({"t": 0})
+    assert short.time_s == 120
+
+
+def test_the_plan_is_the_programs_green_phases(single):
+    scenario = signal_marl.Scenario.from_sumo(write_config(single))
+    [plan] = scenario.plans
+    assert [(p.name, p.state) for p in plan.phases] == [("0", "GGrr"), ("2", "rrGG")]
+
+
+def test_a_net_without_traffic_lights(single):
+    edit(single / "single.net.xml", 'type="traffic_light"', 'type="priority"')
+    text = (single / "single.net.xml").read_text()
+    start, end = text.index("<tlLogic"), text.index("</tlLogic>") + len("</tlLogic>")
+    (single / "single.net.xml").write_text(text[:start] + text[end:])
+    with pytest.raises(ConfigurationError, match="has no traffic light"):
+        signal_marl.Scenario.from_sumo(write_config(single))
+
+
+def test_a_program_with_one_green_phase(single):
+    edit(single / "single.net.xml", 'state="rrGG"', 'state="GGrr"')
+    with pytest.raises(ConfigurationError, match="signal 't': its program has 1 green phase"):
+        signal_marl.Scenario.from_sumo(write_config(single))
+
+
+def test_route_edges_not_in_the_net(single):
+    edit(single / "single.rou.xml", 'edges="n_t t_s"', 'edges="n_t nowhere"')
+    with pytest.raises(ConfigurationError, match="nowhere"):
+        signal_marl.Scenario.from_sumo(write_config(single))
+
+
+def test_a_step_length_other_than_one_second(single):
+    with pytest.raises(ConfigurationError, match="step-length"):
+        signal_marl.Scenario.from_sumo(write_config(single, extra='<step-length value="0.5"/>'))
+
+
+def test_a_seed_in_the_sumocfg_gives_way_to_the_envs_with_a_warning(single):
+    with pytest.warns(UserWarning, match="seed"):
+        signal_marl.Scenario.from_sumo(write_config(single, extra='<seed value="42"/>'))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        signal_marl.Scenario.from_sumo(write_config(single))
+
+
+def test_conflicting_protected_greens_in_the_program(single):
+    edit(single / "single.net.xml", 'state="GGrr"', 'state="GGGr"')
+    with pytest.raises(ConfigurationError, match="signal 't' gives protected green \\(G\\) to conflicting"):
+        signal_marl.parallel_env(write_config(single))
+
+
+def test_owned_sumo_options_are_refused(single):
+    with pytest.raises(ConfigurationError, match="'seed' is set by the environment"):
+        signal_marl.Scenario.from_sumo(write_config(single), sumo_options={"seed": 3})
+    scenario = signal_marl.Scenario.from_sumo(write_config(single), sumo_options={"time-to-teleport": 60})
+    assert scenario.files.sumo_args() == ["--time-to-teleport", "60"]
+
+
+def test_a_lane_shorter_than_every_detector(single):
+    text = (single / "single.net.xml").read_text()
+    assert 'id="n_t_0" index="0" speed="13.90" length="148.55"' in text
+    for lane in ("n_t_0", "n_t_1"):
+        start = text.index(f'id="{lane}"')
+        length_at = text.index('length="', start) + len('length="')
+        text = text[:length_at] + "5.00" + text[text.index('"', length_at) :]
+    (single / "single.net.xml").write_text(text)
+    with pytest.raises(ConfigurationError, match=r"signal t: incoming lane n_t_0 is 5\.0 m long"):
+        signal_marl.parallel_env(write_config(single))
+
+
+def test_register_replace_and_unregister(single):
+    scenario = signal_marl.Scenario.from_sumo(write_config(single), id="test-single-v0")
+    signal_marl.register(scenario)
+    try:
+        with pytest.raises(ConfigurationError, match="already registered"):
+            signal_marl.register(scenario)
+        signal_marl.register(scenario, replace=True)
+        assert signal_marl.spec("test-single-v0") is scenario
+    finally:
+        signal_marl.unregister("test-single-v0")
+    with pytest.raises(signal_marl.errors.UnknownScenarioError):
+        signal_marl.spec("test-single-v0")
