@@ -8,7 +8,8 @@ second) or for SUMO's own program to drive the signals (``program = "sumo-actuat
 ========================  =============================================================================
 name                      rule
 ========================  =============================================================================
-``pretimed``              fixed 60 s greens every cycle (the paper's pre-timed plan)
+``pretimed``              fixed 60 s greens every cycle (the paper's pre-timed plan; a network's own
+                          program's greens, for a scenario of SUMO files)
 ``webster``               fixed greens from Webster's cycle and splits, re-timed every hour of demand
 ``actuated``              the paper's fully actuated logic: min green, extension while the 55 m presence
                           detector is occupied (gap out 0 s), max out at 60 s counted while a call
@@ -67,6 +68,9 @@ class ControllerContext:
     """The simulation backend the episode runs on (see ``EnvConfig.backend``)."""
     lane_travel_s: Mapping[str, tuple[float, ...]] = field(default_factory=dict)
     """Per agent and incoming lane, its free-flow travel time from the upstream junction (length / speed)."""
+    phase_green_s: Mapping[str, tuple[float | None, ...]] = field(default_factory=dict)
+    """Per agent and phase, its green time in the plan's fixed-time program, if it has one (the
+    network's own program, for a scenario of SUMO files)."""
 
 
 @runtime_checkable
@@ -119,7 +123,9 @@ class _OneSecondSteps(_Base):
 
 
 class FixedTimeController(_OneSecondSteps):
-    """Pre-timed control: each phase keeps its green for a fixed time, every cycle."""
+    """Pre-timed control: each phase keeps its green for a fixed time, every cycle: ``green_s`` if
+    given, else the phase's green in the plan's own fixed-time program (a network's), else the timings'
+    max green (the paper's 60 s); never less than the minimum green."""
 
     name = "pretimed"
 
@@ -128,8 +134,15 @@ class FixedTimeController(_OneSecondSteps):
 
     def greens_s(self, agent: str, time_s: float) -> Sequence[float]:
         """Green time of each phase of ``agent``'s plan in force at ``time_s``."""
-        green = self.green_s if self.green_s is not None else self.context.timings.max_green_s
-        return [green] * len(self.context.phase_lanes[agent])
+        t = self.context.timings
+        own = self.context.phase_green_s.get(agent) or (None,) * len(self.context.phase_lanes[agent])
+        return [
+            max(
+                t.min_green_s,
+                self.green_s if self.green_s is not None else g if g is not None else t.max_green_s,
+            )
+            for g in own
+        ]
 
     def act(self, observations, infos):
         actions = {}

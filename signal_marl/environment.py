@@ -32,7 +32,9 @@ from signal_marl.network import (
 )
 from signal_marl.observation import (
     OBSERVATIONS,
+    LayoutEntry,
     build_observation,
+    observation_layout,
     observation_space,
     reads_cells,
     reads_presence,
@@ -360,6 +362,25 @@ class SignalParallelEnv(ParallelEnv):
         if self._routes is None:
             raise EnvStateError("call reset() first: the routes are written at reset")
         return Path(self._routes.name) / "routes.rou.xml"
+
+    def observation_layout(self, agent: str) -> list[LayoutEntry]:
+        """What each entry of ``agent``'s observation is: its blocks in order, each with its entries'
+        slice, unit, and the lanes (per-lane blocks, in observation order) or phases it covers, so a
+        learner can pad, group or align heterogeneous agents."""
+        if agent not in self._controllers:
+            raise ConfigurationError(f"unknown agent {agent!r}; agents: {self.possible_agents}")
+        plan = self._controllers[agent].plan
+        return observation_layout(
+            self._sensor_lanes(agent), [phase.name for phase in plan.phases], self.config.observation
+        )
+
+    @property
+    def phase_green_s(self) -> dict[str, tuple[float | None, ...]]:
+        """Per agent and phase, its green time in the plan's own fixed-time program (``None``: none)."""
+        return {
+            agent: tuple(p.green_s for p in self._controllers[agent].plan.phases)
+            for agent in self.possible_agents
+        }
 
     @property
     def advance_m(self) -> dict[str, tuple[float, ...]]:

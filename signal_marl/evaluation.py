@@ -217,6 +217,7 @@ def controller_context(env, seed: int | None = None) -> ControllerContext:
         lane_volumes_veh_h=env.lane_volumes_veh_h(),
         downstream=env.downstream_lanes,
         lane_travel_s=env.lane_travel_s,
+        phase_green_s=env.phase_green_s,
         seed=seed,
         phase_groups=env.phase_groups,
         duration_s=float(env.duration_s),

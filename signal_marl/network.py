@@ -14,7 +14,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from importlib import metadata
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 from signal_marl.cache import cache_dir, file_lock
 from signal_marl.errors import NetworkBuildError
@@ -227,19 +227,26 @@ def lane_counts(net: Any) -> dict[str, int]:
     return {edge.getID(): edge.getLaneNumber() for edge in net.getEdges()}
 
 
-def program_green_states(net: Any) -> dict[str, tuple[tuple[int, str], ...]]:
-    """Per traffic light, the green phases of its first program in the network: each phase's index in
-    that program and its SUMO link-state string. A green phase shows some green (``G`` or ``g``) and
-    no yellow; a state that repeats is kept once."""
+class ProgramPhase(NamedTuple):
+    """A green phase of a network's own signal program: its index there, state and duration."""
+
+    index: int
+    state: str
+    duration_s: float
+
+
+def program_green_states(net: Any) -> dict[str, tuple[ProgramPhase, ...]]:
+    """Per traffic light, the green phases of its first program in the network. A green phase shows
+    some green (``G`` or ``g``) and no yellow; a state that repeats is kept once (its first)."""
     result = {}
     for tls in net.getTrafficLights():
         programs = list(tls.getPrograms().values())
         if not programs:
             continue
-        greens: dict[str, int] = {}
+        greens: dict[str, ProgramPhase] = {}
         for index, phase in enumerate(programs[0].getPhases()):
             state = phase.state
             if any(c in state for c in "Gg") and not any(c in state for c in "yYu"):
-                greens.setdefault(state, index)
-        result[tls.getID()] = tuple((index, state) for state, index in greens.items())
+                greens.setdefault(state, ProgramPhase(index, state, float(phase.duration)))
+        result[tls.getID()] = tuple(greens.values())
     return result

@@ -113,6 +113,43 @@ def observation_blocks(num_phases: int, kind: str = "paper") -> tuple[Block, ...
     )
 
 
+UNITS = {
+    "travel_time_s": "s", "queue": "veh", "phase": "one-hot", "elapsed_green_s": "s", "presence": "veh",
+    "in_zone": "veh", "since_arrival_s": "s", "oldest_wait_s": "s", "cells": "veh",
+}  # fmt: skip
+"""The unit of each block's entries."""
+
+
+class LayoutEntry(NamedTuple):
+    """Where one block lies in an agent's observation: entries ``[start, stop)``, in ``unit``; a
+    per-lane block holds ``width`` entries for each of ``lanes`` in turn, the phase block one per
+    phase of ``phases``."""
+
+    name: str
+    unit: str
+    start: int
+    stop: int
+    width: int
+    lanes: tuple[str, ...] = ()
+    phases: tuple[str, ...] = ()
+
+
+def observation_layout(lanes: Sequence[str], phases: Sequence[str], kind: str = "paper") -> list[LayoutEntry]:
+    """The layout of the observation of an agent with incoming ``lanes`` and phases named ``phases``
+    (see :meth:`signal_marl.SignalParallelEnv.observation_layout`)."""
+    layout, start = [], 0
+    for block in observation_blocks(len(phases), kind):
+        stop = start + block_size(block, len(lanes))
+        layout.append(
+            LayoutEntry(
+                block.name, UNITS[block.name], start, stop, block.width,
+                tuple(lanes) if block.per_lane else (), tuple(phases) if block.name == "phase" else (),
+            )
+        )  # fmt: skip
+        start = stop
+    return layout
+
+
 def block_size(block: Block, num_lanes: int) -> int:
     """Entries of ``block`` in the observation of an agent with ``num_lanes`` lanes."""
     return block.width * num_lanes if block.per_lane else block.width

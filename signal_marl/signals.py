@@ -19,7 +19,7 @@ import numpy as np
 
 from signal_marl.cache import write_by_content
 from signal_marl.errors import ConfigurationError
-from signal_marl.network import SignalTopology
+from signal_marl.network import ProgramPhase, SignalTopology
 
 KEEP = 0
 CHANGE = 1
@@ -102,8 +102,17 @@ class Phase:
     group: str = ""
     permissive: tuple[Movement, ...] = ()
     state: str = ""
+    green_s: float | None = None
+    """The phase's green time in a fixed-time plan (the network's own program's), which ``pretimed``
+    runs; ``None``: the timings' max green."""
 
     def __post_init__(self) -> None:
+        if self.green_s is not None and (
+            isinstance(self.green_s, bool) or not isinstance(self.green_s, int | float) or self.green_s <= 0
+        ):
+            raise ConfigurationError(
+                f"phase {self.name!r}: green_s must be seconds > 0 or None, got {self.green_s!r}"
+            )
         if self.state:
             if self.green or self.permissive:
                 raise ConfigurationError(
@@ -159,16 +168,19 @@ class SignalPlan:
         return tuple(p.group or p.name for p in self.phases)
 
     @classmethod
-    def from_program(cls, tls_id: str, green_states: Sequence[tuple[int, str]]) -> SignalPlan:
-        """The plan of a network's own program: its green phases (``(index, state)`` pairs, see
-        :func:`signal_marl.network.program_green_states`), each named by its index there."""
-        if len(green_states) < 2:
+    def from_program(cls, tls_id: str, green_phases: Sequence[ProgramPhase]) -> SignalPlan:
+        """The plan of a network's own program: its green phases (see
+        :func:`signal_marl.network.program_green_states`), each named by its index there and keeping
+        its duration as ``green_s``."""
+        if len(green_phases) < 2:
             raise ConfigurationError(
-                f"signal {tls_id!r}: its program has {len(green_states)} green phase(s) "
-                f"{[state for _, state in green_states]}; an agent needs at least two to choose between "
+                f"signal {tls_id!r}: its program has {len(green_phases)} green phase(s) "
+                f"{[p.state for p in green_phases]}; an agent needs at least two to choose between "
                 "(leave the signal to its own program: pass signals= without it)"
             )
-        return cls(tls_id, tuple(Phase(str(index), state=state) for index, state in green_states))
+        return cls(
+            tls_id, tuple(Phase(str(p.index), state=p.state, green_s=p.duration_s) for p in green_phases)
+        )
 
 
 PROGRAMS = ("agent", "sumo-actuated")

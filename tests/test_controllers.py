@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -166,6 +168,14 @@ def test_pretimed_changes_at_exactly_60_s_of_green():
     controller.reset(context())
     assert controller.decision_s == 1
     assert drive(controller, [info(e) for e in range(10, 100)]) == 60
+
+
+def test_pretimed_runs_the_networks_own_greens_never_below_the_minimum():
+    controller = FixedTimeController()
+    controller.reset(dataclasses.replace(context(), phase_green_s={"C": (42.0, 4.0)}))
+    assert controller.greens_s("C", 0.0) == [42.0, 10]
+    assert drive(controller, [info(e) for e in range(10, 100)]) == 42
+    assert drive(controller, [info(e, phase=1) for e in range(10, 100)]) == 10
 
 
 def test_webster_worked_example():

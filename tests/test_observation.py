@@ -9,7 +9,14 @@ import pytest
 
 from signal_marl.detectors import CELLS, LaneReadings
 from signal_marl.errors import ConfigurationError
-from signal_marl.observation import build_observation, lane_permutation, mirror_symmetries, observation_space
+from signal_marl.observation import (
+    build_observation,
+    lane_permutation,
+    mirror_symmetries,
+    observation_layout,
+    observation_size,
+    observation_space,
+)
 
 
 def readings(
@@ -156,3 +163,15 @@ def test_the_mirror_images_of_a_two_phase_junction():
         mirror_symmetries([(0, 1, 2), (3,)], 4)
     with pytest.raises(ConfigurationError, match="every lane to be served by one phase"):
         mirror_symmetries([(0, 2), (0, 2)], 4)
+
+
+def test_the_layout_names_every_entry_once_with_its_unit_lanes_and_phases():
+    layout = observation_layout(["a_0", "b_0", "b_1"], ["0", "2", "4"], "radar")
+    assert [(e.name, e.unit, e.start, e.stop) for e in layout] == [
+        ("travel_time_s", "s", 0, 3), ("queue", "veh", 3, 6), ("phase", "one-hot", 6, 9),
+        ("elapsed_green_s", "s", 9, 10), ("presence", "veh", 10, 13), ("in_zone", "veh", 13, 16),
+        ("cells", "veh", 16, 34),
+    ]  # fmt: skip
+    assert layout[6].width == 6 and layout[6].lanes == ("a_0", "b_0", "b_1")
+    assert layout[2].phases == ("0", "2", "4") and layout[2].lanes == ()
+    assert layout[-1].stop == observation_size(3, 3, "radar")
