@@ -1,8 +1,9 @@
-"""One simulated hour of the reference scenario at the 1700 volumes: the ParallelEnv under random
-actions against a raw libsumo loop over the same network, demand, detectors (all read every second)
-and the very same signal timings (the env's decisions replayed), so both simulate identical traffic.
+"""The ParallelEnv under random actions against a raw libsumo loop over the same network, demand,
+detectors (every one read every second) and the very same signal timings (the env's decisions
+replayed), so both simulate identical traffic; one simulated hour, or the scenario's window.
 
-Run: ``python benchmarks/env_speed.py [--repeats 5]``. Target: env / raw <= 1.3.
+Run: ``python benchmarks/env_speed.py [--scenario ID_OR_SUMOCFG] [--repeats 5]`` (default: the
+reference scenario at the 1700 volumes). Target: env / raw <= 1.3.
 """
 
 from __future__ import annotations
@@ -15,66 +16,82 @@ import libsumo
 import numpy as np
 
 import signal_marl
-from signal_marl.signals import SignalController
 from signal_marl.simulation import sumo_binary
 
-SCENARIO = "douglas-70th-v0"
+
+def overrides(scenario: signal_marl.Scenario, duration_s: int | None) -> dict:
+    """The env's overrides: a built-in scenario's 1700 hour, a scenario of SUMO files' own routes."""
+    demand = {} if scenario.files is not None else {"demand": "1700"}
+    return {**demand, **({"duration_s": duration_s} if duration_s else {})}
 
 
-def run_env(seed: int) -> tuple[float, list[int], int, float]:
-    """Time one hour through the ParallelEnv; return the decisions taken and what the replay needs."""
-    env = signal_marl.parallel_env(SCENARIO, demand="1700")
+def run_env(scenario, seed: int, duration_s: int | None):
+    """Time one episode through the ParallelEnv; return its decisions and what the replay needs."""
+    env = signal_marl.parallel_env(scenario, **overrides(scenario, duration_s))
     rng = np.random.default_rng(seed)
-    decisions = []
+    decisions: dict[str, list[int]] = {agent: [] for agent in env.possible_agents}
     start = time.perf_counter()
-    discharged = 0.0
     _, infos = env.reset(seed=seed)
     while env.agents:
-        action = int(rng.integers(2))
-        if infos["C"]["due"]:
-            decisions.append(action)
-        _, _, _, _, infos = env.step({"C": action})
-        discharged += infos["C"]["discharged_veh"]
+        actions = {agent: int(rng.integers(2)) for agent in env.agents}
+        for agent, action in actions.items():
+            if infos[agent]["due"]:
+                decisions[agent].append(action)
+        _, _, _, _, infos = env.step(actions)
     elapsed = time.perf_counter() - start
+    arrived = env._sim.api.simulation.getArrivedNumber(), env._sim.api.vehicle.getIDCount()
     env.close()
-    return elapsed, decisions, env.sumo_seed, discharged
+    return elapsed, decisions, env.sumo_seed, arrived
 
 
-def run_raw(env: signal_marl.SignalParallelEnv, sumo_seed: int, decisions: list[int]) -> tuple[float, float]:
-    """The same hour as a bare loop: libsumo, the same detector reads, the same signal decisions."""
-    route_file = env.route_file
-    lanes = env.sensor_lanes["C"]
-    controller: SignalController = env._controllers["C"]
-    writer = _Writer()
+def run_raw(env: signal_marl.SignalParallelEnv, sumo_seed: int, decisions: dict[str, list[int]]):
+    """The same episode as a bare loop: libsumo, every detector read, the same signal decisions."""
+    files = env.scenario.files
+    routes = [str(path) for path in files.route_files] if files else [str(env.route_file)]
+    additional = (
+        [*(str(path) for path in files.additional_files), str(env.detector_file)]
+        if files
+        else [str(env.detector_file)]
+    )
+    begin = files.begin_s if files else 0
+    extra = files.sumo_args() if files else []
+    defaults = {
+        "--time-to-teleport": "-1",
+        "--no-step-log": "true",
+        "--no-warnings": "true",
+        "--duration-log.disable": "true",
+        "--collision.action": "none",
+    }  # as the env starts SUMO
     start = time.perf_counter()
-    libsumo.start([sumo_binary(), "-n", str(env.net_file), "-r", str(route_file),
-                   "-a", str(env.detector_file),
-                   "--seed", str(sumo_seed), "--begin", "0", "--step-length", "1", "--time-to-teleport", "-1",
-                   "--no-step-log", "true", "--no-warnings", "true", "--duration-log.disable", "true",
-                   "--collision.action", "warn"])  # fmt: skip
+    libsumo.start([sumo_binary(), "-n", str(env.net_file), "-r", ",".join(routes), "-a", ",".join(additional),
+                   "--seed", str(sumo_seed), "--begin", str(begin), "--step-length", "1",
+                   *(arg for name, value in defaults.items() if name not in extra[::2]
+                     for arg in (name, value)),
+                   *extra])  # fmt: skip
     e2, e1 = libsumo.lanearea, libsumo.inductionloop
-    controller.reset(0)
-    pending = iter(decisions)
-    total = discharged = 0.0
-    loops = {lane: (f"adv_{lane}", f"sb_{lane}", f"dis_{lane}") for lane in lanes}
-    on_loop = {loop: () for ids in loops.values() for loop in ids}
-    for t in range(3600):
-        if controller.is_due(t):
-            controller.decide(t, next(pending, 0))
-        controller.apply(t, writer)
+    loops, areas = e1.getIDList(), e2.getIDList()
+    on_loop = dict.fromkeys(loops, ())
+    controllers = env._controllers
+    pending = {agent: iter(actions) for agent, actions in decisions.items()}
+    for controller in controllers.values():
+        controller.reset(0)
+    writer = _Writer()
+    total = 0.0
+    for t in range(env.duration_s):
+        for agent, controller in controllers.items():
+            if controller.is_due(t):
+                controller.decide(t, next(pending[agent], 0))
+            controller.apply(t, writer)
         libsumo.simulationStep()
-        for lane in lanes:
-            for loop in loops[lane]:  # vehicles that reached the loop in this second
-                now_on = e1.getLastStepVehicleIDs(loop)
-                entered = sum(v not in on_loop[loop] for v in now_on)
-                on_loop[loop] = now_on
-                if loop.startswith("dis_"):
-                    discharged += entered
-                else:
-                    total += entered
-            total += e2.getLastStepHaltingNumber(f"q_{lane}")
+        for loop in loops:  # vehicles that reached the loop in this second
+            now_on = e1.getLastStepVehicleIDs(loop)
+            total += sum(v not in on_loop[loop] for v in now_on)
+            on_loop[loop] = now_on
+        for area in areas:
+            total += e2.getLastStepHaltingNumber(area)
+    arrived = libsumo.simulation.getArrivedNumber(), libsumo.vehicle.getIDCount()
     libsumo.close()
-    return time.perf_counter() - start, discharged
+    return time.perf_counter() - start, arrived
 
 
 class _Writer:
@@ -84,25 +101,37 @@ class _Writer:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--scenario", default="douglas-70th-v0", help="a registered id or a .sumocfg")
     parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--duration-s", type=int, default=None, help="shorten the episode (default: whole)")
     args = parser.parse_args()
+    scenario = signal_marl.spec(args.scenario)
     env_times, raw_times = [], []
     for seed in range(args.repeats):  # interleaved, so both see the same machine load
-        env_s, decisions, sumo_seed, env_discharged = run_env(seed)
-        # A second env object, reset to the same seed, provides the identical route file to replay.
-        probe = signal_marl.parallel_env(SCENARIO, demand="1700")
+        env_s, decisions, sumo_seed, env_end = run_env(scenario, seed, args.duration_s)
+        # A second env object, reset to the same seed, provides the identical files to replay.
+        probe = signal_marl.parallel_env(scenario, **overrides(scenario, args.duration_s))
         probe.reset(seed=seed)
         probe._sim.close()
-        raw_s, raw_discharged = run_raw(probe, sumo_seed, decisions)
+        raw_s, raw_end = run_raw(probe, sumo_seed, decisions)
+        duration_s = probe.duration_s
         probe.close()
-        if raw_discharged != env_discharged:  # the replay must simulate the very same traffic
-            raise SystemExit(f"replay diverged: {raw_discharged} vs {env_discharged} vehicles discharged")
+        if raw_end != env_end:  # the replay must simulate the very same traffic
+            raise SystemExit(f"replay diverged: (arrived, in network) {raw_end} vs {env_end}")
         env_times.append(env_s)
         raw_times.append(raw_s)
     env_s, raw_s = statistics.median(env_times), statistics.median(raw_times)
-    print(f"one simulated hour, {SCENARIO} @ 1700 volumes, random actions, median of {args.repeats}")
-    print(f"  raw libsumo loop + detectors : {raw_s:.3f} s wall  ({3600 / raw_s:,.0f} sim-s per wall-s)")
-    print(f"  ParallelEnv                  : {env_s:.3f} s wall  ({3600 / env_s:,.0f} sim-s per wall-s)")
+    agents = len(scenario.plans)
+    print(
+        f"{duration_s} simulated s of {scenario.id} ({agents} signals), random actions, "
+        f"median of {args.repeats}"
+    )
+    print(
+        f"  raw libsumo loop + detectors : {raw_s:.3f} s wall  ({duration_s / raw_s:,.0f} sim-s per wall-s)"
+    )
+    print(
+        f"  ParallelEnv                  : {env_s:.3f} s wall  ({duration_s / env_s:,.0f} sim-s per wall-s)"
+    )
     print(f"  ratio env / raw              : {env_s / raw_s:.2f}  (target <= 1.3)")
 
 

@@ -84,9 +84,6 @@ class Controller(Protocol):
     """Whether greens end at ``max_green_s`` whatever the controller says (``Timings.max_out``)."""
     program: str
     """``"agent"`` (acts through the signal controller) or ``"sumo-actuated"``."""
-    action: str
-    """The actions it sends: ``"keep-change"`` (0 keep, 1 change to the next phase) or ``"phase"``
-    (the next green phase), see ``EnvConfig.action``."""
     observation: str
     """The observation layout the controller reads (see :mod:`signal_marl.observation`)."""
 
@@ -99,7 +96,9 @@ class Controller(Protocol):
         ...
 
     # A controller may also have ``check_scenario(scenario)``, which the evaluation calls before any
-    # run to refuse a scenario (a :class:`~signal_marl.registry.Scenario`) it cannot run on.
+    # run to refuse a scenario (a :class:`~signal_marl.registry.Scenario`) it cannot run on, and
+    # ``action = "phase"``: it sends the next green phase instead of keep (0) / change (1) (see
+    # ``EnvConfig.action``; the built-in ones say which they send).
 
 
 class _Base:
