@@ -6,10 +6,12 @@ observation / reward -> signal controller); see :class:`SignalParallelEnv` for t
 
 from __future__ import annotations
 
+import itertools
 import math
 import numbers
 import os
 import tempfile
+from collections.abc import Sequence
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any, ClassVar
@@ -327,7 +329,8 @@ class SignalParallelEnv(ParallelEnv):
         self.agents: list[str] = []
         self._ready = self._failed = False
         self.schedule: DemandSchedule | None = None
-        self._file_volumes: list[dict[str, float]] | None = None
+        self._file_volumes: list[dict] | None = None
+        self._net = None  # the parsed network, read again only to route a scenario's trips
         self.sumo_seed: int | None = None
         """The seed SUMO was started with at the last reset (drawn from the env's seed)."""
 
@@ -527,32 +530,58 @@ class SignalParallelEnv(ParallelEnv):
         }
 
     def lane_volumes_veh_h(self) -> dict[str, np.ndarray]:
-        """Per agent, the current episode's demand per hour block and incoming lane (veh/h)."""
+        """Per agent, the current episode's demand per hour block and incoming lane (veh/h): each
+        movement's volume (from the lane's edge to an edge it turns into) shared by the edge's lanes
+        that serve it; what the routes do not say of (a trip's unrouted stretch) shared by all lanes."""
         if self.schedule is None:
             raise EnvStateError("call reset() first: the demand is drawn at reset")
         files = self.scenario.files
         if files is None:
-            blocks = [
-                {
-                    edge: sum(block[r.name] for r in self.scenario.routes if edge in r.edges)
-                    for edge in self._lane_counts
-                }
-                for block in self.schedule.blocks
-            ]
+            blocks: list[dict] = []
+            for block in self.schedule.blocks:
+                counts: dict = {}
+                for route in self.scenario.routes:
+                    for key in (*route.edges, *itertools.pairwise(route.edges)):
+                        counts[key] = counts.get(key, 0.0) + block[route.name]
+                blocks.append(counts)
         else:
             if self._file_volumes is None:
-                self._file_volumes = edge_volumes_veh_h(files.route_files, files.begin_s, files.end_s)
+                self._file_volumes = edge_volumes_veh_h(
+                    files.route_files, files.begin_s, files.end_s, self._trip_route
+                )
             blocks = self._file_volumes
         result = {}
-        for agent in self.possible_agents:
-            edges = [lane.rsplit("_", 1)[0] for lane in self._sensor_lanes(agent)]
-            result[agent] = np.array(
-                [
-                    [block.get(edge, 0.0) / self._lane_counts.get(edge, 1) for edge in edges]
-                    for block in blocks
-                ]
-            ).reshape(len(blocks), len(edges))
+        for plan, topology in zip(self.scenario.plans, self._topologies, strict=True):
+            lanes = self._sensor_lanes(plan.tls_id)
+            edge_of = {link.in_lane: link.in_edge for link in topology.links}
+            serving: dict[tuple[str, str], set[str]] = {}
+            for link in topology.links:
+                serving.setdefault((link.in_edge, link.out_edge), set()).add(link.in_lane)
+            volumes = np.zeros((len(blocks), len(lanes)))
+            for h, block in enumerate(blocks):
+                for i, lane in enumerate(lanes):
+                    edge = edge_of[lane]
+                    moves = [m for m in serving if m[0] == edge]
+                    routed = sum(block.get(m, 0.0) for m in moves)
+                    rest = max(0.0, block.get(edge, 0.0) - routed) / self._lane_counts.get(edge, 1)
+                    volumes[h, i] = rest + sum(
+                        block.get(m, 0.0) / len(serving[m]) for m in moves if lane in serving[m]
+                    )
+            result[plan.tls_id] = volumes
         return result
+
+    def _trip_route(self, stops: Sequence[str]) -> list[str]:
+        """The fastest route through a trip's edges, as SUMO routes a trip without one (free flow)."""
+        if self._net is None:
+            self._net = read_net(self._net_file)
+        edges = [stops[0]]
+        for start, end in itertools.pairwise(stops):
+            try:
+                path, _ = self._net.getFastestPath(self._net.getEdge(start), self._net.getEdge(end))
+            except KeyError:
+                path = None
+            edges += [edge.getID() for edge in path[1:]] if path else [end]
+        return edges
 
     # -- measurement (ground truth for evaluation; agents never see it) ---------------------------
     def pending_vehicles(self) -> dict[str, float]:

@@ -4,10 +4,11 @@ simulation starts."""
 
 from __future__ import annotations
 
+import itertools
 import math
 import warnings
 import xml.etree.ElementTree as ET
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -249,12 +250,19 @@ def _flow_times(flow: ET.Element, window: tuple[int, int]) -> list[float]:
     return [begin + span * (k + 0.5) / max(count, 1) for k in range(count)]
 
 
-def edge_volumes_veh_h(route_files: Sequence[Path], begin_s: int, end_s: int) -> list[dict[str, float]]:
+def edge_volumes_veh_h(
+    route_files: Sequence[Path],
+    begin_s: int,
+    end_s: int,
+    route_trip: Callable[[Sequence[str]], Sequence[str]] | None = None,
+) -> list[dict[str | tuple[str, str], float]]:
     """Per hour of the window (the last, if shorter, scaled to an hour), the vehicles per hour the
-    route files send over each edge: what a traffic engineer's counts would give Webster's method.
-    A trip without a route counts on its from, via and to edges only."""
+    route files send over each edge (keyed by its id) and from each edge to the next on their routes
+    (keyed ``(edge, next_edge)``): what a traffic engineer's counts would give Webster's method. A trip
+    without a route takes the route ``route_trip(stops)`` gives for its from, via and to edges (as
+    SUMO routes it: the fastest path), or, without ``route_trip``, counts on those edges only."""
     hours = max(1, math.ceil((end_s - begin_s) / 3600))
-    counts: list[dict[str, float]] = [{} for _ in range(hours)]
+    counts: list[dict[str | tuple[str, str], float]] = [{} for _ in range(hours)]
     named_routes: dict[str, list[str]] = {}
     for path in route_files:
         root = ET.parse(path).getroot()
@@ -271,6 +279,9 @@ def edge_volumes_veh_h(route_files: Sequence[Path], begin_s: int, end_s: int) ->
                 edges = named_routes.get(element.get("route"), [])
             else:
                 edges = [element.get("from", ""), *element.get("via", "").split(), element.get("to", "")]
+                if route_trip is not None and all(edges):
+                    edges = list(route_trip(edges))
+            routed = nested is not None or "route" in element.attrib or route_trip is not None
             if element.tag == "flow":
                 times = _flow_times(element, (begin_s, end_s))
             else:
@@ -281,6 +292,9 @@ def edge_volumes_veh_h(route_files: Sequence[Path], begin_s: int, end_s: int) ->
                     block = counts[int((time_s - begin_s) // 3600)]
                     for edge in dict.fromkeys(e for e in edges if e):
                         block[edge] = block.get(edge, 0.0) + 1.0
+                    if routed:
+                        for movement in dict.fromkeys(itertools.pairwise(edges)):
+                            block[movement] = block.get(movement, 0.0) + 1.0
     last_s = (end_s - begin_s) - 3600 * (hours - 1)
     if last_s < 3600:
         counts[-1] = {edge: n * 3600 / last_s for edge, n in counts[-1].items()}

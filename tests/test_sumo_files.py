@@ -6,11 +6,13 @@ from __future__ import annotations
 import shutil
 import warnings
 
+import numpy as np
 import pytest
 
 import signal_marl
 from signal_marl.errors import ConfigurationError
-from tests.sumo_networks import networks_folder
+from signal_marl.sumo_files import edge_volumes_veh_h
+from tests.sumo_networks import networks_folder, sumocfg
 
 SINGLE = "single-intersection/single-intersection"
 
@@ -129,3 +131,29 @@ def test_register_replace_and_unregister(single):
         signal_marl.unregister("test-single-v0")
     with pytest.raises(signal_marl.errors.UnknownScenarioError):
         signal_marl.spec("test-single-v0")
+
+
+def test_lane_volumes_share_each_movement_among_the_lanes_serving_it(single, make_env):
+    # flows of probability 0.2 (north -> south) and 0.5 (west -> east) per second, two lanes each
+    env = make_env(write_config(single, end=3600))
+    env.reset(seed=0)
+    assert env.sensor_lanes["t"] == ["n_t_0", "n_t_1", "w_t_0", "w_t_1"]
+    assert env.lane_volumes_veh_h()["t"].tolist() == [[360.0, 360.0, 900.0, 900.0]]
+
+
+def test_trips_without_routes_count_on_their_fastest_routes_movement_by_movement(make_env):
+    """RESCO's cologne1 demand is trips (from and to edges only): routed, each lane carries the
+    movements it serves, and an edge's lanes together carry every trip that crosses it."""
+    env = make_env(sumocfg("cologne1"))
+    env.reset(seed=0)
+    [agent] = env.possible_agents
+    volumes = env.lane_volumes_veh_h()[agent][0]
+    lanes = env.sensor_lanes[agent]
+    files = env.scenario.files
+    counts = edge_volumes_veh_h(files.route_files, files.begin_s, files.end_s, env._trip_route)[0]
+    unrouted = edge_volumes_veh_h(files.route_files, files.begin_s, files.end_s)[0]
+    for edge in dict.fromkeys(lane.rsplit("_", 1)[0] for lane in lanes):
+        on_edge = [v for lane, v in zip(lanes, volumes, strict=True) if lane.startswith(f"{edge}_")]
+        assert np.isclose(sum(on_edge), counts[edge])
+        assert counts[edge] >= unrouted.get(edge, 0.0)  # routed trips cross edges besides their ends
+    assert len(set(np.round(volumes))) == len(volumes)  # no two lanes alike: movements differ
