@@ -71,6 +71,27 @@ class ControllerContext:
     phase_green_s: Mapping[str, tuple[float | None, ...]] = field(default_factory=dict)
     """Per agent and phase, its green time in the plan's fixed-time program, if it has one (the
     network's own program, for a scenario of SUMO files)."""
+    phase_cycle: Mapping[str, tuple[int, ...]] = field(default_factory=dict)
+    """Per agent, the phases a cycle of its plan runs through, in order (absent: every phase), which
+    the keep / change action follows (``SignalPlan.cycle``)."""
+
+    def cycle_of(self, agent: str) -> tuple[int, ...]:
+        """The phases ``agent``'s cycle runs through."""
+        return self.phase_cycle.get(agent) or tuple(range(len(self.phase_lanes[agent])))
+
+    def over_the_cycles(self) -> ControllerContext:
+        """This context with each agent's phases (lanes, groups, greens) those of its cycle, in order."""
+
+        def pick(values: Mapping[str, Sequence], agent: str) -> tuple:
+            return tuple(values[agent][k] for k in self.cycle_of(agent))
+
+        return dataclasses.replace(
+            self,
+            phase_lanes={a: pick(self.phase_lanes, a) for a in self.agents},
+            phase_groups={a: pick(self.phase_groups, a) for a in self.agents if a in self.phase_groups},
+            phase_green_s={a: pick(self.phase_green_s, a) for a in self.agents if a in self.phase_green_s},
+            phase_cycle={},
+        )
 
 
 @runtime_checkable
@@ -183,15 +204,18 @@ class WebsterController(FixedTimeController):
         t = context.timings
         self._greens: dict[str, list[list[float]]] = {}
         for agent in context.agents:
-            phases = context.phase_lanes[agent]
-            lost = len(phases) * (t.yellow_s + t.all_red_s)
+            phases, cycle = context.phase_lanes[agent], context.cycle_of(agent)
+            lost = len(cycle) * (t.yellow_s + t.all_red_s)
             per_hour = []
             for volumes in context.lane_volumes_veh_h[agent]:
                 ratios = [
-                    max(volumes[list(lanes)], default=0.0) / self.saturation_flow_veh_h for lanes in phases
+                    max(volumes[list(phases[k])], default=0.0) / self.saturation_flow_veh_h for k in cycle
                 ]
                 _, greens = webster_timing(ratios, lost, t.min_green_s)
-                per_hour.append([round(g) for g in greens])
+                timed = [float(t.min_green_s)] * len(phases)  # a phase outside the cycle: never reached
+                for k, green in zip(cycle, greens, strict=True):
+                    timed[k] = round(green)
+                per_hour.append(timed)
             self._greens[agent] = per_hour
 
     def greens_s(self, agent: str, time_s: float) -> Sequence[float]:
@@ -449,15 +473,17 @@ class CoordinatedActuatedController(_OneSecondSteps):
 
     def check_scenario(self, scenario: Scenario) -> None:
         """Refuse, before any run, a cycle shorter than some signal's lost time and minimum greens."""
-        _check_cycle(self.cycle_s, scenario.timings, [len(plan.phases) for plan in scenario.plans])
+        _check_cycle(self.cycle_s, scenario.timings, [len(plan.phase_cycle) for plan in scenario.plans])
 
     def reset(self, context: ControllerContext) -> None:
         super().reset(context)
+        self._cycle = {agent: context.cycle_of(agent) for agent in context.agents}
+        self._over_cycles = context.over_the_cycles()  # phases as positions in each signal's cycle
         hours = len(next(iter(context.lane_volumes_veh_h.values())))
-        self.plans = [coordination_plans(context, hour, self.cycle_s) for hour in range(hours)]
-        self._red_lanes = {  # per agent and phase, the lanes on which a waiting vehicle calls
+        self.plans = [coordination_plans(self._over_cycles, hour, self.cycle_s) for hour in range(hours)]
+        self._red_lanes = {  # per agent and cycle position, the lanes on which a waiting vehicle calls
             agent: [sorted({i for lanes in phases for i in lanes} - set(served)) for served in phases]
-            for agent, phases in context.phase_lanes.items()
+            for agent, phases in self._over_cycles.phase_lanes.items()
         }
 
     def act(self, observations, infos):
@@ -469,10 +495,10 @@ class CoordinatedActuatedController(_OneSecondSteps):
             presence = _presence(info)
             time_s = info["time_s"]
             plan = self.plans[min(int(time_s // 3600), len(self.plans) - 1)][agent]
-            phase = int(info["phase"])
+            phase = self._cycle[agent].index(int(info["phase"]))  # its position in the cycle
             green = plan.greens_s[phase]
             since = (time_s - plan.offset_s - plan.start_s(phase)) % plan.cycle_s  # the phase's split
-            phases = self.context.phase_lanes[agent]
+            phases = self._over_cycles.phase_lanes[agent]
             if phase == plan.coordinated_phase:
                 call = bool(np.any(presence[self._red_lanes[agent][phase]] > 0))
                 last_yield = (

@@ -378,6 +378,11 @@ class SignalParallelEnv(ParallelEnv):
         )
 
     @property
+    def phase_cycle(self) -> dict[str, tuple[int, ...]]:
+        """Per agent, the phases a cycle of its plan runs through, in order (``SignalPlan.cycle``)."""
+        return {agent: self._controllers[agent].plan.phase_cycle for agent in self.possible_agents}
+
+    @property
     def phase_green_s(self) -> dict[str, tuple[float | None, ...]]:
         """Per agent and phase, its green time in the plan's own fixed-time program (``None``: none)."""
         return {

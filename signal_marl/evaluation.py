@@ -218,6 +218,7 @@ def controller_context(env, seed: int | None = None) -> ControllerContext:
         downstream=env.downstream_lanes,
         lane_travel_s=env.lane_travel_s,
         phase_green_s=env.phase_green_s,
+        phase_cycle=env.phase_cycle,
         seed=seed,
         phase_groups=env.phase_groups,
         duration_s=float(env.duration_s),

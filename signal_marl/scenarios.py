@@ -1,4 +1,5 @@
-"""The built-in scenarios (data only): the paper's intersection, a three-signal arterial and a 3 x 3 grid."""
+"""The built-in scenarios (data only): the paper's intersection, the same with turning movements, a
+three-signal arterial and a 3 x 3 grid."""
 
 from __future__ import annotations
 
@@ -108,6 +109,65 @@ GRID_3X3 = Scenario(
     ),
 )
 
+_TURNS = {"N": ("W", "S", "E"), "S": ("E", "N", "W"), "W": ("S", "E", "N"), "E": ("N", "W", "S")}
+"""Per approach (where vehicles come from), the exits of its right turn, through movement and left turn."""
+
+
+def _movements(approach: str) -> tuple[tuple[str, str], tuple[str, str], tuple[str, str]]:
+    """An approach's right turn, through movement and left turn at ``C``, as (in edge, out edge)."""
+    return tuple((f"{approach}2C", f"C2{exit_}") for exit_ in _TURNS[approach])  # type: ignore[return-value]
+
+
+def _nema_dual_ring() -> SignalPlan:
+    """NEMA's eight-phase dual ring at ``C``, Douglas Ave (west-east) the main street: phases 2 and 6
+    the eastbound and westbound through movements (with their right turns), 1 and 5 the westbound and
+    eastbound lefts, 4 and 8 the southbound and northbound throughs, 3 and 7 the northbound and
+    southbound lefts. A stage runs one phase of each ring: the lead-lead cycle 2+6, 3+7, 4+8, 1+5,
+    then the stages where one ring's left runs with the other's through (1+6, 2+5, 3+8, 4+7), which a
+    phase choice may pick. Lefts are protected-permitted: protected in their own phase, permitted
+    (yielding to the opposing through) while their own direction's through is green."""
+    right, through, left = {}, {}, {}
+    for approach, name in (("W", "EB"), ("E", "WB"), ("N", "SB"), ("S", "NB")):
+        right[name], through[name], left[name] = _movements(approach)
+
+    def stage(
+        name: str, group: str, protected: tuple[str, ...], lefts: tuple[str, ...], permitted=()
+    ) -> Phase:
+        green = tuple(m for d in protected for m in (through[d], right[d])) + tuple(left[d] for d in lefts)
+        return Phase(name, green, group, permissive=tuple(left[d] for d in permitted))
+
+    return SignalPlan(
+        "C",
+        (
+            stage("2+6", "WE", ("EB", "WB"), (), permitted=("EB", "WB")),
+            stage("3+7", "NS-lefts", (), ("NB", "SB")),
+            stage("4+8", "NS", ("SB", "NB"), (), permitted=("SB", "NB")),
+            stage("1+5", "WE-lefts", (), ("WB", "EB")),
+            stage("1+6", "WB", ("WB",), ("WB",)),
+            stage("2+5", "EB", ("EB",), ("EB",)),
+            stage("3+8", "NB", ("NB",), ("NB",)),
+            stage("4+7", "SB", ("SB",), ("SB",)),
+        ),
+        cycle=(0, 1, 2, 3),
+    )
+
+
+DOUGLAS_70TH_TURNS = Scenario(
+    id="douglas-70th-turns-v0",
+    description="Douglas Ave & 70th St with turns: two through lanes and a left-turn bay per approach, "
+    "right turns from the curb lane, NEMA eight-phase dual ring with protected-permitted lefts",
+    network="douglas_70th_turns",
+    sources=("douglas_70th_turns.nod.xml", "douglas_70th_turns.edg.xml", "douglas_70th_turns.con.xml"),
+    plans=(_nema_dual_ring(),),
+    routes=tuple(
+        Route(f"{approach}-{exit_}", (f"{approach}2{approach}b", f"{approach}2C", f"C2{exit_}"))
+        for approach, exits in _TURNS.items()
+        for exit_ in exits
+    ),
+    train_range_veh_h=(20, 600),
+)
+
 register(DOUGLAS_70TH)
 register(ARTERIAL_3)
 register(GRID_3X3)
+register(DOUGLAS_70TH_TURNS)

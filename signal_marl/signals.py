@@ -148,10 +148,14 @@ class Phase:
 
 @dataclass(frozen=True)
 class SignalPlan:
-    """The phases of one signal; a change moves to the next phase, cyclically."""
+    """The phases of one signal. A change (the keep / change action) moves to the next phase of
+    ``cycle``, the phase indices a cycle runs through in order (default: every phase); from a phase
+    outside it (one a phase choice reached), to the cycle's phase that shares the most green
+    movements with it (on a tie, the first in the cycle)."""
 
     tls_id: str
     phases: tuple[Phase, ...]
+    cycle: tuple[int, ...] = ()
 
     def __post_init__(self) -> None:
         if len(self.phases) < 2:
@@ -161,6 +165,19 @@ class SignalPlan:
         names = [p.name for p in self.phases]
         if len(set(names)) != len(names):
             raise ConfigurationError(f"signal {self.tls_id!r} has duplicate phase names: {names}")
+        if self.cycle:
+            cycle = list(self.cycle)
+            valid = all(isinstance(k, int) and 0 <= k < len(self.phases) for k in cycle)
+            if not valid or len(set(cycle)) != len(cycle) or len(cycle) < 2 or cycle[0] != 0:
+                raise ConfigurationError(
+                    f"signal {self.tls_id!r}: cycle must list two or more distinct phase indices "
+                    f"(0 to {len(self.phases) - 1}) starting with 0, got {self.cycle}"
+                )
+
+    @property
+    def phase_cycle(self) -> tuple[int, ...]:
+        """The phase indices a cycle runs through (``cycle``, or every phase)."""
+        return self.cycle or tuple(range(len(self.phases)))
 
     @property
     def groups(self) -> tuple[str, ...]:
@@ -234,7 +251,19 @@ class SignalController:
                 "for good; add them to a phase"
             )
         self._transitions: dict[tuple[int, int], tuple[str, str]] = {}
+        self._next_phase = self._changes(plan.phase_cycle)
         self.reset(0)
+
+    def _changes(self, cycle: Sequence[int]) -> list[int]:
+        """Per phase, the phase a change moves to (see :class:`SignalPlan`)."""
+        following = []
+        for k, state in enumerate(self._green_states):
+            if k in cycle:
+                following.append(cycle[(cycle.index(k) + 1) % len(cycle)])
+                continue
+            shared = [_shared_greens(state, self._green_states[c]) for c in cycle]
+            following.append(cycle[shared.index(max(shared))])
+        return following
 
     @property
     def num_phases(self) -> int:
@@ -289,7 +318,7 @@ class SignalController:
     def decide(self, time_s: int, action: int) -> None:
         """Apply a keep (0) or change (1) decision taken at ``time_s``; the agent must be due. A keep
         past a maxed-out green (:meth:`must_change`) is taken as a change."""
-        self.choose(time_s, (self.phase + 1) % self.num_phases if action == CHANGE else self.phase)
+        self.choose(time_s, self._next_phase[self.phase] if action == CHANGE else self.phase)
 
     def choose(self, time_s: int, phase: int) -> None:
         """Apply the choice of the next green phase at ``time_s`` (the current one: keep it for the keep
@@ -298,7 +327,7 @@ class SignalController:
         assert self.is_due(time_s), "a decision for an agent that is not due"
         t = self.timings
         if phase == self.phase and self.must_change(time_s):
-            phase = (phase + 1) % self.num_phases
+            phase = self._next_phase[phase]
         if phase == self.phase:
             self.next_decision_s = time_s + t.decision_s
             return
@@ -324,6 +353,11 @@ class SignalController:
         """Write every state change due by ``time_s``; call once per simulated second."""
         while self._pending and self._pending[0][0] <= time_s:
             writer.set_signal_state(self.plan.tls_id, self._pending.pop(0)[1])
+
+
+def _shared_greens(state: str, other: str) -> int:
+    """How many links two link-state strings both give green."""
+    return sum(a in GREEN_STATES and b in GREEN_STATES for a, b in zip(state, other, strict=True))
 
 
 def unsafe_greens(topology: SignalTopology, state: str) -> tuple[int, int, str] | None:
@@ -389,14 +423,15 @@ class SumoProgramFollower(SignalController):
             self._installed = True
         # SUMO switches its program at the start of a step: before the step from ``time_s``, the phase
         # index is the one shown during the last second, so a switch seen now took place then
-        phase, stage = divmod(writer.signal_phase_index(self.plan.tls_id), _stages(self.timings))
+        position, stage = divmod(writer.signal_phase_index(self.plan.tls_id), _stages(self.timings))
+        cycle = self.plan.phase_cycle  # the program runs the plan's cycle
         switched_s = time_s - 1
         if stage == 0 and not self._in_green:  # a new green started
-            self.phase, self.green_start_s, self.counter = phase, switched_s, 0
+            self.phase, self.green_start_s, self.counter = cycle[position], switched_s, 0
             self._in_green = True
         elif stage != 0 and self._in_green:  # the green ended: yellow
             self.greens.append((self.phase, self.green_start_s, switched_s))
-            self.phase = (phase + 1) % self.num_phases
+            self.phase = cycle[(position + 1) % len(cycle)]
             self.green_start_s = switched_s + self.timings.yellow_s + self.timings.all_red_s
             self._in_green = False
 
@@ -409,7 +444,8 @@ def _stages(timings: Timings) -> int:
 def actuated_program_xml(
     plan: SignalPlan, timings: Timings, links: Sequence[Movement], *, detector_gap_s: float, max_gap_s: float
 ) -> str:
-    """A SUMO ``actuated`` tlLogic for ``plan``: per phase green (min/max green), yellow, all-red.
+    """A SUMO ``actuated`` tlLogic for ``plan``: per phase of its cycle green (min/max green), yellow,
+    all-red.
 
     SUMO places its own loops ``detector_gap_s`` upstream of the stop bar (at the lane speed), but no
     further than its ``passing-time`` bound allows, ``(minDur / passing-time + 0.5) * 7.5`` m (43.2 m
@@ -422,11 +458,12 @@ def actuated_program_xml(
         f'        <param key="detector-gap" value="{detector_gap_s:g}"/>',
         f'        <param key="max-gap" value="{max_gap_s:g}"/>',
     ]
-    for i, green in enumerate(controller.green_states):
-        yellow, red = controller.transition_states(i, (i + 1) % controller.num_phases)
+    cycle = plan.phase_cycle
+    for position, i in enumerate(cycle):
+        yellow, red = controller.transition_states(i, cycle[(position + 1) % len(cycle)])
         lines += [
             f'        <phase duration="{timings.min_green_s}" minDur="{timings.min_green_s}" '
-            f'maxDur="{timings.max_green_s}" state="{green}"/>',
+            f'maxDur="{timings.max_green_s}" state="{controller.green_states[i]}"/>',
             f'        <phase duration="{timings.yellow_s}" state="{yellow}"/>',
         ]
         if timings.all_red_s:

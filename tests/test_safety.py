@@ -10,6 +10,7 @@ from hypothesis import strategies as st
 
 import signal_marl
 from signal_marl.signals import KEEP
+from tests.sumo_networks import check_link_rules
 
 
 def topologies_by_agent(env) -> dict:
@@ -78,6 +79,20 @@ def check_rules(states: list[str], conflicts, timings: signal_marl.Timings) -> N
 MOST_SIGNALS = max(len(signal_marl.spec(s).plans) for s in signal_marl.registered_ids())
 
 
+def check_every_rule(env, states) -> None:
+    """The link-by-link rules on every signal, and the whole-state rules of :func:`check_rules` where
+    every change of the cycle shows all-red (no movement green in both phases)."""
+    for agent, topology in topologies_by_agent(env).items():
+        check_link_rules(states[agent], topology, env.timings)
+        controller = env._controllers[agent]
+        cycle = controller.plan.phase_cycle
+        changes = [
+            controller.transition_states(a, b)[1] for a, b in zip(cycle, (*cycle[1:], cycle[0]), strict=True)
+        ]
+        if all(set(red) == {"r"} for red in changes):
+            check_rules(states[agent], topology.conflicts, env.timings)
+
+
 @settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(
     scenario_id=st.sampled_from(signal_marl.registered_ids()),
@@ -94,8 +109,8 @@ def test_no_conflicting_green_yellow_and_all_red_served_min_green_held(scenario_
             if not env.agents:
                 break
             env.step({agent: row[k] for k, agent in enumerate(env.agents)})
-        for agent, topology in topologies_by_agent(env).items():
-            check_rules(states[agent], topology.conflicts, env.timings)
+        check_every_rule(env, states)
+        for agent in env.possible_agents:
             assert len(states[agent]) == env.time_s
     finally:
         env.close()
@@ -113,8 +128,8 @@ def test_a_green_ends_at_its_max_out_whatever_the_agents_say(scenario_id):
             masks |= {tuple(infos[a]["action_mask"]) for a in env.agents if infos[a]["due"]}
             _, _, _, _, infos = env.step(dict.fromkeys(env.agents, KEEP))
         assert masks == {(1, 1), (0, 1)}  # keep is masked when a green maxes out
-        for agent, topology in topologies_by_agent(env).items():
-            check_rules(states[agent], topology.conflicts, env.timings)
+        check_every_rule(env, states)
+        for agent in env.possible_agents:
             greens = [end - start for _, start, end in env._controllers[agent].greens]
             assert set(greens) == {10 + 17 * 3}, agent  # 61 s: the first 3 s decision past 60 s
     finally:
@@ -196,3 +211,33 @@ def test_checker_catches_conflicting_greens():
 def test_checker_catches_a_broken_change(states, message):
     with pytest.raises(AssertionError, match=message):
         check_rules(states, frozenset({(0, 1)}), signal_marl.Timings())
+
+
+def two_way_topology():
+    """A signal of four links: 0 and 2 west-east, 1 and 3 north-south; each of 0, 2 conflicts with each
+    of 1, 3, and link 3 yields to both (it may run as a permissive movement beside them)."""
+    from signal_marl.network import Link, SignalTopology
+
+    links = tuple(Link(i, f"in{i}_0", f"out{i}_0", f"in{i}", f"out{i}") for i in range(4))
+    conflicts = frozenset({(0, 1), (0, 3), (1, 2), (2, 3)})
+    return SignalTopology("C", links, conflicts, {}, {}, yields=frozenset({(3, 0), (3, 2)}))
+
+
+@pytest.mark.parametrize(
+    ("states", "message"),
+    [(["GGrr"] * 3, "links \\(0, 1\\) gives protected green"),
+     (["GrGr"] * 12 + ["yryr"] * 3 + ["rrrr"] + ["rGrG"] * 12, "yellow lasted 3 s"),
+     (["GrGr"] * 12 + ["yryr"] * 4 + ["rGrG"] * 12, "link 1 turns green 0 s after conflicting link 0"),
+     (["GrGr"] * 9 + ["yryr"] * 4 + ["rrrr"] + ["rGrG"] * 12, "link 0: green lasted 9 s"),
+     (["GrGr"] * 12 + ["rrrr"] + ["rGrG"] * 12, "link 0: a green must end in yellow"),
+     (["GgGr"] * 3, "links \\(0, 1\\) gives green to conflicting movements, and the permissive one does not"),
+     (["GrGr"] * 12 + ["yrur"] * 4, "odd state")],
+)  # fmt: skip
+def test_the_link_checker_catches_each_broken_rule(states, message):
+    with pytest.raises(AssertionError, match=message):
+        check_link_rules(states, two_way_topology(), signal_marl.Timings())
+
+
+def test_the_link_checker_lets_a_yielding_permissive_green_run_with_its_foe():
+    states = ["GrGg"] * 12 + ["yryy"] * 4 + ["rrrr"] + ["rGrG"] * 12
+    check_link_rules(states, two_way_topology(), signal_marl.Timings())
