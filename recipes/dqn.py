@@ -101,6 +101,8 @@ class DQNConfig:
     train_range_veh_h: tuple[float, float] | None = None
     reward: str = "paper"
     observation: str = "paper"
+    action: str = "keep-change"
+    """``"keep-change"`` (the paper's) or ``"phase"`` (the agent names the next green phase)."""
     decision_s: int | None = None
     """The agent's keep step in seconds (``None``: the scenario's, the paper's 3 s)."""
     max_out: bool = False
@@ -166,6 +168,12 @@ class DQNConfig:
             )
         if self.preset not in PRESETS:
             raise ValueError(f"unknown preset {self.preset!r}; valid: {sorted(PRESETS)}")
+        if self.action not in ("keep-change", "phase"):
+            raise ValueError(f"action must be 'keep-change' or 'phase', got {self.action!r}")
+        if self.action == "phase" and self.mirror:
+            raise ValueError(
+                "mirror symmetry holds for keep / change, not for a phase choice: set mirror=False"
+            )
         try:
             checked_periods(self.validation_periods, self.scenario)
         except signal_marl.UnknownScenarioError as error:
@@ -423,6 +431,7 @@ def env_factory(
         demand=config.demand,
         max_insertion_delay_s=config.max_insertion_delay_s, train_range_veh_h=config.train_range_veh_h,
         reward=config.reward, observation=config.observation, network=config.network, timings=timings,
+        action=config.action,
         presence_detector=reads_presence(config.observation),  # SUMO updates every lane-area detector
         temporary_dir=temporary_dir,
     )  # fmt: skip
@@ -456,6 +465,7 @@ def train(config: DQNConfig, out: Path, resume: bool = False, progress: bool = T
     num_phases = len(scenario.plans[0].phases)
     obs_dim = probe.observation_spec[GROUP, "observation"].shape[-1]
     action_spec = probe.full_action_spec[GROUP, "action"]
+    num_actions = int(action_spec.space.n)
     agents = list(probe.agent_ids)
     symmetries = (
         _mirror_symmetries(probe.core.phase_lanes, num_lanes, config.observation) if config.mirror else None
@@ -463,7 +473,7 @@ def train(config: DQNConfig, out: Path, resume: bool = False, progress: bool = T
     probe.close()
     out.mkdir(parents=True, exist_ok=True)  # the environment's settings were checked in building it
     scale = observation_scale(num_lanes, num_phases, config.observation) if config.normalise else None
-    policy = build_policy(obs_dim, config.hidden, scale, config.dueling, symmetries)
+    policy = build_policy(obs_dim, config.hidden, scale, config.dueling, symmetries, num_actions)
 
     # -- exploration: epsilon-greedy, 1 -> 0.005 over 20,000 frames --------------------------------
     greedy = EGreedyModule(
@@ -520,7 +530,8 @@ def train(config: DQNConfig, out: Path, resume: bool = False, progress: bool = T
             })  # fmt: skip
         save_checkpoint(path, {
             "scenario": config.scenario, "agents": agents, "obs_dim": obs_dim,
-            "num_phases": num_phases, "hidden": list(config.hidden), "symmetries": symmetries,
+            "num_phases": num_phases, "num_actions": num_actions, "hidden": list(config.hidden),
+            "symmetries": symmetries,
             "config": dataclasses.asdict(config), "policy": policy.state_dict(), "loss": loss.state_dict(),
             "optimiser": optimiser.state_dict(), "exploration": greedy.state_dict(),
             "counters": {**counters, **counted}, "software": software_versions(),

@@ -73,6 +73,7 @@ class ScaledMLP(nn.Module):
         scale: torch.Tensor | None,
         dueling: bool = False,
         symmetries: Sequence[Sequence[int]] | None = None,
+        num_actions: int = 2,
     ) -> None:
         super().__init__()
         self.register_buffer("scale", torch.ones(obs_dim) if scale is None else scale.clone().float())
@@ -80,7 +81,10 @@ class ScaledMLP(nn.Module):
         self.dueling = dueling
         if not dueling:
             self.mlp = MLP(
-                in_features=obs_dim, out_features=2, num_cells=list(hidden), activation_class=nn.ReLU
+                in_features=obs_dim,
+                out_features=num_actions,
+                num_cells=list(hidden),
+                activation_class=nn.ReLU,
             )
             return
         if len(hidden) < 2:
@@ -92,7 +96,7 @@ class ScaledMLP(nn.Module):
                        activation_class=nn.ReLU, activate_last_layer=True)  # fmt: skip
         self.value = MLP(in_features=shared[-1], out_features=1, num_cells=[stream], activation_class=nn.ReLU)
         self.advantage = MLP(
-            in_features=shared[-1], out_features=2, num_cells=[stream], activation_class=nn.ReLU
+            in_features=shared[-1], out_features=num_actions, num_cells=[stream], activation_class=nn.ReLU
         )
 
     def forward(self, observation: torch.Tensor) -> torch.Tensor:
@@ -115,16 +119,17 @@ def build_policy(
     scale: torch.Tensor | None,
     dueling: bool = False,
     symmetries: Sequence[Sequence[int]] | None = None,
+    num_actions: int = 2,
 ) -> TensorDictSequential:
     """Q-network (see :class:`ScaledMLP`) followed by TorchRL's greedy ``QValueModule`` (masked by
-    the action mask)."""
+    the action mask); ``num_actions``: 2 (keep / change) or the phases (phase choice)."""
     q_net = TensorDictModule(
-        ScaledMLP(obs_dim, hidden, scale, dueling, symmetries),
+        ScaledMLP(obs_dim, hidden, scale, dueling, symmetries, num_actions),
         in_keys=[(GROUP, "observation")],
         out_keys=[(GROUP, "action_value")],
     )
     greedy = QValueModule(
-        spec=Categorical(2),
+        spec=Categorical(num_actions),
         action_value_key=(GROUP, "action_value"),
         action_mask_key=(GROUP, "action_mask"),
         out_keys=[(GROUP, "action"), (GROUP, "action_value"), (GROUP, "chosen_action_value")],
@@ -173,7 +178,7 @@ def policy_from_checkpoint(payload: Mapping[str, Any]) -> TensorDictSequential:
     with torch.random.fork_rng(devices=[]):
         policy = build_policy(
             payload["obs_dim"], payload["hidden"], None, payload["config"].get("dueling", False),
-            payload.get("symmetries"),
+            payload.get("symmetries"), payload.get("num_actions", 2),
         )  # fmt: skip
     policy.load_state_dict(payload["policy"])
     return policy.eval()
@@ -191,6 +196,7 @@ class DQNController:
         self.observation = payload["config"].get("observation", "paper")
         self.decision_s = payload["config"].get("decision_s")
         self.max_out = payload["config"].get("max_out", False)
+        self.action = payload["config"].get("action", "keep-change")
         self._trained_on = payload["agents"], payload["scenario"], payload["num_phases"]
         self._net = policy_from_checkpoint(payload)[0].module  # the weights read here serve every run
 
@@ -211,5 +217,10 @@ class DQNController:
     def act(self, observations: Mapping[str, np.ndarray], infos: Mapping[str, dict]) -> dict[str, int]:
         with torch.no_grad():
             obs = torch.as_tensor(np.stack([observations[a] for a in self._agents]))
-            greedy = self._net(obs).argmax(-1).tolist()
-        return {a: (greedy[i] if infos[a]["due"] else KEEP) for i, a in enumerate(self._agents)}
+            values = self._net(obs)
+            if self.action == "phase":  # a phase the mask forbids (a maxed-out green) is never chosen
+                mask = torch.as_tensor(np.stack([infos[a]["action_mask"] for a in self._agents]).astype(bool))
+                values = values.masked_fill(~mask, -torch.inf)
+            greedy = values.argmax(-1).tolist()
+        keep = {a: int(infos[a]["phase"]) if self.action == "phase" else KEEP for a in self._agents}
+        return {a: (greedy[i] if infos[a]["due"] else keep[a]) for i, a in enumerate(self._agents)}

@@ -65,10 +65,16 @@ class SignalTorchEnv(EnvBase):
                 f"all agents of {scenario_id} must share one observation shape to form a group, got {dims}"
             )
         n, (d,) = len(self.agent_ids), dims.pop()
+        choices = {self.core.action_space(a).n for a in self.agent_ids}
+        if len(choices) != 1:
+            raise ConfigurationError(
+                f"all agents of {scenario_id} must share one action space to form a group, got {choices}"
+            )
+        k = choices.pop()
         self.seed_base, self.episode, self.episode_stride = int(seed), int(first_episode), episode_stride
         group = {
             "observation": Unbounded(shape=(n, d), dtype=torch.float32),
-            "action_mask": Binary(n=2, shape=(n, 2), dtype=torch.bool),
+            "action_mask": Binary(n=k, shape=(n, k), dtype=torch.bool),
             "due": Unbounded(shape=(n, 1), dtype=torch.float32),
             "duration_s": Unbounded(shape=(n, 1), dtype=torch.float32),
             **{key: Unbounded(shape=(n, 1), dtype=torch.float32) for key in _INFO_KEYS},
@@ -76,7 +82,7 @@ class SignalTorchEnv(EnvBase):
         self.observation_spec = Composite(
             {GROUP: Composite(group, shape=(n,)), "episode": Unbounded(shape=(1,), dtype=torch.int64)}
         )
-        self.action_spec = Composite({GROUP: Composite({"action": Categorical(2, shape=(n,))}, shape=(n,))})
+        self.action_spec = Composite({GROUP: Composite({"action": Categorical(k, shape=(n,))}, shape=(n,))})
         self.reward_spec = Composite({GROUP: Composite({"reward": Unbounded(shape=(n, 1))}, shape=(n,))})
         flags = {k: Categorical(2, shape=(1,), dtype=torch.bool) for k in ("done", "terminated", "truncated")}
         agent_flags = {k: Categorical(2, shape=(n, 1), dtype=torch.bool) for k in flags}

@@ -26,7 +26,7 @@ import signal_marl
 from signal_marl import ConfigurationError
 from signal_marl.cli import main
 from signal_marl.dqn import DQNController, load_checkpoint, save_checkpoint
-from signal_marl.evaluation import run_one
+from signal_marl.evaluation import controller_context, run_one
 from signal_marl.observation import OBSERVATIONS, mirror_symmetries, observation_size
 from signal_marl.report import load_recipe
 from signal_marl.torchrl_env import GROUP, SignalTorchEnv
@@ -1000,3 +1000,33 @@ def test_sigterm_saves_the_training_checkpoint_and_ends_the_collector_workers(en
     while any(map(running, workers)) and time.monotonic() < deadline:
         time.sleep(0.2)
     assert not any(map(running, workers)), "a collector worker outlived the training"
+
+
+def test_a_phase_choice_policy_trains_on_the_turns_scenario_and_chooses_phases(tmp_path):
+    recipe = load_recipe()
+    config = tiny_config(recipe, episodes=1, scenario="douglas-70th-turns-v0", action="phase",
+                         validation_periods=("morning",), compile=False)  # fmt: skip
+    checkpoint = recipe.train(config, tmp_path, progress=False)
+    payload = load_checkpoint(checkpoint, "douglas-70th-turns-v0")
+    assert payload["num_actions"] == 8 and payload["num_phases"] == 8
+    controller = DQNController(checkpoint, "douglas-70th-turns-v0")
+    assert controller.action == "phase"
+    env = signal_marl.parallel_env("douglas-70th-turns-v0", demand="0700", action="phase", duration_s=300,
+                                   observation=controller.observation, timings=signal_marl.Timings(
+                                       decision_s=1, max_out=True))  # fmt: skip
+    try:
+        observations, infos = env.reset(seed=0)
+        controller.reset(controller_context(env))
+        chosen = set()
+        while env.agents:
+            actions = controller.act(observations, infos)
+            assert infos["C"]["action_mask"][actions["C"]], "a masked phase was chosen"
+            if not infos["C"]["due"]:
+                assert actions["C"] == int(infos["C"]["phase"])  # not due: keep
+            chosen.add(actions["C"])
+            observations, _, _, _, infos = env.step(actions)
+    finally:
+        env.close()
+    assert chosen <= set(range(8))
+    with pytest.raises(ValueError, match="mirror symmetry holds for keep / change"):
+        recipe.make_config("default", action="phase", mirror=True)
