@@ -4,6 +4,7 @@ wrong and where, before any episode starts; a .sumocfg's window, options and see
 from __future__ import annotations
 
 import shutil
+import sys
 import warnings
 
 import numpy as np
@@ -157,3 +158,28 @@ def test_trips_without_routes_count_on_their_fastest_routes_movement_by_movement
         assert np.isclose(sum(on_edge), counts[edge])
         assert counts[edge] >= unrouted.get(edge, 0.0)  # routed trips cross edges besides their ends
     assert len(set(np.round(volumes))) == len(volumes)  # no two lanes alike: movements differ
+
+
+def test_the_cli_runs_a_sumocfg_and_a_scenario_registered_by_an_imported_module(single, monkeypatch, capsys):
+    from signal_marl.cli import main
+
+    config = write_config(single, end=300)
+    assert main(["run", "--scenario", str(config), "--controller", "actuated"]) == 0
+    assert "demand=routes" in capsys.readouterr().out
+    (single / "my_junction.py").write_text(
+        "import signal_marl\n"
+        f"scenario = signal_marl.Scenario.from_sumo({str(config)!r}, id='my-junction-v0')\n"
+        "signal_marl.register(scenario, replace=True)\n"
+    )
+    monkeypatch.chdir(single)  # --import finds a module in the current folder, as python -m does
+    monkeypatch.setattr(sys, "path", list(sys.path))
+    monkeypatch.delitem(sys.modules, "my_junction", raising=False)
+    try:
+        assert main(["--import", "my_junction", "run", "--scenario", "my-junction-v0"]) == 0
+        assert "my-junction-v0  demand=routes  controller=max-pressure" in capsys.readouterr().out
+    finally:
+        signal_marl.unregister("my-junction-v0")
+    assert main(["--import", "no_such_module", "run"]) == 2
+    assert "cannot import 'no_such_module' to register its scenarios" in capsys.readouterr().err
+    assert main(["run", "--scenario", "my-junction-v0"]) == 2
+    assert "signal-marl --import MODULE" in capsys.readouterr().err
