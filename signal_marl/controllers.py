@@ -472,7 +472,16 @@ class CoordinatedActuatedController(_OneSecondSteps):
             self.name = f"coordinated-{cycle_s}s"
 
     def check_scenario(self, scenario: Scenario) -> None:
-        """Refuse, before any run, a cycle shorter than some signal's lost time and minimum greens."""
+        """Refuse, before any run, a plan whose phases have no direction groups (which tell the main
+        street from the side streets), and a cycle shorter than some signal's lost time and minimum
+        greens."""
+        ungrouped = [plan.tls_id for plan in scenario.plans if not all(p.group for p in plan.phases)]
+        if ungrouped:
+            raise ConfigurationError(
+                f"coordinated control needs each phase's direction group (Phase(group=...)) to tell the "
+                f"main street from the side streets; the phases of signal(s) {ungrouped[:3]} have none "
+                "(as a network's own programs): give those plans by hand, or leave coordinated out"
+            )
         _check_cycle(self.cycle_s, scenario.timings, [len(plan.phase_cycle) for plan in scenario.plans])
 
     def reset(self, context: ControllerContext) -> None:

@@ -33,6 +33,7 @@ import statistics
 import tempfile
 import time
 import traceback
+import warnings
 import xml.etree.ElementTree as ET
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -490,7 +491,7 @@ def resolve_controllers(
     uses_checkpoint = False
     for item in items:
         if item == "all":
-            resolved += [make_controller(name) for name in BASELINES]
+            resolved += _applicable_baselines(scenario)
         elif item == "dqn":
             resolved.append(_trained(item, checkpoint, scenario))
             uses_checkpoint = True
@@ -527,6 +528,24 @@ def resolve_controllers(
             "clairvoyant-...-over-dqn planner) to the controllers, or leave the checkpoint out"
         )
     return resolved
+
+
+def _applicable_baselines(scenario: str | Scenario | None) -> list[Controller]:
+    """The baselines ``"all"`` stands for: every one that runs on ``scenario``; those that cannot are
+    left out with a warning saying why."""
+    baselines = [make_controller(name) for name in BASELINES]
+    if scenario is None:
+        return baselines
+    applicable = []
+    for controller in baselines:
+        try:
+            if check := getattr(controller, "check_scenario", None):
+                check(spec(scenario))
+        except ConfigurationError as exc:
+            warnings.warn(f"'all' leaves out {controller.name}: {exc}", stacklevel=3)
+            continue
+        applicable.append(controller)
+    return applicable
 
 
 def _trained(name: str, checkpoint: Path | str | None, scenario: str | None) -> Controller:

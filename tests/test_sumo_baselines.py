@@ -17,7 +17,10 @@ from tests.test_safety import record_signal_states, topologies_by_agent
 def test_every_baseline_runs_safely(name, controller_name, make_env):
     controller = make_controller(controller_name)
     scenario = signal_marl.spec(sumocfg(name))
-    getattr(controller, "check_scenario", lambda _: None)(scenario)
+    if controller_name == "coordinated":  # it needs direction groups, which a network's programs lack
+        with pytest.raises(signal_marl.ConfigurationError, match="needs each phase's direction group"):
+            controller.check_scenario(scenario)
+        return
     env = make_env(
         sumocfg(name), duration_s=900, program=controller.program, observation=controller.observation,
         action=controller.action,

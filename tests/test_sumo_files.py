@@ -183,3 +183,16 @@ def test_the_cli_runs_a_sumocfg_and_a_scenario_registered_by_an_imported_module(
     assert "cannot import 'no_such_module' to register its scenarios" in capsys.readouterr().err
     assert main(["run", "--scenario", "my-junction-v0"]) == 2
     assert "signal-marl --import MODULE" in capsys.readouterr().err
+
+
+def test_all_baselines_leave_out_coordinated_on_a_networks_own_programs_and_say_why(single):
+    from signal_marl.controllers import BASELINES
+    from signal_marl.evaluation import resolve_controllers
+
+    config = write_config(single)
+    with pytest.warns(UserWarning, match="'all' leaves out coordinated: coordinated control needs"):
+        resolved = resolve_controllers("all", scenario=str(config))
+    assert [c.name for c in resolved] == [name for name in BASELINES if name != "coordinated"]
+    with pytest.raises(ConfigurationError, match="direction group"):
+        resolve_controllers("coordinated", scenario=str(config))
+    assert [c.name for c in resolve_controllers("all", scenario="douglas-70th-turns-v0")] == list(BASELINES)
