@@ -18,7 +18,7 @@ from typing import Any
 
 from signal_marl.demand import Route
 from signal_marl.detectors import DetectorLayout
-from signal_marl.errors import ConfigurationError, UnknownScenarioError, closest_hint
+from signal_marl.errors import ConfigurationError, NetworkBuildError, UnknownScenarioError, closest_hint
 from signal_marl.signals import SignalPlan, Timings
 from signal_marl.sumo_files import ROUTE_FILES_DEMAND, SumoFiles
 
@@ -73,12 +73,31 @@ class Scenario:
                 f"scenario {self.id!r} needs a network folder, its sources and routes, or SUMO files "
                 "(Scenario.from_sumo)"
             )
+        if self.periods is PAPER_PERIODS:  # the default: the paper's periods the volume table can run
+            object.__setattr__(self, "periods", self._periods_of_the_table())
         for name, hours in self.periods.items():
             if not hours or any(not isinstance(h, str) for h in hours):
                 raise ConfigurationError(f"period {name!r} of {self.id!r} must list hours like '0700'")
         low, high = self.train_range_veh_h
         if not 0 <= low <= high:
             raise ConfigurationError(f"train_range_veh_h must satisfy 0 <= low <= high, got {(low, high)}")
+
+    def _periods_of_the_table(self) -> Mapping[str, tuple[str, ...]]:
+        """The paper's periods whose hours the volume table has; with none of them, one period
+        ``"day"`` of every hour the table has (and the paper's, if the table cannot be read yet)."""
+        from signal_marl.network import networks_root  # where the scenario's folder lies
+
+        try:
+            path = networks_root() / self.network / self.volumes
+            lines = [line for line in path.read_text(encoding="utf-8-sig").splitlines()
+                     if line.strip() and not line.lstrip().startswith("#")]  # fmt: skip
+        except (OSError, NetworkBuildError):
+            return PAPER_PERIODS
+        hours = tuple(line.split(",")[0].strip() for line in lines[1:])
+        kept = {name: h for name, h in PAPER_PERIODS.items() if set(h) <= set(hours)}
+        if len(kept) == len(PAPER_PERIODS):
+            return PAPER_PERIODS
+        return MappingProxyType(kept or {"day": hours})
 
     def __getstate__(self) -> dict[str, Any]:  # a mapping proxy does not pickle; a worker process needs it
         return {**self.__dict__, "periods": dict(self.periods)}

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import shutil
 
 import pytest
 
@@ -132,3 +133,19 @@ def test_every_grid_signal_is_offered_the_reference_intersections_demand():
                 assert phase.group == ("WE" if direction in "WE" else "NS")
                 assert all(offered[h][route.name] == wanted[h][direction] for h in wanted), into
     assert [len(r.edges) for r in grid.routes] == [4] * 12  # each crosses three signals
+
+
+def test_a_volume_table_of_one_hour_gets_a_period_of_its_own(tmp_path, make_env):
+    """The paper's periods need hours the table lacks: the scenario runs its table's hours instead."""
+    source = networks_root() / "douglas_70th"
+    for name in ("douglas_70th.nod.xml", "douglas_70th.edg.xml", "douglas_70th.con.xml"):
+        shutil.copy(source / name, tmp_path / name)
+    (tmp_path / "volumes.csv").write_text("hour,N,S,W,E\n0800,133,104,331,412\n")
+    reference = signal_marl.spec("douglas-70th-v0")
+    scenario = dataclasses.replace(reference, id="one-hour-v0", network=str(tmp_path), training_sources=None)
+    assert dict(scenario.periods) == {"day": ("0800",)}
+    assert dict(reference.periods) == {"morning": ("0700", "0800"), "midday": ("1100", "1200"),
+                                       "evening": ("1500", "1600", "1700")}  # fmt: skip
+    env = make_env(scenario, demand="day")
+    env.reset(seed=0)
+    assert env.duration_s == 3600
