@@ -49,6 +49,7 @@ from signal_marl.dqn import GROUP, build_policy, load_checkpoint, observation_sc
 from signal_marl.errors import closest_hint
 from signal_marl.evaluation import checked_periods, checked_seeds, mean_or_nan
 from signal_marl.observation import mirror_symmetries, reads_presence
+from signal_marl.sumo_files import ROUTE_FILES_DEMAND
 from signal_marl.torchrl_env import training_env
 from signal_marl.versions import software_versions
 
@@ -96,7 +97,9 @@ class DQNConfig:
     max_insertion_delay_s: int | None = 120
     demand: str = "train"
     """The training demand sampler: ``"train"`` (the paper's uniform draw per direction) or
-    ``"train-hours"`` (an hour of the volume table, each direction scaled by U(0.75, 1.25))."""
+    ``"train-hours"`` (an hour of the volume table, each direction scaled by U(0.75, 1.25)). A
+    scenario of SUMO files trains on its own routes, each episode with its own seed, whatever this
+    says."""
     network: str = "training"
     train_range_veh_h: tuple[float, float] | None = None
     reward: str = "paper"
@@ -194,6 +197,11 @@ class DQNConfig:
 LOSS_FUNCTIONS = ("l1", "l2", "smooth_l1")
 """What ``DQNLoss`` takes as its ``loss_function``."""
 TRAINING_DEMANDS = (TRAIN, TRAIN_HOURS)
+
+
+def training_demand(config: DQNConfig) -> str:
+    """The demand the training runs: ``config.demand``, or a scenario of SUMO files' own routes."""
+    return ROUTE_FILES_DEMAND if signal_marl.spec(config.scenario).files is not None else config.demand
 
 
 def _is_instance(value: object, hint: object) -> bool:
@@ -428,7 +436,7 @@ def env_factory(
     return functools.partial(
         training_env, config.scenario, seed=_seed_base(config), first_episode=first_episode + worker,
         episode_stride=workers,
-        demand=config.demand,
+        demand=training_demand(config),
         max_insertion_delay_s=config.max_insertion_delay_s, train_range_veh_h=config.train_range_veh_h,
         reward=config.reward, observation=config.observation, network=config.network, timings=timings,
         action=config.action,
@@ -640,8 +648,11 @@ def train(config: DQNConfig, out: Path, resume: bool = False, progress: bool = T
 def draw_training_curve(config: DQNConfig, out: Path) -> Path:
     """``OUT/training_curve.png`` from ``OUT/training.csv``, titled with the preset and demand."""
     low, high = config.train_range_veh_h or signal_marl.spec(config.scenario).train_range_veh_h
-    demand = (f"random demand U({low:g}, {high:g}) veh/h per approach" if config.demand == "train"
-              else "the volume table's hours, each approach scaled by U(0.75, 1.25)")  # fmt: skip
+    demand = {
+        "train": f"random demand U({low:g}, {high:g}) veh/h per approach",
+        "train-hours": "the volume table's hours, each approach scaled by U(0.75, 1.25)",
+        ROUTE_FILES_DEMAND: "the scenario's own routes",
+    }[training_demand(config)]
     title = f"DQN training ({config.preset} preset) on {demand}"
     seeds = sorted(config.validation_seeds)
     listed = ", ".join(map(str, seeds)) if len(seeds) <= 3 else f"{len(seeds)} from {seeds[0]} to {seeds[-1]}"
