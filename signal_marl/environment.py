@@ -160,6 +160,11 @@ class EnvConfig:
             folder = getattr(self, name)
             if folder is not None and not isinstance(folder, str | os.PathLike):
                 raise ConfigurationError(f"{name} must be a folder path or None, got {folder!r}")
+        if self.temporary_dir is not None and not Path(self.temporary_dir).is_dir():
+            raise ConfigurationError(
+                f"temporary_dir {self.temporary_dir} is not a folder: create it first, or leave it out "
+                "for the system's temporary folder"
+            )
         _check_whole_or_none("max_insertion_delay_s", self.max_insertion_delay_s, 0)
         if reads_presence(self.observation) and not self.presence_detector:
             raise ConfigurationError(

@@ -812,10 +812,15 @@ def _read_rows(path: Path, fields: Sequence[str]) -> list[dict[str, Any]]:
     :func:`write_csv` was given."""
     if not path.is_file():
         raise ConfigurationError(f"{path} is missing: the evaluation folder is not whole")
-    with open(path, newline="") as handle:
-        reader = csv.DictReader(handle)
-        rows = list(reader)
-        header = reader.fieldnames or []
+    try:
+        with open(path, newline="", encoding="utf-8") as handle:
+            reader = csv.DictReader(handle)
+            rows = list(reader)
+            header = reader.fieldnames or []
+    except UnicodeDecodeError as error:
+        raise ConfigurationError(
+            f"{path} is not UTF-8 text ({error.reason} at byte {error.start}): not a result file"
+        ) from None
     if rows and tuple(header[: len(fields)]) != tuple(fields):  # (a file of no run may hold less)
         raise ConfigurationError(f"{path} has the columns {header}, not {list(fields)}: not a result file")
     for number, row in enumerate(rows, start=2):

@@ -149,7 +149,17 @@ def _read(path: Path, required: Sequence[str], extra: Callable[[str], bool] = la
     """Read the ``required`` columns (and those ``extra`` accepts) of a CSV with a header row."""
     if not path.is_file():
         raise ConfigurationError(f"missing results file {path} (the evaluation writes it; run it first)")
-    with path.open(newline="") as handle:
+    try:
+        return _read_text(path, required, extra)
+    except UnicodeDecodeError as error:
+        raise ConfigurationError(
+            f"{path} is not UTF-8 text ({error.reason} at byte {error.start}): not a results file"
+        ) from None
+
+
+def _read_text(path: Path, required: Sequence[str], extra: Callable[[str], bool]) -> _Table:
+    """:func:`_read` of a file known to exist."""
+    with path.open(newline="", encoding="utf-8") as handle:
         reader = csv.reader(handle)
         header = next(reader, None)
         if header is None:

@@ -180,7 +180,7 @@ def spec(scenario_id: str | os.PathLike | Scenario) -> Scenario:
         return _REGISTRY[scenario_id]
     except (KeyError, TypeError):
         pass
-    hint = closest_hint(str(scenario_id), registered_ids(), cutoff=0.0)
+    hint = closest_hint(str(scenario_id), registered_ids(), cutoff=0.5)  # a far-off name gets no guess
     raise UnknownScenarioError(
         f"no scenario {scenario_id!r} is registered.{hint} Registered: {registered_ids()} (a package's "
         f"scenarios are registered when it is imported: signal-marl --import MODULE, or its "

@@ -148,6 +148,11 @@ def reproduce(
     out = Path(out)
     if (out / "report.md").exists():
         raise ConfigurationError(f"{out} already holds a report; choose another folder or remove it")
+    if (out / "summary.csv").exists() or (out / "evaluation.json").exists():  # its figures/ would go
+        raise ConfigurationError(
+            f"{out} holds an evaluation's results: give reproduce a folder of its own (it writes its "
+            "evaluation into OUT/evaluation and its figures into OUT/figures)"
+        )
     seed_list = checked_seeds(seeds)  # bad evaluation settings are refused now, not after the training
     check_workers(workers)
     if checkpoint is not None and (episodes is not None or preset is not None):

@@ -38,6 +38,7 @@ def test_unknown_scenario_names_the_closest():
         ({"measure": "false"}, "measure must be True or False, got 'false'"),
         ({"output_dir": 3}, "output_dir must be a folder path or None, got 3"),
         ({"temporary_dir": 3}, "temporary_dir must be a folder path or None, got 3"),
+        ({"temporary_dir": "/no/such/folder"}, "temporary_dir /no/such/folder is not a folder: create it"),
         ({"action": "skip"}, "action must be one of \\('keep-change', 'phase'\\), got 'skip'"),
         ({"duration_s": 0}, "duration_s must be a whole number >= 1 or None, got 0"),
     ],

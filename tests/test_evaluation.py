@@ -621,6 +621,14 @@ def test_an_evaluation_folder_reads_back_as_it_was_written(tmp_path):
         assert (tmp_path / "b" / name).read_bytes() == (tmp_path / "a" / name).read_bytes(), name
 
 
+def test_a_result_file_that_is_not_utf8_is_refused_by_name(tmp_path):
+    record = {"scenario": "x", "controllers": [], "periods": [], "seeds": [], "software": {}}
+    (tmp_path / "evaluation.json").write_text(json.dumps(record))
+    (tmp_path / "summary.csv").write_bytes(b"controller,period\npr\xe9timed,0800\n")
+    with pytest.raises(ConfigurationError, match=r"summary\.csv is not UTF-8 text \(invalid"):
+        load_results(tmp_path)
+
+
 def test_a_folder_that_is_not_a_whole_evaluation_is_refused_by_name(tmp_path):
     with pytest.raises(ConfigurationError, match=r"holds no evaluation\.json"):
         load_results(tmp_path)

@@ -487,3 +487,16 @@ def test_maxout_timeline_draws_one_line_per_signal(tmp_path, monkeypatch):
     assert len(lines) == len(CONTROLLERS) * per_figure
     assert all(len(x) == 2 for x in lines)  # each signal's two greens of a group, not the four of both
     assert [0.0, 130.0] in lines and [1.0, 131.0] in lines  # fixed's WE greens at C, and at J2
+
+
+def test_a_results_file_that_is_not_utf8_is_refused_with_a_clear_error(tmp_path, capsys):
+    from signal_marl.cli import main
+
+    results = _make_results(tmp_path / "results")
+    summary = results / "summary.csv"
+    header, rest = summary.read_bytes().split(b"\n", 1)
+    summary.write_bytes(header + b"\n\xe9" + rest)  # a byte that is not UTF-8, as a Latin-1 editor saves
+    with pytest.raises(ConfigurationError, match=r"summary\.csv is not UTF-8 text"):
+        plot_results(results)
+    assert main(["plot", str(results)]) == 2
+    assert "is not UTF-8 text" in capsys.readouterr().err

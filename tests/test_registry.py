@@ -51,6 +51,14 @@ def test_unknown_id_suggests_closest():
     assert not message.startswith('"')  # not KeyError's quoted repr
 
 
+def test_a_far_off_id_gets_no_guess():
+    with pytest.raises(UnknownScenarioError) as info:
+        signal_marl.spec("nope")
+    assert "Did you mean" not in str(info.value) and "Registered: ['arterial-3-v0'" in str(info.value)
+    with pytest.raises(UnknownScenarioError, match="Did you mean 'grid-3x3-v0'"):
+        signal_marl.spec("grid")
+
+
 def test_unknown_id_arterial_suggestion():
     with pytest.raises(UnknownScenarioError, match="Did you mean 'arterial-3-v0'"):
         signal_marl.spec("arterial-v0")

@@ -362,3 +362,15 @@ def test_the_report_says_where_the_scenario_trains():
     assert "on the training network of `grid-3x3-v0`" in training_network_note("grid-3x3-v0")
     note = training_network_note("arterial-3-v0")
     assert note.startswith("`arterial-3-v0` defines no training network: both presets train on its full")
+
+
+def test_reproduce_refuses_an_evaluation_folder_and_leaves_its_figures(tmp_path, monkeypatch):
+    from signal_marl import report
+
+    monkeypatch.setattr(report, "load_recipe", lambda: pytest.fail("the recipe was loaded to train"))
+    (tmp_path / "summary.csv").write_text("controller,period\n")
+    (tmp_path / "figures").mkdir()
+    (tmp_path / "figures" / "delay_by_controller.png").write_bytes(b"kept")
+    with pytest.raises(ConfigurationError, match="holds an evaluation's results: give reproduce a folder"):
+        report.reproduce(tmp_path, progress=False)
+    assert (tmp_path / "figures" / "delay_by_controller.png").read_bytes() == b"kept"
