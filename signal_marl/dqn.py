@@ -154,10 +154,13 @@ def load_checkpoint(path: Path, scenario_id: str | None = None, holds: str = "po
         )
     if not path.is_file():
         raise ConfigurationError(f"checkpoint {path} does not exist")
-    try:
-        payload = torch.load(path, map_location="cpu", weights_only=False)
+    try:  # weights_only: tensors and plain containers only, so a stranger's file cannot run code
+        payload = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:  # noqa: BLE001 - torch raises many kinds for a bad file
-        raise ConfigurationError(f"checkpoint {path} is not readable ({type(exc).__name__}: {exc})") from None
+        reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise ConfigurationError(
+            f"checkpoint {path} is not readable ({type(exc).__name__}: {reason})"
+        ) from None
     if not isinstance(payload, dict) or payload.get("format") != CHECKPOINT_FORMAT:
         raise ConfigurationError(f"{path} is not a signal_marl DQN checkpoint")
     if holds not in payload:

@@ -1030,3 +1030,24 @@ def test_a_phase_choice_policy_trains_on_the_turns_scenario_and_chooses_phases(t
     assert chosen <= set(range(8))
     with pytest.raises(ValueError, match="mirror symmetry holds for keep / change"):
         recipe.make_config("default", action="phase", mirror=True)
+
+
+class _Malicious:
+    """A pickle that, loaded unsafely, leaves a file behind (as ``os.system`` could do anything)."""
+
+    def __init__(self, marker: Path) -> None:
+        self.marker = marker
+
+    def __reduce__(self):
+        return (Path.touch, (self.marker,))
+
+
+def test_a_checkpoint_that_would_run_code_is_refused_without_running_it(tmp_path):
+    marker = tmp_path / "ran"
+    hostile = tmp_path / "hostile.pt"
+    torch.save({"format": "signal_marl-dqn", "payload": _Malicious(marker)}, hostile)
+    with pytest.raises(ConfigurationError, match="is not readable"):
+        load_checkpoint(hostile)
+    with pytest.raises(ConfigurationError, match="is not readable"):
+        DQNController(hostile)
+    assert not marker.exists()
