@@ -301,6 +301,7 @@ def refuse_existing_run(out: Path) -> None:
     """Raise :class:`~signal_marl.ConfigurationError` if ``out`` holds a training run: a new run never
     overwrites one."""
     if (out / "checkpoint.pt").exists():
+        run_config(out)  # an unreadable one is refused with the way out, not sent to --resume
         raise signal_marl.ConfigurationError(
             f"{out} holds a training run already (checkpoint.pt); continue it with --resume, "
             "or choose another folder"
@@ -311,7 +312,18 @@ def run_config(out: Path) -> DQNConfig | None:
     """The configuration of the training run in ``out`` (``None``: there is none; fields its
     checkpoint predates at their defaults)."""
     path = out / "checkpoint.pt"
-    return checkpoint_config(path) if path.exists() else None
+    if not path.exists():
+        return None
+    try:
+        return checkpoint_config(path)
+    except signal_marl.ConfigurationError as exc:
+        best = out / "best.pt"
+        kept = f"; its best policy so far is in {best} (evaluate it with --checkpoint {best})" if (
+            best.exists()) else ""  # fmt: skip
+        raise signal_marl.ConfigurationError(
+            f"{exc}: the run in {out} cannot be resumed from it{kept}. Start over in another folder, "
+            f"or remove {path} and {out / 'replay.pt'} to train into this one again"
+        ) from None
 
 
 def checkpoint_config(path: Path) -> DQNConfig:

@@ -1051,3 +1051,16 @@ def test_a_checkpoint_that_would_run_code_is_refused_without_running_it(tmp_path
     with pytest.raises(ConfigurationError, match="is not readable"):
         DQNController(hostile)
     assert not marker.exists()
+
+
+def test_a_corrupted_checkpoint_names_the_way_out(tmp_path):
+    recipe = load_recipe()
+    (tmp_path / "checkpoint.pt").write_bytes(b"\x80\x02 truncated")
+    torch.save({"weights": 1}, tmp_path / "best.pt")
+    for attempt in (lambda: recipe.check_resume(tmp_path, {}), lambda: recipe.refuse_existing_run(tmp_path)):
+        with pytest.raises(ConfigurationError) as info:
+            attempt()
+        message = str(info.value)
+        assert "is not readable" in message and "cannot be resumed from it" in message
+        assert f"evaluate it with --checkpoint {tmp_path / 'best.pt'}" in message
+        assert "Start over in another folder" in message and "continue it with --resume" not in message
