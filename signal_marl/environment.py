@@ -335,7 +335,8 @@ class SignalParallelEnv(ParallelEnv):
         self._ready = self._failed = False
         self.schedule: DemandSchedule | None = None
         self._file_volumes: list[dict] | None = None
-        self._net = None  # the parsed network, read again only to route a scenario's trips
+        self._net = net if files is not None else None  # parsed once: it routes a scenario's trips
+        self._trip_routes: dict[tuple[str, ...], list[str]] = {}  # by stops: trips share their ends
         self.sumo_seed: int | None = None
         """The seed SUMO was started with at the last reset (drawn from the env's seed)."""
 
@@ -567,11 +568,12 @@ class SignalParallelEnv(ParallelEnv):
             serving: dict[tuple[str, str], set[str]] = {}
             for link in topology.links:
                 serving.setdefault((link.in_edge, link.out_edge), set()).add(link.in_lane)
+            moves_of = {edge: [m for m in serving if m[0] == edge] for edge in edge_of.values()}
             volumes = np.zeros((len(blocks), len(lanes)))
             for h, block in enumerate(blocks):
                 for i, lane in enumerate(lanes):
                     edge = edge_of[lane]
-                    moves = [m for m in serving if m[0] == edge]
+                    moves = moves_of[edge]
                     routed = sum(block.get(m, 0.0) for m in moves)
                     rest = max(0.0, block.get(edge, 0.0) - routed) / self._lane_counts.get(edge, 1)
                     volumes[h, i] = rest + sum(
@@ -582,16 +584,17 @@ class SignalParallelEnv(ParallelEnv):
 
     def _trip_route(self, stops: Sequence[str]) -> list[str]:
         """The fastest route through a trip's edges, as SUMO routes a trip without one (free flow)."""
-        if self._net is None:
-            self._net = read_net(self._net_file)
-        edges = [stops[0]]
-        for start, end in itertools.pairwise(stops):
-            try:
-                path, _ = self._net.getFastestPath(self._net.getEdge(start), self._net.getEdge(end))
-            except KeyError:
-                path = None
-            edges += [edge.getID() for edge in path[1:]] if path else [end]
-        return edges
+        key = tuple(stops)
+        if key not in self._trip_routes:
+            edges = [stops[0]]
+            for start, end in itertools.pairwise(stops):
+                try:
+                    path, _ = self._net.getFastestPath(self._net.getEdge(start), self._net.getEdge(end))
+                except KeyError:
+                    path = None
+                edges += [edge.getID() for edge in path[1:]] if path else [end]
+            self._trip_routes[key] = edges
+        return self._trip_routes[key]
 
     # -- measurement (ground truth for evaluation; agents never see it) ---------------------------
     def pending_vehicles(self) -> dict[str, float]:

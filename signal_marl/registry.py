@@ -16,9 +16,15 @@ from pathlib import Path
 from types import MappingProxyType
 from typing import Any
 
-from signal_marl.demand import Route
+from signal_marl.demand import Route, load_volumes
 from signal_marl.detectors import DetectorLayout
-from signal_marl.errors import ConfigurationError, NetworkBuildError, UnknownScenarioError, closest_hint
+from signal_marl.errors import (
+    ConfigurationError,
+    DemandError,
+    NetworkBuildError,
+    UnknownScenarioError,
+    closest_hint,
+)
 from signal_marl.signals import SignalPlan, Timings
 from signal_marl.sumo_files import ROUTE_FILES_DEMAND, SumoFiles
 
@@ -88,12 +94,10 @@ class Scenario:
         from signal_marl.network import networks_root  # where the scenario's folder lies
 
         try:
-            path = networks_root() / self.network / self.volumes
-            lines = [line for line in path.read_text(encoding="utf-8-sig").splitlines()
-                     if line.strip() and not line.lstrip().startswith("#")]  # fmt: skip
-        except (OSError, NetworkBuildError):
+            table = load_volumes(networks_root() / self.network / self.volumes, [r.name for r in self.routes])
+        except (DemandError, NetworkBuildError):  # the environment reports a table it cannot read
             return PAPER_PERIODS
-        hours = tuple(line.split(",")[0].strip() for line in lines[1:])
+        hours = tuple(table.rates)
         kept = {name: h for name, h in PAPER_PERIODS.items() if set(h) <= set(hours)}
         if len(kept) == len(PAPER_PERIODS):
             return PAPER_PERIODS
