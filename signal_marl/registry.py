@@ -9,7 +9,7 @@ from __future__ import annotations
 import importlib
 import os
 import re
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from importlib import metadata
 from pathlib import Path
@@ -128,6 +128,19 @@ class Scenario:
 _REGISTRY: dict[str, Scenario] = {}
 
 
+@dataclass(frozen=True)
+class ScenarioFamily:
+    """Ids of one pattern, each built when first asked for (``grid-10x10-v0``); see
+    :func:`register_family`."""
+
+    pattern: re.Pattern[str]
+    make: Callable[[re.Match[str]], Scenario]
+    template: str
+    description: str
+
+
+_FAMILIES: list[ScenarioFamily] = []
+
 _FROM_FILES: dict[tuple[str, int, int], Scenario] = {}
 """Scenarios built from a ``.sumocfg`` path by :func:`spec`, by path, size and modification time."""
 
@@ -146,6 +159,30 @@ def register(scenario: Scenario, replace: bool = False) -> None:
             f"scenario {scenario.id!r} is already registered (register(..., replace=True) replaces it)"
         )
     _REGISTRY[scenario.id] = scenario
+
+
+def register_family(
+    pattern: str, make: Callable[[re.Match[str]], Scenario], template: str, description: str
+) -> None:
+    """Register ids of one pattern (a regular expression matched whole, such as
+    ``grid-(?P<rows>\\d+)x(?P<columns>\\d+)-v0``): the first time an id matches and no scenario of
+    that id is registered, ``make(match)`` builds it and it is registered. ``make`` refuses ids it
+    cannot build with a :class:`~signal_marl.errors.ConfigurationError`. ``template`` and
+    ``description`` are what :func:`pprint_registry` shows."""
+    _FAMILIES.append(ScenarioFamily(re.compile(pattern), make, template, description))
+
+
+def _from_family(scenario_id: str) -> Scenario | None:
+    for family in _FAMILIES:
+        match = family.pattern.fullmatch(scenario_id)
+        if match:
+            try:
+                scenario = family.make(match)
+            except ConfigurationError as exc:
+                raise UnknownScenarioError(f"no scenario {scenario_id!r}: {exc}") from None
+            register(scenario)
+            return scenario
+    return None
 
 
 def unregister(scenario_id: str) -> None:
@@ -180,14 +217,17 @@ def spec(scenario_id: str | os.PathLike | Scenario) -> Scenario:
         return _FROM_FILES[key]
     if isinstance(scenario_id, str) and scenario_id not in _REGISTRY:
         load_scenario_plugins()
+        if scenario_id not in _REGISTRY and _from_family(scenario_id):
+            return _REGISTRY[scenario_id]
     try:
         return _REGISTRY[scenario_id]
     except (KeyError, TypeError):
         pass
     hint = closest_hint(str(scenario_id), registered_ids(), cutoff=0.5)  # a far-off name gets no guess
+    families = "".join(f", {family.template}" for family in _FAMILIES)
     raise UnknownScenarioError(
-        f"no scenario {scenario_id!r} is registered.{hint} Registered: {registered_ids()} (a package's "
-        f"scenarios are registered when it is imported: signal-marl --import MODULE, or its "
+        f"no scenario {scenario_id!r} is registered.{hint} Registered: {registered_ids()}{families} (a "
+        f"package's scenarios are registered when it is imported: signal-marl --import MODULE, or its "
         f"{ENTRY_POINT_GROUP!r} entry point)"
     )
 
@@ -216,10 +256,13 @@ def load_scenario_plugins(modules: Sequence[str] = ()) -> None:
 
 
 def pprint_registry() -> None:
-    """Print every registered scenario with its signals and demand periods."""
-    width = max((len(i) for i in _REGISTRY), default=0)
+    """Print every registered scenario with its signals and demand periods, then the families of ids
+    built when first asked for."""
+    width = max((len(i) for i in [*_REGISTRY, *(f.template for f in _FAMILIES)]), default=0)
     for scenario_id in registered_ids():
         s = _REGISTRY[scenario_id]
         signals = ", ".join(plan.tls_id for plan in s.plans)
         print(f"{scenario_id:<{width}}  {s.description}")
         print(f"{'':<{width}}  signals: {signals}; periods: {', '.join(s.periods)}")
+    for family in _FAMILIES:
+        print(f"{family.template:<{width}}  {family.description}")

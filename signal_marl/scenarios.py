@@ -1,21 +1,18 @@
 """The built-in scenarios (data only): the paper's intersection, the same with turning movements, a
-three-signal arterial and a 3 x 3 grid."""
+three-signal arterial and a 3 x 3 grid, and the families of grids and corridors of any size."""
 
 from __future__ import annotations
 
-from itertools import pairwise
-
 from signal_marl.demand import Route
-from signal_marl.registry import Scenario, register
+from signal_marl.grids import (
+    corridor_plans_and_routes,
+    corridor_scenario,
+    grid_plans_and_routes,
+    grid_scenario,
+    two_phase_plan,
+)
+from signal_marl.registry import Scenario, register, register_family
 from signal_marl.signals import Phase, SignalPlan
-
-
-def _two_phase(
-    tls_id: str, west_east: tuple[tuple[str, str], ...], north_south: tuple[tuple[str, str], ...]
-) -> SignalPlan:
-    """NEMA two-phase: phases 2+6 (the west-east arterial) then 4+8 (the north-south street)."""
-    return SignalPlan(tls_id, (Phase("2+6", west_east, "WE"), Phase("4+8", north_south, "NS")))
-
 
 DOUGLAS_70TH = Scenario(
     id="douglas-70th-v0",
@@ -23,7 +20,7 @@ DOUGLAS_70TH = Scenario(
     network="douglas_70th",
     sources=("douglas_70th.nod.xml", "douglas_70th.edg.xml", "douglas_70th.con.xml"),
     training_sources=("douglas_70th_training.nod.xml", "douglas_70th.edg.xml", "douglas_70th.con.xml"),
-    plans=(_two_phase("C", (("W2C", "C2E"), ("E2C", "C2W")), (("N2C", "C2S"), ("S2C", "C2N"))),),
+    plans=(two_phase_plan("C", (("W2C", "C2E"), ("E2C", "C2W")), (("N2C", "C2S"), ("S2C", "C2N"))),),
     routes=(
         Route("N", ("N2C", "C2S")),
         Route("S", ("S2C", "C2N")),
@@ -32,70 +29,18 @@ DOUGLAS_70TH = Scenario(
     ),
 )
 
-_CHAIN = ("W", "J1", "J2", "J3", "E")
-
-
-def _arterial_plan(i: int) -> SignalPlan:
-    west, node, east = _CHAIN[i - 1], _CHAIN[i], _CHAIN[i + 1]
-    north, south = f"N{i}", f"S{i}"
-    return _two_phase(
-        node,
-        ((f"{west}to{node}", f"{node}to{east}"), (f"{east}to{node}", f"{node}to{west}")),
-        ((f"{north}to{node}", f"{node}to{south}"), (f"{south}to{node}", f"{node}to{north}")),
-    )
-
-
-def _arterial_routes() -> tuple[Route, ...]:
-    main = [f"{a}to{b}" for a, b in pairwise(_CHAIN)]
-    back = [f"{b}to{a}" for a, b in pairwise(_CHAIN)][::-1]
-    routes = [Route("W", tuple(main)), Route("E", tuple(back))]
-    for i in (1, 2, 3):
-        node = f"J{i}"
-        routes += [
-            Route(f"N{i}", (f"N{i}to{node}", f"{node}toS{i}")),
-            Route(f"S{i}", (f"S{i}to{node}", f"{node}toN{i}")),
-        ]
-    return tuple(routes)
-
+_ARTERIAL_PLANS, _ARTERIAL_ROUTES = corridor_plans_and_routes(3)
 
 ARTERIAL_3 = Scenario(
     id="arterial-3-v0",
     description="Three signals 300 m apart on a west-east arterial, through-only, NEMA two-phase",
     network="arterial_3",
     sources=("arterial_3.nod.xml", "arterial_3.edg.xml", "arterial_3.con.xml"),
-    plans=tuple(_arterial_plan(i) for i in (1, 2, 3)),
-    routes=_arterial_routes(),
+    plans=_ARTERIAL_PLANS,
+    routes=_ARTERIAL_ROUTES,
 )
 
-_GRID_COLUMNS = ("A", "B", "C")  # west to east
-_GRID_ROWS = ("1", "2", "3")  # north to south
-
-
-def _grid_lines() -> dict[str, tuple[str, ...]]:
-    """Each through route of the grid by its entry (``W1``: entering row 1 from the west, ``NA``:
-    column A from the north), as the chain of nodes it passes."""
-    lines = {}
-    for row in _GRID_ROWS:
-        chain = (f"W{row}", *(f"{column}{row}" for column in _GRID_COLUMNS), f"E{row}")
-        lines[f"W{row}"], lines[f"E{row}"] = chain, chain[::-1]
-    for column in _GRID_COLUMNS:
-        chain = (f"N{column}", *(f"{column}{row}" for row in _GRID_ROWS), f"S{column}")
-        lines[f"N{column}"], lines[f"S{column}"] = chain, chain[::-1]
-    return lines
-
-
-def _grid_plan(column: str, row: str) -> SignalPlan:
-    node, lines = f"{column}{row}", _grid_lines()
-
-    def through(entry: str) -> tuple[str, str]:
-        chain = lines[entry]
-        k = chain.index(node)
-        return f"{chain[k - 1]}to{node}", f"{node}to{chain[k + 1]}"
-
-    return _two_phase(
-        node, (through(f"W{row}"), through(f"E{row}")), (through(f"N{column}"), through(f"S{column}"))
-    )
-
+_GRID_PLANS, _GRID_ROUTES = grid_plans_and_routes(3, 3)
 
 GRID_3X3 = Scenario(
     id="grid-3x3-v0",
@@ -103,10 +48,8 @@ GRID_3X3 = Scenario(
     network="grid_3x3",
     sources=("grid_3x3.nod.xml", "grid_3x3.edg.xml", "grid_3x3.con.xml"),
     training_sources=("grid_3x3_training.nod.xml", "grid_3x3.edg.xml", "grid_3x3.con.xml"),
-    plans=tuple(_grid_plan(column, row) for column in _GRID_COLUMNS for row in _GRID_ROWS),
-    routes=tuple(
-        Route(entry, tuple(f"{a}to{b}" for a, b in pairwise(chain))) for entry, chain in _grid_lines().items()
-    ),
+    plans=_GRID_PLANS,
+    routes=_GRID_ROUTES,
 )
 
 _TURNS = {"N": ("W", "S", "E"), "S": ("E", "N", "W"), "W": ("S", "E", "N"), "E": ("N", "W", "S")}
@@ -171,3 +114,15 @@ register(DOUGLAS_70TH)
 register(ARTERIAL_3)
 register(GRID_3X3)
 register(DOUGLAS_70TH_TURNS)
+register_family(
+    r"grid-(?P<rows>[1-9]\d*)x(?P<columns>[1-9]\d*)-v0",
+    lambda match: grid_scenario(int(match["rows"]), int(match["columns"])),
+    "grid-<rows>x<columns>-v0",
+    "a grid of 1 to 20 x 1 to 20 signals 300 m apart, as grid-3x3-v0 (grid-10x10-v0)",
+)
+register_family(
+    r"arterial-(?P<signals>[1-9]\d*)-v0",
+    lambda match: corridor_scenario(int(match["signals"])),
+    "arterial-<signals>-v0",
+    "a corridor of 1 to 20 signals 300 m apart, as arterial-3-v0 (arterial-8-v0)",
+)
