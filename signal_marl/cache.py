@@ -1,4 +1,5 @@
-"""Where built artefacts (networks, detector files) live, and safe concurrent writes there."""
+"""Where built artefacts (networks, detector files) live, safe concurrent writes there, and the
+checks that a cached artefact is whole before it is trusted."""
 
 from __future__ import annotations
 
@@ -7,6 +8,7 @@ import fcntl
 import hashlib
 import os
 import tempfile
+import warnings
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -70,12 +72,49 @@ def atomic_write_text(path: Path, text: str) -> None:
 
 
 def write_by_content(folder: Path, stem: str, suffix: str, text: str) -> Path:
-    """Write ``text`` to ``folder/stem-<hash of text><suffix>`` unless that file exists; return its path.
+    """Write ``text`` to ``folder/stem-<hash of text><suffix>`` unless that file holds it; return its path.
 
-    Naming files by their content means that processes writing different versions never clash.
+    Naming files by their content means that processes writing different versions never clash. A file
+    of that name whose bytes differ (truncated, edited) is rewritten, with a warning naming it.
     """
-    digest = hashlib.sha256(text.encode()).hexdigest()[:16]
-    path = Path(folder) / f"{stem}-{digest}{suffix}"
-    if not path.is_file():
-        atomic_write_text(path, text)
+    data = text.encode()
+    path = Path(folder) / f"{stem}-{hashlib.sha256(data).hexdigest()[:16]}{suffix}"
+    with contextlib.suppress(FileNotFoundError):
+        if path.read_bytes() == data:
+            return path
+        warn_rebuilt(path, "does not hold the content its name records")
+    with atomic_path(path) as tmp:
+        tmp.write_bytes(data)
     return path
+
+
+def warn_rebuilt(path: Path, problem: str) -> None:
+    """Tell the user that the cached ``path`` was corrupted (``problem``) and is being rebuilt."""
+    warnings.warn(f"cached file {path} {problem}: it is corrupted, rebuilding it", stacklevel=3)
+
+
+def _digest_path(path: Path) -> Path:
+    return path.with_name(f"{path.name}.sha256")
+
+
+def install_verified(built: Path, path: Path) -> None:
+    """Move the finished file ``built`` to ``path``, recording its SHA-256 beside it (``path.sha256``)
+    for :func:`cached_problem`. The digest lands first, so a reader checking without the writer's
+    lock may see a mismatch (and then wait for the lock), never a wrong file passed as whole."""
+    digest = hashlib.sha256(Path(built).read_bytes()).hexdigest()
+    atomic_write_text(_digest_path(path), digest + "\n")
+    os.replace(built, path)
+
+
+def cached_problem(path: Path) -> str | None:
+    """What is wrong with the cached ``path`` put there by :func:`install_verified`: ``None`` if it is
+    whole, ``"is missing"``, ``"has no recorded digest"`` or ``"does not match its recorded SHA-256"``."""
+    try:
+        data = path.read_bytes()
+    except FileNotFoundError:
+        return "is missing"
+    try:
+        recorded = _digest_path(path).read_text().strip()
+    except (FileNotFoundError, UnicodeDecodeError):
+        return "has no recorded digest"
+    return None if hashlib.sha256(data).hexdigest() == recorded else "does not match its recorded SHA-256"

@@ -2,7 +2,9 @@
 
 The cache key covers the sources' bytes, the netconvert options and the SUMO version, so an edit to a
 source or a SUMO upgrade rebuilds. Builds run under a file lock and land with an atomic rename, so
-several processes asking at once get one build and never see a half-written file.
+several processes asking at once get one build and never see a half-written file. Each build records
+its SHA-256 beside it: a cached network that no longer matches (truncated, edited) is rebuilt, with a
+warning.
 """
 
 from __future__ import annotations
@@ -10,14 +12,15 @@ from __future__ import annotations
 import hashlib
 import os
 import subprocess
+import xml.sax
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from importlib import metadata
 from pathlib import Path
 from typing import Any, NamedTuple
 
-from signal_marl.cache import cache_dir, file_lock
-from signal_marl.errors import NetworkBuildError
+from signal_marl.cache import cache_dir, cached_problem, file_lock, install_verified, warn_rebuilt
+from signal_marl.errors import ConfigurationError, NetworkBuildError
 from signal_marl.simulation import sumo_binary
 
 NETCONVERT_OPTIONS = ("--no-turnarounds", "true", "--tls.discard-simple", "false")
@@ -61,11 +64,14 @@ def build_network(source_dir: Path, sources: Sequence[str]) -> Path:
         digest.update(path.name.encode() + b"\0" + path.read_bytes() + b"\0")
     folder = cache_dir() / "networks" / f"{Path(source_dir).name}-{digest.hexdigest()[:16]}"
     net_file = folder / "net.net.xml"
-    if net_file.is_file():
+    if cached_problem(net_file) is None:
         return net_file
     with file_lock(folder / ".lock"):
-        if net_file.is_file():  # another process built it while we waited
+        problem = cached_problem(net_file)  # another process may have built it while we waited
+        if problem is None:
             return net_file
+        if problem not in ("is missing", "has no recorded digest"):  # the latter: an older version's
+            warn_rebuilt(net_file, problem)
         tmp = folder / f".net.{os.getpid()}.tmp.net.xml"
         command = [sumo_binary("netconvert")]
         for path in paths:
@@ -78,7 +84,7 @@ def build_network(source_dir: Path, sources: Sequence[str]) -> Path:
             raise NetworkBuildError(
                 f"netconvert could not build the network from {', '.join(map(str, paths))}:\n{message}"
             )
-        os.replace(tmp, net_file)
+        install_verified(tmp, net_file)
     return net_file
 
 
@@ -143,10 +149,17 @@ class SignalTopology:
 
 
 def read_net(net_file: Path) -> Any:
-    """``net_file`` parsed by sumolib (without internal lanes): read once, query with the functions below."""
+    """``net_file`` parsed by sumolib (without internal lanes): read once, query with the functions below.
+    A file that is not well-formed XML is refused with :class:`~signal_marl.errors.ConfigurationError`."""
     import sumolib
 
-    return sumolib.net.readNet(str(net_file), withInternal=False, withPrograms=True)
+    try:
+        return sumolib.net.readNet(str(net_file), withInternal=False, withPrograms=True)
+    except xml.sax.SAXParseException as exc:
+        raise ConfigurationError(
+            f"network {net_file} is not valid XML ({exc.getMessage()} at line {exc.getLineNumber()}, "
+            f"column {exc.getColumnNumber()}): give a whole SUMO .net.xml"
+        ) from None
 
 
 def read_topology(net_file: Path) -> dict[str, SignalTopology]:

@@ -14,6 +14,7 @@ import io
 import itertools
 import os
 import subprocess
+import sys
 import tempfile
 import weakref
 from collections.abc import Iterator, Mapping, Sequence
@@ -111,18 +112,29 @@ class Simulation:
                     "process and would silently replace it): close() the other environment first, run "
                     "it in another process, or pass backend='traci'"
                 )
-            import libsumo
-
-            try:
-                libsumo.start([sumo_binary(), *args])
-            except Exception as exc:  # libsumo raises TraCIException / FatalTraCIError
-                _close_quietly(libsumo)
-                raise SimulationError(f"SUMO failed to start: {self._explain(exc)}") from exc
-            self.api = libsumo
+            self.api = self._start_libsumo(args, temporary_dir)
             _libsumo_owner = weakref.ref(self)
         else:
             self.api = self._start_traci(args)
         self.time_s = 0
+
+    def _start_libsumo(self, args: list[str], temporary_dir: Path | None) -> Any:
+        import libsumo
+
+        # After a first libsumo run in this process SUMO no longer writes its --error-log, and a start
+        # failure raises "Process Error" alone: its own words go to standard error, caught here.
+        with tempfile.TemporaryFile(dir=temporary_dir) as printed:
+            try:
+                with _stderr_to(printed):
+                    libsumo.start([sumo_binary(), *args])
+            except Exception as exc:  # libsumo raises TraCIException / FatalTraCIError
+                _close_quietly(libsumo)
+                printed.seek(0)
+                message = self._explain(exc, printed.read().decode(errors="replace"))
+                raise SimulationError(f"SUMO failed to start: {message}") from exc
+            printed.seek(0)
+            sys.stderr.write(printed.read().decode(errors="replace"))  # what SUMO said still shows
+        return libsumo
 
     def _start_traci(self, args: list[str]) -> Any:
         import sumolib
@@ -145,13 +157,14 @@ class Simulation:
             raise SimulationError(f"SUMO failed to start: {self._explain(exc)}") from exc
         return traci.getConnection(label)
 
-    def _explain(self, exc: BaseException) -> str:
-        """SUMO's own error log if it wrote one, else the exception's text."""
+    def _explain(self, exc: BaseException, printed: str = "") -> str:
+        """SUMO's own error log if it wrote one, else what it ``printed`` to standard error, else the
+        exception's text."""
         if self._process is not None:  # let a dying SUMO finish writing its log
             with contextlib.suppress(subprocess.TimeoutExpired):
                 self._process.wait(timeout=5)
         logged = self._error_log.read_text().strip() if self._error_log and self._error_log.exists() else ""
-        return logged or _message(exc)
+        return logged or printed.strip() or _message(exc)
 
     def step(self) -> int:
         """Advance one simulated second and return the new time."""
@@ -223,6 +236,20 @@ def _close_quietly(api: Any) -> None:
         api.close()
     except Exception:  # noqa: BLE001 - SUMO may already be gone; closing must never fail.
         pass
+
+
+@contextlib.contextmanager
+def _stderr_to(file: Any) -> Iterator[None]:
+    """Point this process's standard error (file descriptor 2, where SUMO inside libsumo writes) at
+    ``file`` for the block."""
+    sys.stderr.flush()
+    saved = os.dup(2)
+    try:
+        os.dup2(file.fileno(), 2)
+        yield
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
 
 
 def _message(exc: BaseException) -> str:

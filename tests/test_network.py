@@ -1,15 +1,20 @@
-"""Network build: the cache, concurrent builders and bad sources."""
+"""Network build: the cache, concurrent builders, bad sources and corrupted cached files."""
 
 from __future__ import annotations
 
 import multiprocessing
+import re
 import shutil
+import warnings
 
+import numpy as np
 import pytest
 
 import signal_marl
 from signal_marl import NetworkBuildError
+from signal_marl.cache import cached_problem
 from signal_marl.network import build_network, networks_root, read_topology
+from tests.conftest import run_episode
 
 SOURCES = ["douglas_70th.nod.xml", "douglas_70th.edg.xml", "douglas_70th.con.xml"]
 
@@ -112,3 +117,57 @@ def test_topology_of_the_grid():
         assert all(280 < topology.lane_length_m[lane] < 300 for lane in inside), tls_id
         entries = set(topology.in_lanes) - set(inside)
         assert all(topology.lane_length_m[lane] > 480 for lane in entries), tls_id
+
+
+def _truncate(path):
+    data = path.read_bytes()
+    path.write_bytes(data[: len(data) // 2])
+
+
+def _trajectory(make_env):
+    env = make_env("douglas-70th-v0", demand="1700")
+    steps = run_episode(env, lambda obs, infos: {"C": 1}, seed=3, max_steps=15)
+    env.close()
+    return env.net_file, env.detector_file, steps
+
+
+def _same(a, b):
+    assert len(a) == len(b)
+    for (obs_a, rewards_a, _), (obs_b, rewards_b, _) in zip(a, b, strict=True):
+        assert rewards_a == rewards_b
+        np.testing.assert_array_equal(obs_a["C"], obs_b["C"])
+
+
+def test_a_truncated_cached_network_is_rebuilt_with_a_warning(private_cache, make_env):
+    net, _, clean = _trajectory(make_env)
+    assert net.is_relative_to(private_cache)
+    _truncate(net)
+    with pytest.warns(UserWarning, match=rf"cached file {re.escape(str(net))} does not match its recorded"):
+        again, _, rebuilt = _trajectory(make_env)
+    assert again == net and net.read_text().rstrip().endswith("</net>")
+    _same(clean, rebuilt)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # whole again: trusted without a word
+        assert build_network(networks_root() / "douglas_70th", SOURCES) == net
+
+
+def test_a_cached_network_from_before_digests_is_rebuilt_quietly(private_cache, sources):
+    net = build_network(sources, SOURCES)
+    net.with_name("net.net.xml.sha256").unlink()
+    _truncate(net)
+    assert cached_problem(net) == "has no recorded digest"
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert build_network(sources, SOURCES) == net
+    assert cached_problem(net) is None and net.read_text().rstrip().endswith("</net>")
+
+
+def test_a_truncated_detector_file_is_rewritten_with_a_warning(private_cache, make_env):
+    _, detectors, clean = _trajectory(make_env)
+    whole = detectors.read_bytes()
+    _truncate(detectors)
+    expected = rf"cached file {re.escape(str(detectors))} does not hold the content its name records"
+    with pytest.warns(UserWarning, match=expected):
+        _, again, rewritten = _trajectory(make_env)
+    assert again == detectors and detectors.read_bytes() == whole
+    _same(clean, rewritten)

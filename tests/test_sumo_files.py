@@ -3,6 +3,7 @@ wrong and where, before any episode starts; a .sumocfg's window, options and see
 
 from __future__ import annotations
 
+import re
 import shutil
 import sys
 import warnings
@@ -11,7 +12,7 @@ import numpy as np
 import pytest
 
 import signal_marl
-from signal_marl.errors import ConfigurationError
+from signal_marl.errors import ConfigurationError, SimulationError
 from signal_marl.sumo_files import edge_volumes_veh_h
 from tests.sumo_networks import networks_folder, sumocfg
 
@@ -118,6 +119,34 @@ def test_a_lane_shorter_than_every_detector(single):
     (single / "single.net.xml").write_text(text)
     with pytest.raises(ConfigurationError, match=r"signal t: incoming lane n_t_0 is 5\.0 m long"):
         signal_marl.parallel_env(write_config(single))
+
+
+@pytest.mark.parametrize("backend", ["libsumo", "traci"])
+def test_a_broken_additional_file_fails_with_sumos_own_words(single, make_env, backend):
+    first = make_env(write_config(single), backend=backend)
+    first.reset(seed=0)  # after a first libsumo run, SUMO writes no --error-log
+    first.close()
+    broken = single / "broken.add.xml"
+    loop = '<inductionLoop id="x" lane="n_t_0" pos="1" period="1" file="NUL"/>'
+    broken.write_text(f"<additional>\n    {loop}\n<addi")  # cut short
+    scenario = signal_marl.Scenario.from_sumo(write_config(single), additional_files=[broken])
+    env = make_env(scenario, backend=backend)
+    with pytest.raises(SimulationError) as failure:
+        env.reset(seed=0)
+    message = str(failure.value)  # libsumo fails at start, traci at its first step
+    assert re.match(r"SUMO failed (to start|at t=0 s): Error: unexpected end of input\n", message)
+    assert f"In file '{broken}'" in message and "At line/column 4/6" in message
+    env.close()
+    make_env(write_config(single), backend=backend).reset(seed=0)  # and the next start works
+
+
+def test_a_net_file_that_is_not_whole_xml_is_refused_by_name(single):
+    net = single / "single.net.xml"
+    whole = net.read_bytes()
+    net.write_bytes(whole[: len(whole) // 2])
+    expected = rf"network {re.escape(str(net))} is not valid XML \(.* at line \d+, column \d+\)"
+    with pytest.raises(ConfigurationError, match=expected):
+        signal_marl.Scenario.from_sumo(write_config(single))
 
 
 def test_register_replace_and_unregister(single):
