@@ -133,7 +133,8 @@ class Simulation:
                 message = self._explain(exc, printed.read().decode(errors="replace"))
                 raise SimulationError(f"SUMO failed to start: {message}") from exc
             printed.seek(0)
-            sys.stderr.write(printed.read().decode(errors="replace"))  # what SUMO said still shows
+            if sys.stderr is not None:  # what SUMO said still shows
+                sys.stderr.write(printed.read().decode(errors="replace"))
         return libsumo
 
     def _start_traci(self, args: list[str]) -> Any:
@@ -242,7 +243,8 @@ def _close_quietly(api: Any) -> None:
 def _stderr_to(file: Any) -> Iterator[None]:
     """Point this process's standard error (file descriptor 2, where SUMO inside libsumo writes) at
     ``file`` for the block."""
-    sys.stderr.flush()
+    if sys.stderr is not None:
+        sys.stderr.flush()
     saved = os.dup(2)
     try:
         os.dup2(file.fileno(), 2)
