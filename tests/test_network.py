@@ -162,6 +162,16 @@ def test_a_cached_network_from_before_digests_is_rebuilt_quietly(private_cache, 
     assert cached_problem(net) is None and net.read_text().rstrip().endswith("</net>")
 
 
+def test_concurrent_builders_rebuild_a_corrupted_network_and_agree(private_cache, sources):
+    net = build_network(sources, SOURCES)
+    _truncate(net)
+    with multiprocessing.get_context("spawn").Pool(2) as pool:
+        paths = pool.map(_build, [(sources, SOURCES)] * 4)
+    assert set(paths) == {str(net)}
+    assert cached_problem(net) is None and net.read_text().rstrip().endswith("</net>")
+    assert [p.name for p in (private_cache / "networks").rglob("*tmp*")] == []
+
+
 def test_a_truncated_detector_file_is_rewritten_with_a_warning(private_cache, make_env):
     _, detectors, clean = _trajectory(make_env)
     whole = detectors.read_bytes()
