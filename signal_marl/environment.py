@@ -6,13 +6,9 @@ observation / reward -> signal controller); see :class:`SignalParallelEnv` for t
 
 from __future__ import annotations
 
-import itertools
-import math
 import numbers
 import os
 import tempfile
-from collections.abc import Sequence
-from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any, ClassVar
 
@@ -21,9 +17,11 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 from pettingzoo.utils.conversions import parallel_to_aec
 
-from signal_marl.demand import TRAIN, DemandSchedule, demand_names, load_volumes, resolve_demand, routes_xml
-from signal_marl.detectors import SENSOR_MODES, DetectorLayout, LaneReadings, SensorBank, write_detector_file
-from signal_marl.errors import ActionError, ConfigurationError, EnvStateError, SimulationError, closest_hint
+from signal_marl.demand import DemandSchedule, demand_names, load_volumes, resolve_demand, routes_xml
+from signal_marl.detectors import LaneReadings, SensorBank, write_detector_file
+from signal_marl.env_config import ACTIONS, NETWORKS, EnvConfig
+from signal_marl.errors import ActionError, ConfigurationError, EnvStateError, SimulationError
+from signal_marl.lane_demand import EdgeCounts, TripRouter, lane_volumes, route_counts
 from signal_marl.network import (
     build_network,
     imported_folder,
@@ -33,163 +31,25 @@ from signal_marl.network import (
     signal_topologies,
 )
 from signal_marl.observation import (
-    OBSERVATIONS,
     LayoutEntry,
     build_observation,
     observation_layout,
     observation_space,
     reads_cells,
-    reads_presence,
 )
 from signal_marl.registry import Scenario, spec
-from signal_marl.rewards import TERM_KEYS, PaperWeights, RewardInputs, get_reward, reward_names, reward_terms
+from signal_marl.rewards import TERM_KEYS, RewardInputs, get_reward, reward_terms
 from signal_marl.signals import (
     MAX_HEADWAY_S,
-    PROGRAMS,
     SignalController,
     SumoProgramFollower,
-    Timings,
     check_plan_safety,
     write_actuated_programs,
 )
-from signal_marl.simulation import BACKENDS, Simulation
+from signal_marl.simulation import Simulation
 from signal_marl.sumo_files import ROUTE_FILES_DEMAND, edge_volumes_veh_h
 
-NETWORKS = ("full", "training")
-ACTIONS = ("keep-change", "phase")
-
-
-def _check_whole_or_none(name: str, value: object, minimum: int) -> None:
-    if value is not None and (
-        isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < minimum
-    ):
-        raise ConfigurationError(f"{name} must be a whole number >= {minimum} or None, got {value!r}")
-
-
-@dataclass(frozen=True)
-class EnvConfig:
-    """Overrides accepted by :func:`parallel_env` and :func:`env` (``None`` = the scenario's own)."""
-
-    demand: str | None = None
-    """``"train"`` (each direction U(135, 2400) veh/h, drawn per episode from the seed),
-    ``"train-hours"`` (an hour of the volume table drawn per episode, each direction scaled by
-    U(0.75, 1.25)), a period
-    (``"morning"``, ``"midday"``, ``"evening"``) or one hour of the volume table (``"1700"``);
-    ``"routes"`` for a scenario built from SUMO files (its route files over its time window).
-    ``None``: the scenario's default (``"train"``, or ``"routes"``)."""
-    duration_s: int | None = None
-    """End every episode after this many simulated seconds (``None``: the demand's whole length, one
-    hour per volume-table hour or the SUMO files' window), for short runs and API checks."""
-    reward: str = "paper"
-    observation: str = "paper"
-    """``"paper"`` (the paper's state), ``"extended"`` (also presence and vehicles in the zone per
-    lane), ``"timed"`` (also the advance loop's gap and the oldest wait per lane) or ``"radar"``
-    (``extended`` and the vehicles on six zones between the loops per lane); see
-    :mod:`signal_marl.observation`."""
-    sensors: str = "detector"
-    """``"detector"`` (induction loops and lane-area detectors) or ``"oracle"`` (ground truth)."""
-    backend: str = "libsumo"
-    network: str = "full"
-    """``"full"`` (the scenario's network) or ``"training"`` (its cheaper training network, with
-    approaches trimmed beyond the detectors; the full one if the scenario defines none)."""
-    timings: Timings | None = None
-    layout: DetectorLayout | None = None
-    weights: PaperWeights = field(default_factory=PaperWeights)
-    action: str = "keep-change"
-    """``"keep-change"`` (the paper's ``Discrete(2)``: keep the phase, or change to the next one) or
-    ``"phase"`` (``Discrete(p)``: the next green phase; the current one keeps it)."""
-    program: str = "agent"
-    """``"agent"``: the agents drive the signals; ``"sumo-actuated"``: SUMO's own actuated program
-    does (min / max green from ``timings``; its loops 43.2 m upstream, 3.5 s max gap) and the agents
-    only observe (their action mask allows keep only)."""
-    output_dir: Path | None = None
-    """If set, SUMO writes ``tripinfo.xml`` and ``statistics.xml`` there when the run closes."""
-    temporary_dir: Path | None = None
-    """Where the run's temporary files go (each episode's routes, SUMO's log; removed on close):
-    ``None``, the system's temporary folder. A process that may be killed outright can be pointed at a
-    folder its parent removes."""
-    train_range_veh_h: tuple[float, float] | None = None
-    """Range of the training sampler's uniform volume draw (``None``: the scenario's, U(135, 2400))."""
-    max_insertion_delay_s: int | None = None
-    """Drop vehicles that wait this long to enter the network (it is full to its edge). ``None`` keeps
-    them all, as evaluation must; training may set it, since such vehicles are beyond every sensor
-    and simulating their insertion attempts is costly under heavy demand."""
-    presence_detector: bool = True
-    """Declare the 55 m stop-bar presence detectors. Without them infos carry no ``presence_veh``
-    (which the actuated controllers and the ``extended`` observation read) and SUMO's step is a few
-    per cent cheaper; nothing else changes (detectors never move a vehicle)."""
-    measure: bool = False
-    """Also read the true queue of every incoming lane each second (for evaluation, slower): infos then
-    carry ``true_queue_veh``, the per-lane mean over the step just taken, and
-    :attr:`SignalParallelEnv.queue_log` holds every second's."""
-
-    def __post_init__(self) -> None:
-        if self.demand is not None and not isinstance(self.demand, str):
-            raise ConfigurationError(f"demand must be a string or None, got {self.demand!r}")
-        _check_whole_or_none("duration_s", self.duration_s, 1)
-        if self.reward not in reward_names():
-            raise ConfigurationError(f"unknown reward {self.reward!r}; valid: {reward_names()}")
-        if self.observation not in OBSERVATIONS:
-            raise ConfigurationError(f"observation must be one of {OBSERVATIONS}, got {self.observation!r}")
-        if self.sensors not in SENSOR_MODES:
-            raise ConfigurationError(f"sensors must be one of {SENSOR_MODES}, got {self.sensors!r}")
-        if self.backend not in BACKENDS:
-            raise ConfigurationError(f"backend must be one of {BACKENDS}, got {self.backend!r}")
-        if self.network not in NETWORKS:
-            raise ConfigurationError(f"network must be one of {NETWORKS}, got {self.network!r}")
-        if self.train_range_veh_h is not None:
-            try:
-                low, high = (float(v) for v in self.train_range_veh_h)
-            except (TypeError, ValueError):
-                raise ConfigurationError(
-                    f"train_range_veh_h must be (low, high) in veh/h, got {self.train_range_veh_h!r}"
-                ) from None
-            if not 0 <= low <= high or not math.isfinite(high):
-                raise ConfigurationError(
-                    f"train_range_veh_h must satisfy 0 <= low <= high, got {(low, high)}"
-                )
-            if self.demand not in (None, TRAIN):
-                raise ConfigurationError(
-                    f"train_range_veh_h sets the range of the {TRAIN!r} demand's draws; demand "
-                    f"{self.demand!r} draws none: leave it out, or use demand={TRAIN!r}"
-                )
-        for name in ("presence_detector", "measure"):
-            if not isinstance(getattr(self, name), bool | np.bool_):
-                raise ConfigurationError(f"{name} must be True or False, got {getattr(self, name)!r}")
-        for name in ("output_dir", "temporary_dir"):
-            folder = getattr(self, name)
-            if folder is not None and not isinstance(folder, str | os.PathLike):
-                raise ConfigurationError(f"{name} must be a folder path or None, got {folder!r}")
-        if self.temporary_dir is not None and not Path(self.temporary_dir).is_dir():
-            raise ConfigurationError(
-                f"temporary_dir {self.temporary_dir} is not a folder: create it first, or leave it out "
-                "for the system's temporary folder"
-            )
-        _check_whole_or_none("max_insertion_delay_s", self.max_insertion_delay_s, 0)
-        if reads_presence(self.observation) and not self.presence_detector:
-            raise ConfigurationError(
-                f"the {self.observation} observation reads the presence detector: it needs "
-                "presence_detector=True"
-            )
-        if self.program not in PROGRAMS:
-            raise ConfigurationError(f"program must be one of {PROGRAMS}, got {self.program!r}")
-        if self.action not in ACTIONS:
-            raise ConfigurationError(f"action must be one of {ACTIONS}, got {self.action!r}")
-        if not isinstance(self.weights, PaperWeights):
-            raise ConfigurationError(f"weights must be a PaperWeights, got {self.weights!r}")
-        for name, kind in (("timings", Timings), ("layout", DetectorLayout)):
-            value = getattr(self, name)
-            if value is not None and not isinstance(value, kind):
-                raise ConfigurationError(f"{name} must be a {kind.__name__}, got {value!r}")
-
-    @classmethod
-    def from_overrides(cls, overrides: dict[str, Any]) -> EnvConfig:
-        valid = [f.name for f in fields(cls)]
-        for name in overrides:
-            if name not in valid:
-                hint = closest_hint(name, valid)
-                raise ConfigurationError(f"unknown override {name!r}.{hint} Valid overrides: {valid}")
-        return cls(**overrides)
+__all__ = ["ACTIONS", "NETWORKS", "EnvConfig", "SignalParallelEnv", "env", "parallel_env"]
 
 
 class SignalParallelEnv(ParallelEnv):
@@ -334,9 +194,8 @@ class SignalParallelEnv(ParallelEnv):
         self.agents: list[str] = []
         self._ready = self._failed = False
         self.schedule: DemandSchedule | None = None
-        self._file_volumes: list[dict] | None = None
-        self._net = net if files is not None else None  # parsed once: it routes a scenario's trips
-        self._trip_routes: dict[tuple[str, ...], list[str]] = {}  # by stops: trips share their ends
+        self._file_volumes: list[EdgeCounts] | None = None
+        self._trip_route = TripRouter(net)  # the network parsed once routes a scenario's trips
         self.sumo_seed: int | None = None
         """The seed SUMO was started with at the last reset (drawn from the env's seed)."""
 
@@ -548,53 +407,17 @@ class SignalParallelEnv(ParallelEnv):
             raise EnvStateError("call reset() first: the demand is drawn at reset")
         files = self.scenario.files
         if files is None:
-            blocks: list[dict] = []
-            for block in self.schedule.blocks:
-                counts: dict = {}
-                for route in self.scenario.routes:
-                    for key in (*route.edges, *itertools.pairwise(route.edges)):
-                        counts[key] = counts.get(key, 0.0) + block[route.name]
-                blocks.append(counts)
+            blocks = route_counts(self.schedule, self.scenario.routes)
         else:
             if self._file_volumes is None:
                 self._file_volumes = edge_volumes_veh_h(
                     files.route_files, files.begin_s, files.end_s, self._trip_route
                 )
             blocks = self._file_volumes
-        result = {}
-        for plan, topology in zip(self.scenario.plans, self._topologies, strict=True):
-            lanes = self._sensor_lanes(plan.tls_id)
-            edge_of = {link.in_lane: link.in_edge for link in topology.links}
-            serving: dict[tuple[str, str], set[str]] = {}
-            for link in topology.links:
-                serving.setdefault((link.in_edge, link.out_edge), set()).add(link.in_lane)
-            moves_of = {edge: [m for m in serving if m[0] == edge] for edge in edge_of.values()}
-            volumes = np.zeros((len(blocks), len(lanes)))
-            for h, block in enumerate(blocks):
-                for i, lane in enumerate(lanes):
-                    edge = edge_of[lane]
-                    moves = moves_of[edge]
-                    routed = sum(block.get(m, 0.0) for m in moves)
-                    rest = max(0.0, block.get(edge, 0.0) - routed) / self._lane_counts.get(edge, 1)
-                    volumes[h, i] = rest + sum(
-                        block.get(m, 0.0) / len(serving[m]) for m in moves if lane in serving[m]
-                    )
-            result[plan.tls_id] = volumes
-        return result
-
-    def _trip_route(self, stops: Sequence[str]) -> list[str]:
-        """The fastest route through a trip's edges, as SUMO routes a trip without one (free flow)."""
-        key = tuple(stops)
-        if key not in self._trip_routes:
-            edges = [stops[0]]
-            for start, end in itertools.pairwise(stops):
-                try:
-                    path, _ = self._net.getFastestPath(self._net.getEdge(start), self._net.getEdge(end))
-                except KeyError:
-                    path = None
-                edges += [edge.getID() for edge in path[1:]] if path else [end]
-            self._trip_routes[key] = edges
-        return self._trip_routes[key]
+        return {
+            plan.tls_id: lane_volumes(blocks, topology, self._sensor_lanes(plan.tls_id), self._lane_counts)
+            for plan, topology in zip(self.scenario.plans, self._topologies, strict=True)
+        }
 
     # -- measurement (ground truth for evaluation; agents never see it) ---------------------------
     def pending_vehicles(self) -> dict[str, float]:
