@@ -16,7 +16,7 @@ from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
-from signal_marl.errors import DemandError
+from signal_marl.errors import ConfigurationError, DemandError
 
 HOUR_S = 3600
 TRAIN = "train"
@@ -102,6 +102,18 @@ def load_volumes(path: Path, routes: Sequence[str]) -> VolumeTable:
 def demand_names(table: VolumeTable, periods: Mapping[str, Sequence[str]]) -> list[str]:
     """Every value the ``demand=`` override accepts."""
     return [TRAIN, TRAIN_HOURS, *periods, *table.hours]
+
+
+def check_demand(name: str, table: VolumeTable, periods: Mapping[str, Sequence[str]], where: str) -> None:
+    """Refuse a period naming hours the volume table lacks (``where`` names the table), and a demand
+    name the table and periods do not offer (:func:`demand_names`)."""
+    for period, hours in periods.items():
+        missing_hours = [h for h in hours if h not in table.rates]
+        if missing_hours:
+            raise ConfigurationError(f"period {period!r} names hours {missing_hours} missing from {where}")
+    valid_demand = demand_names(table, periods)
+    if name not in valid_demand:
+        raise ConfigurationError(f"unknown demand {name!r}; valid: {valid_demand}")
 
 
 def resolve_demand(

@@ -1,5 +1,6 @@
 """The environment's configuration: :class:`EnvConfig`, the overrides every environment accepts, each
-checked when it is made (a bad value is refused with what was given and what is valid)."""
+checked when it is made (a bad value is refused with what was given and what is valid), and
+:func:`scenario_network`, which checks them against a scenario and gives its network."""
 
 from __future__ import annotations
 
@@ -12,13 +13,16 @@ from typing import Any
 
 import numpy as np
 
-from signal_marl.demand import TRAIN
+from signal_marl.demand import TRAIN, VolumeTable, check_demand, load_volumes
 from signal_marl.detectors import SENSOR_MODES, DetectorLayout
 from signal_marl.errors import ConfigurationError, closest_hint
+from signal_marl.network import build_network, imported_folder, networks_root
 from signal_marl.observation import OBSERVATIONS, reads_presence
+from signal_marl.registry import Scenario
 from signal_marl.rewards import PaperWeights, reward_names
 from signal_marl.signals import PROGRAMS, Timings
 from signal_marl.simulation import BACKENDS
+from signal_marl.sumo_files import ROUTE_FILES_DEMAND
 
 NETWORKS = ("full", "training")
 ACTIONS = ("keep-change", "phase")
@@ -33,7 +37,9 @@ def _check_whole_or_none(name: str, value: object, minimum: int) -> None:
 
 @dataclass(frozen=True)
 class EnvConfig:
-    """Overrides accepted by :func:`parallel_env` and :func:`env` (``None`` = the scenario's own)."""
+    """The overrides :func:`~signal_marl.parallel_env`, :func:`~signal_marl.env` and ``gymnasium.make``
+    accept as keyword arguments (``None`` = the scenario's own); each is checked here, an unknown name
+    is refused with the closest valid one."""
 
     demand: str | None = None
     """``"train"`` (each direction U(135, 2400) veh/h, drawn per episode from the seed),
@@ -46,6 +52,9 @@ class EnvConfig:
     """End every episode after this many simulated seconds (``None``: the demand's whole length, one
     hour per volume-table hour or the SUMO files' window), for short runs and API checks."""
     reward: str = "paper"
+    """``"paper"`` (Tan et al.'s multi-goal reward, weighted by ``weights``), ``"queue"``,
+    ``"wait-change"``, ``"pressure"``, ``"paper-time-weighted"``, ``"halting-time"``, ``"time-loss"``
+    (see :mod:`signal_marl.rewards`), or a name added by :func:`~signal_marl.register_reward`."""
     observation: str = "paper"
     """``"paper"`` (the paper's state), ``"extended"`` (also presence and vehicles in the zone per
     lane), ``"timed"`` (also the advance loop's gap and the oldest wait per lane) or ``"radar"``
@@ -54,12 +63,19 @@ class EnvConfig:
     sensors: str = "detector"
     """``"detector"`` (induction loops and lane-area detectors) or ``"oracle"`` (ground truth)."""
     backend: str = "libsumo"
+    """``"libsumo"`` (SUMO in this process: fast, one live simulation per process) or ``"traci"`` (SUMO
+    as a child process over a socket: several per process, several times slower)."""
     network: str = "full"
     """``"full"`` (the scenario's network) or ``"training"`` (its cheaper training network, with
     approaches trimmed beyond the detectors; the full one if the scenario defines none)."""
     timings: Timings | None = None
+    """Minimum green, yellow, all-red, decision step and maximum green (``None``: the scenario's,
+    by default the paper's 10 / 4 / 1 / 3 / 60 s)."""
     layout: DetectorLayout | None = None
+    """Where the detectors lie (``None``: the scenario's, by default the paper's 137.9 m advance loop
+    and 55 m presence detector)."""
     weights: PaperWeights = field(default_factory=PaperWeights)
+    """The ``paper`` reward's weights and penalty base (the paper's -1, -0.5, 2, -1 and 0.9)."""
     action: str = "keep-change"
     """``"keep-change"`` (the paper's ``Discrete(2)``: keep the phase, or change to the next one) or
     ``"phase"`` (``Discrete(p)``: the next green phase; the current one keeps it)."""
@@ -83,6 +99,11 @@ class EnvConfig:
     """Declare the 55 m stop-bar presence detectors. Without them infos carry no ``presence_veh``
     (which the actuated controllers and the ``extended`` observation read) and SUMO's step is a few
     per cent cheaper; nothing else changes (detectors never move a vehicle)."""
+    due_agents_only: bool = False
+    """Leave the agents that are not due out of each step's five dicts and out of ``agents`` (which
+    then lists the agents to act next), as TorchRL's ``PettingZooWrapper(use_mask=True)`` and RLlib
+    expect; the last step still holds every agent, truncated. ``False``: every agent at every step,
+    the ones not due flagged by ``infos[a]["due"] == 0``. For the parallel API only."""
     measure: bool = False
     """Also read the true queue of every incoming lane each second (for evaluation, slower): infos then
     carry ``true_queue_veh``, the per-lane mean over the step just taken, and
@@ -118,7 +139,7 @@ class EnvConfig:
                     f"train_range_veh_h sets the range of the {TRAIN!r} demand's draws; demand "
                     f"{self.demand!r} draws none: leave it out, or use demand={TRAIN!r}"
                 )
-        for name in ("presence_detector", "measure"):
+        for name in ("presence_detector", "due_agents_only", "measure"):
             if not isinstance(getattr(self, name), bool | np.bool_):
                 raise ConfigurationError(f"{name} must be True or False, got {getattr(self, name)!r}")
         for name in ("output_dir", "temporary_dir"):
@@ -155,3 +176,29 @@ class EnvConfig:
                 hint = closest_hint(name, valid)
                 raise ConfigurationError(f"unknown override {name!r}.{hint} Valid overrides: {valid}")
         return cls(**overrides)
+
+
+def scenario_network(scenario: Scenario, config: EnvConfig) -> tuple[Path, VolumeTable | None, Path]:
+    """Check ``config``'s demand against ``scenario`` and give what the environment simulates: the
+    ``.net.xml`` (built from the scenario's sources on first use, the training network's with
+    ``network="training"``), the volume table (``None`` for a scenario of SUMO files, which runs its
+    own route files) and the folder for the files derived from the network (detectors, programs)."""
+    demand = config.demand or scenario.default_demand
+    files = scenario.files
+    if files is not None:
+        if demand != ROUTE_FILES_DEMAND:
+            raise ConfigurationError(
+                f"unknown demand {demand!r}; {scenario.id} runs its own route files: "
+                f"valid: {[ROUTE_FILES_DEMAND]}"
+            )
+        if config.train_range_veh_h is not None:
+            raise ConfigurationError(f"train_range_veh_h: {scenario.id} has no training sampler")
+        return files.net_file, None, imported_folder(files.net_file)
+    source_dir = networks_root() / scenario.network
+    sources = scenario.sources
+    if config.network == "training" and scenario.training_sources is not None:
+        sources = scenario.training_sources
+    net_file = build_network(source_dir, sources)
+    volumes = load_volumes(source_dir / scenario.volumes, [r.name for r in scenario.routes])
+    check_demand(demand, volumes, scenario.periods, f"{scenario.id}'s {scenario.volumes}")
+    return net_file, volumes, net_file.parent

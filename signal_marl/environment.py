@@ -17,16 +17,13 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 from pettingzoo.utils.conversions import parallel_to_aec
 
-from signal_marl.demand import DemandSchedule, demand_names, load_volumes, resolve_demand, routes_xml
+from signal_marl.demand import DemandSchedule, resolve_demand, routes_xml
 from signal_marl.detectors import LaneReadings, SensorBank, write_detector_file
-from signal_marl.env_config import ACTIONS, NETWORKS, EnvConfig
+from signal_marl.env_config import ACTIONS, NETWORKS, EnvConfig, scenario_network
 from signal_marl.errors import ActionError, ConfigurationError, EnvStateError, SimulationError
 from signal_marl.lane_demand import EdgeCounts, TripRouter, lane_volumes, route_counts
 from signal_marl.network import (
-    build_network,
-    imported_folder,
     lane_counts,
-    networks_root,
     read_net,
     signal_topologies,
 )
@@ -55,46 +52,64 @@ __all__ = ["ACTIONS", "NETWORKS", "EnvConfig", "SignalParallelEnv", "env", "para
 class SignalParallelEnv(ParallelEnv):
     """Adaptive signal control over SUMO, one agent per signalised node (PettingZoo ``ParallelEnv``).
 
-    **Agents.** The traffic-light ids of the scenario, sorted (``["C"]`` for ``douglas-70th-v0``).
+    Made by :func:`parallel_env` (or :func:`env`, its AEC form; ``gymnasium.make`` for a one-signal
+    scenario, see :mod:`signal_marl.gym_env`). Times below are the default :class:`Timings`.
 
-    **Action.** ``Discrete(2)``: 0 keeps the current phase for ``decision_s`` (3 s); 1 changes to the
-    next phase of the plan: yellow (4 s), all-red (1 s), then the next phase's minimum green (10 s), so
-    the agent's next decision comes 15 s later.
+    **Agents.** The scenario's traffic-light ids, sorted (``["C"]`` for ``douglas-70th-v0``).
 
-    **Timing of decisions.** The environment advances to the next second at which any agent is due.
-    Agents that are not due (mid-transition or mid-keep) get ``infos[a]["action_mask"] == [1, 0]``,
-    ``infos[a]["due"] == 0``, a reward of 0 and their observation from their last decision; whatever
-    action they are sent is taken as *keep* (no effect). With ``Timings(max_out=True)`` a due agent
-    whose green has run ``max_green_s`` gets ``[0, 1]``: a keep is taken as a change. A due agent's
-    reward covers its whole interval since its own previous decision. With one agent every step is
-    exactly 3 s or 15 s (the last one may be cut short by the episode's end).
+    **Action.** ``Discrete(2)``: 0 keeps the current green for ``decision_s`` (3 s); 1 changes to the
+    plan's next phase: yellow (4 s), all-red (1 s), then its minimum green (10 s), so the next decision
+    comes 15 s later. ``action="phase"``: ``Discrete(p)``, the phase to serve next (the current one: a
+    keep). The signal controller alone writes signal states: whatever the action, conflicting
+    movements never share a green, yellow and all-red are always served and minimum green holds.
 
-    **Observation.** A ``Box`` per agent, see :mod:`signal_marl.observation`: per incoming lane the
-    mean advance -> stop-bar travel time (s) and queue (veh), then the one-hot phase and the elapsed
-    green (s); ``observation="extended"`` adds per lane the vehicles on the presence detector and
-    between the loops, ``"timed"`` also the seconds since the advance loop last counted a vehicle and
-    since the oldest vehicle between the loops passed it, ``"radar"`` (after ``"extended"``'s) the
-    vehicles on each of six 23 m zones from the stop bar to the advance loop. Readings come from detectors
-    (``sensors="detector"``) or ground truth (``"oracle"``).
+    **Decisions.** Each step runs to the next second at which any agent is due. An agent not due
+    (mid-keep or mid-change) has ``infos[a]["due"] == 0``, ``action_mask`` allowing keep only, a
+    reward of 0 and its last decision's observation; its action is taken as keep. With
+    ``Timings(max_out=True)`` a due agent whose green has run ``max_green_s`` may not keep (a keep is
+    taken as a change). With one agent, every step is a decision, 3 s or 15 s long. With
+    ``due_agents_only=True`` the agents not due are left out of the step's five dicts and of
+    :attr:`agents` (which lists who must act next; actions for the others are ignored).
 
-    **Reward.** ``reward="paper"`` (default): the paper's multi-goal reward; ``"queue"``,
-    ``"wait-change"``, ``"pressure"``, ``"paper-time-weighted"``, ``"halting-time"``, ``"time-loss"``
-    or any name added by :func:`signal_marl.register_reward`. The paper's terms are in every info:
-    ``queue_veh``, ``delay_ratio``, ``discharged_veh``, ``stuck_veh``, ``penalty``; with ``time_s``,
-    ``due``, ``phase``, ``elapsed_green_s``, ``counter``, ``action_mask``, ``in_zone_veh`` (per lane,
-    the vehicles between the loops now, at every step whether the agent is due or not) and (unless
-    ``presence_detector=False``) ``presence_veh``. Keys are fixed from ``reset`` on.
+    **Observation.** ``Box(0, inf, float32)`` per agent, of size ``2n + p + 1`` for ``n`` incoming
+    lanes and ``p`` phases (11 on the reference intersection); :mod:`signal_marl.observation` tables
+    every layout, :meth:`observation_layout` an agent's slices:
 
-    **Episode end.** The demand's duration (one hour per volume-table hour); all agents are then
-    truncated. At that last step every agent gets fresh readings and the reward of its interval
-    since its own previous decision, with ``due == 0`` (no decision follows). No termination
-    otherwise. SUMO stays open (for :meth:`pending_vehicles`) until
-    ``reset`` or ``close``.
+    ============  ====  =============================================================================
+    entries       unit  meaning
+    ============  ====  =============================================================================
+    ``[0, n)``    s     per lane, mean advance-loop -> stop-bar travel time since the last decision
+    ``[n, 2n)``   veh   per lane, queue: vehicles slower than 5 km/h between the loops
+    ``[2n,2n+p)`` --    the phase shown or being changed to, one-hot
+    ``2n + p``    s     elapsed green of that phase (0 in yellow / all-red)
+    ============  ====  =============================================================================
 
-    **Start.** ``reset`` starts SUMO, shows phase 0's green and runs its minimum green, so the first
-    observation is at t = 10 s with every agent due.
+    ``observation="extended"``, ``"timed"`` and ``"radar"`` append presence, loop timers and zone
+    counts. Readings come from detectors (``sensors="detector"``: loops 137.9 m upstream and at the
+    stop bar, a 55 m presence detector, lane-area detectors between the loops; see
+    :class:`DetectorLayout`) or from ground truth (``"oracle"``). :meth:`state` gives a global state.
 
-    **Arguments.** See :class:`EnvConfig`. **Version history.** v0: initial release.
+    **Reward.** ``reward="paper"``: Tan et al.'s ``R = -1*sum(L) - 0.5*sum(D) + 2*sum(F)*0.9**counter
+    - 1*sum(S)`` over the incoming lanes (queue, delay ratio, discharged, stuck vehicles; ``counter``:
+    decisions past the 60 s recommended maximum green; weights :class:`PaperWeights`), over the
+    agent's interval since its own previous decision. Others: :mod:`signal_marl.rewards` and
+    :func:`signal_marl.register_reward`.
+
+    **Infos** (numeric, keys fixed from ``reset`` on): ``time_s``, ``due``, ``phase``,
+    ``elapsed_green_s``, ``counter``, ``action_mask`` (int8), the paper's reward terms ``queue_veh``,
+    ``delay_ratio``, ``discharged_veh``, ``stuck_veh``, ``penalty``; per lane ``in_zone_veh`` (now)
+    and, unless ``presence_detector=False``, ``presence_veh`` (at the last decision); with
+    ``measure=True``, ``true_queue_veh``.
+
+    **Start and end.** ``reset`` starts SUMO, shows phase 0 and serves its minimum green: the first
+    observation is at t = 10 s, every agent due. The episode lasts the demand's duration (an hour per
+    volume-table hour, the SUMO files' window) or ``duration_s``; then every agent is truncated, with
+    fresh readings, its interval's reward and ``due == 0``. Nothing terminates. SUMO stays open (for
+    :meth:`pending_vehicles`) until ``reset`` or ``close``. The default backend, libsumo, runs one
+    simulation per process: close an environment before another starts, or use ``backend="traci"``
+    (PettingZoo's ``parallel_seed_test`` runs two side by side, so it needs ``"traci"``).
+
+    **Arguments.** :class:`EnvConfig`. **Version history.** v0: initial release.
     """
 
     metadata: ClassVar[dict[str, Any]] = {
@@ -111,35 +126,7 @@ class SignalParallelEnv(ParallelEnv):
         layout = config.layout or scenario.layout
         files = scenario.files
         self._demand = config.demand or scenario.default_demand
-        if files is not None:
-            self._net_file = files.net_file
-            self._volumes = None
-            if self._demand != ROUTE_FILES_DEMAND:
-                raise ConfigurationError(
-                    f"unknown demand {self._demand!r}; {scenario.id} runs its own route files: "
-                    f"valid: {[ROUTE_FILES_DEMAND]}"
-                )
-            if config.train_range_veh_h is not None:
-                raise ConfigurationError(f"train_range_veh_h: {scenario.id} has no training sampler")
-            derived = imported_folder(files.net_file)
-        else:
-            source_dir = networks_root() / scenario.network
-            sources = scenario.sources
-            if config.network == "training" and scenario.training_sources is not None:
-                sources = scenario.training_sources
-            self._net_file = build_network(source_dir, sources)
-            derived = self._net_file.parent
-            self._volumes = load_volumes(source_dir / scenario.volumes, [r.name for r in scenario.routes])
-            for period, hours in scenario.periods.items():
-                missing_hours = [h for h in hours if h not in self._volumes.rates]
-                if missing_hours:
-                    raise ConfigurationError(
-                        f"period {period!r} of {scenario.id} names hours {missing_hours} missing from "
-                        f"{scenario.volumes}"
-                    )
-            valid_demand = demand_names(self._volumes, scenario.periods)
-            if self._demand not in valid_demand:
-                raise ConfigurationError(f"unknown demand {self._demand!r}; valid: {valid_demand}")
+        self._net_file, self._volumes, derived = scenario_network(scenario, config)
         net = read_net(self._net_file)
         topology = signal_topologies(net)
         self._lane_counts = lane_counts(net)
@@ -179,6 +166,11 @@ class SignalParallelEnv(ParallelEnv):
             a: observation_space(len(t.in_lanes), self._controllers[t.tls_id].num_phases, config.observation)
             for a, t in zip([p.tls_id for p in scenario.plans], self._topologies, strict=True)
         }
+        signal_size = {a: c.num_phases + 3 for a, c in self._controllers.items()}  # see state()
+        state_size = sum(self._observation_spaces[a].shape[0] + signal_size[a] for a in self.possible_agents)
+        self.state_space = spaces.Box(low=0.0, high=np.inf, shape=(state_size,), dtype=np.float32)
+        """The space of :meth:`state`."""
+        self._last_obs: dict[str, np.ndarray] = {}  # every agent's observation at the last step
         self._choose_phase = config.action == "phase"
         self._action_spaces = {
             a: spaces.Discrete(self._controllers[a].num_phases if self._choose_phase else 2)
@@ -344,11 +336,11 @@ class SignalParallelEnv(ParallelEnv):
             controller.reset(0)
         self._previous: dict[str, LaneReadings | None] = dict.fromkeys(self.possible_agents)
         self._end_s = min(demand_s, self.config.duration_s or demand_s)
-        self.agents = list(self.possible_agents)
         self._advance_to(self._next_decision_s())
-        observations, _, infos = self._observe()
+        observations, rewards, infos = self._observe()
         self._last_obs = {a: o.copy() for a, o in observations.items()}  # kept apart from the caller's
         self._ready = True
+        observations, _, _, _, infos = self._present(observations, rewards, infos, done=False)
         return observations, infos
 
     def step(self, actions: dict[str, Any]):
@@ -374,12 +366,40 @@ class SignalParallelEnv(ParallelEnv):
             raise
         observations, rewards, infos = self._observe()
         self._last_obs = {a: o.copy() for a, o in observations.items()}  # kept apart from the caller's
-        done = self._sim.time_s >= self._end_s
-        terminations = dict.fromkeys(self.agents, False)
-        truncations = dict.fromkeys(self.agents, done)
-        if done:
-            self.agents = []
+        return self._present(observations, rewards, infos, done=self._sim.time_s >= self._end_s)
+
+    def _present(self, observations: dict, rewards: dict, infos: dict, done: bool) -> tuple[dict, ...]:
+        """The step's five dicts, and ``agents`` set to who acts next: every agent (none once ``done``),
+        or with ``due_agents_only`` the due ones (every agent at the last step, truncated)."""
+        shown = list(self.possible_agents)
+        if self.config.due_agents_only and not done:
+            shown = [a for a in shown if infos[a]["due"]]
+        self.agents = [] if done else shown
+        terminations = dict.fromkeys(shown, False)
+        truncations = dict.fromkeys(shown, done)
+        observations, rewards, infos = ({a: d[a] for a in shown} for d in (observations, rewards, infos))
         return observations, rewards, terminations, truncations, infos
+
+    def state(self) -> np.ndarray:
+        """The global state, for centralised critics and mixers (MAPPO, QMIX): agent by agent, in
+        ``possible_agents`` order, the agent's observation at this step (a not-due agent's is its last
+        decision's, as ``step`` gives it) followed by its signal now: its phase one-hot (the phase
+        shown, or being changed to), the seconds of green served (0 in yellow / all-red), 1 in yellow /
+        all-red (else 0), and the seconds to its next decision (0 when due). ``float32``, in
+        :attr:`state_space`; valid from ``reset`` until the next one (at the episode's end, its last
+        step's)."""
+        if not self._last_obs:
+            raise EnvStateError("call reset() first: the state is the running episode's")
+        now = self._sim.time_s
+        parts = []
+        for agent in self.possible_agents:
+            controller = self._controllers[agent]
+            phase = np.zeros(controller.num_phases, dtype=np.float32)
+            phase[controller.phase] = 1.0
+            signal = (controller.elapsed_green_s(now), controller.in_transition(now),
+                      max(0, controller.next_decision_s - now))  # fmt: skip
+            parts += [self._last_obs[agent], phase, np.array(signal, dtype=np.float32)]
+        return np.concatenate(parts)
 
     def close(self) -> None:
         self._sim.close()
@@ -459,12 +479,14 @@ class SignalParallelEnv(ParallelEnv):
     def _validate(self, actions: dict[str, Any]) -> dict[str, int]:
         if not isinstance(actions, dict):
             raise ActionError(f"actions must be a dict agent -> action, got {type(actions).__name__}")
-        unknown = sorted(set(actions) - set(self.agents), key=str)
+        # with due_agents_only, an action for an agent not due (one TorchRL sends) is taken as keep
+        allowed = self.possible_agents if self.config.due_agents_only else self.agents
+        unknown = sorted(set(actions) - set(allowed), key=str)
         missing = sorted(set(self.agents) - set(actions))
         if unknown or missing:
+            wanted = "every agent due" if self.config.due_agents_only else "exactly the live agents"
             raise ActionError(
-                f"actions must have exactly the live agents {self.agents}; "
-                f"unknown: {unknown}, missing: {missing}"
+                f"actions must have {wanted}: {self.agents}; unknown: {unknown}, missing: {missing}"
             )
         decided = {}
         for agent, action in actions.items():
@@ -501,11 +523,11 @@ class SignalParallelEnv(ParallelEnv):
         now = self._sim.time_s
         final = now >= self._end_s
         taken: dict[str, LaneReadings] = {}
-        for agent in self.agents:
+        for agent in self.possible_agents:
             if final or self._controllers[agent].is_due(now):
                 taken[agent] = self._sensors.take(agent, now)
         observations, rewards, infos = {}, {}, {}
-        for agent in self.agents:
+        for agent in self.possible_agents:
             controller = self._controllers[agent]
             info = {"time_s": float(now), "due": 0.0, "phase": float(controller.phase),
                     "elapsed_green_s": float(controller.elapsed_green_s(now)),
@@ -535,21 +557,10 @@ class SignalParallelEnv(ParallelEnv):
                     self.config.observation,
                 )
             info.update(self._presence(agent))  # the readings of its last decision (this one, if due)
-            info["action_mask"] = self._action_mask(controller, bool(info["due"]), now)
+            info["action_mask"] = controller.action_mask(now, bool(info["due"]), self._choose_phase)
             rewards[agent] = reward
             infos[agent] = info
         return observations, rewards, infos
-
-    def _action_mask(self, controller: SignalController, due: bool, now: int) -> np.ndarray:
-        """What the agent may choose: keep and change, or the phases; an agent that is not due may only
-        keep, and one whose green has maxed out may not keep it."""
-        keep_allowed = not (due and controller.must_change(now))
-        change_allowed = due and controller.can_change
-        if not self._choose_phase:
-            return np.array([int(keep_allowed), int(change_allowed)], dtype=np.int8)
-        mask = np.full(controller.num_phases, int(change_allowed), dtype=np.int8)
-        mask[controller.phase] = int(keep_allowed)
-        return mask
 
     def _presence(self, agent: str) -> dict[str, np.ndarray]:
         """With the presence detector: the vehicles on it per lane at the agent's last decision."""
@@ -582,4 +593,6 @@ def parallel_env(scenario_id: str | os.PathLike | Scenario, **overrides: Any) ->
 
 def env(scenario_id: str | os.PathLike | Scenario, **overrides: Any):
     """The AEC form of :func:`parallel_env` (agents act in turn; the step runs once all have acted)."""
+    if overrides.get("due_agents_only"):
+        raise ConfigurationError("due_agents_only is for parallel_env: in the AEC form agents act in turn")
     return parallel_to_aec(parallel_env(scenario_id, **overrides))

@@ -16,6 +16,8 @@ from pathlib import Path
 from types import MappingProxyType
 from typing import Any
 
+from gymnasium.envs import registration as gymnasium_registration
+
 from signal_marl.demand import Route, load_volumes
 from signal_marl.detectors import DetectorLayout
 from signal_marl.errors import (
@@ -146,13 +148,35 @@ def register(scenario: Scenario, replace: bool = False) -> None:
             f"scenario {scenario.id!r} is already registered (register(..., replace=True) replaces it)"
         )
     _REGISTRY[scenario.id] = scenario
+    _register_with_gymnasium(f"{GYMNASIUM_NAMESPACE}/{scenario.id}", {"scenario": scenario.id})
 
 
 def unregister(scenario_id: str) -> None:
-    """Remove a registered scenario."""
+    """Remove a registered scenario (and its Gymnasium id)."""
     if scenario_id not in _REGISTRY:
         raise UnknownScenarioError(f"no scenario {scenario_id!r} is registered")
     del _REGISTRY[scenario_id]
+    gymnasium_registration.registry.pop(f"{GYMNASIUM_NAMESPACE}/{scenario_id}", None)
+
+
+GYMNASIUM_NAMESPACE = "signal_marl"
+"""The Gymnasium namespace of the scenarios: ``gymnasium.make("signal_marl/douglas-70th-v0")``."""
+
+GYMNASIUM_ANY_SCENARIO_ID = f"{GYMNASIUM_NAMESPACE}/Scenario-v0"
+"""The Gymnasium id that takes the scenario as an argument (``scenario=``: an id, a ``.sumocfg`` path
+or a :class:`Scenario`); every registered scenario also has an id of its own."""
+
+
+def _register_with_gymnasium(gymnasium_id: str, kwargs: dict[str, Any]) -> None:
+    """Register :class:`~signal_marl.gym_env.SignalGymEnv` with Gymnasium (by its path: nothing is
+    imported or built until ``gymnasium.make``); a scenario registered again replaces its id."""
+    gymnasium_registration.registry.pop(gymnasium_id, None)  # without Gymnasium's "overriding" warning
+    gymnasium_registration.register(
+        gymnasium_id, entry_point="signal_marl.gym_env:SignalGymEnv", kwargs=kwargs
+    )
+
+
+_register_with_gymnasium(GYMNASIUM_ANY_SCENARIO_ID, {})
 
 
 def is_sumo_config(name: object) -> bool:

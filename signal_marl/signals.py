@@ -315,6 +315,17 @@ class SignalController:
         t = self.timings
         return t.max_out and self.can_change and self.elapsed_green_s(time_s) >= t.max_green_s
 
+    def action_mask(self, time_s: int, due: bool, choose_phase: bool) -> np.ndarray:
+        """What the agent may choose at ``time_s``: keep and change (or, ``choose_phase``, each phase);
+        an agent that is not ``due`` may only keep, and one whose green has maxed out may not keep it."""
+        keep_allowed = not (due and self.must_change(time_s))
+        change_allowed = due and self.can_change
+        if not choose_phase:
+            return np.array([int(keep_allowed), int(change_allowed)], dtype=np.int8)
+        mask = np.full(self.num_phases, int(change_allowed), dtype=np.int8)
+        mask[self.phase] = int(keep_allowed)
+        return mask
+
     def decide(self, time_s: int, action: int) -> None:
         """Apply a keep (0) or change (1) decision taken at ``time_s``; the agent must be due. A keep
         past a maxed-out green (:meth:`must_change`) is taken as a change."""
