@@ -6,21 +6,38 @@ from __future__ import annotations
 import csv
 from pathlib import Path
 
+import gymnasium
 import pytest
 
 import signal_marl
 
 
-@pytest.fixture
-def make_env():
-    """Factory ``make_env(scenario_id, **overrides)`` whose environments are closed after the test."""
+def closing_factory(make, default_id: str):
+    """A factory ``factory(id=default_id, **kwargs)`` over ``make``, and the list of what it opened."""
     opened = []
 
-    def factory(scenario_id: str = "douglas-70th-v0", **overrides):
-        env = signal_marl.parallel_env(scenario_id, **overrides)
+    def factory(env_id: str = default_id, **kwargs):
+        env = make(env_id, **kwargs)
         opened.append(env)
         return env
 
+    return factory, opened
+
+
+@pytest.fixture
+def make_env():
+    """Factory ``make_env(scenario_id, **overrides)`` whose environments are closed after the test."""
+    factory, opened = closing_factory(signal_marl.parallel_env, "douglas-70th-v0")
+    yield factory
+    for env in opened:
+        env.close()
+
+
+@pytest.fixture
+def make_gym():
+    """Factory ``make_gym(gymnasium_id, **kwargs)`` (``gymnasium.make``) closing its environments after the
+    test."""
+    factory, opened = closing_factory(gymnasium.make, "signal_marl/douglas-70th-v0")
     yield factory
     for env in opened:
         env.close()

@@ -21,21 +21,6 @@ from tests.sumo_networks import sumocfg
 DOUGLAS = "signal_marl/douglas-70th-v0"
 
 
-@pytest.fixture
-def make_gym():
-    """Factory ``make_gym(id, **kwargs)`` whose environments are closed after the test."""
-    opened = []
-
-    def factory(gym_id: str = DOUGLAS, **kwargs):
-        env = gymnasium.make(gym_id, **kwargs)
-        opened.append(env)
-        return env
-
-    yield factory
-    for env in opened:
-        env.close()
-
-
 def test_importing_the_package_registers_every_scenario_and_starts_nothing():
     script = (
         "import sys, gymnasium, signal_marl\n"
