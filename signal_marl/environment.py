@@ -187,7 +187,7 @@ class SignalParallelEnv(ParallelEnv):
         self._ready = self._failed = False
         self.schedule: DemandSchedule | None = None
         self._file_volumes: list[EdgeCounts] | None = None
-        self._trip_route = TripRouter(net)  # the network parsed once routes a scenario's trips
+        self._trip_route = TripRouter(net) if files is not None else None  # routes the files' trips
         self.sumo_seed: int | None = None
         """The seed SUMO was started with at the last reset (drawn from the env's seed)."""
 
