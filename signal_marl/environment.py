@@ -52,8 +52,12 @@ __all__ = ["ACTIONS", "NETWORKS", "EnvConfig", "SignalParallelEnv", "env", "para
 class SignalParallelEnv(ParallelEnv):
     """Adaptive signal control over SUMO, one agent per signalised node (PettingZoo ``ParallelEnv``).
 
-    Made by :func:`parallel_env` (or :func:`env`, its AEC form; ``gymnasium.make`` for a one-signal
-    scenario, see :mod:`signal_marl.gym_env`). Times below are the default :class:`Timings`.
+    Made by :func:`parallel_env` (:func:`env`: the AEC form; ``gymnasium.make``: one signal, see
+    :mod:`signal_marl.gym_env`); times are the default :class:`Timings`. Example::
+
+        env = signal_marl.parallel_env("douglas-70th-v0", demand="evening")
+        observations, infos = env.reset(seed=0)
+        observations, rewards, terminations, truncations, infos = env.step({"C": 0})  # keep
 
     **Agents.** The scenario's traffic-light ids, sorted (``["C"]`` for ``douglas-70th-v0``).
 
@@ -64,16 +68,15 @@ class SignalParallelEnv(ParallelEnv):
     movements never share a green, yellow and all-red are always served and minimum green holds.
 
     **Decisions.** Each step runs to the next second at which any agent is due. An agent not due
-    (mid-keep or mid-change) has ``infos[a]["due"] == 0``, ``action_mask`` allowing keep only, a
+    (mid-keep or mid-change) has ``infos[a]["due"] == 0``, an ``action_mask`` allowing keep only, a
     reward of 0 and its last decision's observation; its action is taken as keep. With
     ``Timings(max_out=True)`` a due agent whose green has run ``max_green_s`` may not keep (a keep is
-    taken as a change). With one agent, every step is a decision, 3 s or 15 s long. With
-    ``due_agents_only=True`` the agents not due are left out of the step's five dicts and of
-    :attr:`agents` (which lists who must act next; actions for the others are ignored).
+    a change). With one agent every step is a decision, 3 s or 15 s long. ``due_agents_only=True``
+    leaves the agents not due out of the step's five dicts and of :attr:`agents` (who acts next).
 
     **Observation.** ``Box(0, inf, float32)`` per agent, of size ``2n + p + 1`` for ``n`` incoming
     lanes and ``p`` phases (11 on the reference intersection); :mod:`signal_marl.observation` tables
-    every layout, :meth:`observation_layout` an agent's slices:
+    every layout, :meth:`observation_layout` gives an agent's slices:
 
     ============  ====  =============================================================================
     entries       unit  meaning
@@ -86,19 +89,19 @@ class SignalParallelEnv(ParallelEnv):
 
     ``observation="extended"``, ``"timed"`` and ``"radar"`` append presence, loop timers and zone
     counts. Readings come from detectors (``sensors="detector"``: loops 137.9 m upstream and at the
-    stop bar, a 55 m presence detector, lane-area detectors between the loops; see
-    :class:`DetectorLayout`) or from ground truth (``"oracle"``). :meth:`state` gives a global state.
+    stop bar, a 55 m presence detector, lane-area detectors between them, see :class:`DetectorLayout`)
+    or from ground truth (``"oracle"``). :meth:`state` is the global state, for centralised critics.
 
-    **Reward.** ``reward="paper"``: Tan et al.'s ``R = -1*sum(L) - 0.5*sum(D) + 2*sum(F)*0.9**counter
-    - 1*sum(S)`` over the incoming lanes (queue, delay ratio, discharged, stuck vehicles; ``counter``:
-    decisions past the 60 s recommended maximum green; weights :class:`PaperWeights`), over the
-    agent's interval since its own previous decision. Others: :mod:`signal_marl.rewards` and
-    :func:`signal_marl.register_reward`.
+    **Reward.** ``reward="paper"``, Tan et al.'s, over the agent's interval since its own previous
+    decision: ``R = w1*sum(L) + w2*sum(D) + w3*sum(F)*C**counter + w4*sum(S)`` over its incoming lanes
+    (queue, delay ratio, discharged and stuck vehicles; ``counter``: decisions past the recommended
+    60 s maximum green) with :class:`PaperWeights` (-1, -0.5, 2, -1; C = 0.9). Others:
+    :mod:`signal_marl.rewards`, :func:`signal_marl.register_reward`.
 
     **Infos** (numeric, keys fixed from ``reset`` on): ``time_s``, ``due``, ``phase``,
-    ``elapsed_green_s``, ``counter``, ``action_mask`` (int8), the paper's reward terms ``queue_veh``,
-    ``delay_ratio``, ``discharged_veh``, ``stuck_veh``, ``penalty``; per lane ``in_zone_veh`` (now)
-    and, unless ``presence_detector=False``, ``presence_veh`` (at the last decision); with
+    ``elapsed_green_s``, ``counter``, ``action_mask`` (int8), the paper's terms ``queue_veh``,
+    ``delay_ratio``, ``discharged_veh``, ``stuck_veh``, ``penalty``; per lane ``in_zone_veh`` (now),
+    ``presence_veh`` (at the last decision; not with ``presence_detector=False``) and, with
     ``measure=True``, ``true_queue_veh``.
 
     **Start and end.** ``reset`` starts SUMO, shows phase 0 and serves its minimum green: the first
@@ -106,8 +109,8 @@ class SignalParallelEnv(ParallelEnv):
     volume-table hour, the SUMO files' window) or ``duration_s``; then every agent is truncated, with
     fresh readings, its interval's reward and ``due == 0``. Nothing terminates. SUMO stays open (for
     :meth:`pending_vehicles`) until ``reset`` or ``close``. The default backend, libsumo, runs one
-    simulation per process: close an environment before another starts, or use ``backend="traci"``
-    (PettingZoo's ``parallel_seed_test`` runs two side by side, so it needs ``"traci"``).
+    simulation per process: close an environment before starting another, or use ``backend="traci"``
+    (PettingZoo's ``parallel_seed_test`` runs two side by side: it passes with ``"traci"``).
 
     **Arguments.** :class:`EnvConfig`. **Version history.** v0: initial release.
     """
@@ -160,15 +163,18 @@ class SignalParallelEnv(ParallelEnv):
                 )
             )
         self._reward_fn = get_reward(config.reward)
-        self._downstream = self._signalised_exit_lanes()
+        incoming = {lane for t in self._topologies for lane in t.in_lanes}  # exits that feed a signal:
+        self._downstream = {t.tls_id: [ln for ln in t.out_lanes if ln in incoming] for t in self._topologies}
         self.possible_agents = sorted(self._controllers)
         self._observation_spaces = {
             a: observation_space(len(t.in_lanes), self._controllers[t.tls_id].num_phases, config.observation)
             for a, t in zip([p.tls_id for p in scenario.plans], self._topologies, strict=True)
         }
-        signal_size = {a: c.num_phases + 3 for a, c in self._controllers.items()}  # see state()
-        state_size = sum(self._observation_spaces[a].shape[0] + signal_size[a] for a in self.possible_agents)
-        self.state_space = spaces.Box(low=0.0, high=np.inf, shape=(state_size,), dtype=np.float32)
+        sizes = [
+            self._observation_spaces[a].shape[0] + self._controllers[a].status(0).size
+            for a in self._controllers
+        ]
+        self.state_space = spaces.Box(low=0.0, high=np.inf, shape=(sum(sizes),), dtype=np.float32)
         """The space of :meth:`state`."""
         self._last_obs: dict[str, np.ndarray] = {}  # every agent's observation at the last step
         self._choose_phase = config.action == "phase"
@@ -383,22 +389,16 @@ class SignalParallelEnv(ParallelEnv):
     def state(self) -> np.ndarray:
         """The global state, for centralised critics and mixers (MAPPO, QMIX): agent by agent, in
         ``possible_agents`` order, the agent's observation at this step (a not-due agent's is its last
-        decision's, as ``step`` gives it) followed by its signal now: its phase one-hot (the phase
-        shown, or being changed to), the seconds of green served (0 in yellow / all-red), 1 in yellow /
-        all-red (else 0), and the seconds to its next decision (0 when due). ``float32``, in
-        :attr:`state_space`; valid from ``reset`` until the next one (at the episode's end, its last
-        step's)."""
+        decision's, as ``step`` gives it), then its signal now in ``p + 3`` entries
+        (:meth:`~signal_marl.signals.SignalController.status`): the phase one-hot, the seconds of
+        green served, 1 in yellow / all-red (else 0) and the seconds to its next decision (0 when
+        due). ``float32``, in :attr:`state_space`; from ``reset`` on (at the end, the last step's)."""
         if not self._last_obs:
             raise EnvStateError("call reset() first: the state is the running episode's")
         now = self._sim.time_s
         parts = []
         for agent in self.possible_agents:
-            controller = self._controllers[agent]
-            phase = np.zeros(controller.num_phases, dtype=np.float32)
-            phase[controller.phase] = 1.0
-            signal = (controller.elapsed_green_s(now), controller.in_transition(now),
-                      max(0, controller.next_decision_s - now))  # fmt: skip
-            parts += [self._last_obs[agent], phase, np.array(signal, dtype=np.float32)]
+            parts += [self._last_obs[agent], self._controllers[agent].status(now)]
         return np.concatenate(parts)
 
     def close(self) -> None:
@@ -514,11 +514,6 @@ class SignalParallelEnv(ParallelEnv):
                 if measure:
                     log.append(sim.lane_halting(lanes))
 
-    def _signalised_exit_lanes(self) -> dict[str, list[str]]:
-        """Per agent, its exit lanes that are incoming lanes of some signal (for ``pressure``)."""
-        incoming = {lane for t in self._topologies for lane in t.in_lanes}
-        return {t.tls_id: [lane for lane in t.out_lanes if lane in incoming] for t in self._topologies}
-
     def _observe(self):
         now = self._sim.time_s
         final = now >= self._end_s
@@ -585,8 +580,13 @@ class SignalParallelEnv(ParallelEnv):
 
 
 def parallel_env(scenario_id: str | os.PathLike | Scenario, **overrides: Any) -> SignalParallelEnv:
-    """The PettingZoo ``ParallelEnv`` of a registered scenario, of the ``.sumocfg`` at a path, or of a
-    :class:`~signal_marl.registry.Scenario`, with :class:`EnvConfig` overrides."""
+    """The PettingZoo ``ParallelEnv`` of a scenario (its spec: :class:`SignalParallelEnv`).
+
+    Args:
+        scenario_id: a registered id (:func:`~signal_marl.pprint_registry` lists them), the path of a
+            ``.sumocfg``, or a :class:`~signal_marl.Scenario`.
+        **overrides: :class:`EnvConfig` fields, such as ``demand="evening"`` or ``duration_s=600``.
+    """
     scenario = spec(scenario_id)
     return SignalParallelEnv(scenario, EnvConfig.from_overrides(overrides))
 

@@ -326,6 +326,19 @@ class SignalController:
         mask[self.phase] = int(keep_allowed)
         return mask
 
+    def status(self, time_s: int) -> np.ndarray:
+        """The signal at ``time_s``, ``float32``: its phase one-hot (the phase shown or being changed
+        to), the seconds of green served (0 in yellow / all-red), 1 in yellow / all-red (else 0) and
+        the seconds to its next decision (0 when due)."""
+        phase = np.zeros(self.num_phases, dtype=np.float32)
+        phase[self.phase] = 1.0
+        timers = (
+            self.elapsed_green_s(time_s),
+            self.in_transition(time_s),
+            max(0, self.next_decision_s - time_s),
+        )
+        return np.concatenate([phase, np.array(timers, dtype=np.float32)])
+
     def decide(self, time_s: int, action: int) -> None:
         """Apply a keep (0) or change (1) decision taken at ``time_s``; the agent must be due. A keep
         past a maxed-out green (:meth:`must_change`) is taken as a change."""
