@@ -7,7 +7,7 @@ import pytest
 from pettingzoo.test import api_test, parallel_api_test, parallel_seed_test, seed_test, state_test
 
 import signal_marl
-from signal_marl.errors import EnvStateError, SimulationError
+from signal_marl.errors import ActionError, ConfigurationError, EnvStateError, SimulationError
 from tests.conftest import run_episode
 
 SCENARIOS = signal_marl.registered_ids()
@@ -154,3 +154,21 @@ def test_torchrl_masks_the_agents_not_due_and_carries_the_state(make_env):
     assert (mask[:-1] == due[:-1].bool()).all() and not mask.all()  # acting = due; some sit out
     assert rollout["next", "state"].shape == (len(rollout), 48)
     assert np.array_equal(rollout["next", "state"][-1].numpy(), core.state())
+
+
+def test_due_agents_only_wants_every_due_agents_action_and_ignores_the_others(make_env):
+    env = make_env("arterial-3-v0", duration_s=120, due_agents_only=True)
+    env.reset(seed=0)
+    env.step({"J1": 1, "J2": 0, "J3": 0})  # J1 changes: not due at 13 s
+    assert env.agents == ["J2", "J3"]
+    with pytest.raises(ActionError, match=r"every agent due: \['J2', 'J3'\].*missing: \['J3'\]"):
+        env.step({"J2": 0})
+    env.step({"J1": 1, "J2": 0, "J3": 0})  # as TorchRL sends them: J1's is taken as keep
+    assert env.phase_groups["J1"][int(env.state()[11:13].argmax())] == "NS"  # still the change to phase 1
+    # J1's green began at 10 + 4 + 1 = 15 s: 1 s of it served, out of transition, due at 25 s
+    assert env.time_s == 16 and env.state()[13:16].tolist() == [1, 0, 9]
+
+
+def test_the_aec_form_refuses_due_agents_only():
+    with pytest.raises(ConfigurationError, match="due_agents_only is for parallel_env"):
+        signal_marl.env("arterial-3-v0", due_agents_only=True)

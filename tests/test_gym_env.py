@@ -67,9 +67,16 @@ def test_the_mask_in_the_observation_is_the_infos(make_gym):
     assert observation["observation"].shape == (11,)
 
 
-@pytest.mark.parametrize("kwargs", [{}, {"mask_in_observation": True}, {"action": "phase"}])
-def test_gymnasiums_env_checker_passes(make_gym, kwargs):
-    env = make_gym(duration_s=120, **kwargs)
+@pytest.mark.parametrize(
+    ("gym_id", "kwargs"),
+    [
+        (DOUGLAS, {}),
+        (DOUGLAS, {"mask_in_observation": True}),
+        ("signal_marl/douglas-70th-turns-v0", {"action": "phase"}),
+    ],
+)
+def test_gymnasiums_env_checker_passes(make_gym, gym_id, kwargs):
+    env = make_gym(gym_id, duration_s=120, **kwargs)
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", message=".*Box observation space maximum value is infinity")
         check_env(env.unwrapped)
@@ -104,3 +111,8 @@ def test_a_sumocfg_runs_through_the_scenario_id(make_gym):
     _, info = env.reset(seed=0)
     _, _, _, truncated, info = env.step(1)
     assert info["time_s"] == 25.0 and not truncated
+
+
+def test_mask_in_observation_must_be_true_or_false():
+    with pytest.raises(ConfigurationError, match="mask_in_observation must be True or False, got 'yes'"):
+        gymnasium.make(DOUGLAS, mask_in_observation="yes")
