@@ -170,6 +170,7 @@ class EnvConfig:
 
     @classmethod
     def from_overrides(cls, overrides: dict[str, Any]) -> EnvConfig:
+        """The configuration of keyword overrides; an unknown name is refused with the closest one."""
         valid = [f.name for f in fields(cls)]
         for name in overrides:
             if name not in valid:

@@ -41,6 +41,7 @@ from signal_marl.signals import (
     SignalController,
     SumoProgramFollower,
     check_plan_safety,
+    green_log,
     write_actuated_programs,
 )
 from signal_marl.simulation import Simulation
@@ -199,9 +200,11 @@ class SignalParallelEnv(ParallelEnv):
 
     # -- spaces ---------------------------------------------------------------------------------
     def observation_space(self, agent: str) -> spaces.Box:
+        """The agent's observation ``Box`` (the same object at every call)."""
         return self._observation_spaces[agent]
 
     def action_space(self, agent: str) -> spaces.Discrete:
+        """The agent's ``Discrete`` action space (the same object at every call)."""
         return self._action_spaces[agent]
 
     @property
@@ -304,6 +307,8 @@ class SignalParallelEnv(ParallelEnv):
 
     # -- episode --------------------------------------------------------------------------------
     def reset(self, seed: int | None = None, options: dict | None = None):
+        """Start an episode: its demand and SUMO's seed are drawn from ``seed`` (the same seed, the
+        same run); ``None`` goes on with the environment's generator. ``options`` is not read."""
         if seed is not None:
             if isinstance(seed, bool) or not isinstance(seed, numbers.Integral) or seed < 0:
                 raise ConfigurationError(f"seed must be a non-negative integer or None, got {seed!r}")
@@ -350,6 +355,7 @@ class SignalParallelEnv(ParallelEnv):
         return observations, infos
 
     def step(self, actions: dict[str, Any]):
+        """Apply the due agents' decisions and run to the next second an agent is due (see the spec)."""
         if self._failed:
             raise EnvStateError("the simulation failed during the last step; call reset() to start again")
         if not self._ready:
@@ -402,6 +408,7 @@ class SignalParallelEnv(ParallelEnv):
         return np.concatenate(parts)
 
     def close(self) -> None:
+        """End SUMO and remove the episode's temporary files (an environment can be reset again)."""
         self._sim.close()
         self._ready = False
         self.agents = []
@@ -448,13 +455,7 @@ class SignalParallelEnv(ParallelEnv):
     @property
     def green_log(self) -> list[dict[str, Any]]:
         """Every completed green of the episode: agent, phase index, phase group, start and end (s)."""
-        log = []
-        for agent in self.possible_agents:
-            controller = self._controllers[agent]
-            for phase, start, end in controller.greens:
-                group = controller.plan.phases[phase].group
-                log.append({"agent": agent, "phase": phase, "group": group, "start_s": start, "end_s": end})
-        return sorted(log, key=lambda g: (g["end_s"], g["agent"]))
+        return green_log(self._controllers)
 
     @property
     def queue_log(self) -> dict[str, np.ndarray]:

@@ -10,10 +10,10 @@ from __future__ import annotations
 
 import math
 import numbers
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -377,6 +377,17 @@ class SignalController:
         """Write every state change due by ``time_s``; call once per simulated second."""
         while self._pending and self._pending[0][0] <= time_s:
             writer.set_signal_state(self.plan.tls_id, self._pending.pop(0)[1])
+
+
+def green_log(controllers: Mapping[str, SignalController]) -> list[dict[str, Any]]:
+    """Every completed green of the controllers (by agent): agent, phase index, phase group, start and
+    end (s), in the order they ended."""
+    log = []
+    for agent, controller in controllers.items():
+        for phase, start, end in controller.greens:
+            group = controller.plan.phases[phase].group
+            log.append({"agent": agent, "phase": phase, "group": group, "start_s": start, "end_s": end})
+    return sorted(log, key=lambda g: (g["end_s"], g["agent"]))
 
 
 def _shared_greens(state: str, other: str) -> int:
