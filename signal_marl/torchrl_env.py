@@ -57,6 +57,11 @@ class SignalTorchEnv(EnvBase):
         super().__init__(batch_size=torch.Size([]))
         if isinstance(episode_stride, bool) or not isinstance(episode_stride, int) or episode_stride < 1:
             raise ConfigurationError(f"episode_stride must be a whole number >= 1, got {episode_stride!r}")
+        if overrides.get("due_agents_only"):
+            raise ConfigurationError(
+                "SignalTorchEnv stacks every agent at every step and marks the ones not due by "
+                "('agents', 'due'): leave due_agents_only out (TorchRL's PettingZooWrapper takes it)"
+            )
         self.core = parallel_env(scenario_id, **overrides)
         self.agent_ids = list(self.core.possible_agents)
         dims = {self.core.observation_space(a).shape for a in self.agent_ids}

@@ -172,3 +172,10 @@ def test_due_agents_only_wants_every_due_agents_action_and_ignores_the_others(ma
 def test_the_aec_form_refuses_due_agents_only():
     with pytest.raises(ConfigurationError, match="due_agents_only is for parallel_env"):
         signal_marl.env("arterial-3-v0", due_agents_only=True)
+
+
+def test_the_lean_torchrl_env_refuses_due_agents_only():
+    from signal_marl.torchrl_env import SignalTorchEnv
+
+    with pytest.raises(ConfigurationError, match="PettingZooWrapper takes it"):
+        SignalTorchEnv("arterial-3-v0", due_agents_only=True)
