@@ -101,13 +101,15 @@ class EnvConfig:
     per cent cheaper; nothing else changes (detectors never move a vehicle)."""
     due_agents_only: bool = False
     """Leave the agents that are not due out of each step's five dicts and out of ``agents`` (which
-    then lists the agents to act next), as TorchRL's ``PettingZooWrapper(use_mask=True)`` and RLlib
-    expect; the last step still holds every agent, truncated. ``False``: every agent at every step,
-    the ones not due flagged by ``infos[a]["due"] == 0``. For the parallel API only."""
+    then lists the agents to act next; an action sent for another agent is ignored), as TorchRL's
+    ``PettingZooWrapper(use_mask=True, done_on_any=False)`` reads it; the last step still holds every
+    agent, truncated. ``False``: every agent at every step, the ones not due flagged by
+    ``infos[a]["due"] == 0``. For the parallel API only (PettingZoo's ``parallel_api_test`` has no
+    room for an agent that sits a step out)."""
     measure: bool = False
     """Also read the true queue of every incoming lane each second (for evaluation, slower): infos then
     carry ``true_queue_veh``, the per-lane mean over the step just taken, and
-    :attr:`SignalParallelEnv.queue_log` holds every second's."""
+    :attr:`~signal_marl.environment.SignalParallelEnv.queue_log` holds every second's."""
 
     def __post_init__(self) -> None:
         if self.demand is not None and not isinstance(self.demand, str):

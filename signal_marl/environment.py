@@ -54,7 +54,7 @@ class SignalParallelEnv(ParallelEnv):
     """Adaptive signal control over SUMO, one agent per signalised node (PettingZoo ``ParallelEnv``).
 
     Made by :func:`parallel_env` (:func:`env`: the AEC form; ``gymnasium.make``: one signal, see
-    :mod:`signal_marl.gym_env`); times are the default :class:`Timings`. Example::
+    :mod:`signal_marl.gym_env`); times are the default :class:`~signal_marl.Timings`. Example::
 
         env = signal_marl.parallel_env("douglas-70th-v0", demand="evening")
         observations, infos = env.reset(seed=0)
@@ -90,13 +90,14 @@ class SignalParallelEnv(ParallelEnv):
 
     ``observation="extended"``, ``"timed"`` and ``"radar"`` append presence, loop timers and zone
     counts. Readings come from detectors (``sensors="detector"``: loops 137.9 m upstream and at the
-    stop bar, a 55 m presence detector, lane-area detectors between them, see :class:`DetectorLayout`)
-    or from ground truth (``"oracle"``). :meth:`state` is the global state, for centralised critics.
+    stop bar, a 55 m presence detector, lane-area detectors between them; see
+    :class:`~signal_marl.DetectorLayout`) or from ground truth (``"oracle"``). :meth:`state` is the
+    global state, for centralised critics.
 
     **Reward.** ``reward="paper"``, Tan et al.'s, over the agent's interval since its own previous
     decision: ``R = w1*sum(L) + w2*sum(D) + w3*sum(F)*C**counter + w4*sum(S)`` over its incoming lanes
     (queue, delay ratio, discharged and stuck vehicles; ``counter``: decisions past the recommended
-    60 s maximum green) with :class:`PaperWeights` (-1, -0.5, 2, -1; C = 0.9). Others:
+    60 s maximum green) with :class:`~signal_marl.PaperWeights` (-1, -0.5, 2, -1; C = 0.9). Others:
     :mod:`signal_marl.rewards`, :func:`signal_marl.register_reward`.
 
     **Infos** (numeric, keys fixed from ``reset`` on): ``time_s``, ``due``, ``phase``,

@@ -33,7 +33,8 @@ from signal_marl.registry import GYMNASIUM_NAMESPACE, Scenario, registered_ids, 
 
 
 class SignalGymEnv(gymnasium.Env):
-    """The one agent of a one-signal scenario as a Gymnasium ``Env``, over :class:`SignalParallelEnv`.
+    """The one agent of a one-signal scenario as a Gymnasium ``Env``, over
+    :class:`~signal_marl.environment.SignalParallelEnv`.
 
     Observation, action, reward, episode end and info are that agent's, as the parallel environment
     specifies them (one agent: every step is a decision, 3 s after a keep, 15 s after a change);
