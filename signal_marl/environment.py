@@ -82,7 +82,8 @@ class SignalParallelEnv(ParallelEnv):
     ============  ====  =============================================================================
     entries       unit  meaning
     ============  ====  =============================================================================
-    ``[0, n)``    s     per lane, mean advance-loop -> stop-bar travel time since the last decision
+    ``[0, n)``    s     per lane, mean advance-loop -> stop-bar travel time over the interval (a
+                        vehicle still between the loops counts its time so far; 0 with none)
     ``[n, 2n)``   veh   per lane, queue: vehicles slower than 5 km/h between the loops
     ``[2n,2n+p)`` --    the phase shown or being changed to, one-hot
     ``2n + p``    s     elapsed green of that phase (0 in yellow / all-red)
@@ -382,8 +383,7 @@ class SignalParallelEnv(ParallelEnv):
         return self._present(observations, rewards, infos, done=self._sim.time_s >= self._end_s)
 
     def _present(self, observations: dict, rewards: dict, infos: dict, done: bool) -> tuple[dict, ...]:
-        """The step's five dicts, and ``agents`` set to who acts next: every agent (none once ``done``),
-        or with ``due_agents_only`` the due ones (every agent at the last step, truncated)."""
+        """The step's five dicts (with ``due_agents_only``, the due agents'), ``agents`` who acts next."""
         shown = list(self.possible_agents)
         if self.config.due_agents_only and not done:
             shown = [a for a in shown if infos[a]["due"]]
