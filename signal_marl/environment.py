@@ -54,11 +54,13 @@ class SignalParallelEnv(ParallelEnv):
     """Adaptive signal control over SUMO, one agent per signalised node (PettingZoo ``ParallelEnv``).
 
     Made by :func:`parallel_env` (:func:`env`: the AEC form; ``gymnasium.make``: one signal, see
-    :mod:`signal_marl.gym_env`); times are the default :class:`~signal_marl.Timings`. Example::
+    :mod:`signal_marl.gym_env`); times are the default :class:`~signal_marl.Timings`.
 
-        env = signal_marl.parallel_env("douglas-70th-v0", demand="evening")
-        observations, infos = env.reset(seed=0)
-        observations, rewards, terminations, truncations, infos = env.step({"C": 0})  # keep
+    ```python
+    env = signal_marl.parallel_env("douglas-70th-v0", demand="evening")
+    observations, infos = env.reset(seed=0)
+    observations, rewards, terminations, truncations, infos = env.step({"C": 0})  # keep
+    ```
 
     **Agents.** The scenario's traffic-light ids, sorted (``["C"]`` for ``douglas-70th-v0``).
 
@@ -79,21 +81,19 @@ class SignalParallelEnv(ParallelEnv):
     lanes and ``p`` phases (11 on the reference intersection); :mod:`signal_marl.observation` tables
     every layout, :meth:`observation_layout` gives an agent's slices:
 
-    ============  ====  =============================================================================
-    entries       unit  meaning
-    ============  ====  =============================================================================
-    ``[0, n)``    s     per lane, mean advance-loop -> stop-bar travel time over the interval (a
-                        vehicle still between the loops counts its time so far; 0 with none)
-    ``[n, 2n)``   veh   per lane, queue: vehicles slower than 5 km/h between the loops
-    ``[2n,2n+p)`` --    the phase shown or being changed to, one-hot
-    ``2n + p``    s     elapsed green of that phase (0 in yellow / all-red)
-    ============  ====  =============================================================================
+    | entries | unit | meaning |
+    |---|---|---|
+    | ``[0, n)`` | s | per lane, mean advance-loop -> stop-bar travel time over the interval (see below) |
+    | ``[n, 2n)`` | veh | per lane, queue: vehicles slower than 5 km/h between the loops |
+    | ``[2n, 2n + p)`` | -- | the phase shown or being changed to, one-hot |
+    | ``2n + p`` | s | elapsed green of that phase (0 in yellow / all-red) |
 
-    ``observation="extended"``, ``"timed"`` and ``"radar"`` append presence, loop timers and zone
-    counts. Readings come from detectors (``sensors="detector"``: loops 137.9 m upstream and at the
-    stop bar, a 55 m presence detector, lane-area detectors between them; see
-    :class:`~signal_marl.DetectorLayout`) or from ground truth (``"oracle"``). :meth:`state` is the
-    global state, for centralised critics.
+    The travel time is over the vehicles that reached the stop bar in the interval and (their time so
+    far) those still between the loops; 0 with none. ``observation="extended"``, ``"timed"`` and ``"radar"``
+    append presence, loop timers and zone counts. Readings come from detectors (``"detector"``:
+    loops 137.9 m upstream and at the stop bar, a 55 m presence detector, lane-area detectors between
+    them; see :class:`~signal_marl.DetectorLayout`) or ground truth (``sensors="oracle"``).
+    :meth:`state` is the global state, for centralised critics.
 
     **Reward.** ``reward="paper"``, Tan et al.'s, over the agent's interval since its own previous
     decision: ``R = w1*sum(L) + w2*sum(D) + w3*sum(F)*C**counter + w4*sum(S)`` over its incoming lanes

@@ -3,14 +3,16 @@
 Importing :mod:`signal_marl` registers every scenario of its registry with Gymnasium, under the
 ``signal_marl`` namespace (:func:`~signal_marl.register` does so for each one added later); nothing
 is built or started until ``gymnasium.make``. Keyword arguments of ``make`` are
-:class:`~signal_marl.EnvConfig` overrides, plus ``mask_in_observation``::
+:class:`~signal_marl.EnvConfig` overrides, plus ``mask_in_observation``.
 
-    import gymnasium
-    import signal_marl  # registers the ids (or: gymnasium.make("signal_marl:signal_marl/douglas-70th-v0"))
+```python
+import gymnasium
+import signal_marl  # registers the ids (or: gymnasium.make("signal_marl:signal_marl/douglas-70th-v0"))
 
-    env = gymnasium.make("signal_marl/douglas-70th-v0", demand="evening", network="training")
-    observation, info = env.reset(seed=0)
-    observation, reward, terminated, truncated, info = env.step(info["action_mask"].argmax())
+env = gymnasium.make("signal_marl/douglas-70th-v0", demand="evening", network="training")
+observation, info = env.reset(seed=0)
+observation, reward, terminated, truncated, info = env.step(info["action_mask"].argmax())
+```
 
 A scenario of several signals is refused (its agents act together: use
 :func:`~signal_marl.parallel_env`). A ``.sumocfg`` not registered under an id runs through
