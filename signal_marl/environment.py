@@ -74,8 +74,8 @@ class SignalParallelEnv(ParallelEnv):
     (mid-keep or mid-change) has ``infos[a]["due"] == 0``, an ``action_mask`` allowing keep only, a
     reward of 0 and its last decision's observation; its action is taken as keep. With
     ``Timings(max_out=True)`` a due agent whose green has run ``max_green_s`` may not keep (a keep is
-    a change). With one agent every step is a decision, 3 s or 15 s long. ``due_agents_only=True``
-    leaves the agents not due out of the step's five dicts and of :attr:`agents` (who acts next).
+    a change). With one agent every step is a decision, 3 s or 15 s long (the last may end sooner).
+    ``due_agents_only=True`` leaves the agents not due out of the step's dicts and :attr:`agents`.
 
     **Observation.** ``Box(0, inf, float32)`` per agent, of size ``2n + p + 1`` for ``n`` incoming
     lanes and ``p`` phases (11 on the reference intersection); :mod:`signal_marl.observation` tables
