@@ -1,6 +1,9 @@
-"""PettingZoo's own conformance tests on every registered scenario."""
+"""PettingZoo's own conformance tests on every registered scenario, and the multi-agent API they check
+in part: state(), due_agents_only (also through TorchRL's wrapper), the seed test's backend, pickling."""
 
 from __future__ import annotations
+
+import pickle
 
 import numpy as np
 import pytest
@@ -179,3 +182,12 @@ def test_the_lean_torchrl_env_refuses_due_agents_only():
 
     with pytest.raises(ConfigurationError, match="PettingZooWrapper takes it"):
         SignalTorchEnv("arterial-3-v0", due_agents_only=True)
+
+
+def test_an_environment_not_yet_reset_pickles(make_env):
+    """SuperSuit's vector environments copy the environment by pickling it before its first reset."""
+    copy = pickle.loads(pickle.dumps(make_env("arterial-3-v0", duration_s=60)))
+    try:
+        assert copy.reset(seed=0)[0].keys() == {"J1", "J2", "J3"}
+    finally:
+        copy.close()
