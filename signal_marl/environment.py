@@ -6,13 +6,9 @@ observation / reward -> signal controller); see :class:`SignalParallelEnv` for t
 
 from __future__ import annotations
 
-import itertools
-import math
 import numbers
 import os
 import tempfile
-from collections.abc import Sequence
-from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any, ClassVar
 
@@ -21,220 +17,105 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 from pettingzoo.utils.conversions import parallel_to_aec
 
-from signal_marl.demand import TRAIN, DemandSchedule, demand_names, load_volumes, resolve_demand, routes_xml
-from signal_marl.detectors import SENSOR_MODES, DetectorLayout, LaneReadings, SensorBank, write_detector_file
-from signal_marl.errors import ActionError, ConfigurationError, EnvStateError, SimulationError, closest_hint
+from signal_marl.demand import DemandSchedule, resolve_demand, routes_xml
+from signal_marl.detectors import LaneReadings, SensorBank, write_detector_file
+from signal_marl.env_config import ACTIONS, NETWORKS, EnvConfig, scenario_network
+from signal_marl.errors import ActionError, ConfigurationError, EnvStateError, SimulationError
+from signal_marl.lane_demand import EdgeCounts, TripRouter, lane_volumes, route_counts
 from signal_marl.network import (
-    build_network,
-    imported_folder,
     lane_counts,
-    networks_root,
     read_net,
     signal_topologies,
 )
 from signal_marl.observation import (
-    OBSERVATIONS,
     LayoutEntry,
     build_observation,
     observation_layout,
     observation_space,
     reads_cells,
-    reads_presence,
 )
 from signal_marl.registry import Scenario, spec
-from signal_marl.rewards import TERM_KEYS, PaperWeights, RewardInputs, get_reward, reward_names, reward_terms
+from signal_marl.rewards import TERM_KEYS, RewardInputs, get_reward, reward_terms
 from signal_marl.signals import (
     MAX_HEADWAY_S,
-    PROGRAMS,
     SignalController,
     SumoProgramFollower,
-    Timings,
     check_plan_safety,
+    green_log,
     write_actuated_programs,
 )
-from signal_marl.simulation import BACKENDS, Simulation
+from signal_marl.simulation import Simulation
 from signal_marl.sumo_files import ROUTE_FILES_DEMAND, edge_volumes_veh_h
 
-NETWORKS = ("full", "training")
-ACTIONS = ("keep-change", "phase")
-
-
-def _check_whole_or_none(name: str, value: object, minimum: int) -> None:
-    if value is not None and (
-        isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < minimum
-    ):
-        raise ConfigurationError(f"{name} must be a whole number >= {minimum} or None, got {value!r}")
-
-
-@dataclass(frozen=True)
-class EnvConfig:
-    """Overrides accepted by :func:`parallel_env` and :func:`env` (``None`` = the scenario's own)."""
-
-    demand: str | None = None
-    """``"train"`` (each direction U(135, 2400) veh/h, drawn per episode from the seed),
-    ``"train-hours"`` (an hour of the volume table drawn per episode, each direction scaled by
-    U(0.75, 1.25)), a period
-    (``"morning"``, ``"midday"``, ``"evening"``) or one hour of the volume table (``"1700"``);
-    ``"routes"`` for a scenario built from SUMO files (its route files over its time window).
-    ``None``: the scenario's default (``"train"``, or ``"routes"``)."""
-    duration_s: int | None = None
-    """End every episode after this many simulated seconds (``None``: the demand's whole length, one
-    hour per volume-table hour or the SUMO files' window), for short runs and API checks."""
-    reward: str = "paper"
-    observation: str = "paper"
-    """``"paper"`` (the paper's state), ``"extended"`` (also presence and vehicles in the zone per
-    lane), ``"timed"`` (also the advance loop's gap and the oldest wait per lane) or ``"radar"``
-    (``extended`` and the vehicles on six zones between the loops per lane); see
-    :mod:`signal_marl.observation`."""
-    sensors: str = "detector"
-    """``"detector"`` (induction loops and lane-area detectors) or ``"oracle"`` (ground truth)."""
-    backend: str = "libsumo"
-    network: str = "full"
-    """``"full"`` (the scenario's network) or ``"training"`` (its cheaper training network, with
-    approaches trimmed beyond the detectors; the full one if the scenario defines none)."""
-    timings: Timings | None = None
-    layout: DetectorLayout | None = None
-    weights: PaperWeights = field(default_factory=PaperWeights)
-    action: str = "keep-change"
-    """``"keep-change"`` (the paper's ``Discrete(2)``: keep the phase, or change to the next one) or
-    ``"phase"`` (``Discrete(p)``: the next green phase; the current one keeps it)."""
-    program: str = "agent"
-    """``"agent"``: the agents drive the signals; ``"sumo-actuated"``: SUMO's own actuated program
-    does (min / max green from ``timings``; its loops 43.2 m upstream, 3.5 s max gap) and the agents
-    only observe (their action mask allows keep only)."""
-    output_dir: Path | None = None
-    """If set, SUMO writes ``tripinfo.xml`` and ``statistics.xml`` there when the run closes."""
-    temporary_dir: Path | None = None
-    """Where the run's temporary files go (each episode's routes, SUMO's log; removed on close):
-    ``None``, the system's temporary folder. A process that may be killed outright can be pointed at a
-    folder its parent removes."""
-    train_range_veh_h: tuple[float, float] | None = None
-    """Range of the training sampler's uniform volume draw (``None``: the scenario's, U(135, 2400))."""
-    max_insertion_delay_s: int | None = None
-    """Drop vehicles that wait this long to enter the network (it is full to its edge). ``None`` keeps
-    them all, as evaluation must; training may set it, since such vehicles are beyond every sensor
-    and simulating their insertion attempts is costly under heavy demand."""
-    presence_detector: bool = True
-    """Declare the 55 m stop-bar presence detectors. Without them infos carry no ``presence_veh``
-    (which the actuated controllers and the ``extended`` observation read) and SUMO's step is a few
-    per cent cheaper; nothing else changes (detectors never move a vehicle)."""
-    measure: bool = False
-    """Also read the true queue of every incoming lane each second (for evaluation, slower): infos then
-    carry ``true_queue_veh``, the per-lane mean over the step just taken, and
-    :attr:`SignalParallelEnv.queue_log` holds every second's."""
-
-    def __post_init__(self) -> None:
-        if self.demand is not None and not isinstance(self.demand, str):
-            raise ConfigurationError(f"demand must be a string or None, got {self.demand!r}")
-        _check_whole_or_none("duration_s", self.duration_s, 1)
-        if self.reward not in reward_names():
-            raise ConfigurationError(f"unknown reward {self.reward!r}; valid: {reward_names()}")
-        if self.observation not in OBSERVATIONS:
-            raise ConfigurationError(f"observation must be one of {OBSERVATIONS}, got {self.observation!r}")
-        if self.sensors not in SENSOR_MODES:
-            raise ConfigurationError(f"sensors must be one of {SENSOR_MODES}, got {self.sensors!r}")
-        if self.backend not in BACKENDS:
-            raise ConfigurationError(f"backend must be one of {BACKENDS}, got {self.backend!r}")
-        if self.network not in NETWORKS:
-            raise ConfigurationError(f"network must be one of {NETWORKS}, got {self.network!r}")
-        if self.train_range_veh_h is not None:
-            try:
-                low, high = (float(v) for v in self.train_range_veh_h)
-            except (TypeError, ValueError):
-                raise ConfigurationError(
-                    f"train_range_veh_h must be (low, high) in veh/h, got {self.train_range_veh_h!r}"
-                ) from None
-            if not 0 <= low <= high or not math.isfinite(high):
-                raise ConfigurationError(
-                    f"train_range_veh_h must satisfy 0 <= low <= high, got {(low, high)}"
-                )
-            if self.demand not in (None, TRAIN):
-                raise ConfigurationError(
-                    f"train_range_veh_h sets the range of the {TRAIN!r} demand's draws; demand "
-                    f"{self.demand!r} draws none: leave it out, or use demand={TRAIN!r}"
-                )
-        for name in ("presence_detector", "measure"):
-            if not isinstance(getattr(self, name), bool | np.bool_):
-                raise ConfigurationError(f"{name} must be True or False, got {getattr(self, name)!r}")
-        for name in ("output_dir", "temporary_dir"):
-            folder = getattr(self, name)
-            if folder is not None and not isinstance(folder, str | os.PathLike):
-                raise ConfigurationError(f"{name} must be a folder path or None, got {folder!r}")
-        if self.temporary_dir is not None and not Path(self.temporary_dir).is_dir():
-            raise ConfigurationError(
-                f"temporary_dir {self.temporary_dir} is not a folder: create it first, or leave it out "
-                "for the system's temporary folder"
-            )
-        _check_whole_or_none("max_insertion_delay_s", self.max_insertion_delay_s, 0)
-        if reads_presence(self.observation) and not self.presence_detector:
-            raise ConfigurationError(
-                f"the {self.observation} observation reads the presence detector: it needs "
-                "presence_detector=True"
-            )
-        if self.program not in PROGRAMS:
-            raise ConfigurationError(f"program must be one of {PROGRAMS}, got {self.program!r}")
-        if self.action not in ACTIONS:
-            raise ConfigurationError(f"action must be one of {ACTIONS}, got {self.action!r}")
-        if not isinstance(self.weights, PaperWeights):
-            raise ConfigurationError(f"weights must be a PaperWeights, got {self.weights!r}")
-        for name, kind in (("timings", Timings), ("layout", DetectorLayout)):
-            value = getattr(self, name)
-            if value is not None and not isinstance(value, kind):
-                raise ConfigurationError(f"{name} must be a {kind.__name__}, got {value!r}")
-
-    @classmethod
-    def from_overrides(cls, overrides: dict[str, Any]) -> EnvConfig:
-        valid = [f.name for f in fields(cls)]
-        for name in overrides:
-            if name not in valid:
-                hint = closest_hint(name, valid)
-                raise ConfigurationError(f"unknown override {name!r}.{hint} Valid overrides: {valid}")
-        return cls(**overrides)
+__all__ = ["ACTIONS", "NETWORKS", "EnvConfig", "SignalParallelEnv", "env", "parallel_env"]
 
 
 class SignalParallelEnv(ParallelEnv):
     """Adaptive signal control over SUMO, one agent per signalised node (PettingZoo ``ParallelEnv``).
 
-    **Agents.** The traffic-light ids of the scenario, sorted (``["C"]`` for ``douglas-70th-v0``).
+    Made by :func:`parallel_env` (:func:`env`: the AEC form; ``gymnasium.make``: one signal, see
+    :mod:`signal_marl.gym_env`); times are the default :class:`~signal_marl.Timings`.
 
-    **Action.** ``Discrete(2)``: 0 keeps the current phase for ``decision_s`` (3 s); 1 changes to the
-    next phase of the plan: yellow (4 s), all-red (1 s), then the next phase's minimum green (10 s), so
-    the agent's next decision comes 15 s later.
+    ```python
+    env = signal_marl.parallel_env("douglas-70th-v0", demand="evening")
+    observations, infos = env.reset(seed=0)
+    observations, rewards, terminations, truncations, infos = env.step({"C": 0})  # keep
+    ```
 
-    **Timing of decisions.** The environment advances to the next second at which any agent is due.
-    Agents that are not due (mid-transition or mid-keep) get ``infos[a]["action_mask"] == [1, 0]``,
-    ``infos[a]["due"] == 0``, a reward of 0 and their observation from their last decision; whatever
-    action they are sent is taken as *keep* (no effect). With ``Timings(max_out=True)`` a due agent
-    whose green has run ``max_green_s`` gets ``[0, 1]``: a keep is taken as a change. A due agent's
-    reward covers its whole interval since its own previous decision. With one agent every step is
-    exactly 3 s or 15 s (the last one may be cut short by the episode's end).
+    **Agents.** The scenario's traffic-light ids, sorted (``["C"]`` for ``douglas-70th-v0``).
 
-    **Observation.** A ``Box`` per agent, see :mod:`signal_marl.observation`: per incoming lane the
-    mean advance -> stop-bar travel time (s) and queue (veh), then the one-hot phase and the elapsed
-    green (s); ``observation="extended"`` adds per lane the vehicles on the presence detector and
-    between the loops, ``"timed"`` also the seconds since the advance loop last counted a vehicle and
-    since the oldest vehicle between the loops passed it, ``"radar"`` (after ``"extended"``'s) the
-    vehicles on each of six 23 m zones from the stop bar to the advance loop. Readings come from detectors
-    (``sensors="detector"``) or ground truth (``"oracle"``).
+    **Action.** ``Discrete(2)``: 0 keeps the current green for ``decision_s`` (3 s); 1 changes to the
+    plan's next phase: yellow (4 s), all-red (1 s), then its minimum green (10 s), so the next decision
+    comes 15 s later. ``action="phase"``: ``Discrete(p)``, the phase to serve next (the current one: a
+    keep). The signal controller alone writes signal states: whatever the action, conflicting
+    movements never share a green, yellow and all-red are always served and minimum green holds.
 
-    **Reward.** ``reward="paper"`` (default): the paper's multi-goal reward; ``"queue"``,
-    ``"wait-change"``, ``"pressure"``, ``"paper-time-weighted"``, ``"halting-time"``, ``"time-loss"``
-    or any name added by :func:`signal_marl.register_reward`. The paper's terms are in every info:
-    ``queue_veh``, ``delay_ratio``, ``discharged_veh``, ``stuck_veh``, ``penalty``; with ``time_s``,
-    ``due``, ``phase``, ``elapsed_green_s``, ``counter``, ``action_mask``, ``in_zone_veh`` (per lane,
-    the vehicles between the loops now, at every step whether the agent is due or not) and (unless
-    ``presence_detector=False``) ``presence_veh``. Keys are fixed from ``reset`` on.
+    **Decisions.** Each step runs to the next second at which any agent is due. An agent not due
+    (mid-keep or mid-change) has ``infos[a]["due"] == 0``, an ``action_mask`` allowing keep only, a
+    reward of 0 and its last decision's observation; its action is taken as keep. With
+    ``Timings(max_out=True)`` a due agent whose green has run ``max_green_s`` may not keep (a keep is
+    a change). With one agent every step is a decision, 3 s or 15 s long (the last may end sooner).
+    ``due_agents_only=True`` leaves the agents not due out of the step's dicts and :attr:`agents`.
 
-    **Episode end.** The demand's duration (one hour per volume-table hour); all agents are then
-    truncated. At that last step every agent gets fresh readings and the reward of its interval
-    since its own previous decision, with ``due == 0`` (no decision follows). No termination
-    otherwise. SUMO stays open (for :meth:`pending_vehicles`) until
-    ``reset`` or ``close``.
+    **Observation.** ``Box(0, inf, float32)`` per agent, of size ``2n + p + 1`` for ``n`` incoming
+    lanes and ``p`` phases (11 on the reference intersection); :mod:`signal_marl.observation` tables
+    every layout, :meth:`observation_layout` gives an agent's slices:
 
-    **Start.** ``reset`` starts SUMO, shows phase 0's green and runs its minimum green, so the first
-    observation is at t = 10 s with every agent due.
+    | entries | unit | meaning |
+    |---|---|---|
+    | ``[0, n)`` | s | per lane, mean advance-loop -> stop-bar travel time over the interval (see below) |
+    | ``[n, 2n)`` | veh | per lane, queue: vehicles slower than 5 km/h between the loops |
+    | ``[2n, 2n + p)`` | -- | the phase shown or being changed to, one-hot |
+    | ``2n + p`` | s | elapsed green of that phase (0 in yellow / all-red) |
 
-    **Arguments.** See :class:`EnvConfig`. **Version history.** v0: initial release.
+    The travel time is over the vehicles that reached the stop bar in the interval and (their time so
+    far) those still between the loops; 0 with none. ``observation="extended"``, ``"timed"`` and ``"radar"``
+    append presence, loop timers and zone counts. Readings come from detectors (``"detector"``:
+    loops 137.9 m upstream and at the stop bar, a 55 m presence detector, lane-area detectors between
+    them; see :class:`~signal_marl.DetectorLayout`) or ground truth (``sensors="oracle"``).
+    :meth:`state` is the global state, for centralised critics.
+
+    **Reward.** ``reward="paper"``, Tan et al.'s, over the agent's interval since its own previous
+    decision: ``R = w1*sum(L) + w2*sum(D) + w3*sum(F)*C**counter + w4*sum(S)`` over its incoming lanes
+    (queue, delay ratio, discharged and stuck vehicles; ``counter``: decisions past the recommended
+    60 s maximum green) with :class:`~signal_marl.PaperWeights` (-1, -0.5, 2, -1; C = 0.9). Others:
+    :mod:`signal_marl.rewards`, :func:`signal_marl.register_reward`.
+
+    **Infos** (numeric, keys fixed from ``reset`` on): ``time_s``, ``due``, ``phase``,
+    ``elapsed_green_s``, ``counter``, ``action_mask`` (int8), the paper's terms ``queue_veh``,
+    ``delay_ratio``, ``discharged_veh``, ``stuck_veh``, ``penalty``; per lane ``in_zone_veh`` (now),
+    ``presence_veh`` (at the last decision; not with ``presence_detector=False``) and, with
+    ``measure=True``, ``true_queue_veh``.
+
+    **Start and end.** ``reset`` starts SUMO, shows phase 0 and serves its minimum green: the first
+    observation is at t = 10 s, every agent due. The episode lasts the demand's duration (an hour per
+    volume-table hour, the SUMO files' window) or ``duration_s``; then every agent is truncated, with
+    fresh readings, its interval's reward and ``due == 0``. Nothing terminates. SUMO stays open (for
+    :meth:`pending_vehicles`) until ``reset`` or ``close``. The default backend, libsumo, runs one
+    simulation per process: close an environment before starting another, or use ``backend="traci"``
+    (PettingZoo's ``parallel_seed_test`` runs two side by side: it passes with ``"traci"``).
+
+    **Arguments.** :class:`EnvConfig`. **Version history.** v0: initial release.
     """
 
     metadata: ClassVar[dict[str, Any]] = {
@@ -251,35 +132,7 @@ class SignalParallelEnv(ParallelEnv):
         layout = config.layout or scenario.layout
         files = scenario.files
         self._demand = config.demand or scenario.default_demand
-        if files is not None:
-            self._net_file = files.net_file
-            self._volumes = None
-            if self._demand != ROUTE_FILES_DEMAND:
-                raise ConfigurationError(
-                    f"unknown demand {self._demand!r}; {scenario.id} runs its own route files: "
-                    f"valid: {[ROUTE_FILES_DEMAND]}"
-                )
-            if config.train_range_veh_h is not None:
-                raise ConfigurationError(f"train_range_veh_h: {scenario.id} has no training sampler")
-            derived = imported_folder(files.net_file)
-        else:
-            source_dir = networks_root() / scenario.network
-            sources = scenario.sources
-            if config.network == "training" and scenario.training_sources is not None:
-                sources = scenario.training_sources
-            self._net_file = build_network(source_dir, sources)
-            derived = self._net_file.parent
-            self._volumes = load_volumes(source_dir / scenario.volumes, [r.name for r in scenario.routes])
-            for period, hours in scenario.periods.items():
-                missing_hours = [h for h in hours if h not in self._volumes.rates]
-                if missing_hours:
-                    raise ConfigurationError(
-                        f"period {period!r} of {scenario.id} names hours {missing_hours} missing from "
-                        f"{scenario.volumes}"
-                    )
-            valid_demand = demand_names(self._volumes, scenario.periods)
-            if self._demand not in valid_demand:
-                raise ConfigurationError(f"unknown demand {self._demand!r}; valid: {valid_demand}")
+        self._net_file, self._volumes, derived = scenario_network(scenario, config)
         net = read_net(self._net_file)
         topology = signal_topologies(net)
         self._lane_counts = lane_counts(net)
@@ -313,12 +166,20 @@ class SignalParallelEnv(ParallelEnv):
                 )
             )
         self._reward_fn = get_reward(config.reward)
-        self._downstream = self._signalised_exit_lanes()
+        incoming = {lane for t in self._topologies for lane in t.in_lanes}  # exits that feed a signal:
+        self._downstream = {t.tls_id: [ln for ln in t.out_lanes if ln in incoming] for t in self._topologies}
         self.possible_agents = sorted(self._controllers)
         self._observation_spaces = {
             a: observation_space(len(t.in_lanes), self._controllers[t.tls_id].num_phases, config.observation)
             for a, t in zip([p.tls_id for p in scenario.plans], self._topologies, strict=True)
         }
+        sizes = [
+            self._observation_spaces[a].shape[0] + self._controllers[a].status(0).size
+            for a in self._controllers
+        ]
+        self.state_space = spaces.Box(low=0.0, high=np.inf, shape=(sum(sizes),), dtype=np.float32)
+        """The space of :meth:`state`."""
+        self._last_obs: dict[str, np.ndarray] = {}  # every agent's observation at the last step
         self._choose_phase = config.action == "phase"
         self._action_spaces = {
             a: spaces.Discrete(self._controllers[a].num_phases if self._choose_phase else 2)
@@ -334,17 +195,18 @@ class SignalParallelEnv(ParallelEnv):
         self.agents: list[str] = []
         self._ready = self._failed = False
         self.schedule: DemandSchedule | None = None
-        self._file_volumes: list[dict] | None = None
-        self._net = net if files is not None else None  # parsed once: it routes a scenario's trips
-        self._trip_routes: dict[tuple[str, ...], list[str]] = {}  # by stops: trips share their ends
+        self._file_volumes: list[EdgeCounts] | None = None
+        self._trip_route = TripRouter(net) if files is not None else None  # routes the files' trips
         self.sumo_seed: int | None = None
         """The seed SUMO was started with at the last reset (drawn from the env's seed)."""
 
     # -- spaces ---------------------------------------------------------------------------------
     def observation_space(self, agent: str) -> spaces.Box:
+        """The agent's observation ``Box`` (the same object at every call)."""
         return self._observation_spaces[agent]
 
     def action_space(self, agent: str) -> spaces.Discrete:
+        """The agent's ``Discrete`` action space (the same object at every call)."""
         return self._action_spaces[agent]
 
     @property
@@ -447,6 +309,8 @@ class SignalParallelEnv(ParallelEnv):
 
     # -- episode --------------------------------------------------------------------------------
     def reset(self, seed: int | None = None, options: dict | None = None):
+        """Start an episode: its demand and SUMO's seed are drawn from ``seed`` (the same seed, the
+        same run); ``None`` goes on with the environment's generator. ``options`` is not read."""
         if seed is not None:
             if isinstance(seed, bool) or not isinstance(seed, numbers.Integral) or seed < 0:
                 raise ConfigurationError(f"seed must be a non-negative integer or None, got {seed!r}")
@@ -485,14 +349,15 @@ class SignalParallelEnv(ParallelEnv):
             controller.reset(0)
         self._previous: dict[str, LaneReadings | None] = dict.fromkeys(self.possible_agents)
         self._end_s = min(demand_s, self.config.duration_s or demand_s)
-        self.agents = list(self.possible_agents)
         self._advance_to(self._next_decision_s())
-        observations, _, infos = self._observe()
+        observations, rewards, infos = self._observe()
         self._last_obs = {a: o.copy() for a, o in observations.items()}  # kept apart from the caller's
         self._ready = True
+        observations, _, _, _, infos = self._present(observations, rewards, infos, done=False)
         return observations, infos
 
     def step(self, actions: dict[str, Any]):
+        """Apply the due agents' decisions and run to the next second an agent is due (see the spec)."""
         if self._failed:
             raise EnvStateError("the simulation failed during the last step; call reset() to start again")
         if not self._ready:
@@ -515,14 +380,36 @@ class SignalParallelEnv(ParallelEnv):
             raise
         observations, rewards, infos = self._observe()
         self._last_obs = {a: o.copy() for a, o in observations.items()}  # kept apart from the caller's
-        done = self._sim.time_s >= self._end_s
-        terminations = dict.fromkeys(self.agents, False)
-        truncations = dict.fromkeys(self.agents, done)
-        if done:
-            self.agents = []
+        return self._present(observations, rewards, infos, done=self._sim.time_s >= self._end_s)
+
+    def _present(self, observations: dict, rewards: dict, infos: dict, done: bool) -> tuple[dict, ...]:
+        """The step's five dicts (with ``due_agents_only``, the due agents'), ``agents`` who acts next."""
+        shown = list(self.possible_agents)
+        if self.config.due_agents_only and not done:
+            shown = [a for a in shown if infos[a]["due"]]
+        self.agents = [] if done else shown
+        terminations = dict.fromkeys(shown, False)
+        truncations = dict.fromkeys(shown, done)
+        observations, rewards, infos = ({a: d[a] for a in shown} for d in (observations, rewards, infos))
         return observations, rewards, terminations, truncations, infos
 
+    def state(self) -> np.ndarray:
+        """The global state, for centralised critics and mixers (MAPPO, QMIX): agent by agent, in
+        ``possible_agents`` order, the agent's observation at this step (a not-due agent's is its last
+        decision's, as ``step`` gives it), then its signal now in ``p + 3`` entries
+        (:meth:`~signal_marl.signals.SignalController.status`): the phase one-hot, the seconds of
+        green served, 1 in yellow / all-red (else 0) and the seconds to its next decision (0 when
+        due). ``float32``, in :attr:`state_space`; from ``reset`` on (at the end, the last step's)."""
+        if not self._last_obs:
+            raise EnvStateError("call reset() first: the state is the running episode's")
+        now = self._sim.time_s
+        parts = []
+        for agent in self.possible_agents:
+            parts += [self._last_obs[agent], self._controllers[agent].status(now)]
+        return np.concatenate(parts)
+
     def close(self) -> None:
+        """End SUMO and remove the episode's temporary files (an environment can be reset again)."""
         self._sim.close()
         self._ready = False
         self.agents = []
@@ -548,53 +435,17 @@ class SignalParallelEnv(ParallelEnv):
             raise EnvStateError("call reset() first: the demand is drawn at reset")
         files = self.scenario.files
         if files is None:
-            blocks: list[dict] = []
-            for block in self.schedule.blocks:
-                counts: dict = {}
-                for route in self.scenario.routes:
-                    for key in (*route.edges, *itertools.pairwise(route.edges)):
-                        counts[key] = counts.get(key, 0.0) + block[route.name]
-                blocks.append(counts)
+            blocks = route_counts(self.schedule, self.scenario.routes)
         else:
             if self._file_volumes is None:
                 self._file_volumes = edge_volumes_veh_h(
                     files.route_files, files.begin_s, files.end_s, self._trip_route
                 )
             blocks = self._file_volumes
-        result = {}
-        for plan, topology in zip(self.scenario.plans, self._topologies, strict=True):
-            lanes = self._sensor_lanes(plan.tls_id)
-            edge_of = {link.in_lane: link.in_edge for link in topology.links}
-            serving: dict[tuple[str, str], set[str]] = {}
-            for link in topology.links:
-                serving.setdefault((link.in_edge, link.out_edge), set()).add(link.in_lane)
-            moves_of = {edge: [m for m in serving if m[0] == edge] for edge in edge_of.values()}
-            volumes = np.zeros((len(blocks), len(lanes)))
-            for h, block in enumerate(blocks):
-                for i, lane in enumerate(lanes):
-                    edge = edge_of[lane]
-                    moves = moves_of[edge]
-                    routed = sum(block.get(m, 0.0) for m in moves)
-                    rest = max(0.0, block.get(edge, 0.0) - routed) / self._lane_counts.get(edge, 1)
-                    volumes[h, i] = rest + sum(
-                        block.get(m, 0.0) / len(serving[m]) for m in moves if lane in serving[m]
-                    )
-            result[plan.tls_id] = volumes
-        return result
-
-    def _trip_route(self, stops: Sequence[str]) -> list[str]:
-        """The fastest route through a trip's edges, as SUMO routes a trip without one (free flow)."""
-        key = tuple(stops)
-        if key not in self._trip_routes:
-            edges = [stops[0]]
-            for start, end in itertools.pairwise(stops):
-                try:
-                    path, _ = self._net.getFastestPath(self._net.getEdge(start), self._net.getEdge(end))
-                except KeyError:
-                    path = None
-                edges += [edge.getID() for edge in path[1:]] if path else [end]
-            self._trip_routes[key] = edges
-        return self._trip_routes[key]
+        return {
+            plan.tls_id: lane_volumes(blocks, topology, self._sensor_lanes(plan.tls_id), self._lane_counts)
+            for plan, topology in zip(self.scenario.plans, self._topologies, strict=True)
+        }
 
     # -- measurement (ground truth for evaluation; agents never see it) ---------------------------
     def pending_vehicles(self) -> dict[str, float]:
@@ -605,13 +456,7 @@ class SignalParallelEnv(ParallelEnv):
     @property
     def green_log(self) -> list[dict[str, Any]]:
         """Every completed green of the episode: agent, phase index, phase group, start and end (s)."""
-        log = []
-        for agent in self.possible_agents:
-            controller = self._controllers[agent]
-            for phase, start, end in controller.greens:
-                group = controller.plan.phases[phase].group
-                log.append({"agent": agent, "phase": phase, "group": group, "start_s": start, "end_s": end})
-        return sorted(log, key=lambda g: (g["end_s"], g["agent"]))
+        return green_log(self._controllers)
 
     @property
     def queue_log(self) -> dict[str, np.ndarray]:
@@ -636,12 +481,14 @@ class SignalParallelEnv(ParallelEnv):
     def _validate(self, actions: dict[str, Any]) -> dict[str, int]:
         if not isinstance(actions, dict):
             raise ActionError(f"actions must be a dict agent -> action, got {type(actions).__name__}")
-        unknown = sorted(set(actions) - set(self.agents), key=str)
+        # with due_agents_only, an action for an agent not due (one TorchRL sends) is taken as keep
+        allowed = self.possible_agents if self.config.due_agents_only else self.agents
+        unknown = sorted(set(actions) - set(allowed), key=str)
         missing = sorted(set(self.agents) - set(actions))
         if unknown or missing:
+            wanted = "every agent due" if self.config.due_agents_only else "exactly the live agents"
             raise ActionError(
-                f"actions must have exactly the live agents {self.agents}; "
-                f"unknown: {unknown}, missing: {missing}"
+                f"actions must have {wanted}: {self.agents}; unknown: {unknown}, missing: {missing}"
             )
         decided = {}
         for agent, action in actions.items():
@@ -669,20 +516,15 @@ class SignalParallelEnv(ParallelEnv):
                 if measure:
                     log.append(sim.lane_halting(lanes))
 
-    def _signalised_exit_lanes(self) -> dict[str, list[str]]:
-        """Per agent, its exit lanes that are incoming lanes of some signal (for ``pressure``)."""
-        incoming = {lane for t in self._topologies for lane in t.in_lanes}
-        return {t.tls_id: [lane for lane in t.out_lanes if lane in incoming] for t in self._topologies}
-
     def _observe(self):
         now = self._sim.time_s
         final = now >= self._end_s
         taken: dict[str, LaneReadings] = {}
-        for agent in self.agents:
+        for agent in self.possible_agents:
             if final or self._controllers[agent].is_due(now):
                 taken[agent] = self._sensors.take(agent, now)
         observations, rewards, infos = {}, {}, {}
-        for agent in self.agents:
+        for agent in self.possible_agents:
             controller = self._controllers[agent]
             info = {"time_s": float(now), "due": 0.0, "phase": float(controller.phase),
                     "elapsed_green_s": float(controller.elapsed_green_s(now)),
@@ -712,21 +554,10 @@ class SignalParallelEnv(ParallelEnv):
                     self.config.observation,
                 )
             info.update(self._presence(agent))  # the readings of its last decision (this one, if due)
-            info["action_mask"] = self._action_mask(controller, bool(info["due"]), now)
+            info["action_mask"] = controller.action_mask(now, bool(info["due"]), self._choose_phase)
             rewards[agent] = reward
             infos[agent] = info
         return observations, rewards, infos
-
-    def _action_mask(self, controller: SignalController, due: bool, now: int) -> np.ndarray:
-        """What the agent may choose: keep and change, or the phases; an agent that is not due may only
-        keep, and one whose green has maxed out may not keep it."""
-        keep_allowed = not (due and controller.must_change(now))
-        change_allowed = due and controller.can_change
-        if not self._choose_phase:
-            return np.array([int(keep_allowed), int(change_allowed)], dtype=np.int8)
-        mask = np.full(controller.num_phases, int(change_allowed), dtype=np.int8)
-        mask[controller.phase] = int(keep_allowed)
-        return mask
 
     def _presence(self, agent: str) -> dict[str, np.ndarray]:
         """With the presence detector: the vehicles on it per lane at the agent's last decision."""
@@ -751,12 +582,19 @@ class SignalParallelEnv(ParallelEnv):
 
 
 def parallel_env(scenario_id: str | os.PathLike | Scenario, **overrides: Any) -> SignalParallelEnv:
-    """The PettingZoo ``ParallelEnv`` of a registered scenario, of the ``.sumocfg`` at a path, or of a
-    :class:`~signal_marl.registry.Scenario`, with :class:`EnvConfig` overrides."""
+    """The PettingZoo ``ParallelEnv`` of a scenario (its spec: :class:`SignalParallelEnv`).
+
+    Args:
+        scenario_id: a registered id (:func:`~signal_marl.pprint_registry` lists them), the path of a
+            ``.sumocfg``, or a :class:`~signal_marl.Scenario`.
+        **overrides: :class:`EnvConfig` fields, such as ``demand="evening"`` or ``duration_s=600``.
+    """
     scenario = spec(scenario_id)
     return SignalParallelEnv(scenario, EnvConfig.from_overrides(overrides))
 
 
 def env(scenario_id: str | os.PathLike | Scenario, **overrides: Any):
     """The AEC form of :func:`parallel_env` (agents act in turn; the step runs once all have acted)."""
+    if overrides.get("due_agents_only"):
+        raise ConfigurationError("due_agents_only is for parallel_env: in the AEC form agents act in turn")
     return parallel_to_aec(parallel_env(scenario_id, **overrides))

@@ -10,10 +10,10 @@ from __future__ import annotations
 
 import math
 import numbers
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -315,6 +315,30 @@ class SignalController:
         t = self.timings
         return t.max_out and self.can_change and self.elapsed_green_s(time_s) >= t.max_green_s
 
+    def action_mask(self, time_s: int, due: bool, choose_phase: bool) -> np.ndarray:
+        """What the agent may choose at ``time_s``: keep and change (or, ``choose_phase``, each phase);
+        an agent that is not ``due`` may only keep, and one whose green has maxed out may not keep it."""
+        keep_allowed = not (due and self.must_change(time_s))
+        change_allowed = due and self.can_change
+        if not choose_phase:
+            return np.array([int(keep_allowed), int(change_allowed)], dtype=np.int8)
+        mask = np.full(self.num_phases, int(change_allowed), dtype=np.int8)
+        mask[self.phase] = int(keep_allowed)
+        return mask
+
+    def status(self, time_s: int) -> np.ndarray:
+        """The signal at ``time_s``, ``float32``: its phase one-hot (the phase shown or being changed
+        to), the seconds of green served (0 in yellow / all-red), 1 in yellow / all-red (else 0) and
+        the seconds to its next decision (0 when due)."""
+        phase = np.zeros(self.num_phases, dtype=np.float32)
+        phase[self.phase] = 1.0
+        timers = (
+            self.elapsed_green_s(time_s),
+            self.in_transition(time_s),
+            max(0, self.next_decision_s - time_s),
+        )
+        return np.concatenate([phase, np.array(timers, dtype=np.float32)])
+
     def decide(self, time_s: int, action: int) -> None:
         """Apply a keep (0) or change (1) decision taken at ``time_s``; the agent must be due. A keep
         past a maxed-out green (:meth:`must_change`) is taken as a change."""
@@ -353,6 +377,17 @@ class SignalController:
         """Write every state change due by ``time_s``; call once per simulated second."""
         while self._pending and self._pending[0][0] <= time_s:
             writer.set_signal_state(self.plan.tls_id, self._pending.pop(0)[1])
+
+
+def green_log(controllers: Mapping[str, SignalController]) -> list[dict[str, Any]]:
+    """Every completed green of the controllers (by agent): agent, phase index, phase group, start and
+    end (s), in the order they ended."""
+    log = []
+    for agent, controller in controllers.items():
+        for phase, start, end in controller.greens:
+            group = controller.plan.phases[phase].group
+            log.append({"agent": agent, "phase": phase, "group": group, "start_s": start, "end_s": end})
+    return sorted(log, key=lambda g: (g["end_s"], g["agent"]))
 
 
 def _shared_greens(state: str, other: str) -> int:
