@@ -18,6 +18,7 @@ nav:
   - Home: index.md
   - Getting started: getting-started.md
   - The environment: environment.md
+  - Gymnasium, TorchRL and friends: ecosystem.md
   - Scenarios: scenarios.md
   - Your own network: own-network.md
   - Baselines: baselines.md
