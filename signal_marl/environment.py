@@ -42,6 +42,7 @@ from signal_marl.observation import (
     reads_presence,
 )
 from signal_marl.registry import Scenario, spec
+from signal_marl.rendering import RENDER_FPS, RENDER_MODES, SumoView, check_render_mode
 from signal_marl.rewards import TERM_KEYS, PaperWeights, RewardInputs, get_reward, reward_names, reward_terms
 from signal_marl.signals import (
     MAX_HEADWAY_S,
@@ -122,6 +123,10 @@ class EnvConfig:
     """Also read the true queue of every incoming lane each second (for evaluation, slower): infos then
     carry ``true_queue_veh``, the per-lane mean over the step just taken, and
     :attr:`SignalParallelEnv.queue_log` holds every second's."""
+    render_mode: str | None = None
+    """``None``; ``"rgb_array"``: ``render()`` returns the run now as an ``(H, W, 3)`` uint8 frame
+    (:mod:`signal_marl.rendering`; no display needed); ``"human"``: sumo-gui shows the run in a
+    window, driven over traci whatever the ``backend`` (needs a display)."""
 
     def __post_init__(self) -> None:
         if self.demand is not None and not isinstance(self.demand, str):
@@ -166,6 +171,7 @@ class EnvConfig:
                 "for the system's temporary folder"
             )
         _check_whole_or_none("max_insertion_delay_s", self.max_insertion_delay_s, 0)
+        check_render_mode(self.render_mode)
         if reads_presence(self.observation) and not self.presence_detector:
             raise ConfigurationError(
                 f"the {self.observation} observation reads the presence detector: it needs "
@@ -239,14 +245,15 @@ class SignalParallelEnv(ParallelEnv):
 
     metadata: ClassVar[dict[str, Any]] = {
         "name": "signal_marl_v0",
-        "render_modes": [],
+        "render_modes": list(RENDER_MODES),
+        "render_fps": RENDER_FPS,
         "is_parallelizable": True,
     }
 
     def __init__(self, scenario: Scenario, config: EnvConfig | None = None) -> None:
         self.scenario = scenario
         self.config = config = config or EnvConfig()
-        self.render_mode = None
+        self.render_mode = config.render_mode
         self.timings = config.timings or scenario.timings
         layout = config.layout or scenario.layout
         files = scenario.files
@@ -324,7 +331,9 @@ class SignalParallelEnv(ParallelEnv):
             a: spaces.Discrete(self._controllers[a].num_phases if self._choose_phase else 2)
             for a in self.possible_agents
         }
-        self._sim = Simulation(config.backend)
+        self._sim = Simulation(config.backend, gui=config.render_mode == "human")
+        self.view = SumoView(self._sim)
+        """A read-only view of the run: frames, geometry, signal states, listeners every second."""
         self._queue_log: list[list[int]] = []  # with measure=True: every second's true queue per lane
         self._step_start_s = 0
         self._rng: np.random.Generator | None = None
@@ -522,6 +531,12 @@ class SignalParallelEnv(ParallelEnv):
             self.agents = []
         return observations, rewards, terminations, truncations, infos
 
+    def render(self) -> np.ndarray | None:
+        """With ``render_mode="rgb_array"``, the run now as an ``(H, W, 3)`` uint8 frame (the same
+        shape every call); ``None`` otherwise (``"human"``: sumo-gui shows every second itself)."""
+        self._require_simulation()
+        return self.view.frame() if self.render_mode == "rgb_array" else None
+
     def close(self) -> None:
         self._sim.close()
         self._ready = False
@@ -659,6 +674,7 @@ class SignalParallelEnv(ParallelEnv):
     def _advance_to(self, target_s: int) -> None:
         sim, sensors, controllers = self._sim, self._sensors, self._controllers.values()
         measure, lanes, log = self.config.measure, self._sensors.lanes, self._queue_log
+        listeners = self.view.listeners
         self._step_start_s = sim.time_s
         with sim.guard():
             while sim.time_s < target_s:
@@ -668,6 +684,8 @@ class SignalParallelEnv(ParallelEnv):
                 sensors.sample()
                 if measure:
                     log.append(sim.lane_halting(lanes))
+                for listener in listeners:
+                    listener()
 
     def _signalised_exit_lanes(self) -> dict[str, list[str]]:
         """Per agent, its exit lanes that are incoming lanes of some signal (for ``pressure``)."""

@@ -20,6 +20,8 @@ from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from signal_marl.errors import ConfigurationError, SimulationError
 
 BACKENDS = ("libsumo", "traci")
@@ -27,6 +29,8 @@ BACKENDS = ("libsumo", "traci")
 _libsumo_owner: weakref.ref[Simulation] | None = None
 """The live libsumo simulation, held weakly: one dropped without close() does not block the next."""
 _traci_labels = itertools.count()
+GUI_DELAY_MS = 100
+"""sumo-gui's pause after each simulated second (its Delay box changes it while it runs)."""
 
 
 def sumo_binary(name: str = "sumo") -> str:
@@ -39,10 +43,11 @@ def sumo_binary(name: str = "sumo") -> str:
 class Simulation:
     """One SUMO run. ``api`` exposes SUMO's domains (``api.lane``, ``api.inductionloop``, ...)."""
 
-    def __init__(self, backend: str = "libsumo") -> None:
+    def __init__(self, backend: str = "libsumo", gui: bool = False) -> None:
         if backend not in BACKENDS:
             raise ConfigurationError(f"backend must be one of {BACKENDS}, got {backend!r}")
-        self.backend = backend
+        self.backend = "traci" if gui else backend  # sumo-gui is a program of its own: traci drives it
+        self.gui = gui
         self.api: Any = None
         self.time_s = 0
         self._error_log: Path | None = None
@@ -104,6 +109,8 @@ class Simulation:
         # removed by close(), or when this object is garbage-collected or the interpreter exits unclosed
         self._remove_error_log = weakref.finalize(self, self._error_log.unlink, missing_ok=True)
         args += ["--error-log", log]
+        if self.gui:  # started at once, closed at the run's end, one simulated second per GUI_DELAY_MS
+            args += ["--start", "--quit-on-end", "--delay", str(GUI_DELAY_MS)]
         if self.backend == "libsumo":
             if _live_libsumo_owner() is not None:
                 raise SimulationError(
@@ -130,7 +137,7 @@ class Simulation:
 
         port = sumolib.miscutils.getFreeSocketPort()
         process = subprocess.Popen(
-            [sumo_binary(), *args, "--remote-port", str(port)],
+            [sumo_binary("sumo-gui" if self.gui else "sumo"), *args, "--remote-port", str(port)],
             stdout=subprocess.DEVNULL,
             stderr=subprocess.DEVNULL,
         )
@@ -198,6 +205,57 @@ class Simulation:
         """Vehicles still waiting to be inserted, with the time they have waited (s)."""
         vehicle = self.api.vehicle
         return {vid: vehicle.getDepartDelay(vid) for vid in self.api.simulation.getPendingVehicles()}
+
+    # -- read-only views of the run (for drawing it: signal_marl.rendering) -----------------------
+    def lane_shapes(self) -> dict[str, tuple[tuple[tuple[float, float], ...], float]]:
+        """Every lane (junctions' internal lanes too) as SUMO lays it out: centre line and width (m)."""
+        lane = self.api.lane
+        return {lid: (tuple(map(tuple, lane.getShape(lid))), lane.getWidth(lid)) for lid in lane.getIDList()}
+
+    def net_bounds(self) -> tuple[float, float, float, float]:
+        """The network's bounding box (m): ``(x_min, y_min, x_max, y_max)``."""
+        (x0, y0), (x1, y1) = self.api.simulation.getNetBoundary()
+        return x0, y0, x1, y1
+
+    def signal_link_lanes(self) -> dict[str, tuple[str | None, ...]]:
+        """Per traffic light, the incoming lane of each of its link indices (``None``: an unused index)."""
+        tls = self.api.trafficlight
+        return {
+            t: tuple(links[0][0] if links else None for links in tls.getControlledLinks(t))
+            for t in tls.getIDList()
+        }
+
+    def signal_states(self) -> dict[str, str]:
+        """Per traffic light, the link-state string it shows now (``"GrGr"``: one letter per link)."""
+        tls = self.api.trafficlight
+        return {t: tls.getRedYellowGreenState(t) for t in tls.getIDList()}
+
+    def detector_spans(self) -> list[tuple[str, str, float, float]]:
+        """Every detector as ``(id, lane, start, end)`` (m along the lane; an induction loop's start is
+        its end)."""
+        loops, areas = self.api.inductionloop, self.api.lanearea
+        spans = [
+            (d, loops.getLaneID(d), loops.getPosition(d), loops.getPosition(d)) for d in loops.getIDList()
+        ]
+        for d in areas.getIDList():
+            start = areas.getPosition(d)
+            spans.append((d, areas.getLaneID(d), start, start + areas.getLength(d)))
+        return spans
+
+    def vehicle_poses(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Every vehicle in the network: its front's position ``(n, 2)`` (m), heading ``(n,)`` (degrees
+        clockwise from north) and speed ``(n,)`` (m/s), in SUMO's order."""
+        vehicle = self.api.vehicle
+        ids = vehicle.getIDList()
+        xy = np.array([vehicle.getPosition(v) for v in ids], dtype=float).reshape(-1, 2)
+        heading = np.array([vehicle.getAngle(v) for v in ids], dtype=float)
+        return xy, heading, np.array([vehicle.getSpeed(v) for v in ids], dtype=float)
+
+    def vehicles_on_edges(self, edges: Sequence[str]) -> list[tuple[str, str, float]]:
+        """The vehicles on each of ``edges`` (junction lanes excluded), as ``(vehicle, edge, position
+        along it in m)``."""
+        edge, vehicle = self.api.edge, self.api.vehicle
+        return [(v, e, vehicle.getLanePosition(v)) for e in edges for v in edge.getLastStepVehicleIDs(e)]
 
     def close(self) -> None:
         """End the run; safe to call when nothing is running."""
