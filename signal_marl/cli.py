@@ -16,9 +16,11 @@ from signal_marl.errors import ConfigurationError, SignalMarlError
 from signal_marl.evaluation import evaluate, resolve_controllers, run_one
 from signal_marl.figures import FIGURE_FORMATS
 from signal_marl.registry import load_scenario_plugins, registered_ids, spec
+from signal_marl.rendering import RENDER_FPS
 from signal_marl.report import EVALUATION_SEEDS
 from signal_marl.sumo_files import ROUTE_FILES_DEMAND
 from signal_marl.versions import software_versions
+from signal_marl.video import VideoRecorder
 
 
 def _own_demand(scenario_id: str, built_in_default: str) -> str:
@@ -36,7 +38,11 @@ def _run(args: argparse.Namespace) -> int:
             f"{[c.name for c in controllers]}: use evaluate for several"
         )
     [controller] = controllers
-    record = run_one(controller, args.scenario, args.demand, args.seed)
+    if args.video is None:
+        record = run_one(controller, args.scenario, args.demand, args.seed, args.duration)
+    else:  # the path is checked before anything is simulated
+        with VideoRecorder(args.video, args.video_fps, args.video_every) as video:
+            record = run_one(controller, args.scenario, args.demand, args.seed, args.duration, video.record)
     s = record.summary
     print(f"{args.scenario}  demand={args.demand}  controller={args.controller}  seed={args.seed}")
     print(f"  vehicles demanded      {s['vehicles']:>10d}")
@@ -48,6 +54,8 @@ def _run(args: argparse.Namespace) -> int:
     print(f"  mean stops             {s['mean_stops']:>10.2f} per vehicle")
     print(f"  greens                 {len(record.greens):>10d}")
     print(f"  wall time              {s['wall_s']:>10.2f} s")
+    if args.video is not None:
+        print(f"  video                  {video.path} ({video.frames} frames at {args.video_fps:g} fps)")
     return 0
 
 
@@ -162,6 +170,19 @@ def build_parser() -> argparse.ArgumentParser:
         "scenario of SUMO files: routes, its own route files)",
     )  # fmt: skip
     run.add_argument("--seed", type=int, default=0)
+    run.add_argument(
+        "--duration", type=int, default=None, metavar="SECONDS",
+        help="end the episode after this many simulated seconds (default: the demand's whole length)",
+    )  # fmt: skip
+    run.add_argument(
+        "--video", default=None, metavar="FILE",
+        help="record the episode to FILE: .mp4 (needs signal_marl[video]) or .gif (frames held in memory: "
+        "for short runs), one frame per simulated second",
+    )  # fmt: skip
+    run.add_argument("--video-every", type=int, default=1, metavar="SECONDS",
+                     help="with --video: one frame every SECONDS simulated seconds (default 1)")  # fmt: skip
+    run.add_argument("--video-fps", type=float, default=RENDER_FPS,
+                     help=f"with --video: frames per second of the video (default {RENDER_FPS})")  # fmt: skip
     run.set_defaults(handler=_run)
 
     ev = commands.add_parser("evaluate", help="evaluate controllers over periods and seeds")

@@ -56,6 +56,7 @@ from signal_marl.controllers import (
 from signal_marl.environment import parallel_env
 from signal_marl.errors import ConfigurationError, SimulationError
 from signal_marl.registry import Scenario, spec
+from signal_marl.rendering import SumoView
 from signal_marl.versions import software_versions
 
 if TYPE_CHECKING:
@@ -360,9 +361,18 @@ def _stop_workers(pool: ProcessPoolExecutor, grace_s: float = 5.0) -> None:
             process.kill()
 
 
-def run_one(controller: Controller, scenario_id: str | Scenario, period: str, seed: int) -> RunRecord:
+def run_one(
+    controller: Controller,
+    scenario_id: str | Scenario,
+    period: str,
+    seed: int,
+    duration_s: int | None = None,
+    each_second: Callable[[SumoView], None] | None = None,
+) -> RunRecord:
     """Run one episode of ``period`` (any ``demand`` value) with ``controller`` and collect its records;
-    the scenario is an id, a ``.sumocfg`` path or a :class:`~signal_marl.registry.Scenario`."""
+    the scenario is an id, a ``.sumocfg`` path or a :class:`~signal_marl.registry.Scenario`.
+    ``duration_s`` ends the episode early; ``each_second(view)`` is called with the environment's
+    :class:`~signal_marl.rendering.SumoView` after every simulated second (to record a video)."""
     scenario = spec(scenario_id)
     timings = scenario.timings.for_agent(controller.decision_s, controller.max_out)
     start, owner = time.perf_counter(), os.getpid()
@@ -370,8 +380,10 @@ def run_one(controller: Controller, scenario_id: str | Scenario, period: str, se
         env = parallel_env(
             scenario_id, demand=period, timings=timings, program=controller.program,
             action=getattr(controller, "action", "keep-change"),
-            observation=controller.observation, output_dir=Path(folder), measure=True,
+            observation=controller.observation, output_dir=Path(folder), measure=True, duration_s=duration_s,
         )  # fmt: skip
+        if each_second is not None:
+            env.view.listeners.append(lambda: each_second(env.view))
         try:
             observations, infos = env.reset(seed=seed)
             controller.reset(controller_context(env, seed))
