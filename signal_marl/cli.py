@@ -90,10 +90,14 @@ def _print_failures(failures: Sequence[Sequence[object]], then: str) -> None:
 
 
 def _plot(args: argparse.Namespace) -> int:
+    from signal_marl.diagrams import plot_diagrams
     from signal_marl.figures import plot_results
 
     formats = _split(args.format or ["png"])
-    for path in plot_results(Path(args.results), Path(args.out) if args.out else None, formats):
+    out = Path(args.out) if args.out else None
+    for path in plot_results(Path(args.results), out, formats):
+        print(path)
+    for path in plot_diagrams(Path(args.results), out, formats, args.checkpoint):
         print(path)
     return 0
 
@@ -251,13 +255,21 @@ def build_parser() -> argparse.ArgumentParser:
     )  # fmt: skip
     rep.set_defaults(handler=_reproduce)
 
-    plot = commands.add_parser("plot", help="draw the paper's figures from an evaluation folder")
+    plot = commands.add_parser(
+        "plot",
+        help="draw the paper's figures, the network, signal timing and time-space diagrams of an evaluation",
+    )
     plot.add_argument("results", help="folder written by 'signal-marl evaluate'")
     plot.add_argument("--out", default=None, help="folder for the figures (default: RESULTS/figures)")
     plot.add_argument(
         "--format", action="append", default=None,
         help=f"{', '.join(FIGURE_FORMATS)}: PDF or SVG for a paper (default png); repeat or comma-separate",
     )  # fmt: skip
+    plot.add_argument(
+        "--checkpoint",
+        default=None,
+        help="the trained DQN's checkpoint, to re-simulate it for the time-space diagram",
+    )
     plot.set_defaults(handler=_plot)
     return parser
 

@@ -99,11 +99,12 @@ class Detector:
 @dataclass(frozen=True)
 class NetworkGeometry:
     """The network as SUMO lays it out (m): lane centre lines and widths, the bounding box, each
-    traffic light's incoming lane per link index, and the detectors drawn."""
+    traffic light's links, and the detectors drawn."""
 
     lanes: dict[str, tuple[np.ndarray, float]]
     bounds: tuple[float, float, float, float]
-    signal_lanes: dict[str, tuple[str | None, ...]]
+    signal_links: dict[str, tuple[tuple[str, str] | None, ...]]
+    """Per traffic light, the (incoming, outgoing) lane of each link index (``None``: unused)."""
     detectors: tuple[Detector, ...]
 
     @classmethod
@@ -122,7 +123,9 @@ class NetworkGeometry:
     def region(self, margin_m: float = REGION_MARGIN_M) -> tuple[float, float, float, float]:
         """What a frame shows (m): the box around the signals' stop lines and the detectors, ``margin_m``
         wider on every side, within the network's bounds (the whole network if it has neither)."""
-        points = [self.stop_line(lane)[0] for lanes in self.signal_lanes.values() for lane in lanes if lane]
+        points = [
+            self.stop_line(link[0])[0] for links in self.signal_links.values() for link in links if link
+        ]
         points += [self.point_along(d.lane, d.start_m)[0] for d in self.detectors]
         x0, y0, x1, y1 = self.bounds
         if not points:
@@ -246,7 +249,8 @@ class FramePainter:
         """The heads' pixels, as rows ``(flat index, head)``, and each head's ``(signal, link index)``:
         one bar at each incoming lane's stop line, split across the lane among the lane's links."""
         rows, heads = [], []
-        for tls, lanes in sorted(self.geometry.signal_lanes.items()):
+        for tls, links_of in sorted(self.geometry.signal_links.items()):
+            lanes = [link[0] if link else None for link in links_of]
             for lane in dict.fromkeys(lane for lane in lanes if lane is not None):
                 links = [i for i, own in enumerate(lanes) if own == lane]
                 end, forward = self.geometry.stop_line(lane)
@@ -274,7 +278,7 @@ class FramePainter:
         from matplotlib.figure import Figure
 
         dpi = 100
-        fig = Figure(figsize=(self.width / dpi, self.height / dpi), dpi=dpi, facecolor=_rgb(BACKGROUND))
+        fig = Figure(figsize=(self.width / dpi, self.height / dpi), dpi=dpi, facecolor=unit_rgb(BACKGROUND))
         canvas = FigureCanvasAgg(fig)
         ax = fig.add_axes((0.0, 0.0, 1.0, 1.0))
         ax.set_axis_off()
@@ -287,11 +291,16 @@ class FramePainter:
 
 
 def draw_network(
-    ax: Any, geometry: NetworkGeometry, lane_width: Callable[[str], float], point_px: float
+    ax: Any,
+    geometry: NetworkGeometry,
+    lane_width: Callable[[str], float],
+    point_px: float,
+    loops: bool = True,
 ) -> dict[str, Any]:
-    """Draw the lanes and detectors of ``geometry`` on matplotlib axes in metres; ``lane_width(lane)``
-    gives a lane's line width in points, ``point_px`` how many points a pixel is. Returns one artist
-    per kind drawn (``"lane"`` and :data:`DETECTOR_KINDS`' kinds), for a legend."""
+    """Draw the lanes and detectors of ``geometry`` on matplotlib axes in metres (the induction loops
+    only with ``loops``); ``lane_width(lane)`` gives a lane's line width in points, ``point_px`` how
+    many points a pixel is. Returns one artist per kind drawn (``"lane"`` and :data:`DETECTOR_KINDS`'
+    kinds), for a legend."""
     from matplotlib.collections import LineCollection
 
     inner = sorted(lane for lane in geometry.lanes if lane.startswith(":"))
@@ -299,7 +308,7 @@ def draw_network(
     artists: dict[str, Any] = {}
     for lanes, colour in ((inner, JUNCTION_LANE), (outer, LANE)):
         artists["lane"] = ax.add_collection(
-            LineCollection([geometry.lanes[lane][0] for lane in lanes], colors=[_rgb(colour)],
+            LineCollection([geometry.lanes[lane][0] for lane in lanes], colors=[unit_rgb(colour)],
                            linewidths=[lane_width(lane) for lane in lanes], capstyle="butt")
         )  # fmt: skip
     for kind in DETECTOR_KINDS.values():
@@ -310,8 +319,10 @@ def draw_network(
             segments = [geometry.stretch(d.lane, d.start_m, d.end_m) for d in mine]
             widths = [0.6 * lane_width(d.lane) for d in mine]
             artists[kind] = ax.add_collection(
-                LineCollection(segments, colors=[_rgb(ZONE)], linewidths=widths, capstyle="butt")
+                LineCollection(segments, colors=[unit_rgb(ZONE)], linewidths=widths, capstyle="butt")
             )
+            continue
+        if not loops:
             continue
         segments, widths = [], []
         for d in mine:  # a loop: a bar across the lane
@@ -321,7 +332,7 @@ def draw_network(
             segments.append([centre - half * right, centre + half * right])
             widths.append(max(2.0, 1.2 * _px_per_m(ax)) * point_px)
         artists[kind] = ax.add_collection(
-            LineCollection(segments, colors=[_rgb(LOOP)], linewidths=widths, capstyle="butt")
+            LineCollection(segments, colors=[unit_rgb(LOOP)], linewidths=widths, capstyle="butt")
         )
     return artists
 
@@ -332,7 +343,8 @@ def _px_per_m(ax: Any) -> float:
     return ax.get_window_extent().width / (x1 - x0)
 
 
-def _rgb(colour: tuple[int, int, int]) -> tuple[float, float, float]:
+def unit_rgb(colour: tuple[int, int, int]) -> tuple[float, float, float]:
+    """A 0-255 RGB colour as matplotlib's 0-1."""
     return tuple(c / 255 for c in colour)
 
 

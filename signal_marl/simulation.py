@@ -217,11 +217,12 @@ class Simulation:
         (x0, y0), (x1, y1) = self.api.simulation.getNetBoundary()
         return x0, y0, x1, y1
 
-    def signal_link_lanes(self) -> dict[str, tuple[str | None, ...]]:
-        """Per traffic light, the incoming lane of each of its link indices (``None``: an unused index)."""
+    def signal_link_lanes(self) -> dict[str, tuple[tuple[str, str] | None, ...]]:
+        """Per traffic light, the (incoming, outgoing) lane of each of its link indices (``None``: an
+        unused index)."""
         tls = self.api.trafficlight
         return {
-            t: tuple(links[0][0] if links else None for links in tls.getControlledLinks(t))
+            t: tuple((links[0][0], links[0][1]) if links else None for links in tls.getControlledLinks(t))
             for t in tls.getIDList()
         }
 
