@@ -149,48 +149,56 @@ def _greens_keys(results: _Results) -> list[tuple[str, str, str]]:
 # ----------------------------------------------------------------------------------------------------
 
 
-def _queue_overlay(results: _Results, out: _Output) -> list[Path]:
-    """Every controller's queue moving average (all groups, mean over the intersections, smallest
-    seed) on one set of axes per period."""
-    n_panels = len(results.periods)
-    fig = _figure(4.0 + 3.2 * n_panels, 4.4)
-    axes = fig.subplots(1, n_panels, sharey=True, squeeze=False)[0]
+def _overlay(
+    results: _Results,
+    out: _Output,
+    name: str,
+    texts: tuple[str, str, str],
+    header: Sequence[str],
+    draw: Callable[[Any, _Period, str, str], list[list[object]]],
+) -> list[Path]:
+    """One panel per period with every controller on its axes: ``draw(ax, period, controller, colour)``
+    draws one controller's line and returns its CSV rows; ``texts`` are the title, the y label and what
+    the time axis counts."""
+    title, y_label, what = texts
+    fig = _figure(4.0 + 3.2 * len(results.periods), 4.4)
+    axes = fig.subplots(1, len(results.periods), sharey=True, squeeze=False)[0]
     colours = _controller_colours(results.controllers)
     rows: list[list[object]] = []
     for ax, period in zip(axes, results.periods, strict=True):
-        drawn = False
         for controller in results.controllers:
-            seed, _, grid, _, averaged = _queue_moving_average(results, controller, period.name)
-            if seed is None or not averaged:
-                continue
-            total = np.sum(list(averaged.values()), axis=0)
-            ax.plot(grid, total, color=colours[controller], linewidth=1.5, label=controller)
-            rows += [
-                [period.name, controller, seed, float(t), float(q)] for t, q in zip(grid, total, strict=True)
-            ]
-            drawn = True
-        if not drawn:
-            _no_data(ax, "no steps recorded")
+            rows += draw(ax, period, controller, colours[controller])
+        if not ax.lines:
+            _no_data(ax, "no data recorded")
         ax.set_title(period.label, fontsize=10)
-        _time_axis(ax, period, max(p.nominal_s for p in results.periods))
+        _time_axis(ax, period, max(p.nominal_s for p in results.periods), what)
+        ax.set_ylim(bottom=0.0)
         ax.grid(alpha=0.3)
-    axes[0].set_ylabel("queue per intersection (veh),\nall directions, moving average", fontsize=9)
+    axes[0].set_ylabel(y_label, fontsize=9)
     handles, labels = axes[0].get_legend_handles_labels()
     if labels:
-        fig.legend(
-            handles,
-            labels,
-            loc="outside lower center",
-            ncols=min(len(labels), 6),
-            title="controller",
-            fontsize=9,
-        )
-    fig.suptitle(
-        "Queue length by controller\nmoving average, smallest seed of each",
-        fontsize=11,
-    )
+        ncols = min(len(labels), 6)
+        fig.legend(handles, labels, loc="outside lower center", ncols=ncols, title="controller", fontsize=9)
+    fig.suptitle(title, fontsize=11)
+    return out.write(fig, name, header, rows)
+
+
+def _queue_overlay(results: _Results, out: _Output) -> list[Path]:
+    """Every controller's queue moving average (all groups, mean over the intersections, smallest
+    seed) on one set of axes per period."""
+
+    def draw(ax: Any, period: _Period, controller: str, colour: str) -> list[list[object]]:
+        seed, _, grid, _, averaged = _queue_moving_average(results, controller, period.name)
+        if seed is None or not averaged:
+            return []
+        total = np.sum(list(averaged.values()), axis=0)
+        ax.plot(grid, total, color=colour, linewidth=1.5, label=controller)
+        return [[period.name, controller, seed, float(t), float(q)] for t, q in zip(grid, total, strict=True)]
+
+    texts = ("Queue length by controller\nmoving average, smallest seed of each",
+             "queue per intersection (veh),\nall directions, moving average", "time")  # fmt: skip
     header = ("period", "controller", "seed", "time_s", "moving_average_veh")
-    return out.write(fig, "queue_moving_average_by_controller", header, rows)
+    return _overlay(results, out, "queue_moving_average_by_controller", texts, header, draw)
 
 
 @dataclass(frozen=True)
@@ -224,50 +232,27 @@ def _read_vehicles(path: Path) -> list[_Vehicle]:
 def _delay_over_time(results: _Results, vehicles: Sequence[_Vehicle], out: _Output) -> list[Path]:
     """Mean delay of the vehicles departing in each :data:`DELAY_BIN_S`, all seeds pooled, every
     controller on one set of axes per period."""
-    n_panels = len(results.periods)
-    fig = _figure(4.0 + 3.2 * n_panels, 4.4)
-    axes = fig.subplots(1, n_panels, sharey=True, squeeze=False)[0]
-    colours = _controller_colours(results.controllers)
-    rows: list[list[object]] = []
-    for ax, period in zip(axes, results.periods, strict=True):
+
+    def draw(ax: Any, period: _Period, controller: str, colour: str) -> list[list[object]]:
+        mine = [v for v in vehicles if v.controller == controller and v.period == period.name]
+        if not mine:
+            return []
         edges = np.arange(0.0, period.length_s + DELAY_BIN_S, DELAY_BIN_S)
-        for controller in results.controllers:
-            mine = [v for v in vehicles if v.controller == controller and v.period == period.name]
-            if not mine:
-                continue
-            depart = np.array([v.depart_s for v in mine])
-            delay = np.array([v.delay_s for v in mine])
-            counts, _ = np.histogram(depart, bins=edges)
-            sums, _ = np.histogram(depart, bins=edges, weights=delay)
-            means = np.where(counts > 0, sums / np.maximum(counts, 1), np.nan)
-            centres = (edges[:-1] + edges[1:]) / 2
-            ax.plot(
-                centres, means, "o-", color=colours[controller], linewidth=1.5, markersize=4, label=controller
-            )
-            rows += [
-                [period.name, controller, float(lo), float(hi), int(n), float(m)]
-                for lo, hi, n, m in zip(edges[:-1], edges[1:], counts, means, strict=True)
-            ]
-        ax.set_title(period.label, fontsize=10)
-        _time_axis(ax, period, max(p.nominal_s for p in results.periods), "departure time")
-        ax.set_ylim(bottom=0.0)
-        ax.grid(alpha=0.3)
-    axes[0].set_ylabel("mean delay per vehicle (s)")
-    handles, labels = axes[0].get_legend_handles_labels()
-    if labels:
-        fig.legend(
-            handles,
-            labels,
-            loc="outside lower center",
-            ncols=min(len(labels), 6),
-            title="controller",
-            fontsize=9,
-        )
-    fig.suptitle(
-        f"Mean delay by departure time ({DELAY_BIN_S / 60:g} min bins, all seeds pooled)", fontsize=11
-    )
+        depart = np.array([v.depart_s for v in mine])
+        counts, _ = np.histogram(depart, bins=edges)
+        sums, _ = np.histogram(depart, bins=edges, weights=[v.delay_s for v in mine])
+        means = np.where(counts > 0, sums / np.maximum(counts, 1), np.nan)
+        centres = (edges[:-1] + edges[1:]) / 2
+        ax.plot(centres, means, "o-", color=colour, linewidth=1.5, markersize=4, label=controller)
+        return [
+            [period.name, controller, float(lo), float(hi), int(n), float(m)]
+            for lo, hi, n, m in zip(edges[:-1], edges[1:], counts, means, strict=True)
+        ]
+
+    texts = (f"Mean delay by departure time ({DELAY_BIN_S / 60:g} min bins, all seeds pooled)",
+             "mean delay per vehicle (s)", "departure time")  # fmt: skip
     header = ("period", "controller", "depart_from_s", "depart_to_s", "vehicles", "mean_delay_s")
-    return out.write(fig, "delay_over_time_by_controller", header, rows)
+    return _overlay(results, out, "delay_over_time_by_controller", texts, header, draw)
 
 
 def _signal_timing(results: _Results, controller: str, timings: Timings, out: _Output) -> list[Path]:
