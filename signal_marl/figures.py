@@ -597,7 +597,7 @@ def _maxout_timeline(
         ax.set_ylim(*limits)
     axes[0].set_ylabel(f"max-out countdown (s) = {_max_green_text(results)} - green")
     handles, labels = _legend_entries(axes)
-    fig.legend(handles, labels, loc="outside lower center", ncols=len(labels), fontsize=9)
+    _fitted_legend(fig, handles, labels, fontsize=9)
     n_agents = len(set(cols["agent"][i] for i in mine))
     signals = f", {n_agents} signals: one line each" if n_agents > 1 else ""
     fig.suptitle(f"{controller}: max-out countdown of each green ({_seed_note(seeds)}{signals})", fontsize=11)
@@ -620,6 +620,26 @@ def _seed_note(seeds: Sequence[str]) -> str:
     if not seeds:
         return "no data"
     return f"seed {seeds[0]} only" if len(set(seeds)) == 1 else "smallest seed of each period only"
+
+
+def _fitted_legend(fig: Any, handles: list[Any], labels: list[str], **options: Any) -> None:
+    """A legend below the panels in as many columns as the figure's width holds (one row if it can)."""
+    for ncols in range(len(labels), 0, -1):
+        legend = fig.legend(handles, labels, loc="outside lower center", ncols=ncols, **options)
+        fig.draw_without_rendering()
+        if ncols == 1 or legend.get_window_extent().width <= fig.bbox.width:
+            return
+        legend.remove()
+
+
+def _periods_drawn(results: _Results, controller: str, table: _Table) -> str:
+    """The periods of ``table``'s rows of ``controller``, for a title: their labels, or "all periods"
+    when they are every one of several."""
+    mine = {p for c, p in zip(table.text("controller"), table.text("period"), strict=True) if c == controller}
+    drawn = [p for p in results.periods if p.name in mine]
+    if len(drawn) > 1 and len(drawn) == len(results.periods):
+        return f"all periods ({', '.join(p.name for p in drawn)})"
+    return ", ".join(p.label for p in drawn) or "no period"
 
 
 def _legend_entries(axes: Iterable[Any]) -> tuple[list[Any], list[str]]:
@@ -685,7 +705,8 @@ def _maxout_histogram(
     ax.legend(fontsize=9)
     ax.set_title(
         f"{controller}: max-out countdown histogram\n"
-        f"all periods, {len(seeds)} seed{'s' if len(seeds) != 1 else ''}, {int(is_mine.sum())} greens",
+        f"{_periods_drawn(results, controller, g)}, {len(seeds)} seed{'s' if len(seeds) != 1 else ''}, "
+        f"{int(is_mine.sum())} greens",
         fontsize=11,
     )
     name = f"maxout_histogram_{_safe(controller)}"
@@ -733,7 +754,8 @@ def _queue_histogram_figure(
     pooled = f", {n_agents} intersections pooled" if n_agents > 1 else ""
     ax.set_title(
         f"{controller}: queue length per direction group, every simulated second\n"
-        f"all periods, {len(seeds)} seed{'s' if len(seeds) != 1 else ''}{pooled}",
+        f"{_periods_drawn(results, controller, results.queue_seconds)}, {len(seeds)} "
+        f"seed{'s' if len(seeds) != 1 else ''}{pooled}",
         fontsize=11,
     )
     name = f"queue_histogram_{_safe(controller)}"

@@ -375,7 +375,8 @@ def test_cli_plot_takes_the_formats_comma_separated(tmp_path, capsys):
     assert main(["plot", str(results), "--format", "png,pdf"]) == 0
     printed = capsys.readouterr().out.split()
     assert sorted({Path(p).suffix for p in printed}) == [".csv", ".pdf", ".png"]
-    assert all(Path(p).is_file() for p in printed) and len(printed) == 27
+    # 27 of the paper's figures, 9 diagrams: the controllers' queues overlaid and a signal timing each
+    assert all(Path(p).is_file() for p in printed) and len(printed) == 27 + 9
     assert main(["plot", str(results), "--format", "tiff"]) == 2
     assert "unknown figure format 'tiff'" in capsys.readouterr().err
     a_file = tmp_path / "figure.png"
