@@ -416,6 +416,11 @@ class SumoView:
         """Per traffic light, the link-state string it shows now."""
         return self._require_running().signal_states()
 
+    def vehicle_poses(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Every vehicle's front ``(n, 2)`` (m), heading ``(n,)`` (degrees clockwise from north) and
+        speed ``(n,)`` (m/s)."""
+        return self._require_running().vehicle_poses()
+
     def vehicles_on_edges(self, edges: Sequence[str]) -> list[tuple[str, str, float]]:
         """``(vehicle, edge, position in m)`` of the vehicles on each of ``edges``."""
         return self._require_running().vehicles_on_edges(edges)
