@@ -56,6 +56,7 @@ from signal_marl.registry import Scenario, spec
 from signal_marl.rendering import SIGNAL_COLOURS, NetworkGeometry, draw_network, unit_rgb
 from signal_marl.signals import Timings
 
+_MISMATCH = "the re-simulated greens differ from greens.csv (software or controller changed since?)"
 WINDOW_S = 900.0
 """The signal-timing and time-space diagrams show this long a window of the period (15 min) ..."""
 WINDOW_START_S = 600.0
@@ -117,7 +118,10 @@ def plot_diagrams(
             say(f"time_space_{_safe(name)}: not drawn: {error}")
             continue
         trace = _simulate_corridors(controller, scenario, corridors, period.name, int(seed), window)
-        written += _time_space_figure(results, name, seed, trace, window, out)
+        matched = _greens_match(results, name, seed, period.name, trace, window[1])
+        if not matched:
+            say(f"time_space_{_safe(name)}: {_MISMATCH}")
+        written += _time_space_figure(results, name, seed, trace, window, matched, out)
     return written
 
 
@@ -521,7 +525,13 @@ def _greens_match(
 
 
 def _time_space_figure(
-    results: _Results, controller: str, seed: str, trace: _Trace, window: tuple[float, float], out: _Output
+    results: _Results,
+    controller: str,
+    seed: str,
+    trace: _Trace,
+    window: tuple[float, float],
+    matched: bool,
+    out: _Output,
 ) -> list[Path]:
     """One panel per corridor: each vehicle's distance along it over time, and at each signal's stop
     line a bar in the colour the signal shows the corridor."""
@@ -563,12 +573,7 @@ def _time_space_figure(
         ax.grid(alpha=0.3)
     _time_axis(axes[-1], period, WINDOW_S)
     axes[-1].set_xlim(*window)
-    match = _greens_match(results, controller, seed, period.name, trace, window[1])
-    note = (
-        ""
-        if match
-        else "\nWARNING: the re-simulated greens differ from greens.csv (another software version?)"
-    )
+    note = "" if matched else f"\nWARNING: {_MISMATCH}"
     fig.suptitle(
         f"{controller}: time-space diagram, {period.label}, seed {seed} (re-simulated){note}", fontsize=11
     )
