@@ -31,7 +31,7 @@ RENDER_FPS = 10
 """Frames per second of a recorded video, one frame per simulated second: ten times real time."""
 FRAME_PX = 1024
 """The longer side of a frame (px); the other follows the network's shape (a multiple of 16)."""
-REGION_MARGIN_M = 150.0
+REGION_MARGIN_M = 50.0
 """A frame shows the signals and detectors with this much road around them (m)."""
 MIN_LANE_PX = 4.0
 MIN_VEHICLE_PX = (5.0, 3.0)

@@ -132,9 +132,11 @@ def test_human_without_a_display_is_refused_and_points_to_rgb_array_and_video(mo
 
 
 @pytest.mark.skipif(shutil.which("xvfb-run") is None, reason="needs xvfb-run (Debian's xvfb) for a display")
-def test_human_drives_sumo_gui_over_traci_under_a_virtual_display():
+def test_human_drives_sumo_gui_and_pettingzoo_s_render_test_passes_under_a_virtual_display():
     script = textwrap.dedent(
         """
+        import functools
+        from pettingzoo.test import render_test
         import signal_marl
         env = signal_marl.parallel_env("douglas-70th-v0", render_mode="human", duration_s=40)
         env.reset(seed=0)
@@ -143,10 +145,12 @@ def test_human_drives_sumo_gui_over_traci_under_a_virtual_display():
             env.step({"C": 1})
         print("ran", env.time_s, env.view.signal_states()["C"])
         env.close()
+        render_test(functools.partial(signal_marl.env, "douglas-70th-v0", duration_s=20))
+        print("render_test passed")
         """
     )
     done = subprocess.run(
-        ["xvfb-run", "-a", sys.executable, "-c", script], capture_output=True, text=True, timeout=120
+        ["xvfb-run", "-a", sys.executable, "-c", script], capture_output=True, text=True, timeout=180
     )
     assert done.returncode == 0, done.stderr
-    assert done.stdout.split()[:2] == ["ran", "40"]
+    assert done.stdout.split()[:2] == ["ran", "40"] and "render_test passed" in done.stdout

@@ -37,7 +37,7 @@ def test_run_records_a_gif_of_every_nth_second(tmp_path):
             "--video", str(video), "--video-every", "20", "--video-fps", "2"]  # fmt: skip
     assert main(argv) == 0
     frames = iio.imread(video, index=None)
-    assert frames.shape == (3, 512, 1024, 3)  # t = 20, 40 and 60 s; arterial-3's region is 2:1
+    assert frames.shape == (3, 416, 1024, 3)  # t = 20, 40 and 60 s; arterial-3 is wide
     assert iio.immeta(video, index=0)["duration"] == 500  # ms per frame at 2 fps
 
 
