@@ -63,6 +63,8 @@ SIGNAL_COLOURS = {
 }  # fmt: skip
 """RGB of each letter of SUMO's link-state string, as sumo-gui shows it."""
 _UNKNOWN_SIGNAL = (120, 120, 120)
+_SAMPLE_PX = 0.7
+"""Rectangles are drawn by sampling them this densely (px): no pixel they cover is missed at any angle."""
 
 
 def check_render_mode(mode: object) -> None:
@@ -203,8 +205,10 @@ class FramePainter:
             length_px = max(VEHICLE_SIZE_M[0] * self.scale, MIN_VEHICLE_PX[0])
             width_px = max(VEHICLE_SIZE_M[1] * self.scale, MIN_VEHICLE_PX[1])
             pixels = self._footprints(xy, forward, (-length_px, 0.0), (-width_px / 2, width_px / 2))
-            colours = np.where((speed < HALTING_SPEED_M_S)[:, None], HALTED, MOVING).astype(np.uint8)
-            self._paint(flat, pixels, np.repeat(colours, pixels.shape[1], axis=0))
+            halted = speed < HALTING_SPEED_M_S
+            for mine, colour in ((~halted, MOVING), (halted, HALTED)):
+                chosen = pixels[mine].ravel()
+                flat[chosen[chosen >= 0]] = colour
         if len(self._head_links):
             link_colours = np.array(
                 [SIGNAL_COLOURS.get(states.get(tls, "")[i : i + 1], _UNKNOWN_SIGNAL) for tls, i in
@@ -223,8 +227,8 @@ class FramePainter:
     ) -> np.ndarray:
         """The pixels of rectangles ``along_px`` (from ``front``, in the ``forward`` direction) by
         ``across_px`` (to the right of it): flat indices, ``(rectangles, samples)``."""
-        u = np.arange(along_px[0], along_px[1], 0.5) + 0.25
-        v = np.arange(across_px[0], across_px[1], 0.5) + 0.25
+        u = np.arange(along_px[0], along_px[1], _SAMPLE_PX) + _SAMPLE_PX / 2
+        v = np.arange(across_px[0], across_px[1], _SAMPLE_PX) + _SAMPLE_PX / 2
         uu, vv = (a.ravel() for a in np.meshgrid(u, v))
         right = np.stack([forward[:, 1], -forward[:, 0]], axis=-1)
         points = (
@@ -238,12 +242,6 @@ class FramePainter:
         inside = (pixels[..., 0] >= 0) & (pixels[..., 0] < self.height) & (pixels[..., 1] >= 0)
         inside &= pixels[..., 1] < self.width
         return np.where(inside, pixels[..., 0] * self.width + pixels[..., 1], -1)
-
-    @staticmethod
-    def _paint(flat: np.ndarray, pixels: np.ndarray, colours: np.ndarray) -> None:
-        pixels = pixels.ravel()
-        keep = pixels >= 0
-        flat[pixels[keep]] = colours[keep]
 
     def _signal_heads(self) -> tuple[np.ndarray, list[tuple[str, int]]]:
         """The heads' pixels, as rows ``(flat index, head)``, and each head's ``(signal, link index)``:
@@ -363,6 +361,12 @@ _GLYPHS = {
     ":": ("...", ".#.", "...", ".#.", "..."),
 }  # fmt: skip
 _GLYPH_PX = 3  # each cell of a glyph is drawn 3 px square
+_GLYPH_CELLS = {
+    char: np.kron(
+        np.array([[c == "#" for c in row] for row in rows]), np.ones((_GLYPH_PX, _GLYPH_PX), dtype=bool)
+    )
+    for char, rows in _GLYPHS.items()
+}
 
 
 def _write_clock(image: np.ndarray, time_s: int) -> None:
@@ -371,8 +375,7 @@ def _write_clock(image: np.ndarray, time_s: int) -> None:
     text = f"{hours}:{rest // 60:02d}:{rest % 60:02d}"
     x = y = 2 * _GLYPH_PX
     for char in text:
-        glyph = np.array([[c == "#" for c in row] for row in _GLYPHS[char]])
-        cells = np.kron(glyph, np.ones((_GLYPH_PX, _GLYPH_PX), dtype=bool))
+        cells = _GLYPH_CELLS[char]
         window = image[y : y + cells.shape[0], x : x + cells.shape[1]]
         window[cells[: window.shape[0], : window.shape[1]]] = TEXT
         x += 4 * _GLYPH_PX
