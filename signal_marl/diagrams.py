@@ -42,6 +42,7 @@ from signal_marl.figures import (  # the figures' shared reading and drawing hel
     DPI,
     _checked_formats,
     _figure,
+    _fitted_legend,
     _load,
     _no_data,
     _Output,
@@ -181,8 +182,7 @@ def _overlay(
     axes[0].set_ylabel(y_label, fontsize=9)
     handles, labels = axes[0].get_legend_handles_labels()
     if labels:
-        ncols = min(len(labels), 6)
-        fig.legend(handles, labels, loc="outside lower center", ncols=ncols, title="controller", fontsize=9)
+        _fitted_legend(fig, handles, labels, title="controller", fontsize=9)
     fig.suptitle(title, fontsize=11)
     return out.write(fig, name, header, rows)
 
@@ -313,9 +313,7 @@ def _signal_timing(results: _Results, controller: str, timings: Timings, out: _O
         for handle, label in zip(*ax.get_legend_handles_labels(), strict=True):
             entries.setdefault(label, handle)
     if entries:
-        fig.legend(
-            entries.values(), entries.keys(), loc="outside lower center", ncols=len(entries), fontsize=9
-        )
+        _fitted_legend(fig, list(entries.values()), list(entries), fontsize=9)
     fig.suptitle(f"{controller}: signal timing, {WINDOW_S / 60:g} minutes of each period", fontsize=11)
     header = ("period", "seed", "agent", "group", "green_start_s", "green_end_s", "next_green_s")
     return out.write(fig, f"signal_timing_{_safe(controller)}", header, rows)
@@ -393,9 +391,11 @@ _LOOP_MARKERS = {"advance loop": ("D", "tab:purple"), "stop-bar loop": ("s", "ta
 
 
 def _network_figure(scenario: Scenario, geometry: NetworkGeometry, out: _Output) -> list[Path]:
-    """The network (signals and detectors) and a close-up of its first signal's approaches."""
-    fig = _figure(12.0, 6.4)
-    whole, zoom = fig.subplots(1, 2, width_ratios=(1.4, 1.0))
+    """The network (signals and detectors) and, with several signals, a close-up of the first one's
+    approaches."""
+    several = len(geometry.signal_links) > 1
+    fig = _figure(12.0 if several else 7.0, 6.4)
+    whole, zoom = fig.subplots(1, 2, width_ratios=(1.4, 1.0)) if several else (fig.subplots(),) * 2
     x0, y0, x1, y1 = geometry.region()
     first = min(geometry.signal_links) if geometry.signal_links else None
     centre = np.array([(x0 + x1) / 2, (y0 + y1) / 2])
@@ -404,7 +404,9 @@ def _network_figure(scenario: Scenario, geometry: NetworkGeometry, out: _Output)
             [geometry.stop_line(link[0])[0] for link in geometry.signal_links[first] if link], axis=0
         )
     rows = _detector_rows(geometry)
-    views = ((whole, (x0, x1), (y0, y1)), (zoom, *((c - NETWORK_ZOOM_M, c + NETWORK_ZOOM_M) for c in centre)))
+    views = [(whole, (x0, x1), (y0, y1))]
+    if several:
+        views.append((zoom, *((c - NETWORK_ZOOM_M, c + NETWORK_ZOOM_M) for c in centre)))
     legend: dict[str, Any] = {}
     for ax, xlim, ylim in views:
         ax.set_xlim(*xlim)
@@ -433,11 +435,11 @@ def _network_figure(scenario: Scenario, geometry: NetworkGeometry, out: _Output)
     if zone is not None and zone[1] in legend:
         legend[f"{zone[1]} ({zone[5]})"] = legend.pop(zone[1])
     whole.set_ylabel("y (m)")
-    whole.set_title(f"{scenario.id}: {len(geometry.signal_links)} signal(s)", fontsize=10)
-    zoom.set_title(f"signal {first}: its approaches and detectors", fontsize=10)
-    fig.legend(
-        legend.values(), legend.keys(), loc="outside lower center", ncols=min(len(legend), 3), fontsize=9
-    )
+    signals = f"{len(geometry.signal_links)} signals" if several else f"signal {first}, its detectors"
+    whole.set_title(f"{scenario.id}: {signals}", fontsize=10)
+    if several:
+        zoom.set_title(f"signal {first}: its approaches and detectors", fontsize=10)
+    _fitted_legend(fig, list(legend.values()), list(legend), fontsize=9)
     header = ("detector", "kind", "lane", "start_m", "end_m", "where")
     return out.write(fig, "network", header, rows)
 
