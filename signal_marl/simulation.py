@@ -110,7 +110,7 @@ class Simulation:
         self._remove_error_log = weakref.finalize(self, self._error_log.unlink, missing_ok=True)
         args += ["--error-log", log]
         if self.gui:  # started at once, closed at the run's end, one simulated second per GUI_DELAY_MS
-            args += ["--start", "--quit-on-end", "--delay", str(GUI_DELAY_MS)]
+            args += ["--start", "--quit-on-end", "--delay", str(GUI_DELAY_MS), "--window-size", "1200,800"]
         if self.backend == "libsumo":
             if _live_libsumo_owner() is not None:
                 raise SimulationError(
