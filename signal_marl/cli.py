@@ -38,6 +38,8 @@ def _run(args: argparse.Namespace) -> int:
             f"{[c.name for c in controllers]}: use evaluate for several"
         )
     [controller] = controllers
+    if args.video is None and (args.video_every != 1 or args.video_fps != RENDER_FPS):
+        raise ConfigurationError("--video-every and --video-fps shape a video: give --video FILE too")
     if args.video is None:
         record = run_one(controller, args.scenario, args.demand, args.seed, args.duration)
     else:  # the path is checked before anything is simulated

@@ -34,11 +34,13 @@ FRAME_PX = 1024
 REGION_MARGIN_M = 50.0
 """A frame shows the signals and detectors with this much road around them (m)."""
 MIN_LANE_PX = 4.0
+"""A lane is drawn at least this wide (px)."""
 MIN_VEHICLE_PX = (5.0, 3.0)
 """A vehicle is drawn at least this long and wide (px), so that it shows on a large network."""
 VEHICLE_SIZE_M = (5.0, 1.8)
 """Length and width a vehicle is drawn at (m), SUMO's default passenger car."""
 HALTING_SPEED_M_S = 0.1
+"""A vehicle slower than this is drawn as halted (SUMO's halting threshold)."""
 
 DETECTOR_KINDS = {
     "adv_": "advance loop",
@@ -50,12 +52,17 @@ DETECTOR_KINDS = {
 names them); the queue zones and radar cells, which span the approach, are not drawn."""
 
 BACKGROUND = (245, 245, 240)
+"""The frames' colours (RGB, 0-255): the ground, ..."""
 LANE = (150, 150, 150)
 JUNCTION_LANE = (175, 175, 175)
 MOVING = (25, 85, 200)
+"""... a vehicle moving, ..."""
 HALTED = (125, 30, 150)
+"""... a halted one (slower than :data:`HALTING_SPEED_M_S`), ..."""
 LOOP = (0, 140, 170)
+"""... an induction loop, ..."""
 ZONE = (160, 215, 205)
+"""... a lane-area detector's zone, and the clock's text."""
 TEXT = (30, 30, 30)
 SIGNAL_COLOURS = {
     "G": (0, 200, 0), "g": (0, 110, 0), "y": (250, 200, 0), "Y": (250, 200, 0), "r": (220, 0, 0),

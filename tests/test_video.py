@@ -94,3 +94,8 @@ def test_a_failed_run_leaves_no_video(tmp_path):
 def test_bad_video_rates_are_refused(tmp_path, fps, every, message):
     with pytest.raises(ConfigurationError, match=message):
         VideoRecorder(tmp_path / "run.mp4", fps=fps, every_s=every)
+
+
+def test_video_options_without_a_video_are_refused(capsys):
+    assert main(["run", "--video-every", "5"]) == 2
+    assert "give --video FILE too" in capsys.readouterr().err
