@@ -62,8 +62,9 @@ HALTED = (125, 30, 150)
 LOOP = (0, 140, 170)
 """... an induction loop, ..."""
 ZONE = (160, 215, 205)
-"""... a lane-area detector's zone, and the clock's text."""
+"""... a lane-area detector's zone, ..."""
 TEXT = (30, 30, 30)
+"""... and the clock's text."""
 SIGNAL_COLOURS = {
     "G": (0, 200, 0), "g": (0, 110, 0), "y": (250, 200, 0), "Y": (250, 200, 0), "r": (220, 0, 0),
     "R": (220, 0, 0), "u": (255, 130, 0), "s": (150, 0, 150), "o": (130, 70, 0), "O": (0, 230, 230),
