@@ -19,6 +19,7 @@ from signal_marl.errors import ConfigurationError, closest_hint
 from signal_marl.network import build_network, imported_folder, networks_root
 from signal_marl.observation import OBSERVATIONS, reads_presence
 from signal_marl.registry import Scenario
+from signal_marl.rendering import check_render_mode
 from signal_marl.rewards import PaperWeights, reward_names
 from signal_marl.signals import PROGRAMS, Timings
 from signal_marl.simulation import BACKENDS
@@ -110,6 +111,10 @@ class EnvConfig:
     """Also read the true queue of every incoming lane each second (for evaluation, slower): infos then
     carry ``true_queue_veh``, the per-lane mean over the step just taken, and
     :attr:`~signal_marl.environment.SignalParallelEnv.queue_log` holds every second's."""
+    render_mode: str | None = None
+    """``None``; ``"rgb_array"``: ``render()`` returns the run now as an ``(H, W, 3)`` uint8 frame
+    (:mod:`signal_marl.rendering`; no display needed); ``"human"``: sumo-gui shows the run in a
+    window, driven over traci whatever the ``backend`` (needs a display)."""
 
     def __post_init__(self) -> None:
         if self.demand is not None and not isinstance(self.demand, str):
@@ -154,6 +159,7 @@ class EnvConfig:
                 "for the system's temporary folder"
             )
         _check_whole_or_none("max_insertion_delay_s", self.max_insertion_delay_s, 0)
+        check_render_mode(self.render_mode)
         if reads_presence(self.observation) and not self.presence_detector:
             raise ConfigurationError(
                 f"the {self.observation} observation reads the presence detector: it needs "

@@ -35,6 +35,7 @@ from signal_marl.observation import (
     reads_cells,
 )
 from signal_marl.registry import Scenario, spec
+from signal_marl.rendering import RENDER_FPS, RENDER_MODES, SumoView
 from signal_marl.rewards import TERM_KEYS, RewardInputs, get_reward, reward_terms
 from signal_marl.signals import (
     MAX_HEADWAY_S,
@@ -120,14 +121,15 @@ class SignalParallelEnv(ParallelEnv):
 
     metadata: ClassVar[dict[str, Any]] = {
         "name": "signal_marl_v0",
-        "render_modes": [],
+        "render_modes": list(RENDER_MODES),
+        "render_fps": RENDER_FPS,
         "is_parallelizable": True,
     }
 
     def __init__(self, scenario: Scenario, config: EnvConfig | None = None) -> None:
         self.scenario = scenario
         self.config = config = config or EnvConfig()
-        self.render_mode = None
+        self.render_mode = config.render_mode
         self.timings = config.timings or scenario.timings
         layout = config.layout or scenario.layout
         files = scenario.files
@@ -185,7 +187,9 @@ class SignalParallelEnv(ParallelEnv):
             a: spaces.Discrete(self._controllers[a].num_phases if self._choose_phase else 2)
             for a in self.possible_agents
         }
-        self._sim = Simulation(config.backend)
+        self._sim = Simulation(config.backend, gui=config.render_mode == "human")
+        self.view = SumoView(self._sim)
+        """A read-only view of the run: frames, geometry, signal states, listeners every second."""
         self._queue_log: list[list[int]] = []  # with measure=True: every second's true queue per lane
         self._step_start_s = 0
         self._rng: np.random.Generator | None = None
@@ -408,6 +412,12 @@ class SignalParallelEnv(ParallelEnv):
             parts += [self._last_obs[agent], self._controllers[agent].status(now)]
         return np.concatenate(parts)
 
+    def render(self) -> np.ndarray | None:
+        """With ``render_mode="rgb_array"``, the run now as an ``(H, W, 3)`` uint8 frame (the same
+        shape every call); ``None`` otherwise (``"human"``: sumo-gui shows every second itself)."""
+        self._require_simulation()
+        return self.view.frame() if self.render_mode == "rgb_array" else None
+
     def close(self) -> None:
         """End SUMO and remove the episode's temporary files (an environment can be reset again)."""
         self._sim.close()
@@ -506,6 +516,7 @@ class SignalParallelEnv(ParallelEnv):
     def _advance_to(self, target_s: int) -> None:
         sim, sensors, controllers = self._sim, self._sensors, self._controllers.values()
         measure, lanes, log = self.config.measure, self._sensors.lanes, self._queue_log
+        listeners = self.view.listeners
         self._step_start_s = sim.time_s
         with sim.guard():
             while sim.time_s < target_s:
@@ -515,6 +526,8 @@ class SignalParallelEnv(ParallelEnv):
                 sensors.sample()
                 if measure:
                     log.append(sim.lane_halting(lanes))
+                for listener in listeners:
+                    listener()
 
     def _observe(self):
         now = self._sim.time_s
