@@ -79,7 +79,15 @@ def test_gymnasiums_env_checker_passes(make_gym, gym_id, kwargs):
     env = make_gym(gym_id, duration_s=120, **kwargs)
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", message=".*Box observation space maximum value is infinity")
-        check_env(env.unwrapped)
+        check_env(env.unwrapped, skip_render_check=True)  # "human" needs a display: checked below
+
+
+def test_the_gymnasium_env_renders_frames(make_gym):
+    env = make_gym(DOUGLAS, duration_s=60, render_mode="rgb_array")
+    env.reset(seed=0)
+    frame = env.render()
+    assert frame.dtype == np.uint8 and frame.ndim == 3 and frame.shape[2] == 3
+    assert env.unwrapped.metadata["render_modes"] == signal_marl.SignalParallelEnv.metadata["render_modes"]
 
 
 @pytest.mark.parametrize("scenario_id", ["arterial-3-v0", "grid-3x3-v0"])
