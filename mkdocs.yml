@@ -23,6 +23,7 @@ nav:
   - Your own network: own-network.md
   - Baselines: baselines.md
   - Evaluation and figures: evaluation.md
+  - Seeing the traffic: seeing.md
   - Training: training.md
   - Results: results.md
   - Benchmarks: benchmarks.md
@@ -57,6 +58,7 @@ plugins:
 
 markdown_extensions:
   - admonition
+  - attr_list
   - tables
   - toc:
       permalink: true
