@@ -16,6 +16,7 @@ from signal_marl.errors import (
     UnknownScenarioError,
 )
 from signal_marl.evaluation import evaluate
+from signal_marl.faults import DetectorFault
 from signal_marl.registry import Scenario, pprint_registry, register, registered_ids, spec, unregister
 from signal_marl.rewards import PaperWeights, RewardInputs, register_reward
 from signal_marl.signals import Phase, SignalPlan, Timings
@@ -28,6 +29,7 @@ __all__ = [
     "Controller",
     "ControllerContext",
     "DemandError",
+    "DetectorFault",
     "DetectorLayout",
     "EnvConfig",
     "EnvStateError",

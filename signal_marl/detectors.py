@@ -34,6 +34,7 @@ import numpy as np
 
 from signal_marl.cache import write_by_content
 from signal_marl.errors import ConfigurationError
+from signal_marl.faults import DetectorFault, FaultLayer
 from signal_marl.network import SignalTopology
 from signal_marl.simulation import Simulation
 
@@ -331,6 +332,7 @@ class SensorBank:
         mode: str = "detector",
         presence: bool = True,
         cells: bool = False,
+        faults: Sequence[DetectorFault] = (),
     ) -> None:
         if mode not in SENSOR_MODES:
             raise ConfigurationError(f"sensors must be one of {SENSOR_MODES}, got {mode!r}")
@@ -368,6 +370,12 @@ class SensorBank:
         self._exits = [
             f"dis_{out}" for out in dict.fromkeys(o for p in self.placements for o in p.exit_lanes)
         ]
+        self._faults = FaultLayer(faults, self._detector_ids())
+        self._exit_credit = {}
+        """Per exit loop, the incoming lane its spurious passages are discharges of (the first it feeds)."""
+        for i, placement in enumerate(self.placements):
+            for out in placement.exit_lanes:
+                self._exit_credit.setdefault(f"dis_{out}", i)
         # a zone's count can be reconciled with its queue detector only where that detector covers it
         self._reconciles = [p.queue_m >= p.advance_m for p in self.placements]
         self._oracle_lanes = [_oracle_lanes(p) for p in self.placements]
@@ -380,9 +388,27 @@ class SensorBank:
                     self._zone_lanes.setdefault(lane, []).append((i, zone_start))
         self.reset(None)
 
-    def reset(self, sim: Simulation | None) -> None:
-        """Bind to a freshly started simulation and zero every counter."""
+    def _detector_ids(self) -> dict[str, dict[str, str]]:
+        """Per detector kind (:data:`~signal_marl.faults.DETECTORS`), each lane's detector id."""
+        ids = {
+            "advance": {self.lanes[i]: loop for loop, fed in self._advance_loops for i in fed},
+            "stopbar": {lane: f"sb_{lane}" for lane in self.lanes},
+            "queue": {lane: f"q_{lane}" for lane in self.lanes},
+            "exit": {out: f"dis_{out}" for p in self.placements for out in p.exit_lanes},
+        }
+        ids["presence"] = {lane: f"pres_{lane}" for lane in self.lanes} if self.presence else {}
+        return ids
+
+    def reset(self, sim: Simulation | None, fault_rng: np.random.Generator | None = None) -> None:
+        """Bind to a freshly started simulation and zero every counter; ``fault_rng`` draws the
+        episode's faults (none without it)."""
         self._sim = sim
+        self._faults.reset(fault_rng)
+        faulted = self._faults.faulted
+        self._faulted_presence = [(i, f"pres_{lane}") for i, lane in enumerate(self.lanes)
+                                  if f"pres_{lane}" in faulted]  # fmt: skip
+        self._presence_read = [0] * len(self.lanes)  # what each faulted presence detector reads now
+        self._spurious = 0  # spurious advance passages so far (each counted in under its own id)
         n = len(self.lanes)
         # Monotone per-lane totals since the start of the run, one list per quantity (plain lists:
         # they are updated every simulated second): travel-time sum, vehicles crossing the stop
@@ -415,8 +441,16 @@ class SensorBank:
         halting_now, speed_limit, group = self._halting, self._speed_limit, self._group
         on_loops, entering, ids_on = self._on_loops, _entering, e1.getLastStepVehicleIDs
         entries, in_zone, crossed_at = self._entries, self._in_zone, self._crossed_at
+        faults, faulted = self._faults, self._faults.faulted
         for loop_id, fed in self._advance_loops:
             vehicles = entering(on_loops, loop_id, ids_on(loop_id))
+            if loop_id in faulted:
+                vehicles, spurious, occupied = faults.loop(loop_id, vehicles, now)
+                vehicles += [f"spurious|{self._spurious + k}" for k in range(spurious)]
+                self._spurious += spurious
+                if occupied:  # a vehicle stands on it: no gap
+                    for i in fed:
+                        self._last_arrival_s[i] = now
             if not vehicles:
                 continue
             self._count_in(vehicles, fed, now)
@@ -430,6 +464,9 @@ class SensorBank:
                     self._count_in([vehicle], fed, now)
         for i, (sb_id, q_id) in enumerate(self._stop_bars):
             vehicles = entering(on_loops, sb_id, ids_on(sb_id))
+            if sb_id in faulted:
+                vehicles, spurious, _ = faults.loop(sb_id, vehicles, now)
+                crossed_total[i] += spurious  # as vehicles not counted in: no travel time
             if vehicles:
                 pending = entries[group[i]]
                 crossed_total[i] += len(vehicles)
@@ -442,15 +479,29 @@ class SensorBank:
                     for k in record[1]:
                         in_zone[k].pop(vehicle, None)
             halting = e2.getLastStepHaltingNumber(q_id)
+            on_zone = e2.getLastStepVehicleNumber(q_id)
+            speed = None
+            if q_id in faulted:
+                halting, on_zone, speed = faults.area(
+                    q_id, (halting, on_zone, e2.getLastStepMeanSpeed(q_id)), now
+                )
             halting_now[i] = halting
             halting_s[i] += halting
-            on_zone = e2.getLastStepVehicleNumber(q_id)
             if on_zone:
-                time_loss_s[i] += on_zone * max(0.0, 1.0 - e2.getLastStepMeanSpeed(q_id) / speed_limit[i])
+                speed = e2.getLastStepMeanSpeed(q_id) if speed is None else speed
+                time_loss_s[i] += on_zone * max(0.0, 1.0 - speed / speed_limit[i])
             elif in_zone[i] and self._reconciles[i]:
                 self._forget(i)
+        for i, pres_id in self._faulted_presence:
+            self._presence_read[i] = faults.area(
+                pres_id, (0, e2.getLastStepVehicleNumber(pres_id), -1.0), now
+            )[1]
         for dis_id in self._exits:
-            for vehicle in entering(on_loops, dis_id, ids_on(dis_id)):
+            vehicles = entering(on_loops, dis_id, ids_on(dis_id))
+            if dis_id in faulted:
+                vehicles, spurious, _ = faults.loop(dis_id, vehicles, now)
+                discharged[self._exit_credit[dis_id]] += spurious
+            for vehicle in vehicles:
                 lane = crossed_at.pop(vehicle, None)
                 if lane is not None:
                     discharged[lane] += 1
@@ -533,7 +584,12 @@ class SensorBank:
                 [self._vehicles_within(p, 0.0, p.presence_m) for p in self.placements[lanes]], dtype=float
             )
         count = self._sim.api.lanearea.getLastStepVehicleNumber
-        return np.array([count(f"pres_{lane}") for lane in self.lanes[lanes]], dtype=float)
+        read = np.array([count(f"pres_{lane}") for lane in self.lanes[lanes]], dtype=float)
+        first = lanes.start
+        for i, _ in self._faulted_presence:
+            if first <= i < lanes.stop:
+                read[i - first] = self._presence_read[i]
+        return read
 
     def _cells(self, lanes: slice) -> np.ndarray:
         if self.mode == "oracle":  # each vehicle in the zone its front is on

@@ -16,6 +16,7 @@ import numpy as np
 from signal_marl.demand import TRAIN, VolumeTable, check_demand, load_volumes
 from signal_marl.detectors import SENSOR_MODES, DetectorLayout
 from signal_marl.errors import ConfigurationError, closest_hint
+from signal_marl.faults import DetectorFault, check_faults
 from signal_marl.network import build_network, imported_folder, networks_root
 from signal_marl.observation import OBSERVATIONS, reads_presence
 from signal_marl.registry import Scenario
@@ -108,6 +109,11 @@ class EnvConfig:
     """Also read the true queue of every incoming lane each second (for evaluation, slower): infos then
     carry ``true_queue_veh``, the per-lane mean over the step just taken, and
     :attr:`SignalParallelEnv.queue_log` holds every second's."""
+    faults: tuple[DetectorFault, ...] = ()
+    """Detector faults (:class:`~signal_marl.DetectorFault`, a tuple or list), applied to the
+    detectors' readings before anything reads them (observations, rewards, infos); ground truth
+    (``true_queue_veh``, trip outputs) is untouched. Each fault's ``probability`` is drawn at every
+    reset from the seed. For ``sensors="detector"`` only."""
 
     def __post_init__(self) -> None:
         if self.demand is not None and not isinstance(self.demand, str):
@@ -139,6 +145,11 @@ class EnvConfig:
                     f"train_range_veh_h sets the range of the {TRAIN!r} demand's draws; demand "
                     f"{self.demand!r} draws none: leave it out, or use demand={TRAIN!r}"
                 )
+        object.__setattr__(self, "faults", check_faults(self.faults))
+        if self.faults and self.sensors == "oracle":
+            raise ConfigurationError(
+                "faults act on detectors, and sensors='oracle' reads ground truth: use sensors='detector'"
+            )
         for name in ("presence_detector", "due_agents_only", "measure"):
             if not isinstance(getattr(self, name), bool | np.bool_):
                 raise ConfigurationError(f"{name} must be True or False, got {getattr(self, name)!r}")

@@ -147,7 +147,9 @@ class SignalParallelEnv(ParallelEnv):
             check_plan_safety(controller, topo)
             self._controllers[plan.tls_id] = controller
         cells = reads_cells(config.observation)  # declared only where read: SUMO updates each one every step
-        self._sensors = SensorBank(self._topologies, layout, config.sensors, config.presence_detector, cells)
+        self._sensors = SensorBank(
+            self._topologies, layout, config.sensors, config.presence_detector, cells, config.faults
+        )
         self._detector_file = write_detector_file(
             derived, self._topologies, layout, config.presence_detector, cells
         )
@@ -336,7 +338,7 @@ class SignalParallelEnv(ParallelEnv):
             self.config.output_dir, self.config.max_insertion_delay_s, self.config.temporary_dir,
             begin_s=files.begin_s if files else 0, extra_args=files.sumo_args() if files else (),
         )  # fmt: skip
-        self._sensors.reset(self._sim)
+        self._sensors.reset(self._sim, self._rng.spawn(1)[0])  # a stream apart: faults never move traffic
         self._queue_log = []
         for controller in self._controllers.values():
             controller.reset(0)
