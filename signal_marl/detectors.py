@@ -24,6 +24,7 @@ comparison.
 
 from __future__ import annotations
 
+import itertools
 import math
 import numbers
 from collections.abc import Sequence
@@ -321,8 +322,11 @@ class SensorBank:
     them (an approach of several lanes, a turn bay) the pairing re-identifies the vehicle, as
     signature-matching loops, Bluetooth or plate readers do, and credits the lane of its stop bar. A
     vehicle counts as between the loops of the lane whose advance loop counted it, until it crosses
-    any stop bar of its approach; a zone whose queue detector (covering it whole) reads empty is
-    emptied, so a vehicle that left between the loops is not counted for ever.
+    any stop bar of its approach. Counts are reconciled with the queue detector where it covers the
+    zone whole, so a vehicle that vanished between the loops (parked, or missed by a loop) is not
+    counted for ever: a zone whose queue detector reads empty is emptied, and on a lane that no
+    vehicle can leave for another between the loops (alone in its pairing group) a count above the
+    vehicles the detector sees drops its oldest vehicles (the first in, most likely gone).
     """
 
     def __init__(
@@ -378,6 +382,8 @@ class SensorBank:
                 self._exit_credit.setdefault(f"dis_{out}", i)
         # a zone's count can be reconciled with its queue detector only where that detector covers it
         self._reconciles = [p.queue_m >= p.advance_m for p in self.placements]
+        # and kept no higher than the vehicles it sees where no vehicle can move to another zone
+        self._alone = [self._group.count(g) == 1 for g in self._group]
         self._oracle_lanes = [_oracle_lanes(p) for p in self.placements]
         self._zone_lanes: dict[str, list[tuple[int, float]]] = {}
         """Per lane of some zone between the loops: each incoming lane whose zone it is in, and where on
@@ -490,8 +496,9 @@ class SensorBank:
             if on_zone:
                 speed = e2.getLastStepMeanSpeed(q_id) if speed is None else speed
                 time_loss_s[i] += on_zone * max(0.0, 1.0 - speed / speed_limit[i])
-            elif in_zone[i] and self._reconciles[i]:
-                self._forget(i)
+            excess = len(in_zone[i]) - on_zone
+            if excess > 0 and self._reconciles[i] and (self._alone[i] or not on_zone):
+                self._forget(i, excess)
         for i, pres_id in self._faulted_presence:
             self._presence_read[i] = faults.area(
                 pres_id, (0, e2.getLastStepVehicleNumber(pres_id), -1.0), now
@@ -522,16 +529,17 @@ class SensorBank:
         """The incoming lanes whose zone between the loops holds ``position_m`` on ``lane``."""
         return [i for i, start in self._zone_lanes.get(lane, ()) if position_m >= start]
 
-    def _forget(self, i: int) -> None:
-        """Empty lane ``i``'s zone (its queue detector reads no vehicle on it)."""
-        pending = self._entries[self._group[i]]
-        for vehicle in self._in_zone[i]:
+    def _forget(self, i: int, excess: int) -> None:
+        """Take the ``excess`` oldest vehicles out of lane ``i``'s zone (its queue detector sees that
+        many fewer vehicles on it than its count)."""
+        pending, zone = self._entries[self._group[i]], self._in_zone[i]
+        for vehicle in list(itertools.islice(zone, excess)):
+            del zone[vehicle]
             record = pending.get(vehicle)
             if record is not None:
                 record[1].remove(i)
                 if not record[1]:
                     del pending[vehicle]
-        self._in_zone[i].clear()
 
     def _sample_oracle(self) -> None:
         api = self._sim.api
@@ -568,6 +576,11 @@ class SensorBank:
             self._halting[i] = halting
             totals[4][i] += halting
             totals[5][i] += lost
+
+    @property
+    def active_faults(self) -> tuple[DetectorFault, ...]:
+        """The faults drawn active for the episode since the last reset."""
+        return self._faults.drawn
 
     def current_queue(self, lanes: Sequence[str]) -> np.ndarray:
         """The queue on ``lanes`` (any signal's) at the last sampled second."""

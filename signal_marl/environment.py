@@ -21,6 +21,7 @@ from signal_marl.demand import DemandSchedule, resolve_demand, routes_xml
 from signal_marl.detectors import LaneReadings, SensorBank, write_detector_file
 from signal_marl.env_config import ACTIONS, NETWORKS, EnvConfig, scenario_network
 from signal_marl.errors import ActionError, ConfigurationError, EnvStateError, SimulationError
+from signal_marl.faults import DetectorFault
 from signal_marl.lane_demand import EdgeCounts, TripRouter, lane_volumes, route_counts
 from signal_marl.network import (
     lane_counts,
@@ -298,6 +299,11 @@ class SignalParallelEnv(ParallelEnv):
                 topology.lane_length_m[lane] / topology.lane_speed_m_s[lane] for lane in lanes
             )
         return result
+
+    @property
+    def active_faults(self) -> tuple[DetectorFault, ...]:
+        """The ``faults`` active in this episode (each drawn at ``reset`` with its ``probability``)."""
+        return self._sensors.active_faults
 
     @property
     def time_s(self) -> int:

@@ -210,17 +210,21 @@ class FaultLayer:
         self._rng = np.random.default_rng(0)
         self.faulted: frozenset[str] = frozenset()
         """The ids of the detectors with a fault active in this episode."""
+        self.drawn: tuple[DetectorFault, ...] = ()
+        """The faults active in this episode (each drawn with its ``probability``)."""
 
     def reset(self, rng: np.random.Generator | None) -> None:
         """Draw which faults are active in the new episode (none without ``rng``: no episode yet)."""
-        self._states = {}
+        self._states, drawn = {}, []
         if rng is not None:
             self._rng = rng
             for fault, ids in self._targets:
                 if fault.probability == 1 or rng.random() < fault.probability:
+                    drawn.append(fault)
                     for detector_id in ids:
                         self._states.setdefault(detector_id, []).append(_FaultState(fault))
         self.faulted = frozenset(self._states)
+        self.drawn = tuple(drawn)
 
     def loop(self, detector_id: str, passages: list[str], now: int) -> tuple[list[str], int, bool]:
         """A loop's second: the real passages it reports, its spurious passages, and whether it shows a
@@ -241,7 +245,7 @@ class FaultLayer:
                 passages, phantoms = [], 0
             while state.history and state.history[0][0] <= now:
                 _, late, late_phantoms = state.history.popleft()
-                passages, phantoms = [*passages, *late], phantoms + late_phantoms
+                passages, phantoms = [*late, *passages], phantoms + late_phantoms
             return passages, phantoms, occupied
         if not acting:
             return passages, phantoms, occupied

@@ -194,6 +194,17 @@ class Simulation:
         """Ground truth: vehicles slower than 0.1 m/s on each lane (SUMO's halting count)."""
         return [self.api.lane.getLastStepHaltingNumber(lane) for lane in lanes]
 
+    def lane_vehicles(self, lane: str) -> dict[str, float]:
+        """Ground truth: the vehicles on ``lane`` now, with their position along it (m)."""
+        return {
+            vid: self.api.vehicle.getLanePosition(vid) for vid in self.api.lane.getLastStepVehicleIDs(lane)
+        }
+
+    def remove_vehicles(self, vehicle_ids: Sequence[str]) -> None:
+        """Take vehicles out of the network (as vehicles vanish from a probe: parked, turned off)."""
+        for vid in vehicle_ids:
+            self.api.vehicle.remove(vid)
+
     def pending_vehicle_delays(self) -> dict[str, float]:
         """Vehicles still waiting to be inserted, with the time they have waited (s)."""
         vehicle = self.api.vehicle
