@@ -18,7 +18,8 @@ from pettingzoo import ParallelEnv
 from pettingzoo.utils.conversions import parallel_to_aec
 
 from signal_marl.demand import DemandSchedule, resolve_demand, routes_xml
-from signal_marl.detectors import LaneReadings, SensorBank, write_detector_file
+from signal_marl.detector_layout import write_detector_file
+from signal_marl.detectors import LaneReadings, SensorBank
 from signal_marl.env_config import ACTIONS, NETWORKS, EnvConfig, scenario_network
 from signal_marl.errors import ActionError, ConfigurationError, EnvStateError, SimulationError
 from signal_marl.faults import DetectorFault
