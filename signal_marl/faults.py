@@ -49,6 +49,7 @@ SUMO's seed: the same seed gives the same faults, and a fault never changes the 
 from __future__ import annotations
 
 import numbers
+import random
 from collections import deque
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -207,7 +208,7 @@ class FaultLayer:
                 )
             self._targets.append((fault, ids))
         self._states: dict[str, list[_FaultState]] = {}
-        self._rng = np.random.default_rng(0)
+        self._random = random.Random(0)  # the per-second draws: Python's generator is the cheaper per call
         self.faulted: frozenset[str] = frozenset()
         """The ids of the detectors with a fault active in this episode."""
         self.drawn: tuple[DetectorFault, ...] = ()
@@ -217,7 +218,7 @@ class FaultLayer:
         """Draw which faults are active in the new episode (none without ``rng``: no episode yet)."""
         self._states, drawn = {}, []
         if rng is not None:
-            self._rng = rng
+            self._random = random.Random(int(rng.integers(2**63)))
             for fault, ids in self._targets:
                 if fault.probability == 1 or rng.random() < fault.probability:
                     drawn.append(fault)
@@ -237,7 +238,7 @@ class FaultLayer:
     def _loop(
         self, state: _FaultState, passages: list[str], phantoms: int, occupied: bool, now: int
     ) -> tuple[list[str], int, bool]:
-        fault, rng = state.fault, self._rng
+        fault, draw = state.fault, self._random.random
         acting = fault.active_at(now)
         if fault.mode == "delay":
             if acting:
@@ -255,17 +256,23 @@ class FaultLayer:
         if mode == "stuck-on":
             return [], 0, True
         if mode == "chatter":
-            return passages, phantoms + int(rng.random() * SECONDS_PER_HOUR < fault.rate_veh_h), occupied
+            return passages, phantoms + (draw() * SECONDS_PER_HOUR < fault.rate_veh_h), occupied
         if mode == "count-noise":
-            k = fault.noise_veh
-            errors = rng.integers(-k, k + 1, size=len(passages) + phantoms)
-            real, spurious = errors[: len(passages)], errors[len(passages) :]
-            kept = [vehicle for vehicle, e in zip(passages, real, strict=True) if e >= 0]
-            extra = np.maximum(real, 0).sum() + np.maximum(spurious + 1, 0).sum()
-            return kept, int(extra), occupied
-        if rng.random() < fault.drop_probability:  # drop
+            kept, extra = [], 0
+            for vehicle in passages:  # counted 1 + e times
+                error = self._noise(fault.noise_veh)
+                if error >= 0:
+                    kept.append(vehicle)
+                    extra += error
+            extra += sum(max(0, 1 + self._noise(fault.noise_veh)) for _ in range(phantoms))
+            return kept, extra, occupied
+        if draw() < fault.drop_probability:  # drop
             return [], 0, occupied
         return passages, phantoms, occupied
+
+    def _noise(self, k: int) -> int:
+        """A whole number drawn uniformly from ``-k .. k``."""
+        return int(self._random.random() * (2 * k + 1)) - k
 
     def area(self, detector_id: str, reading: AreaReading, now: int) -> AreaReading:
         """A lane-area detector's reading of the second, as it reports it."""
@@ -274,7 +281,7 @@ class FaultLayer:
         return reading
 
     def _area(self, state: _FaultState, reading: AreaReading, now: int) -> AreaReading:
-        fault, rng = state.fault, self._rng
+        fault, draw = state.fault, self._random.random
         if fault.mode == "delay":
             history = state.history
             history.append(reading)
@@ -291,12 +298,12 @@ class FaultLayer:
         if mode == "stuck-on":
             return STUCK_ON
         if mode == "drop":
-            return state.last if rng.random() < fault.drop_probability else reading
+            return state.last if draw() < fault.drop_probability else reading
         halting, vehicles, speed = reading
         if mode == "chatter":
-            extra = int(rng.random() * SECONDS_PER_HOUR < fault.rate_veh_h)
+            extra = int(draw() * SECONDS_PER_HOUR < fault.rate_veh_h)
         else:  # count-noise
-            extra = int(rng.integers(-fault.noise_veh, fault.noise_veh + 1))
+            extra = self._noise(fault.noise_veh)
         counted = max(0, vehicles + extra)
         if counted == 0:
             return EMPTY

@@ -1,0 +1,70 @@
+"""What detector faults cost: one simulated hour of the reference scenario at the 1700 volumes under
+the same random actions, with no fault, with a few (one lane each) and with one of every mode on every
+lane, the runs interleaved so the machine's load hits them alike.
+
+Run: ``python benchmarks/fault_cost.py [--repeats 5]``. Target: a few faults cost under 5% of a step.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+
+import numpy as np
+
+import signal_marl
+from signal_marl import DetectorFault
+
+FEW = (
+    DetectorFault(detector="advance", lane="W2C_0", mode="stuck-off"),
+    DetectorFault(detector="stopbar", lane="E2C_0", mode="stuck-on"),
+    DetectorFault(detector="queue", lane="N2C_0", mode="count-noise", noise_veh=1),
+)
+EVERY_MODE_EVERY_LANE = (
+    DetectorFault(detector="advance", mode="chatter", rate_veh_h=300),
+    DetectorFault(detector="stopbar", mode="count-noise", noise_veh=1),
+    DetectorFault(detector="queue", mode="drop", drop_probability=0.1),
+    DetectorFault(detector="presence", mode="delay", delay_s=2),
+    DetectorFault(detector="exit", mode="count-noise", noise_veh=1),
+    DetectorFault(detector="queue", mode="stuck-on", start_s=1800, end_s=2400),
+)
+CASES = {"no faults": (), "3 faults": FEW, "6 faults on every lane": EVERY_MODE_EVERY_LANE}
+
+
+def episode_s(faults: tuple[DetectorFault, ...], seed: int) -> tuple[float, int]:
+    """Wall time of one episode (reset included) and its number of steps."""
+    env = signal_marl.parallel_env("douglas-70th-v0", demand="1700", faults=faults)
+    rng = np.random.default_rng(seed)
+    start = time.perf_counter()
+    env.reset(seed=seed)
+    steps = 0
+    while env.agents:
+        env.step({agent: int(rng.integers(2)) for agent in env.agents})
+        steps += 1
+    elapsed = time.perf_counter() - start
+    env.close()
+    return elapsed, steps
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=5)
+    args = parser.parse_args()
+    times: dict[str, list[float]] = {name: [] for name in CASES}
+    steps = {}
+    for repeat in range(args.repeats):
+        for name, faults in CASES.items():
+            elapsed, steps[name] = episode_s(faults, seed=repeat)
+            times[name].append(elapsed)
+    clean = statistics.median(times["no faults"])
+    for name, runs in times.items():
+        median = statistics.median(runs)
+        print(
+            f"{name:>24}: {median:.3f} s per simulated hour (median of {args.repeats}), "
+            f"{1e6 * median / steps[name]:.0f} us per step, x{median / clean:.3f}"
+        )
+
+
+if __name__ == "__main__":
+    main()
