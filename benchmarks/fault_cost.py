@@ -1,6 +1,7 @@
 """What detector faults cost: one simulated hour of the reference scenario at the 1700 volumes under
 the same random actions, with no fault, with a few (one lane each) and with one of every mode on every
-lane, the runs interleaved so the machine's load hits them alike.
+lane, the runs interleaved so the machine's load hits them alike; the process's CPU time, the least of
+the repeats (the run the least disturbed by other processes).
 
 Run: ``python benchmarks/fault_cost.py [--repeats 5]``. Target: a few faults cost under 5% of a step.
 """
@@ -8,7 +9,6 @@ Run: ``python benchmarks/fault_cost.py [--repeats 5]``. Target: a few faults cos
 from __future__ import annotations
 
 import argparse
-import statistics
 import time
 
 import numpy as np
@@ -32,37 +32,48 @@ EVERY_MODE_EVERY_LANE = (
 CASES = {"no faults": (), "3 faults": FEW, "6 faults on every lane": EVERY_MODE_EVERY_LANE}
 
 
-def episode_s(faults: tuple[DetectorFault, ...], seed: int) -> tuple[float, int]:
-    """Wall time of one episode (reset included) and its number of steps."""
+def episode_s(faults: tuple[DetectorFault, ...], seed: int) -> tuple[float, float, int]:
+    """CPU time of one episode (reset included), of its detector sampling alone, and its steps."""
     env = signal_marl.parallel_env("douglas-70th-v0", demand="1700", faults=faults)
+    sensors = env._sensors  # its sampling timed apart: where faults act
+    sample, sampling = sensors.sample, [0.0]
+
+    def timed_sample() -> None:
+        start = time.process_time()
+        sample()
+        sampling[0] += time.process_time() - start
+
+    sensors.sample = timed_sample
     rng = np.random.default_rng(seed)
-    start = time.perf_counter()
+    start = time.process_time()
     env.reset(seed=seed)
     steps = 0
     while env.agents:
         env.step({agent: int(rng.integers(2)) for agent in env.agents})
         steps += 1
-    elapsed = time.perf_counter() - start
+    elapsed = time.process_time() - start
     env.close()
-    return elapsed, steps
+    return elapsed, sampling[0], steps
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=5)
     args = parser.parse_args()
-    times: dict[str, list[float]] = {name: [] for name in CASES}
+    times: dict[str, list[tuple[float, float]]] = {name: [] for name in CASES}
     steps = {}
     for repeat in range(args.repeats):
         for name, faults in CASES.items():
-            elapsed, steps[name] = episode_s(faults, seed=repeat)
-            times[name].append(elapsed)
-    clean = statistics.median(times["no faults"])
+            elapsed, sampling, steps[name] = episode_s(faults, seed=repeat)
+            times[name].append((elapsed, sampling))
+    clean, clean_sampling = (min(runs) for runs in zip(*times["no faults"], strict=True))
     for name, runs in times.items():
-        median = statistics.median(runs)
+        least, sampling = (min(values) for values in zip(*runs, strict=True))
         print(
-            f"{name:>24}: {median:.3f} s per simulated hour (median of {args.repeats}), "
-            f"{1e6 * median / steps[name]:.0f} us per step, x{median / clean:.3f}"
+            f"{name:>24}: {least:.3f} s CPU per simulated hour, x{least / clean:.3f} "
+            f"({1e6 * least / steps[name]:.0f} us per step); detector sampling "
+            f"{1e6 * sampling / 3600:.1f} us per simulated second, "
+            f"+{1e6 * (sampling - clean_sampling) / 3600:.1f} us (least of {args.repeats})"
         )
 
 
