@@ -224,13 +224,17 @@ class WebsterController(FixedTimeController):
 
 
 def _presence(info: Mapping) -> np.ndarray:
-    """The stop-bar presence detector's vehicles per lane, which the actuated controllers read."""
+    """The stop-bar presence detector's vehicles per lane, which the actuated controllers read; a
+    detector the diagnostics flag (``presence_diagnostic``, with ``diagnostics``) places a recall: it
+    reads as a vehicle waiting, so its phases are called every cycle and extend to their max-out,
+    as a field controller's fail-safe on a failed detector does."""
     if "presence_veh" not in info:
         raise ConfigurationError(
             "the actuated controllers read the presence detector: the environment needs "
             "presence_detector=True"
         )
-    return info["presence_veh"]
+    failed = info.get("presence_diagnostic")
+    return info["presence_veh"] if failed is None else np.where(failed > 0, 1.0, info["presence_veh"])
 
 
 class ActuatedController(_OneSecondSteps):

@@ -27,6 +27,7 @@ from signal_marl.detector_layout import (
     advance_loops,
     lane_placements,
 )
+from signal_marl.diagnostics import DetectorDiagnostics, DiagnosticsMonitor
 from signal_marl.errors import ConfigurationError
 from signal_marl.faults import DetectorFault, FaultLayer
 from signal_marl.network import SignalTopology
@@ -36,6 +37,8 @@ __all__ = ["CELLS", "GAP_CAP_S", "HALTING_SPEED_M_S", "SENSOR_MODES", "DetectorL
            "SensorBank", "stuck_vehicles"]  # fmt: skip
 
 SENSOR_MODES = ("detector", "oracle")
+DIAGNOSED = ("advance", "stopbar", "queue", "presence")
+"""The detector kinds diagnostics watch, in the order of their detector numbers."""
 GAP_CAP_S = 60.0
 """``LaneReadings.since_arrival_s`` stops growing here (and starts here: no vehicle yet)."""
 
@@ -162,6 +165,7 @@ class SensorBank:
         presence: bool = True,
         cells: bool = False,
         faults: Sequence[DetectorFault] = (),
+        diagnostics: DetectorDiagnostics | None = None,
     ) -> None:
         if mode not in SENSOR_MODES:
             raise ConfigurationError(f"sensors must be one of {SENSOR_MODES}, got {mode!r}")
@@ -200,6 +204,11 @@ class SensorBank:
             f"dis_{out}" for out in dict.fromkeys(o for p in self.placements for o in p.exit_lanes)
         ]
         self._faults = FaultLayer(faults, self._detector_ids())
+        self.diagnosed = DIAGNOSED if presence else tuple(k for k in DIAGNOSED if k != "presence")
+        """The detector kinds whose diagnostics :meth:`diagnostics` reports."""
+        self._diagnostics = (
+            None if diagnostics is None else DiagnosticsMonitor(diagnostics, 4 * len(self.lanes))
+        )
         self._exit_credit = {}
         """Per exit loop, the incoming lane its spurious passages are discharges of (the first it feeds)."""
         for i, placement in enumerate(self.placements):
@@ -236,9 +245,12 @@ class SensorBank:
         self._sim = sim
         self._faults.reset(fault_rng)
         faulted = self._faults.faulted
-        self._faulted_presence = [(i, f"pres_{lane}") for i, lane in enumerate(self.lanes)
-                                  if f"pres_{lane}" in faulted]  # fmt: skip
-        self._presence_read = [0] * len(self.lanes)  # what each faulted presence detector reads now
+        diagnosed = self.presence and self._diagnostics is not None
+        self._presence_each_second = [(i, f"pres_{lane}") for i, lane in enumerate(self.lanes)
+                                      if diagnosed or f"pres_{lane}" in faulted]  # fmt: skip
+        self._presence_read = [0] * len(self.lanes)  # what those presence detectors read now
+        if self._diagnostics is not None:
+            self._diagnostics.reset()
         self._spurious = 0  # spurious advance passages so far (each counted in under its own id)
         n = len(self.lanes)
         # Monotone per-lane totals since the start of the run, one list per quantity (plain lists:
@@ -273,15 +285,20 @@ class SensorBank:
         on_loops, entering, ids_on = self._on_loops, _entering, e1.getLastStepVehicleIDs
         entries, in_zone, crossed_at = self._entries, self._in_zone, self._crossed_at
         faults, faulted = self._faults, self._faults.faulted
+        diagnose, n = self._diagnostics, len(self.lanes)
         for loop_id, fed in self._advance_loops:
-            vehicles = entering(on_loops, loop_id, ids_on(loop_id))
+            now_on = ids_on(loop_id)
+            vehicles, shown = entering(on_loops, loop_id, now_on), None
             if loop_id in faulted:
-                vehicles, spurious, occupied = faults.loop(loop_id, vehicles, now)
+                vehicles, spurious, shown = faults.loop(loop_id, vehicles, now)
                 vehicles += [f"spurious|{self._spurious + k}" for k in range(spurious)]
                 self._spurious += spurious
-                if occupied:  # a vehicle stands on it: no gap
+                if shown:  # a vehicle stands on it: no gap
                     for i in fed:
                         self._last_arrival_s[i] = now
+            if diagnose is not None:
+                for i in fed:
+                    diagnose.loop(i, bool(now_on) if shown is None else shown, len(vehicles), now)
             if not vehicles:
                 continue
             self._count_in(vehicles, fed, now)
@@ -294,10 +311,13 @@ class SensorBank:
                 if fed:  # inserted between the loops, where the network's edge cuts the approach
                     self._count_in([vehicle], fed, now)
         for i, (sb_id, q_id) in enumerate(self._stop_bars):
-            vehicles = entering(on_loops, sb_id, ids_on(sb_id))
+            now_on = ids_on(sb_id)
+            vehicles, spurious, shown = entering(on_loops, sb_id, now_on), 0, None
             if sb_id in faulted:
-                vehicles, spurious, _ = faults.loop(sb_id, vehicles, now)
+                vehicles, spurious, shown = faults.loop(sb_id, vehicles, now)
                 crossed_total[i] += spurious  # as vehicles not counted in: no travel time
+            if diagnose is not None:
+                diagnose.loop(n + i, bool(now_on) if shown is None else shown, len(vehicles) + spurious, now)
             if vehicles:
                 pending = entries[group[i]]
                 crossed_total[i] += len(vehicles)
@@ -324,10 +344,15 @@ class SensorBank:
             excess = len(in_zone[i]) - on_zone
             if excess > 0 and self._reconciles[i] and (self._alone[i] or not on_zone):
                 self._forget(i, excess)
-        for i, pres_id in self._faulted_presence:
-            self._presence_read[i] = faults.area(
-                pres_id, (0, e2.getLastStepVehicleNumber(pres_id), -1.0), now
-            )[1]
+            if diagnose is not None:
+                diagnose.area(2 * n + i, on_zone, now)
+        for i, pres_id in self._presence_each_second:
+            vehicles = e2.getLastStepVehicleNumber(pres_id)
+            if pres_id in faulted:
+                vehicles = faults.area(pres_id, (0, vehicles, -1.0), now)[1]
+            self._presence_read[i] = vehicles
+            if diagnose is not None:
+                diagnose.area(3 * n + i, vehicles, now)
         for dis_id in self._exits:
             vehicles = entering(on_loops, dis_id, ids_on(dis_id))
             if dis_id in faulted:
@@ -407,6 +432,22 @@ class SensorBank:
         """The faults drawn active for the episode since the last reset."""
         return self._faults.drawn
 
+    def diagnostics(self, tls_id: str, time_s: int) -> dict[str, np.ndarray]:
+        """With diagnostics: per diagnosed detector kind, ``<kind>_diagnostic``, the flags of each of
+        ``tls_id``'s lanes' detector at ``time_s`` (:mod:`signal_marl.diagnostics`)."""
+        if self._diagnostics is None:
+            return {}
+        flags, lanes, n = (
+            self._diagnostics.flags,
+            range(len(self.lanes))[self.slices[tls_id]],
+            len(self.lanes),
+        )
+        return {
+            f"{kind}_diagnostic": np.array([flags(k * n + i, time_s) for i in lanes], dtype=np.float32)
+            for k, kind in enumerate(DIAGNOSED)
+            if kind in self.diagnosed
+        }
+
     def current_queue(self, lanes: Sequence[str]) -> np.ndarray:
         """The queue on ``lanes`` (any signal's) at the last sampled second."""
         return np.array([self._halting[self._index[lane]] for lane in lanes], dtype=float)
@@ -424,7 +465,7 @@ class SensorBank:
         count = self._sim.api.lanearea.getLastStepVehicleNumber
         read = np.array([count(f"pres_{lane}") for lane in self.lanes[lanes]], dtype=float)
         first = lanes.start
-        for i, _ in self._faulted_presence:
+        for i, _ in self._presence_each_second:
             if first <= i < lanes.stop:
                 read[i - first] = self._presence_read[i]
         return read

@@ -15,6 +15,7 @@ import numpy as np
 
 from signal_marl.demand import TRAIN, VolumeTable, check_demand, load_volumes
 from signal_marl.detectors import SENSOR_MODES, DetectorLayout
+from signal_marl.diagnostics import DetectorDiagnostics
 from signal_marl.errors import ConfigurationError, closest_hint
 from signal_marl.faults import DetectorFault, check_faults
 from signal_marl.network import build_network, imported_folder, networks_root
@@ -114,6 +115,12 @@ class EnvConfig:
     detectors' readings before anything reads them (observations, rewards, infos); ground truth
     (``true_queue_veh``, trip outputs) is untouched. Each fault's ``probability`` is drawn at every
     reset from the seed. For ``sensors="detector"`` only."""
+    diagnostics: DetectorDiagnostics | None = None
+    """Run detector diagnostics (max presence, no activity, erratic counts) with these thresholds:
+    infos then carry, per lane, ``advance_diagnostic``, ``stopbar_diagnostic``, ``queue_diagnostic``
+    and ``presence_diagnostic`` (with the presence detector), each detector's flags now
+    (:mod:`signal_marl.diagnostics`; 0: healthy); the ``actuated`` baseline places a recall on the
+    lanes whose presence detector is flagged. ``None``: no diagnostics. For ``sensors="detector"``."""
 
     def __post_init__(self) -> None:
         if self.demand is not None and not isinstance(self.demand, str):
@@ -146,10 +153,12 @@ class EnvConfig:
                     f"{self.demand!r} draws none: leave it out, or use demand={TRAIN!r}"
                 )
         object.__setattr__(self, "faults", check_faults(self.faults))
-        if self.faults and self.sensors == "oracle":
-            raise ConfigurationError(
-                "faults act on detectors, and sensors='oracle' reads ground truth: use sensors='detector'"
-            )
+        for name in ("faults", "diagnostics"):
+            if getattr(self, name) and self.sensors == "oracle":
+                raise ConfigurationError(
+                    f"{name} act on detectors, and sensors='oracle' reads ground truth: use "
+                    "sensors='detector'"
+                )
         for name in ("presence_detector", "due_agents_only", "measure"):
             if not isinstance(getattr(self, name), bool | np.bool_):
                 raise ConfigurationError(f"{name} must be True or False, got {getattr(self, name)!r}")
@@ -174,7 +183,11 @@ class EnvConfig:
             raise ConfigurationError(f"action must be one of {ACTIONS}, got {self.action!r}")
         if not isinstance(self.weights, PaperWeights):
             raise ConfigurationError(f"weights must be a PaperWeights, got {self.weights!r}")
-        for name, kind in (("timings", Timings), ("layout", DetectorLayout)):
+        for name, kind in (
+            ("timings", Timings),
+            ("layout", DetectorLayout),
+            ("diagnostics", DetectorDiagnostics),
+        ):
             value = getattr(self, name)
             if value is not None and not isinstance(value, kind):
                 raise ConfigurationError(f"{name} must be a {kind.__name__}, got {value!r}")

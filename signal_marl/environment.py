@@ -150,8 +150,9 @@ class SignalParallelEnv(ParallelEnv):
             self._controllers[plan.tls_id] = controller
         cells = reads_cells(config.observation)  # declared only where read: SUMO updates each one every step
         self._sensors = SensorBank(
-            self._topologies, layout, config.sensors, config.presence_detector, cells, config.faults
-        )
+            self._topologies, layout, config.sensors, config.presence_detector, cells, config.faults,
+            config.diagnostics,
+        )  # fmt: skip
         self._detector_file = write_detector_file(
             derived, self._topologies, layout, config.presence_detector, cells
         )
@@ -537,7 +538,7 @@ class SignalParallelEnv(ParallelEnv):
                     "elapsed_green_s": float(controller.elapsed_green_s(now)),
                     "counter": float(controller.counter), **dict.fromkeys(TERM_KEYS, 0.0),
                     "in_zone_veh": self._sensors.current_in_zone(agent).astype(np.float32),
-                    **self._truth(agent)}  # fmt: skip
+                    **self._sensors.diagnostics(agent, now), **self._truth(agent)}  # fmt: skip
             reward = 0.0
             readings = taken.get(agent)
             if readings is None:

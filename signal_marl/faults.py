@@ -227,17 +227,17 @@ class FaultLayer:
         self.faulted = frozenset(self._states)
         self.drawn = tuple(drawn)
 
-    def loop(self, detector_id: str, passages: list[str], now: int) -> tuple[list[str], int, bool]:
+    def loop(self, detector_id: str, passages: list[str], now: int) -> tuple[list[str], int, bool | None]:
         """A loop's second: the real passages it reports, its spurious passages, and whether it shows a
-        vehicle standing on it (stuck on)."""
-        phantoms, occupied = 0, False
+        vehicle on it (``True`` stuck on, ``False`` stuck off, ``None`` as sensed)."""
+        phantoms, occupied = 0, None
         for state in self._states[detector_id]:
             passages, phantoms, occupied = self._loop(state, passages, phantoms, occupied, now)
         return passages, phantoms, occupied
 
     def _loop(
-        self, state: _FaultState, passages: list[str], phantoms: int, occupied: bool, now: int
-    ) -> tuple[list[str], int, bool]:
+        self, state: _FaultState, passages: list[str], phantoms: int, occupied: bool | None, now: int
+    ) -> tuple[list[str], int, bool | None]:
         fault, draw = state.fault, self._random.random
         acting = fault.active_at(now)
         if fault.mode == "delay":

@@ -8,6 +8,14 @@ import pytest
 
 import signal_marl
 from signal_marl import ConfigurationError, DetectorFault
+from signal_marl.controllers import ActuatedController, ControllerContext
+from signal_marl.diagnostics import (
+    ERRATIC,
+    MAX_PRESENCE,
+    NO_ACTIVITY,
+    DetectorDiagnostics,
+    DiagnosticsMonitor,
+)
 from signal_marl.faults import EMPTY, STUCK_ON, FaultLayer
 from signal_marl.simulation import lane_length
 
@@ -56,13 +64,13 @@ def test_stuck_loops_read_no_passage_and_stuck_on_shows_a_vehicle():
 
 def test_chatter_at_3600_per_hour_adds_one_passage_and_one_stopped_vehicle_a_second():
     faults = layer(DetectorFault(detector="advance", mode="chatter", rate_veh_h=3600))
-    assert [faults.loop("L", ["a"] * (t % 2), t) for t in range(3)] == [([], 1, False), (["a"], 1, False),
-                                                                          ([], 1, False)]  # fmt: skip
+    assert [faults.loop("L", ["a"] * (t % 2), t) for t in range(3)] == [([], 1, None), (["a"], 1, None),
+                                                                          ([], 1, None)]  # fmt: skip
     area = layer(DetectorFault(detector="queue", mode="chatter", rate_veh_h=3600))
     assert area.area("A", (1, 3, 8.0), 0) == (2, 4, 6.0)  # the spurious vehicle stands: mean 3 * 8 / 4
     assert area.area("A", EMPTY, 1) == (1, 1, 0.0)
     silent = layer(DetectorFault(detector="advance", mode="chatter", rate_veh_h=0))
-    assert all(silent.loop("L", [], t) == ([], 0, False) for t in range(100))
+    assert all(silent.loop("L", [], t) == ([], 0, None) for t in range(100))
 
 
 def test_count_noise_is_whole_vehicles_never_negative_and_at_most_k_off():
@@ -361,3 +369,94 @@ def test_a_stuck_off_stop_bar_loop_leaves_the_count_bounded_by_the_queue_detecto
             zip(clean, faulty, strict=True)]  # fmt: skip
     assert 0 <= min(over) and max(over) <= 1
     assert max(info["in_zone_veh"][W] for _, info in clean) >= 5
+
+
+# -- diagnostics ------------------------------------------------------------------------------------
+
+
+def test_a_detector_held_on_is_flagged_max_presence_once_it_has_been_on_that_long():
+    monitor = DiagnosticsMonitor(DetectorDiagnostics(max_presence_s=5, no_activity_s=100), 1)
+    flags = []
+    for t in range(1, 12):
+        monitor.loop(0, occupied=t not in (3,), passages=0, now=t)
+        flags.append(monitor.flags(0, t))
+    assert flags == [0] * 8 + [MAX_PRESENCE] * 3  # on again from t = 4 after a break: flagged from t = 9
+
+
+def test_a_detector_that_counts_nobody_is_flagged_no_activity_from_the_start_or_its_last_count():
+    monitor = DiagnosticsMonitor(DetectorDiagnostics(no_activity_s=10), 1)
+    flags = {}
+    for t in range(1, 30):
+        monitor.loop(0, occupied=False, passages=int(t == 12), now=t)
+        flags[t] = monitor.flags(0, t)
+    assert [t for t, f in flags.items() if f == NO_ACTIVITY] == [10, 11, *range(22, 30)]
+
+
+def test_a_detector_counting_too_many_a_minute_is_flagged_erratic_until_they_age_out():
+    monitor = DiagnosticsMonitor(DetectorDiagnostics(erratic_per_min=10), 1)
+    flags = {}
+    for t in range(1, 80):
+        monitor.loop(0, occupied=False, passages=int(t <= 11), now=t)  # 11 passages, one a second
+        flags[t] = monitor.flags(0, t)
+    assert [t for t, f in flags.items() if f & ERRATIC] == list(range(11, 61))  # t = 61: the first aged out
+
+
+def test_a_lane_area_detector_counts_the_rises_of_its_vehicle_count():
+    monitor = DiagnosticsMonitor(DetectorDiagnostics(erratic_per_min=3, no_activity_s=4), 1)
+    for t, vehicles in enumerate([1, 1, 3, 2, 3, 3], start=1):
+        monitor.area(0, vehicles, t)
+    assert monitor.flags(0, 6) == ERRATIC  # rises of 1, 2 and 1: 4 in the minute; the last at t = 5
+    assert monitor.flags(0, 9) == ERRATIC | NO_ACTIVITY
+
+
+@pytest.mark.parametrize("name", ["max_presence_s", "no_activity_s", "erratic_per_min"])
+def test_bad_diagnostics_thresholds_are_refused(name):
+    with pytest.raises(ConfigurationError, match=f"{name} must be a positive number, got 0"):
+        DetectorDiagnostics(**{name: 0})
+    with pytest.raises(ConfigurationError, match="diagnostics act on detectors"):
+        signal_marl.parallel_env("douglas-70th-v0", sensors="oracle", diagnostics=DetectorDiagnostics())
+
+
+def test_the_diagnostics_flag_the_failed_detectors_in_the_infos(make_env):
+    faults = (
+        DetectorFault(detector="advance", lane="W2C_0", mode="stuck-off"),
+        DetectorFault(detector="stopbar", lane="E2C_0", mode="chatter", rate_veh_h=3600),
+        DetectorFault(detector="presence", lane="N2C_0", mode="stuck-on"),
+    )
+    thresholds = DetectorDiagnostics(max_presence_s=60, no_activity_s=60, erratic_per_min=45)
+    record = readings(make_env, faults, 60, change_every=6, diagnostics=thresholds)
+    keys = ("advance_diagnostic", "stopbar_diagnostic", "queue_diagnostic", "presence_diagnostic")
+    assert all(set(keys) <= set(info) for _, info in record)
+    E, N = LANES.index("E2C_0"), LANES.index("N2C_0")
+    for _, info in record:
+        t = info["time_s"]
+        assert info["advance_diagnostic"][W] == (NO_ACTIVITY if t >= 60 else 0)
+        assert int(info["stopbar_diagnostic"][E]) & ERRATIC == (ERRATIC if t >= 46 else 0)
+        assert int(info["presence_diagnostic"][N]) & MAX_PRESENCE == (MAX_PRESENCE if t >= 61 else 0)
+    _, last = record[-1]
+    assert last["time_s"] > 200 and not np.delete(last["advance_diagnostic"], W).any()
+    # a queue detector over a busy approach is never empty for a minute: max presence, rightly
+    assert not (last["queue_diagnostic"].astype(int) & (NO_ACTIVITY | ERRATIC)).any()
+
+
+def test_actuated_places_a_recall_on_the_lanes_of_a_flagged_presence_detector():
+    context = ControllerContext(
+        agents=("C",), timings=signal_marl.Timings(), phase_lanes={"C": ((0, 2), (1, 3))},
+        lane_volumes_veh_h={"C": np.zeros((1, N))}, downstream={"C": (None,) * N},
+    )  # fmt: skip
+
+    def first_change(diagnostic: tuple[int, ...] | None) -> float | None:
+        controller = ActuatedController()
+        controller.reset(context)
+        for elapsed in range(10, 120):
+            info = {"elapsed_green_s": float(elapsed), "presence_veh": np.zeros(N), "phase": 0.0, "due": 1.0,
+                    "time_s": float(elapsed), "in_zone_veh": np.zeros(N, dtype=np.float32)}  # fmt: skip
+            if diagnostic is not None:
+                info["presence_diagnostic"] = np.array(diagnostic, dtype=np.float32)
+            if controller.act({"C": np.zeros(11)}, {"C": info})["C"] != 0:
+                return elapsed
+        return None
+
+    assert first_change(None) is None  # no vehicle anywhere: it rests in green
+    assert first_change((0, NO_ACTIVITY, 0, 0)) == 10  # a failed detector of phase 1 calls it
+    assert first_change((NO_ACTIVITY, NO_ACTIVITY, 0, 0)) == 60  # and one of the green's holds it to max-out
