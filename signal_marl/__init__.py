@@ -4,6 +4,7 @@ from signal_marl import scenarios as _scenarios  # noqa: F401  (registers the bu
 from signal_marl.controllers import Controller, ControllerContext, make_controller
 from signal_marl.demand import Route
 from signal_marl.detectors import DetectorLayout
+from signal_marl.diagnostics import DetectorDiagnostics
 from signal_marl.environment import EnvConfig, SignalParallelEnv, env, parallel_env
 from signal_marl.errors import (
     ActionError,
@@ -29,6 +30,7 @@ __all__ = [
     "Controller",
     "ControllerContext",
     "DemandError",
+    "DetectorDiagnostics",
     "DetectorFault",
     "DetectorLayout",
     "EnvConfig",

@@ -103,8 +103,14 @@ class SignalParallelEnv(ParallelEnv):
     **Infos** (numeric, keys fixed from ``reset`` on): ``time_s``, ``due``, ``phase``,
     ``elapsed_green_s``, ``counter``, ``action_mask`` (int8), the paper's terms ``queue_veh``,
     ``delay_ratio``, ``discharged_veh``, ``stuck_veh``, ``penalty``; per lane ``in_zone_veh`` (now),
-    ``presence_veh`` (at the last decision; not with ``presence_detector=False``) and, with
-    ``measure=True``, ``true_queue_veh``.
+    ``presence_veh`` (at the last decision; not with ``presence_detector=False``), with
+    ``measure=True`` ``true_queue_veh`` and, with ``diagnostics``, each detector's flags
+    (``advance_diagnostic``, ``stopbar_diagnostic``, ``queue_diagnostic``, ``presence_diagnostic``).
+
+    **Detector faults.** ``faults=(DetectorFault(...), ...)`` makes detectors fail (stuck off or on,
+    chatter, count noise, dropped or delayed readings; :mod:`signal_marl.faults`) between SUMO and
+    every reading above; ground truth (``true_queue_veh``, :meth:`pending_vehicles`, SUMO's trip
+    outputs) is untouched, and the same seed draws the same faults.
 
     **Start and end.** ``reset`` starts SUMO, shows phase 0 and serves its minimum green: the first
     observation is at t = 10 s, every agent due. The episode lasts the demand's duration (an hour per

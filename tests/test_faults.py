@@ -460,3 +460,35 @@ def test_actuated_places_a_recall_on_the_lanes_of_a_flagged_presence_detector():
     assert first_change(None) is None  # no vehicle anywhere: it rests in green
     assert first_change((0, NO_ACTIVITY, 0, 0)) == 10  # a failed detector of phase 1 calls it
     assert first_change((NO_ACTIVITY, NO_ACTIVITY, 0, 0)) == 60  # and one of the green's holds it to max-out
+
+
+def actuated_queue_on(make_env, lane: str, **overrides) -> float:
+    """The mean true queue on ``lane`` over 15 minutes at 17:00 under ``actuated``."""
+    controller = ActuatedController()
+    env = make_env(demand="1700", duration_s=900, measure=True, action="phase",
+                   timings=signal_marl.Timings().for_agent(controller.decision_s, controller.max_out),
+                   **overrides)  # fmt: skip
+    observations, infos = env.reset(seed=0)
+    controller.reset(ControllerContext(
+        agents=("C",), timings=env.timings, phase_lanes=env.phase_lanes,
+        lane_volumes_veh_h=env.lane_volumes_veh_h(), downstream=env.downstream_lanes,
+        phase_cycle=env.phase_cycle,
+    ))  # fmt: skip
+    while env.agents:
+        observations, _, _, _, infos = env.step(controller.act(observations, infos))
+    queue = float(env.queue_log["C"][:, LANES.index(lane)].mean())
+    env.close()
+    return queue
+
+
+def test_actuated_serves_a_phase_whose_presence_detectors_died_once_the_diagnostics_flag_them(make_env):
+    dead = tuple(
+        DetectorFault(detector="presence", lane=lane, mode="stuck-off") for lane in ("N2C_0", "S2C_0")
+    )
+    clean = actuated_queue_on(make_env, "N2C_0")
+    never_called = actuated_queue_on(make_env, "N2C_0", faults=dead)
+    recalled = actuated_queue_on(
+        make_env, "N2C_0", faults=dead, diagnostics=DetectorDiagnostics(no_activity_s=60)
+    )
+    assert never_called > 5 * max(clean, 1.0)  # nobody calls the north-south phase
+    assert recalled < 2 * max(clean, 1.0)
