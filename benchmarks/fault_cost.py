@@ -1,7 +1,8 @@
 """What detector faults cost: one simulated hour of the reference scenario at the 1700 volumes under
-the same random actions, with no fault, with a few (one lane each) and with one of every mode on every
-lane, the runs interleaved so the machine's load hits them alike; the process's CPU time, the least of
-the repeats (the run the least disturbed by other processes).
+the same random actions, with no fault, with a few (one lane each), with one of every mode on every
+lane and with the diagnostics, the runs interleaved so the machine's load hits them alike; the
+process's CPU time, the least of the repeats (the run the least disturbed by other processes), and
+the detector sampling's alone (where faults and diagnostics act).
 
 Run: ``python benchmarks/fault_cost.py [--repeats 5]``. Target: a few faults cost under 5% of a step.
 """
@@ -14,7 +15,7 @@ import time
 import numpy as np
 
 import signal_marl
-from signal_marl import DetectorFault
+from signal_marl import DetectorDiagnostics, DetectorFault
 
 FEW = (
     DetectorFault(detector="advance", lane="W2C_0", mode="stuck-off"),
@@ -29,12 +30,19 @@ EVERY_MODE_EVERY_LANE = (
     DetectorFault(detector="exit", mode="count-noise", noise_veh=1),
     DetectorFault(detector="queue", mode="stuck-on", start_s=1800, end_s=2400),
 )
-CASES = {"no faults": (), "3 faults": FEW, "6 faults on every lane": EVERY_MODE_EVERY_LANE}
+CASES = {
+    "no faults": {},
+    "3 faults": {"faults": FEW},
+    "6 faults on every lane": {"faults": EVERY_MODE_EVERY_LANE},
+    "diagnostics": {"diagnostics": DetectorDiagnostics()},
+    "3 faults, diagnostics": {"faults": FEW, "diagnostics": DetectorDiagnostics()},
+}
+"""The overrides of each case."""
 
 
-def episode_s(faults: tuple[DetectorFault, ...], seed: int) -> tuple[float, float, int]:
+def episode_s(overrides: dict, seed: int) -> tuple[float, float, int]:
     """CPU time of one episode (reset included), of its detector sampling alone, and its steps."""
-    env = signal_marl.parallel_env("douglas-70th-v0", demand="1700", faults=faults)
+    env = signal_marl.parallel_env("douglas-70th-v0", demand="1700", **overrides)
     sensors = env._sensors  # its sampling timed apart: where faults act
     sample, sampling = sensors.sample, [0.0]
 
@@ -63,8 +71,8 @@ def main() -> None:
     times: dict[str, list[tuple[float, float]]] = {name: [] for name in CASES}
     steps = {}
     for repeat in range(args.repeats):
-        for name, faults in CASES.items():
-            elapsed, sampling, steps[name] = episode_s(faults, seed=repeat)
+        for name, overrides in CASES.items():
+            elapsed, sampling, steps[name] = episode_s(overrides, seed=repeat)
             times[name].append((elapsed, sampling))
     clean, clean_sampling = (min(runs) for runs in zip(*times["no faults"], strict=True))
     for name, runs in times.items():
