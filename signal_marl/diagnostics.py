@@ -26,9 +26,13 @@ import numpy as np
 from signal_marl.errors import ConfigurationError
 
 MAX_PRESENCE = 1
+"""The flag of a detector showing a vehicle for too long."""
 NO_ACTIVITY = 2
+"""The flag of a detector counting nobody for too long."""
 ERRATIC = 4
+"""The flag of a detector counting too many vehicles a minute."""
 ERRATIC_WINDOW_S = 60
+"""The window over which erratic counts are counted."""
 
 
 @dataclass(frozen=True)

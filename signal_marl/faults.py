@@ -70,7 +70,9 @@ AreaReading = tuple[int, int, float]
 """A lane-area detector's reading of one second: halting vehicles, vehicles, mean speed (m/s; -1 when
 empty, as SUMO gives it)."""
 EMPTY: AreaReading = (0, 0, -1.0)
+"""What a lane-area detector with no vehicle on it reads."""
 STUCK_ON: AreaReading = (1, 1, 0.0)
+"""What a lane-area detector stuck on reads: one stopped vehicle."""
 SECONDS_PER_HOUR = 3600
 
 
