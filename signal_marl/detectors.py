@@ -152,9 +152,10 @@ class SensorBank:
     vehicle counts as between the loops of the lane whose advance loop counted it, until it crosses
     any stop bar of its approach. Counts are reconciled with the queue detector where it covers the
     zone whole, so a vehicle that vanished between the loops (parked, or missed by a loop) is not
-    counted for ever: a zone whose queue detector reads empty is emptied, and on a lane that no
-    vehicle can leave for another between the loops (alone in its pairing group) a count above the
-    vehicles the detector sees drops its oldest vehicles (the first in, most likely gone).
+    counted for ever: a zone whose queue detector reads empty is emptied, and a count above the
+    vehicles the queue detectors see drops its oldest vehicles (the first in, most likely gone): a
+    lane's count, on a lane that no vehicle can leave for another between the loops (alone in its
+    pairing group), else the pairing group's count against the sum of its lanes' queue detectors.
     """
 
     def __init__(
@@ -218,6 +219,15 @@ class SensorBank:
         self._reconciles = [p.queue_m >= p.advance_m for p in self.placements]
         # and kept no higher than the vehicles it sees where no vehicle can move to another zone
         self._alone = [self._group.count(g) == 1 for g in self._group]
+        members: dict[int, list[int]] = {}
+        for i, g in enumerate(self._group):
+            members.setdefault(g, []).append(i)
+        self._shared_groups = [
+            (g, lanes)
+            for g, lanes in members.items()
+            if len(lanes) > 1 and all(self._reconciles[i] for i in lanes)
+        ]
+        """The pairing groups of several lanes whose counts are reconciled with their queue detectors."""
         self._oracle_lanes = [_oracle_lanes(p) for p in self.placements]
         self._zone_lanes: dict[str, list[tuple[int, float]]] = {}
         """Per lane of some zone between the loops: each incoming lane whose zone it is in, and where on
@@ -258,6 +268,7 @@ class SensorBank:
         # bar, discharged, arrivals, halting vehicle-seconds, lost vehicle-seconds.
         self._totals = [[0.0] * n for _ in range(6)]
         self._halting = [0] * n
+        self._on_zone = [0] * n  # the vehicles on each queue detector at the last sampled second
         self._snapshots = {tls: np.zeros((6, n)) for tls in self.slices}
         self._previous_queue = np.zeros(n)
         self._last_decision_s = dict.fromkeys(self.slices, 0)
@@ -285,7 +296,7 @@ class SensorBank:
         on_loops, entering, ids_on = self._on_loops, _entering, e1.getLastStepVehicleIDs
         entries, in_zone, crossed_at = self._entries, self._in_zone, self._crossed_at
         faults, faulted = self._faults, self._faults.faulted
-        diagnose, n = self._diagnostics, len(self.lanes)
+        diagnose, n, on_zone_now = self._diagnostics, len(self.lanes), self._on_zone
         for loop_id, fed in self._advance_loops:
             now_on = ids_on(loop_id)
             vehicles, shown = entering(on_loops, loop_id, now_on), None
@@ -344,8 +355,13 @@ class SensorBank:
             excess = len(in_zone[i]) - on_zone
             if excess > 0 and self._reconciles[i] and (self._alone[i] or not on_zone):
                 self._forget(i, excess)
+            on_zone_now[i] = on_zone
             if diagnose is not None:
                 diagnose.area(2 * n + i, on_zone, now)
+        for g, lanes in self._shared_groups:
+            excess = len(entries[g]) - sum(on_zone_now[i] for i in lanes)
+            if excess > 0:
+                self._forget_in_group(g, excess)
         for i, pres_id in self._presence_each_second:
             vehicles = e2.getLastStepVehicleNumber(pres_id)
             if pres_id in faulted:
@@ -390,6 +406,14 @@ class SensorBank:
                 record[1].remove(i)
                 if not record[1]:
                     del pending[vehicle]
+
+    def _forget_in_group(self, g: int, excess: int) -> None:
+        """Take the ``excess`` oldest vehicles out of group ``g``'s zones (its queue detectors together
+        see that many fewer vehicles than it counts)."""
+        pending = self._entries[g]
+        for vehicle in list(itertools.islice(pending, excess)):
+            for k in pending.pop(vehicle)[1]:
+                self._in_zone[k].pop(vehicle, None)
 
     def _sample_oracle(self) -> None:
         api = self._sim.api

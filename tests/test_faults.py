@@ -492,3 +492,30 @@ def test_actuated_serves_a_phase_whose_presence_detectors_died_once_the_diagnost
     )
     assert never_called > 5 * max(clean, 1.0)  # nobody calls the north-south phase
     assert recalled < 2 * max(clean, 1.0)
+
+
+def test_a_pairing_group_of_several_lanes_counts_no_more_than_its_queue_detectors_see(make_env):
+    # vehicles taken out between the loops of the turn lanes, whose vehicles change lanes between the
+    # loops: the group's count (its vehicles counted in, not yet out) is reconciled as a whole
+    env = make_env("douglas-70th-turns-v0", demand="1700")
+    keep_steps(env, 150, change_every=8)
+    bank, sim = env._sensors, env._sim
+    groups = bank._shared_groups
+    assert len(groups) == 4
+
+    def zone_vehicles(lanes: list[int]) -> set[str]:
+        return {
+            v
+            for i in lanes
+            for lane, start, end in bank.placements[i].stretch(0.0, bank.placements[i].advance_m)
+            for v, at in sim.lane_vehicles(lane).items()
+            if start <= at <= end
+        }
+
+    vanished = [v for _, lanes in groups for v in zone_vehicles(lanes)]
+    assert len(vanished) >= 10
+    sim.remove_vehicles(vanished)
+    for step in range(40):
+        env.step({"C": int(step % 8 == 7)})
+        for g, lanes in groups:
+            assert len(bank._entries[g]) <= sum(bank._on_zone[i] for i in lanes)
