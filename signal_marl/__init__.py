@@ -4,6 +4,7 @@ from signal_marl import scenarios as _scenarios  # noqa: F401  (registers the bu
 from signal_marl.controllers import Controller, ControllerContext, make_controller
 from signal_marl.demand import Route
 from signal_marl.detectors import DetectorLayout
+from signal_marl.diagnostics import DetectorDiagnostics
 from signal_marl.environment import EnvConfig, SignalParallelEnv, env, parallel_env
 from signal_marl.errors import (
     ActionError,
@@ -16,6 +17,7 @@ from signal_marl.errors import (
     UnknownScenarioError,
 )
 from signal_marl.evaluation import evaluate
+from signal_marl.faults import DetectorFault
 from signal_marl.registry import Scenario, pprint_registry, register, registered_ids, spec, unregister
 from signal_marl.rewards import PaperWeights, RewardInputs, register_reward
 from signal_marl.signals import Phase, SignalPlan, Timings
@@ -28,6 +30,8 @@ __all__ = [
     "Controller",
     "ControllerContext",
     "DemandError",
+    "DetectorDiagnostics",
+    "DetectorFault",
     "DetectorLayout",
     "EnvConfig",
     "EnvStateError",

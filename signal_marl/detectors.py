@@ -1,17 +1,5 @@
-"""Detectors laid out as in the paper, and per-lane readings over each agent's decision interval.
-
-Per incoming lane of a signal:
-
-- ``adv_<lane>``: induction loop 137.9 m upstream of the stop bar (advance detector);
-- ``pres_<lane>``: 55 m lane-area (presence) detector ending at the stop bar (it can be left out
-  where nothing reads it: SUMO updates every lane-area detector each step);
-- ``sb_<lane>``: induction loop at the stop bar;
-- ``q_<lane>``: lane-area detector from the advance detector to the stop bar, giving the halting
-  (queued) vehicles;
-- ``dis_<lane>``: induction loop at the start of the lane's exit lane (discharge detector);
-- ``cell<k>_<lane>``: with ``cells``, :data:`CELLS` lane-area detectors of equal length tiling the
-  zone from the advance detector to the stop bar (``k = 0`` at the stop bar), the vehicles by distance
-  that a radar or video detector reports.
+"""Per-lane readings over each agent's decision interval, from the detectors laid out as in the paper
+(:mod:`signal_marl.detector_layout`).
 
 Readings come only through SUMO's detector APIs, sampled every simulated second and summed into
 monotone counters (loops count the vehicles that reach them, as a loop's rising edges do); an
@@ -19,64 +7,40 @@ agent's interval is the difference of the counters between its decisions. Travel
 advance and stop-bar loop counts first in, first out (one lane, no overtaking), as input-output
 counting does in the field. The ``oracle`` mode reads the same quantities from ground truth (every
 vehicle on the lane: positions and speeds, the queue not limited to the detection zone) for
-comparison.
+comparison. Detector faults (:mod:`signal_marl.faults`) act on each second's raw readings.
 """
 
 from __future__ import annotations
 
+import itertools
 import math
-import numbers
 from collections.abc import Sequence
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
-from signal_marl.cache import write_by_content
+from signal_marl.detector_layout import (
+    CELLS,
+    HALTING_SPEED_M_S,
+    DetectorLayout,
+    LanePlacement,
+    advance_loops,
+    lane_placements,
+)
+from signal_marl.diagnostics import DetectorDiagnostics, DiagnosticsMonitor
 from signal_marl.errors import ConfigurationError
+from signal_marl.faults import DetectorFault, FaultLayer
 from signal_marl.network import SignalTopology
 from signal_marl.simulation import Simulation
 
+__all__ = ["CELLS", "GAP_CAP_S", "HALTING_SPEED_M_S", "SENSOR_MODES", "DetectorLayout", "LaneReadings",
+           "SensorBank", "stuck_vehicles"]  # fmt: skip
+
 SENSOR_MODES = ("detector", "oracle")
-HALTING_SPEED_M_S = 5 / 3.6
-"""A vehicle slower than this (SUMO's lane-area default, 5 km/h) counts as queued."""
-CELLS = 6
-"""Zones of equal length (23 m for the paper's 137.9 m) between the advance detector and the stop bar
-that the ``cells`` readings count vehicles in."""
+DIAGNOSED = ("advance", "stopbar", "queue", "presence")
+"""The detector kinds diagnostics watch, in the order of their detector numbers."""
 GAP_CAP_S = 60.0
 """``LaneReadings.since_arrival_s`` stops growing here (and starts here: no vehicle yet)."""
-
-
-@dataclass(frozen=True)
-class DetectorLayout:
-    """Where the detectors sit, in metres."""
-
-    advance_m: float = 137.9
-    """Advance detector distance upstream of the stop bar."""
-    presence_m: float = 55.0
-    """Length of the stop-bar presence (gap-out) detector."""
-    discharge_m: float = 1.0
-    """Discharge detector distance downstream of the exit lane's start."""
-    queue_m: float | None = None
-    """Length of the queue detector ending at the stop bar; ``None``: up to the advance detector, as
-    the paper's loops see it. Queues longer than this zone read as the zone's capacity (about 18
-    vehicles for 137.9 m); a longer zone models queue sensing beyond the advance loop."""
-
-    @property
-    def queue_zone_m(self) -> float:
-        return self.advance_m if self.queue_m is None else self.queue_m
-
-    def __post_init__(self) -> None:
-        for name in ("advance_m", "presence_m", "discharge_m", "queue_m"):
-            value = getattr(self, name)
-            if value is None and name == "queue_m":
-                continue
-            if not isinstance(value, numbers.Real) or isinstance(value, bool | np.bool_) or not value > 0:
-                raise ConfigurationError(f"{name} must be a positive distance in metres, got {value!r}")
-        if self.presence_m > self.advance_m:
-            raise ConfigurationError(
-                f"presence_m ({self.presence_m}) must not reach beyond advance_m ({self.advance_m})"
-            )
 
 
 @dataclass(frozen=True)
@@ -128,143 +92,9 @@ def stuck_vehicles(previous_queue: np.ndarray, discharged: np.ndarray, queue: np
     return np.minimum(queue, np.maximum(0.0, previous_queue - discharged))
 
 
-STOP_BAR_SETBACK_M = 0.1
-"""The stop-bar loop sits this far upstream of the lane's end."""
-MIN_APPROACH_M = 7.5
-"""The shortest approach detectors can cover: one vehicle (5 m) and its gap (2.5 m), SUMO's defaults."""
 STALE_ORACLE_S = 10
 """The oracle forgets a vehicle last seen upstream on an approach and missing this long (it left the
 approach, or turned off it, without crossing a stop bar)."""
-
-Segment = tuple[str, float, float]
-"""A stretch of one lane: ``(lane id, start position, end position)`` in metres along the lane."""
-
-
-@dataclass(frozen=True)
-class LanePlacement:
-    """Where one incoming lane's detectors sit: distances from its stop bar upstream, along its
-    approach (:attr:`~signal_marl.network.SignalTopology.approaches`). Each zone is cut where the
-    approach ends; ``advance_m`` is then the real distance of the advance loop, not the layout's."""
-
-    lane: str
-    approach: tuple[str, ...]
-    lengths_m: tuple[float, ...]
-    advance_m: float
-    presence_m: float
-    queue_m: float
-    exit_lanes: tuple[str, ...]
-
-    @property
-    def length_m(self) -> float:
-        return sum(self.lengths_m)
-
-    def point(self, distance_m: float) -> tuple[str, float]:
-        """The lane and position ``distance_m`` upstream of the stop bar (within the approach)."""
-        for lane, length in zip(self.approach, self.lengths_m, strict=True):
-            if distance_m <= length:
-                return lane, length - distance_m
-            distance_m -= length
-        return self.approach[-1], 0.0
-
-    def stretch(self, near_m: float, far_m: float) -> list[Segment]:
-        """The lane stretches from ``far_m`` to ``near_m`` upstream of the stop bar, in driving order."""
-        segments, start = [], 0.0
-        for lane, length in zip(self.approach, self.lengths_m, strict=True):
-            end = start + length  # this lane spans [start, end] upstream of the stop bar
-            if far_m > start and near_m < end:
-                segments.append((lane, max(0.0, end - far_m), length - max(0.0, near_m - start)))
-            start = end
-        return segments[::-1]
-
-
-def lane_placements(topology: SignalTopology, layout: DetectorLayout) -> list[LanePlacement]:
-    """Every incoming lane's :class:`LanePlacement`; a lane whose approach cannot hold a vehicle
-    between its detectors is refused by name."""
-    placements = []
-    for lane in topology.in_lanes:
-        approach = topology.approaches.get(lane, (lane,))
-        lengths = tuple(topology.lane_length_m[member] for member in approach)
-        reach = sum(lengths)
-        if reach < MIN_APPROACH_M:
-            raise ConfigurationError(
-                f"signal {topology.tls_id}: incoming lane {lane} is {reach:.1f} m long from where its road "
-                f"begins to its stop bar, shorter than every detector needs ({MIN_APPROACH_M} m, one "
-                "vehicle); lengthen it in the network"
-            )
-        exits = tuple(dict.fromkeys(link.out_lane for link in topology.links if link.in_lane == lane))
-        advance = min(layout.advance_m, reach)
-        queue = advance if layout.queue_m is None else min(layout.queue_m, reach)
-        placements.append(
-            LanePlacement(lane, approach, lengths, advance, min(layout.presence_m, reach), queue, exits)
-        )
-    return placements
-
-
-def _area_detector(detector_id: str, segments: Sequence[Segment], extra: str = "") -> str:
-    """A lane-area detector over ``segments`` (one lane, or a chain of lanes SUMO joins through the
-    junctions between them)."""
-    if len(segments) == 1:
-        lane, start, end = segments[0]
-        where = f'lane="{lane}" endPos="{end:.2f}" length="{end - start:.2f}"'
-    else:
-        lanes = " ".join(lane for lane, _, _ in segments)
-        where = f'lanes="{lanes}" pos="{segments[0][1]:.2f}" endPos="{segments[-1][2]:.2f}"'
-    return f'    <laneAreaDetector id="{detector_id}" {where} period="1" file="NUL"{extra}/>'
-
-
-def _advance_loops(placements: Sequence[LanePlacement]) -> dict[tuple[str, float], list[int]]:
-    """Each advance loop's ``(lane, position)`` with the indices of the incoming lanes it counts for
-    (several, where their approaches share the lane it lies on)."""
-    loops: dict[tuple[str, float], list[int]] = {}
-    for i, placement in enumerate(placements):
-        lane, pos = placement.point(placement.advance_m)
-        loops.setdefault((lane, round(pos, 2)), []).append(i)
-    return loops
-
-
-def write_detector_file(
-    folder: Path,
-    topologies: Sequence[SignalTopology],
-    layout: DetectorLayout,
-    presence: bool = True,
-    cells: bool = False,
-) -> Path:
-    """Write (once, named by its content) the SUMO additional file declaring every detector (the
-    presence detectors only with ``presence``, the cells only with ``cells``)."""
-    lines = ["<additional>"]
-    for topology in topologies:
-        placements = lane_placements(topology, layout)
-        for (lane, pos), fed in _advance_loops(placements).items():
-            lines.append(
-                f'    <inductionLoop id="adv_{placements[fed[0]].lane}" lane="{lane}" pos="{pos:.2f}" '
-                'period="1" file="NUL"/>'
-            )
-        for placement in placements:
-            lane = placement.lane
-            end = topology.lane_length_m[lane]
-            if presence:
-                lines.append(_area_detector(f"pres_{lane}", placement.stretch(0.0, placement.presence_m)))
-            if cells:
-                cell_m = placement.advance_m / CELLS
-                lines += [
-                    _area_detector(f"cell{k}_{lane}", placement.stretch(k * cell_m, (k + 1) * cell_m))
-                    for k in range(CELLS)
-                ]
-            lines += [
-                _area_detector(
-                    f"q_{lane}", placement.stretch(0.0, placement.queue_m),
-                    f' timeThreshold="0" speedThreshold="{HALTING_SPEED_M_S:.4f}"',
-                ),
-                f'    <inductionLoop id="sb_{lane}" lane="{lane}" pos="{end - STOP_BAR_SETBACK_M:.2f}" '
-                'period="1" file="NUL"/>',
-            ]  # fmt: skip
-        for out in dict.fromkeys(out for placement in placements for out in placement.exit_lanes):
-            pos = min(layout.discharge_m, topology.lane_length_m[out] / 2)  # an exit lane may be short
-            lines.append(
-                f'    <inductionLoop id="dis_{out}" lane="{out}" pos="{pos:.2f}" period="1" file="NUL"/>'
-            )
-    lines.append("</additional>")
-    return write_by_content(folder, "detectors", ".add.xml", "\n".join(lines) + "\n")
 
 
 def _entering(on_loops: dict[str, tuple[str, ...]], loop_id: str, now_on: tuple[str, ...]) -> list[str]:
@@ -320,8 +150,12 @@ class SensorBank:
     them (an approach of several lanes, a turn bay) the pairing re-identifies the vehicle, as
     signature-matching loops, Bluetooth or plate readers do, and credits the lane of its stop bar. A
     vehicle counts as between the loops of the lane whose advance loop counted it, until it crosses
-    any stop bar of its approach; a zone whose queue detector (covering it whole) reads empty is
-    emptied, so a vehicle that left between the loops is not counted for ever.
+    any stop bar of its approach. Counts are reconciled with the queue detector where it covers the
+    zone whole, so a vehicle that vanished between the loops (parked, or missed by a loop) is not
+    counted for ever: a zone whose queue detector reads empty is emptied, and a count above the
+    vehicles the queue detectors see drops its oldest vehicles (the first in, most likely gone): a
+    lane's count, on a lane that no vehicle can leave for another between the loops (alone in its
+    pairing group), else the pairing group's count against the sum of its lanes' queue detectors.
     """
 
     def __init__(
@@ -331,6 +165,8 @@ class SensorBank:
         mode: str = "detector",
         presence: bool = True,
         cells: bool = False,
+        faults: Sequence[DetectorFault] = (),
+        diagnostics: DetectorDiagnostics | None = None,
     ) -> None:
         if mode not in SENSOR_MODES:
             raise ConfigurationError(f"sensors must be one of {SENSOR_MODES}, got {mode!r}")
@@ -349,7 +185,7 @@ class SensorBank:
         for topology in topologies:
             start = len(self.lanes)
             placements = lane_placements(topology, layout)
-            for (_, _), fed in _advance_loops(placements).items():
+            for (_, _), fed in advance_loops(placements).items():
                 self._advance_loops.append((f"adv_{placements[fed[0]].lane}", [start + i for i in fed]))
             for placement in placements:
                 self.lanes.append(placement.lane)
@@ -368,8 +204,30 @@ class SensorBank:
         self._exits = [
             f"dis_{out}" for out in dict.fromkeys(o for p in self.placements for o in p.exit_lanes)
         ]
+        self._faults = FaultLayer(faults, self._detector_ids())
+        self.diagnosed = DIAGNOSED if presence else tuple(k for k in DIAGNOSED if k != "presence")
+        """The detector kinds whose diagnostics :meth:`diagnostics` reports."""
+        self._diagnostics = (
+            None if diagnostics is None else DiagnosticsMonitor(diagnostics, 4 * len(self.lanes))
+        )
+        self._exit_credit = {}
+        """Per exit loop, the incoming lane its spurious passages are discharges of (the first it feeds)."""
+        for i, placement in enumerate(self.placements):
+            for out in placement.exit_lanes:
+                self._exit_credit.setdefault(f"dis_{out}", i)
         # a zone's count can be reconciled with its queue detector only where that detector covers it
         self._reconciles = [p.queue_m >= p.advance_m for p in self.placements]
+        # and kept no higher than the vehicles it sees where no vehicle can move to another zone
+        self._alone = [self._group.count(g) == 1 for g in self._group]
+        members: dict[int, list[int]] = {}
+        for i, g in enumerate(self._group):
+            members.setdefault(g, []).append(i)
+        self._shared_groups = [
+            (g, lanes)
+            for g, lanes in members.items()
+            if len(lanes) > 1 and all(self._reconciles[i] for i in lanes)
+        ]
+        """The pairing groups of several lanes whose counts are reconciled with their queue detectors."""
         self._oracle_lanes = [_oracle_lanes(p) for p in self.placements]
         self._zone_lanes: dict[str, list[tuple[int, float]]] = {}
         """Per lane of some zone between the loops: each incoming lane whose zone it is in, and where on
@@ -380,15 +238,37 @@ class SensorBank:
                     self._zone_lanes.setdefault(lane, []).append((i, zone_start))
         self.reset(None)
 
-    def reset(self, sim: Simulation | None) -> None:
-        """Bind to a freshly started simulation and zero every counter."""
+    def _detector_ids(self) -> dict[str, dict[str, str]]:
+        """Per detector kind (:data:`~signal_marl.faults.DETECTORS`), each lane's detector id."""
+        ids = {
+            "advance": {self.lanes[i]: loop for loop, fed in self._advance_loops for i in fed},
+            "stopbar": {lane: f"sb_{lane}" for lane in self.lanes},
+            "queue": {lane: f"q_{lane}" for lane in self.lanes},
+            "exit": {out: f"dis_{out}" for p in self.placements for out in p.exit_lanes},
+        }
+        ids["presence"] = {lane: f"pres_{lane}" for lane in self.lanes} if self.presence else {}
+        return ids
+
+    def reset(self, sim: Simulation | None, fault_rng: np.random.Generator | None = None) -> None:
+        """Bind to a freshly started simulation and zero every counter; ``fault_rng`` draws the
+        episode's faults (none without it)."""
         self._sim = sim
+        self._faults.reset(fault_rng)
+        faulted = self._faults.faulted
+        diagnosed = self.presence and self._diagnostics is not None
+        self._presence_each_second = [(i, f"pres_{lane}") for i, lane in enumerate(self.lanes)
+                                      if diagnosed or f"pres_{lane}" in faulted]  # fmt: skip
+        self._presence_read = [0] * len(self.lanes)  # what those presence detectors read now
+        if self._diagnostics is not None:
+            self._diagnostics.reset()
+        self._spurious = 0  # spurious advance passages so far (each counted in under its own id)
         n = len(self.lanes)
         # Monotone per-lane totals since the start of the run, one list per quantity (plain lists:
         # they are updated every simulated second): travel-time sum, vehicles crossing the stop
         # bar, discharged, arrivals, halting vehicle-seconds, lost vehicle-seconds.
         self._totals = [[0.0] * n for _ in range(6)]
         self._halting = [0] * n
+        self._on_zone = [0] * n  # the vehicles on each queue detector at the last sampled second
         self._snapshots = {tls: np.zeros((6, n)) for tls in self.slices}
         self._previous_queue = np.zeros(n)
         self._last_decision_s = dict.fromkeys(self.slices, 0)
@@ -415,8 +295,21 @@ class SensorBank:
         halting_now, speed_limit, group = self._halting, self._speed_limit, self._group
         on_loops, entering, ids_on = self._on_loops, _entering, e1.getLastStepVehicleIDs
         entries, in_zone, crossed_at = self._entries, self._in_zone, self._crossed_at
+        faults, faulted = self._faults, self._faults.faulted
+        diagnose, n, on_zone_now = self._diagnostics, len(self.lanes), self._on_zone
         for loop_id, fed in self._advance_loops:
-            vehicles = entering(on_loops, loop_id, ids_on(loop_id))
+            now_on = ids_on(loop_id)
+            vehicles, shown = entering(on_loops, loop_id, now_on), None
+            if loop_id in faulted:
+                vehicles, spurious, shown = faults.loop(loop_id, vehicles, now)
+                vehicles += [f"spurious|{self._spurious + k}" for k in range(spurious)]
+                self._spurious += spurious
+                if shown:  # a vehicle stands on it: no gap
+                    for i in fed:
+                        self._last_arrival_s[i] = now
+            if diagnose is not None:
+                for i in fed:
+                    diagnose.loop(i, bool(now_on) if shown is None else shown, len(vehicles), now)
             if not vehicles:
                 continue
             self._count_in(vehicles, fed, now)
@@ -429,7 +322,13 @@ class SensorBank:
                 if fed:  # inserted between the loops, where the network's edge cuts the approach
                     self._count_in([vehicle], fed, now)
         for i, (sb_id, q_id) in enumerate(self._stop_bars):
-            vehicles = entering(on_loops, sb_id, ids_on(sb_id))
+            now_on = ids_on(sb_id)
+            vehicles, spurious, shown = entering(on_loops, sb_id, now_on), 0, None
+            if sb_id in faulted:
+                vehicles, spurious, shown = faults.loop(sb_id, vehicles, now)
+                crossed_total[i] += spurious  # as vehicles not counted in: no travel time
+            if diagnose is not None:
+                diagnose.loop(n + i, bool(now_on) if shown is None else shown, len(vehicles) + spurious, now)
             if vehicles:
                 pending = entries[group[i]]
                 crossed_total[i] += len(vehicles)
@@ -442,15 +341,40 @@ class SensorBank:
                     for k in record[1]:
                         in_zone[k].pop(vehicle, None)
             halting = e2.getLastStepHaltingNumber(q_id)
+            on_zone = e2.getLastStepVehicleNumber(q_id)
+            speed = None
+            if q_id in faulted:
+                halting, on_zone, speed = faults.area(
+                    q_id, (halting, on_zone, e2.getLastStepMeanSpeed(q_id)), now
+                )
             halting_now[i] = halting
             halting_s[i] += halting
-            on_zone = e2.getLastStepVehicleNumber(q_id)
             if on_zone:
-                time_loss_s[i] += on_zone * max(0.0, 1.0 - e2.getLastStepMeanSpeed(q_id) / speed_limit[i])
-            elif in_zone[i] and self._reconciles[i]:
-                self._forget(i)
+                speed = e2.getLastStepMeanSpeed(q_id) if speed is None else speed
+                time_loss_s[i] += on_zone * max(0.0, 1.0 - speed / speed_limit[i])
+            excess = len(in_zone[i]) - on_zone
+            if excess > 0 and self._reconciles[i] and (self._alone[i] or not on_zone):
+                self._forget(i, excess)
+            on_zone_now[i] = on_zone
+            if diagnose is not None:
+                diagnose.area(2 * n + i, on_zone, now)
+        for g, lanes in self._shared_groups:
+            excess = len(entries[g]) - sum(on_zone_now[i] for i in lanes)
+            if excess > 0:
+                self._forget_in_group(g, excess)
+        for i, pres_id in self._presence_each_second:
+            vehicles = e2.getLastStepVehicleNumber(pres_id)
+            if pres_id in faulted:
+                vehicles = faults.area(pres_id, (0, vehicles, -1.0), now)[1]
+            self._presence_read[i] = vehicles
+            if diagnose is not None:
+                diagnose.area(3 * n + i, vehicles, now)
         for dis_id in self._exits:
-            for vehicle in entering(on_loops, dis_id, ids_on(dis_id)):
+            vehicles = entering(on_loops, dis_id, ids_on(dis_id))
+            if dis_id in faulted:
+                vehicles, spurious, _ = faults.loop(dis_id, vehicles, now)
+                discharged[self._exit_credit[dis_id]] += spurious
+            for vehicle in vehicles:
                 lane = crossed_at.pop(vehicle, None)
                 if lane is not None:
                     discharged[lane] += 1
@@ -471,16 +395,25 @@ class SensorBank:
         """The incoming lanes whose zone between the loops holds ``position_m`` on ``lane``."""
         return [i for i, start in self._zone_lanes.get(lane, ()) if position_m >= start]
 
-    def _forget(self, i: int) -> None:
-        """Empty lane ``i``'s zone (its queue detector reads no vehicle on it)."""
-        pending = self._entries[self._group[i]]
-        for vehicle in self._in_zone[i]:
+    def _forget(self, i: int, excess: int) -> None:
+        """Take the ``excess`` oldest vehicles out of lane ``i``'s zone (its queue detector sees that
+        many fewer vehicles on it than its count)."""
+        pending, zone = self._entries[self._group[i]], self._in_zone[i]
+        for vehicle in list(itertools.islice(zone, excess)):
+            del zone[vehicle]
             record = pending.get(vehicle)
             if record is not None:
                 record[1].remove(i)
                 if not record[1]:
                     del pending[vehicle]
-        self._in_zone[i].clear()
+
+    def _forget_in_group(self, g: int, excess: int) -> None:
+        """Take the ``excess`` oldest vehicles out of group ``g``'s zones (its queue detectors together
+        see that many fewer vehicles than it counts)."""
+        pending = self._entries[g]
+        for vehicle in list(itertools.islice(pending, excess)):
+            for k in pending.pop(vehicle)[1]:
+                self._in_zone[k].pop(vehicle, None)
 
     def _sample_oracle(self) -> None:
         api = self._sim.api
@@ -518,6 +451,27 @@ class SensorBank:
             totals[4][i] += halting
             totals[5][i] += lost
 
+    @property
+    def active_faults(self) -> tuple[DetectorFault, ...]:
+        """The faults drawn active for the episode since the last reset."""
+        return self._faults.drawn
+
+    def diagnostics(self, tls_id: str, time_s: int) -> dict[str, np.ndarray]:
+        """With diagnostics: per diagnosed detector kind, ``<kind>_diagnostic``, the flags of each of
+        ``tls_id``'s lanes' detector at ``time_s`` (:mod:`signal_marl.diagnostics`)."""
+        if self._diagnostics is None:
+            return {}
+        flags, lanes, n = (
+            self._diagnostics.flags,
+            range(len(self.lanes))[self.slices[tls_id]],
+            len(self.lanes),
+        )
+        return {
+            f"{kind}_diagnostic": np.array([flags(k * n + i, time_s) for i in lanes], dtype=np.float32)
+            for k, kind in enumerate(DIAGNOSED)
+            if kind in self.diagnosed
+        }
+
     def current_queue(self, lanes: Sequence[str]) -> np.ndarray:
         """The queue on ``lanes`` (any signal's) at the last sampled second."""
         return np.array([self._halting[self._index[lane]] for lane in lanes], dtype=float)
@@ -533,7 +487,12 @@ class SensorBank:
                 [self._vehicles_within(p, 0.0, p.presence_m) for p in self.placements[lanes]], dtype=float
             )
         count = self._sim.api.lanearea.getLastStepVehicleNumber
-        return np.array([count(f"pres_{lane}") for lane in self.lanes[lanes]], dtype=float)
+        read = np.array([count(f"pres_{lane}") for lane in self.lanes[lanes]], dtype=float)
+        first = lanes.start
+        for i, _ in self._presence_each_second:
+            if first <= i < lanes.stop:
+                read[i - first] = self._presence_read[i]
+        return read
 
     def _cells(self, lanes: slice) -> np.ndarray:
         if self.mode == "oracle":  # each vehicle in the zone its front is on

@@ -15,7 +15,9 @@ import numpy as np
 
 from signal_marl.demand import TRAIN, VolumeTable, check_demand, load_volumes
 from signal_marl.detectors import SENSOR_MODES, DetectorLayout
+from signal_marl.diagnostics import DetectorDiagnostics
 from signal_marl.errors import ConfigurationError, closest_hint
+from signal_marl.faults import DetectorFault, check_faults
 from signal_marl.network import build_network, imported_folder, networks_root
 from signal_marl.observation import OBSERVATIONS, reads_presence
 from signal_marl.registry import Scenario
@@ -115,6 +117,17 @@ class EnvConfig:
     """``None``; ``"rgb_array"``: ``render()`` returns the run now as an ``(H, W, 3)`` uint8 frame
     (:mod:`signal_marl.rendering`; no display needed); ``"human"``: sumo-gui shows the run in a
     window, driven over traci whatever the ``backend`` (needs a display)."""
+    faults: tuple[DetectorFault, ...] = ()
+    """Detector faults (:class:`~signal_marl.DetectorFault`, a tuple or list), applied to the
+    detectors' readings before anything reads them (observations, rewards, infos); ground truth
+    (``true_queue_veh``, trip outputs) is untouched. Each fault's ``probability`` is drawn at every
+    reset from the seed. For ``sensors="detector"`` only."""
+    diagnostics: DetectorDiagnostics | None = None
+    """Run detector diagnostics (max presence, no activity, erratic counts) with these thresholds:
+    infos then carry, per lane, ``advance_diagnostic``, ``stopbar_diagnostic``, ``queue_diagnostic``
+    and ``presence_diagnostic`` (with the presence detector), each detector's flags now
+    (:mod:`signal_marl.diagnostics`; 0: healthy); the ``actuated`` baseline places a recall on the
+    lanes whose presence detector is flagged. ``None``: no diagnostics. For ``sensors="detector"``."""
 
     def __post_init__(self) -> None:
         if self.demand is not None and not isinstance(self.demand, str):
@@ -146,6 +159,13 @@ class EnvConfig:
                     f"train_range_veh_h sets the range of the {TRAIN!r} demand's draws; demand "
                     f"{self.demand!r} draws none: leave it out, or use demand={TRAIN!r}"
                 )
+        object.__setattr__(self, "faults", check_faults(self.faults))
+        for name in ("faults", "diagnostics"):
+            if getattr(self, name) and self.sensors == "oracle":
+                raise ConfigurationError(
+                    f"{name} act on detectors, and sensors='oracle' reads ground truth: use "
+                    "sensors='detector'"
+                )
         for name in ("presence_detector", "due_agents_only", "measure"):
             if not isinstance(getattr(self, name), bool | np.bool_):
                 raise ConfigurationError(f"{name} must be True or False, got {getattr(self, name)!r}")
@@ -171,7 +191,11 @@ class EnvConfig:
             raise ConfigurationError(f"action must be one of {ACTIONS}, got {self.action!r}")
         if not isinstance(self.weights, PaperWeights):
             raise ConfigurationError(f"weights must be a PaperWeights, got {self.weights!r}")
-        for name, kind in (("timings", Timings), ("layout", DetectorLayout)):
+        for name, kind in (
+            ("timings", Timings),
+            ("layout", DetectorLayout),
+            ("diagnostics", DetectorDiagnostics),
+        ):
             value = getattr(self, name)
             if value is not None and not isinstance(value, kind):
                 raise ConfigurationError(f"{name} must be a {kind.__name__}, got {value!r}")

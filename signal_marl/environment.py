@@ -18,9 +18,11 @@ from pettingzoo import ParallelEnv
 from pettingzoo.utils.conversions import parallel_to_aec
 
 from signal_marl.demand import DemandSchedule, resolve_demand, routes_xml
-from signal_marl.detectors import LaneReadings, SensorBank, write_detector_file
+from signal_marl.detector_layout import write_detector_file
+from signal_marl.detectors import LaneReadings, SensorBank
 from signal_marl.env_config import ACTIONS, NETWORKS, EnvConfig, scenario_network
 from signal_marl.errors import ActionError, ConfigurationError, EnvStateError, SimulationError
+from signal_marl.faults import DetectorFault
 from signal_marl.lane_demand import EdgeCounts, TripRouter, lane_volumes, route_counts
 from signal_marl.network import (
     lane_counts,
@@ -105,8 +107,14 @@ class SignalParallelEnv(ParallelEnv):
     **Infos** (numeric, keys fixed from ``reset`` on): ``time_s``, ``due``, ``phase``,
     ``elapsed_green_s``, ``counter``, ``action_mask`` (int8), the paper's terms ``queue_veh``,
     ``delay_ratio``, ``discharged_veh``, ``stuck_veh``, ``penalty``; per lane ``in_zone_veh`` (now),
-    ``presence_veh`` (at the last decision; not with ``presence_detector=False``) and, with
-    ``measure=True``, ``true_queue_veh``.
+    ``presence_veh`` (at the last decision; not with ``presence_detector=False``), with
+    ``measure=True`` ``true_queue_veh`` and, with ``diagnostics``, each detector's flags
+    (``advance_diagnostic``, ``stopbar_diagnostic``, ``queue_diagnostic``, ``presence_diagnostic``).
+
+    **Detector faults.** ``faults=(DetectorFault(...), ...)`` makes detectors fail (stuck off or on,
+    chatter, count noise, dropped or delayed readings; :mod:`signal_marl.faults`) between SUMO and
+    every reading above; ground truth (``true_queue_veh``, :meth:`pending_vehicles`, SUMO's trip
+    outputs) is untouched, and the same seed draws the same faults.
 
     **Start and end.** ``reset`` starts SUMO, shows phase 0 and serves its minimum green: the first
     observation is at t = 10 s, every agent due. The episode lasts the demand's duration (an hour per
@@ -152,7 +160,10 @@ class SignalParallelEnv(ParallelEnv):
             check_plan_safety(controller, topo)
             self._controllers[plan.tls_id] = controller
         cells = reads_cells(config.observation)  # declared only where read: SUMO updates each one every step
-        self._sensors = SensorBank(self._topologies, layout, config.sensors, config.presence_detector, cells)
+        self._sensors = SensorBank(
+            self._topologies, layout, config.sensors, config.presence_detector, cells, config.faults,
+            config.diagnostics,
+        )  # fmt: skip
         self._detector_file = write_detector_file(
             derived, self._topologies, layout, config.presence_detector, cells
         )
@@ -307,6 +318,11 @@ class SignalParallelEnv(ParallelEnv):
         return result
 
     @property
+    def active_faults(self) -> tuple[DetectorFault, ...]:
+        """The ``faults`` active in this episode (each drawn at ``reset`` with its ``probability``)."""
+        return self._sensors.active_faults
+
+    @property
     def time_s(self) -> int:
         """Current simulated time."""
         return self._sim.time_s
@@ -347,7 +363,7 @@ class SignalParallelEnv(ParallelEnv):
             self.config.output_dir, self.config.max_insertion_delay_s, self.config.temporary_dir,
             begin_s=files.begin_s if files else 0, extra_args=files.sumo_args() if files else (),
         )  # fmt: skip
-        self._sensors.reset(self._sim)
+        self._sensors.reset(self._sim, self._rng.spawn(1)[0])  # a stream apart: faults never move traffic
         self._queue_log = []
         for controller in self._controllers.values():
             controller.reset(0)
@@ -543,7 +559,7 @@ class SignalParallelEnv(ParallelEnv):
                     "elapsed_green_s": float(controller.elapsed_green_s(now)),
                     "counter": float(controller.counter), **dict.fromkeys(TERM_KEYS, 0.0),
                     "in_zone_veh": self._sensors.current_in_zone(agent).astype(np.float32),
-                    **self._truth(agent)}  # fmt: skip
+                    **self._sensors.diagnostics(agent, now), **self._truth(agent)}  # fmt: skip
             reward = 0.0
             readings = taken.get(agent)
             if readings is None:
