@@ -21,6 +21,7 @@ nav:
   - Gymnasium, TorchRL and friends: ecosystem.md
   - Scenarios: scenarios.md
   - Your own network: own-network.md
+  - Detector faults: faults.md
   - Baselines: baselines.md
   - Evaluation and figures: evaluation.md
   - Seeing the traffic: seeing.md
