@@ -31,22 +31,29 @@ object-oriented API only: no pyplot, no global backend switch.
 
 from __future__ import annotations
 
-import csv
-import io
 import itertools
 import math
 import re
 import statistics
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from signal_marl.cache import atomic_write_text
 from signal_marl.errors import ConfigurationError
 from signal_marl.registry import PAPER_PERIODS
+from signal_marl.results import (
+    GREEN_FIELDS,
+    QUEUE_SECONDS_FIELDS,
+    STEP_FIELDS,
+    SUMMARY_FIELDS,
+    Table,
+    read_columns,
+    student_t_interval,
+    write_csv,
+)
 
 GRID_S = 5.0
 """Spacing of the uniform grid queue series are resampled onto before the moving average."""
@@ -61,22 +68,18 @@ _VECTOR_RC = {"pdf.fonttype": 42, "svg.hashsalt": "signal_marl"}
 """TrueType fonts in PDFs (journals refuse Type 3 fonts); SVG ids that do not change from run to run."""
 _NO_DATE = {".pdf": {"CreationDate": None}, ".svg": {"Date": None}}
 
-SUMMARY_COLUMNS = ("controller", "period", "seed", "mean_delay_s")
-STEPS_COLUMNS = ("controller", "period", "seed", "agent", "time_s", "step_s")
-GREENS_COLUMNS = ("controller", "period", "seed", "agent", "group", "start_s", "end_s", "green_s")
-GREENS_COUNTDOWN = "maxout_countdown_s"
-QUEUE_SECONDS_COLUMNS = ("controller", "period", "seed", "agent", "group", "queue_veh", "seconds")
+SUMMARY_COLUMNS = SUMMARY_FIELDS[:4]
+"""The columns of ``summary.csv`` the figures read (of :data:`~signal_marl.results.SUMMARY_FIELDS`)."""
+STEPS_COLUMNS = STEP_FIELDS[:6]
+"""The columns of ``steps.csv`` the figures read, with every ``queue_<GROUP>`` column."""
+GREENS_COUNTDOWN = GREEN_FIELDS[-1]
+GREENS_COLUMNS = tuple(name for name in GREEN_FIELDS if name not in ("phase", GREENS_COUNTDOWN))
+"""The columns of ``greens.csv`` the figures read, with :data:`GREENS_COUNTDOWN`."""
+QUEUE_SECONDS_COLUMNS = QUEUE_SECONDS_FIELDS
 QUEUE_SHOWN = 0.995
 """Share of each controller's time (per group) the queue histograms' shared x axis covers."""
 COUNTDOWN_SHOWN = 0.999
 """Share of each controller's greens the max-out figures' shared countdown axis covers."""
-
-# Two-sided 95 % Student t quantiles (0.975) for 1..30 degrees of freedom; 1.96 beyond.
-_T975 = (
-    12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228,
-    2.201, 2.179, 2.160, 2.145, 2.131, 2.120, 2.110, 2.101, 2.093, 2.086,
-    2.080, 2.074, 2.069, 2.064, 2.060, 2.056, 2.052, 2.048, 2.045, 2.042,
-)  # fmt: skip
 
 FIGURE_CAPTIONS = {
     "maxout_timeline": "max-out countdown (50 s minus the green's extension; negative past the "
@@ -118,70 +121,6 @@ _OTHER_CONTROLLER_COLOURS = ("tab:orange", "tab:pink", "tab:olive")
 # ----------------------------------------------------------------------------------------------------
 # Reading
 # ----------------------------------------------------------------------------------------------------
-
-
-@dataclass
-class _Table:
-    path: Path
-    columns: dict[str, list[str]]
-    lines: int  # data rows
-
-    def text(self, name: str) -> list[str]:
-        return self.columns[name]
-
-    def numbers(self, name: str) -> np.ndarray:
-        """The column as floats; an empty field (how the evaluation writes NaN) is NaN."""
-        values = [value or "nan" for value in self.columns[name]]
-        try:
-            return np.array(values, dtype=float)
-        except ValueError:
-            for row, value in enumerate(values):
-                try:
-                    float(value)
-                except ValueError:
-                    raise ConfigurationError(
-                        f"{self.path}: line {row + 2}, column {name!r}: expected a number, got {value!r}"
-                    ) from None
-            raise
-
-
-def _read(path: Path, required: Sequence[str], extra: Callable[[str], bool] = lambda _: False) -> _Table:
-    """Read the ``required`` columns (and those ``extra`` accepts) of a CSV with a header row."""
-    if not path.is_file():
-        raise ConfigurationError(f"missing results file {path} (the evaluation writes it; run it first)")
-    try:
-        return _read_text(path, required, extra)
-    except UnicodeDecodeError as error:
-        raise ConfigurationError(
-            f"{path} is not UTF-8 text ({error.reason} at byte {error.start}): not a results file"
-        ) from None
-
-
-def _read_text(path: Path, required: Sequence[str], extra: Callable[[str], bool]) -> _Table:
-    """:func:`_read` of a file known to exist."""
-    with path.open(newline="", encoding="utf-8") as handle:
-        reader = csv.reader(handle)
-        header = next(reader, None)
-        if header is None:
-            raise ConfigurationError(f"{path} is empty: expected a header row and one row per result")
-        header = [name.strip() for name in header]
-        missing = [name for name in required if name not in header]
-        if missing:
-            raise ConfigurationError(f"{path} lacks the column(s) {missing}; its header is {header}")
-        keep = {name: header.index(name) for name in header if name in required or extra(name)}
-        columns: dict[str, list[str]] = {name: [] for name in keep}
-        lines = 0
-        for number, row in enumerate(reader, start=2):
-            if not row:
-                continue
-            if len(row) < len(header):
-                raise ConfigurationError(f"{path}: line {number} has {len(row)} fields, header {len(header)}")
-            for name, index in keep.items():
-                columns[name].append(row[index].strip())
-            lines += 1
-    if lines == 0:
-        raise ConfigurationError(f"{path} has a header but no rows: the evaluation produced no results")
-    return _Table(path, columns, lines)
 
 
 def _seed_key(seed: str) -> tuple[int, float | str]:
@@ -249,10 +188,10 @@ class _Results:
     controllers: list[str]
     periods: list[_Period]
     groups: list[str]
-    summary: _Table
+    summary: Table
     steps: dict[tuple[str, str, str, str], _Series]  # (controller, period, seed, agent)
-    greens: _Table
-    queue_seconds: _Table
+    greens: Table
+    queue_seconds: Table
     max_green_s: float | None
     floor_s: dict[str, list[float]]  # period -> no-signal floor per seed (empty without floor.csv)
 
@@ -265,22 +204,24 @@ def _load(results_dir: Path) -> _Results:
             f"{results_dir} holds a report, whose results are in {results_dir / 'evaluation'}: "
             f"plot that folder (its figures: --out {results_dir / 'figures'})"
         )
-    summary = _read(results_dir / "summary.csv", SUMMARY_COLUMNS)
+    summary = read_columns(results_dir / "summary.csv", SUMMARY_COLUMNS)
     steps_path = results_dir / "steps.csv"
-    steps = _read(steps_path, STEPS_COLUMNS, lambda name: name.startswith("queue_") and name != "queue_veh")
+    steps = read_columns(
+        steps_path, STEPS_COLUMNS, lambda name: name.startswith("queue_") and name != "queue_veh"
+    )
     queue_groups = [name[len("queue_") :] for name in steps.columns if name.startswith("queue_")]
     if not queue_groups:
         raise ConfigurationError(
             f"{steps_path} has no per-group queue column: expected queue_<GROUP> columns (e.g. queue_WE)"
         )
     summary.numbers("mean_delay_s")  # fail on a bad value before drawing anything
-    greens = _read(results_dir / "greens.csv", (*GREENS_COLUMNS, GREENS_COUNTDOWN))
+    greens = read_columns(results_dir / "greens.csv", (*GREENS_COLUMNS, GREENS_COUNTDOWN))
     if not (results_dir / "queue_seconds.csv").is_file():
         raise ConfigurationError(
             f"missing results file {results_dir / 'queue_seconds.csv'}: the queue histograms count every "
             "simulated second, which evaluations before it did not record; run the evaluation again"
         )
-    queue_seconds = _read(results_dir / "queue_seconds.csv", QUEUE_SECONDS_COLUMNS)
+    queue_seconds = read_columns(results_dir / "queue_seconds.csv", QUEUE_SECONDS_COLUMNS)
     queue_seconds.numbers("queue_veh"), queue_seconds.numbers("seconds")  # fail on a bad value first
     groups = _ordered([*queue_groups, *greens.text("group"), *queue_seconds.text("group")])
 
@@ -308,7 +249,7 @@ def _load(results_dir: Path) -> _Results:
     max_green = float(np.median(implied)) if np.allclose(implied, np.median(implied), atol=0.05) else None
     floor_s: dict[str, list[float]] = {}
     if (results_dir / "floor.csv").is_file():
-        floor = _read(results_dir / "floor.csv", ("period", "floor_delay_s"))
+        floor = read_columns(results_dir / "floor.csv", ("period", "floor_delay_s"))
         for period, value in zip(floor.text("period"), floor.numbers("floor_delay_s"), strict=True):
             floor_s.setdefault(period, []).append(float(value))
     return _Results(controllers, periods, groups, summary, series, greens, queue_seconds, max_green, floor_s)
@@ -338,16 +279,6 @@ def _moving_average(values: np.ndarray, window: int = WINDOW) -> np.ndarray:
         cumulative = np.concatenate(([0.0], np.cumsum(values, dtype=float)))
         out[window - 1 :] = (cumulative[window:] - cumulative[:-window]) / window
     return out
-
-
-def _t975(df: int) -> float:
-    """The 0.975 quantile of Student's t with ``df`` degrees of freedom."""
-    try:
-        from scipy.stats import t
-
-        return float(t.ppf(0.975, df))
-    except ImportError:
-        return _T975[df - 1] if df <= len(_T975) else 1.96
 
 
 def _smallest_seed(seeds: Iterable[str]) -> str | None:
@@ -452,16 +383,6 @@ def _colour(results: _Results, group: str) -> str:
     return _GROUP_COLOURS[results.groups.index(group) % len(_GROUP_COLOURS)]
 
 
-def _write_csv(path: Path, header: Sequence[str], rows: Iterable[Sequence[object]]) -> Path:
-    """Write ``rows``, whole or not at all; NaN is left empty, as in the evaluation's own CSVs."""
-    text = io.StringIO(newline="")
-    writer = csv.writer(text)
-    writer.writerow(header)
-    writer.writerows(["" if isinstance(v, float) and math.isnan(v) else v for v in row] for row in rows)
-    atomic_write_text(path, text.getvalue())
-    return path
-
-
 @dataclass(frozen=True)
 class _Output:
     """Where and in which formats the figures are written: each figure in every format, and the CSV
@@ -480,7 +401,8 @@ class _Output:
         with rc_context(_VECTOR_RC):
             for path in paths:
                 fig.savefig(path, dpi=DPI, metadata=_NO_DATE.get(path.suffix, {}))
-        return [*paths, _write_csv(self.folder / f"{name}.csv", header, rows)]
+        rows = (dict(zip(header, row, strict=True)) for row in rows)
+        return [*paths, write_csv(self.folder / f"{name}.csv", header, rows, digits=None)]
 
 
 def _checked_formats(formats: Sequence[str]) -> tuple[str, ...]:
@@ -817,16 +739,12 @@ def _delay_figure(results: _Results, out: _Output) -> list[Path]:
     for j, controller in enumerate(controllers):
         means, halves, counts = [], [], []
         for period in periods:
-            d = np.array(values.get((controller, period.name), []))
-            n = len(d)
-            counts.append(n)
-            mean = float(d.mean()) if n else float("nan")
-            std = float(d.std(ddof=1)) if n > 1 else float("nan")
-            t = _t975(n - 1) if n > 1 else float("nan")
-            half = t * std / math.sqrt(n) if n > 1 else float("nan")
-            means.append(mean)
-            halves.append(half)
-            rows.append([period.name, controller, n, mean, std, t, half, mean - half, mean + half])
+            ci = student_t_interval(values.get((controller, period.name), []))
+            counts.append(ci.count)
+            means.append(ci.mean)
+            halves.append(ci.half_width)
+            rows.append([period.name, controller, ci.count, ci.mean, ci.std, ci.t, ci.half_width,
+                         ci.mean - ci.half_width, ci.mean + ci.half_width])  # fmt: skip
         colour = _CONTROLLER_COLOURS.get(controller) or next(others)
         xs = x + (j - (len(controllers) - 1) / 2) * width
         ax.bar(xs, means, width=width, color=colour, label=controller)

@@ -29,15 +29,20 @@ from signal_marl.cache import atomic_write_text
 from signal_marl.controllers import BASELINES
 from signal_marl.errors import ConfigurationError
 from signal_marl.evaluation import (
-    FLOOR_FIELDS,
-    FLOOR_FILE,
-    RESULT_FILES,
-    Evaluation,
     check_output_folder,
     check_workers,
     checked_seeds,
     delay_floor,
     evaluate,
+    refuse_existing_results,
+)
+from signal_marl.figures import caption
+from signal_marl.registry import spec as scenario_spec
+from signal_marl.results import (
+    FLOOR_FIELDS,
+    FLOOR_FILE,
+    RESULT_FILES,
+    Evaluation,
     format_interval,
     load_floor,
     load_record,
@@ -45,13 +50,10 @@ from signal_marl.evaluation import (
     load_summary,
     mean_or_nan,
     paired_comparison,
-    refuse_existing_results,
     summary_markdown,
     write_csv,
     write_results,
 )
-from signal_marl.figures import caption
-from signal_marl.registry import spec as scenario_spec
 from signal_marl.versions import software_versions
 
 EVALUATION_SEEDS = "10000-10004"

@@ -20,20 +20,15 @@ import signal_marl.evaluation as evaluation_module
 from signal_marl import ConfigurationError
 from signal_marl.cli import main
 from signal_marl.controllers import HoldGroupController, make_controller
-from signal_marl.evaluation import (
+from signal_marl.evaluation import MAX_SEEDS, PolicyController, delay_floor, evaluate, parse_seeds, run_one
+from signal_marl.results import (
     GREEN_FIELDS,
-    MAX_SEEDS,
     QUEUE_SECONDS_FIELDS,
     RESULT_FILES,
     SUMMARY_FIELDS,
     VEHICLE_FIELDS,
-    PolicyController,
-    delay_floor,
-    evaluate,
     load_results,
     paired_comparison,
-    parse_seeds,
-    run_one,
     summary_markdown,
     write_csv,
     write_results,

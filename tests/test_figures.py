@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import csv
 import math
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -317,13 +316,6 @@ def test_a_controller_keeps_its_colour_whichever_others_are_plotted(tmp_path, mo
         plot_results(folder)
     controllers = {(label, colour) for label, colour in drawn if label in {"pretimed", "dqn", "my-rule"}}
     assert controllers == {("pretimed", "tab:gray"), ("dqn", "tab:red"), ("my-rule", "tab:orange")}
-
-
-def test_t_table_is_used_without_scipy(monkeypatch):
-    from signal_marl import figures
-
-    monkeypatch.setitem(sys.modules, "scipy.stats", None)  # makes ``from scipy.stats import t`` fail
-    assert [figures._t975(df) for df in (1, 2, 30, 31, 1000)] == [12.706, 4.303, 2.042, 1.96, 1.96]
 
 
 def test_custom_output_folder(tmp_path):

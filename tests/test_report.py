@@ -284,8 +284,8 @@ def test_reproduce_into_a_file_is_refused_before_it_trains(tmp_path, monkeypatch
 
 
 def test_the_report_is_written_when_every_run_of_a_baseline_failed(trained, tmp_path):
-    from signal_marl.evaluation import SUMMARY_FIELDS, Evaluation, RunRecord
     from signal_marl.report import _report_text
+    from signal_marl.results import SUMMARY_FIELDS, Evaluation, RunRecord
 
     _, checkpoint = trained
     summary = [
@@ -309,8 +309,8 @@ def test_the_report_is_written_when_every_run_of_a_baseline_failed(trained, tmp_
 
 
 def test_the_reports_verdicts_and_delay_above_the_floor_by_hand(trained, tmp_path):
-    from signal_marl.evaluation import SUMMARY_FIELDS, Evaluation, RunRecord
     from signal_marl.report import _report_text
+    from signal_marl.results import SUMMARY_FIELDS, Evaluation, RunRecord
 
     _, checkpoint = trained
     delays = {  # morning: every target met; evening: none
