@@ -14,7 +14,8 @@ import numpy as np
 
 import signal_marl
 from signal_marl.controllers import make_controller
-from signal_marl.evaluation import controller_context, parse_seeds
+from signal_marl.evaluation import parse_seeds
+from signal_marl.runner import controller_context
 
 
 def readings(scenario, sensors: str, seed: int, duration_s: int | None) -> dict[str, np.ndarray]:

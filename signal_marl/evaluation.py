@@ -19,24 +19,16 @@ worker processes (libsumo runs one simulation per process) and returns, and with
 
 from __future__ import annotations
 
-import contextlib
 import math
 import numbers
 import os
 import pickle
 import re
-import signal
 import tempfile
-import time
-import traceback
 import warnings
-import xml.etree.ElementTree as ET
-from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
-from concurrent.futures.process import BrokenProcessPool
-from multiprocessing import get_context
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
@@ -47,14 +39,11 @@ from signal_marl.controllers import (
     HoldGroupController,
     make_controller,
 )
-from signal_marl.environment import parallel_env
 from signal_marl.errors import ConfigurationError, SimulationError
+from signal_marl.pool import describe, run_in_pool
 from signal_marl.registry import Scenario, spec
 from signal_marl.results import FLOOR_FILE, RESULT_FILES, Evaluation, RunRecord, mean_or_nan, write_results
-
-if TYPE_CHECKING:
-    from multiprocessing.queues import SimpleQueue
-
+from signal_marl.runner import run_one
 
 Policy = Callable[[Mapping[str, np.ndarray], Mapping[str, dict]], dict[str, int]]
 
@@ -152,263 +141,6 @@ class PolicyController:
 
     def act(self, observations, infos):
         return self.policy(observations, infos)
-
-
-def controller_context(env, seed: int | None = None) -> ControllerContext:
-    """What a controller may know before the episode: plan, timings, demand per lane, topology."""
-    return ControllerContext(
-        agents=tuple(env.possible_agents),
-        timings=env.timings,
-        phase_lanes=env.phase_lanes,
-        lane_volumes_veh_h=env.lane_volumes_veh_h(),
-        downstream=env.downstream_lanes,
-        lane_travel_s=env.lane_travel_s,
-        phase_green_s=env.phase_green_s,
-        phase_cycle=env.phase_cycle,
-        seed=seed,
-        phase_groups=env.phase_groups,
-        duration_s=float(env.duration_s),
-        backend=env.config.backend,
-    )
-
-
-_CAN_HOLD_SIGNALS = hasattr(signal, "pthread_sigmask")
-_WORKER: dict[str, Any] = {}
-"""In a pool worker: ``began``, the queue on which it reports each job it begins."""
-
-
-def _start_worker(began: Any, scratch: str) -> None:
-    """A pool worker's initializer; ``began`` is the queue on which it reports each job it begins, and
-    ``scratch`` the folder of the evaluation's process where its temporary files go (see
-    :func:`_run_in_pool`). Ctrl-C reaches the whole process group; the evaluation's own process ends
-    the workers (:func:`_stop_workers`). The worker was started with Ctrl-C held (:func:`_ctrl_c_held`):
-    ignored from here on. A SIGTERM ends it at once: what its run leaves goes with ``scratch``."""
-    _WORKER["began"] = began
-    tempfile.tempdir = scratch
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    if _CAN_HOLD_SIGNALS:
-        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
-    signal.signal(signal.SIGTERM, signal.SIG_DFL)
-
-
-def _run_in_worker(key: int, *job: Any) -> RunRecord:
-    """:func:`run_one` in a pool worker, which first reports that job ``key`` has begun."""
-    _WORKER["began"].put(key)
-    return run_one(*job)
-
-
-@contextlib.contextmanager
-def _ctrl_c_held() -> Iterator[None]:
-    """Hold Ctrl-C while pool workers are spawned (they inherit it held, see :func:`_start_worker`);
-    one that came meanwhile is raised on leaving. Where signals cannot be held (Windows), it does nothing."""
-    if not _CAN_HOLD_SIGNALS:
-        yield
-        return
-    held = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
-    try:
-        yield
-    finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, held)
-
-
-def _run_in_pool(jobs: list[tuple], count: int) -> Iterator[tuple[tuple, RunRecord | None, str | None]]:
-    """Each job's ``(job, record, None)``, or ``(job, None, error)`` for a failed run, from ``count``
-    spawned worker processes. A worker that dies (SUMO aborting, a killed process) breaks its pool:
-    the jobs it had not finished go on in a new one (see :func:`_after_a_broken_pool`), so that only
-    the run that killed its worker is reported failed. The workers' temporary files (SUMO's outputs
-    and log, the routes) go in a folder of this process's, removed once the workers have ended: a
-    worker that died or was stopped in the middle of a run leaves nothing behind."""
-    with tempfile.TemporaryDirectory(prefix="signal_marl-workers-", ignore_cleanup_errors=True) as scratch:
-        spawn = get_context("spawn")
-        queued, alone = list(range(len(jobs))), []
-        anything_began = False
-        while queued or alone:
-            batch, queued = ([alone.pop(0)], queued) if alone else (queued, [])
-            width = min(count, len(batch))
-            began = spawn.SimpleQueue()
-            broken: list[int] = []
-            started: set[int] = set()
-            finished = 0
-            pool = ProcessPoolExecutor(
-                max_workers=width, mp_context=spawn, initializer=_start_worker, initargs=(began, scratch)
-            )
-            with pool:
-                try:
-                    with _ctrl_c_held():  # submitting spawns the workers
-                        futures = {pool.submit(_run_in_worker, key, *jobs[key]): key for key in batch}
-                    for future in as_completed(futures):
-                        key = futures[future]
-                        started |= _drained(began)  # as runs end: a full pipe would stall the workers
-                        try:
-                            record = future.result()
-                        except BrokenProcessPool:
-                            broken.append(key)
-                            continue
-                        except Exception as exc:  # noqa: BLE001 - a failed seed is reported, the rest kept
-                            record, error = None, _describe(exc)
-                        else:
-                            error = None
-                        finished += 1
-                        yield jobs[key], record, error
-                except BaseException:  # Ctrl-C or SIGTERM: stop now, not once the queued runs are done
-                    _stop_workers(pool)
-                    raise
-            started |= _drained(began)
-            anything_began = anything_began or bool(started)
-            if not broken:
-                continue
-            if not anything_began:
-                raise SimulationError(_NO_WORKER_STARTED)
-            failed, retried_alone, requeued = _after_a_broken_pool(width, broken, started, finished)
-            for key, error in failed:
-                yield jobs[key], None, error
-            alone += retried_alone
-            queued = requeued + queued
-
-
-def _drained(queue: SimpleQueue) -> set[int]:
-    """Everything ``queue`` holds now, taken out of it."""
-    taken = set()
-    while not queue.empty():
-        taken.add(queue.get())
-    return taken
-
-
-def _after_a_broken_pool(
-    width: int, broken: Sequence[int], started: set[int], finished: int
-) -> tuple[list[tuple[int, str]], list[int], list[int]]:
-    """What becomes of the jobs a broken pool of ``width`` workers did not finish (``broken``), given
-    the jobs whose run had begun (``started``) and how many runs it finished: ``(failed jobs with
-    their error, jobs to run each alone, jobs to queue again)``. In a pool of one worker the run
-    under way killed it. In a larger one any worker may have died, a busy or an idle one: the runs
-    under way each run again alone, to tell which. Runs that had not begun go on, unless the pool
-    neither began nor finished any run (its workers died at start: trying again could loop)."""
-    begun = sorted(set(broken) & started)
-    waiting = sorted(set(broken) - started)
-    failed = [(key, _WORKER_DIED) for key in begun] if width == 1 else []
-    if begun or finished:
-        return failed, [] if width == 1 else begun, waiting
-    return failed + [(key, "the worker processes died before the run began") for key in waiting], [], []
-
-
-def _stop_workers(pool: ProcessPoolExecutor, grace_s: float = 5.0) -> None:
-    """Drop the runs not started and end the workers (SIGTERM); one still running after ``grace_s``
-    is killed."""
-    processes = list((pool._processes or {}).values())  # the workers: no public handle before 3.14
-    pool.shutdown(wait=False, cancel_futures=True)
-    for process in processes:
-        process.terminate()
-    deadline = time.monotonic() + grace_s
-    for process in processes:
-        process.join(max(deadline - time.monotonic(), 0.0))
-        if process.is_alive():
-            process.kill()
-
-
-def run_one(controller: Controller, scenario_id: str | Scenario, period: str, seed: int) -> RunRecord:
-    """Run one episode of ``period`` (any ``demand`` value) with ``controller`` and collect its records;
-    the scenario is an id, a ``.sumocfg`` path or a :class:`~signal_marl.registry.Scenario`."""
-    scenario = spec(scenario_id)
-    timings = scenario.timings.for_agent(controller.decision_s, controller.max_out)
-    start, owner = time.perf_counter(), os.getpid()
-    with tempfile.TemporaryDirectory(prefix="signal_marl-eval-") as folder:
-        env = parallel_env(
-            scenario_id, demand=period, timings=timings, program=controller.program,
-            action=getattr(controller, "action", "keep-change"),
-            observation=controller.observation, output_dir=Path(folder), measure=True,
-        )  # fmt: skip
-        try:
-            observations, infos = env.reset(seed=seed)
-            controller.reset(controller_context(env, seed))
-            groups = env.phase_groups
-            lanes = env.sensor_lanes
-            lanes_of_group = {
-                a: {g: [i for p, gg in enumerate(groups[a]) if gg == g for i in env.phase_lanes[a][p]]
-                    for g in dict.fromkeys(groups[a])}
-                for a in env.possible_agents
-            }  # fmt: skip
-            label = {"controller": controller.name, "period": period, "seed": seed}
-            steps, previous = [], env.time_s
-            while env.agents:
-                observations, _, _, _, infos = env.step(controller.act(observations, infos))
-                step_s = env.time_s - previous
-                previous = env.time_s
-                for agent, info in infos.items():
-                    truth = info["true_queue_veh"]
-                    row = {**label, "agent": agent, "time_s": env.time_s, "step_s": step_s,
-                           "phase": int(info["phase"]), "queue_veh": float(truth.sum())}  # fmt: skip
-                    for group, members in lanes_of_group[agent].items():
-                        row[f"queue_{group}"] = float(truth[members].sum())
-                    for lane, value in zip(lanes[agent], truth, strict=True):
-                        row[f"q_{lane}"] = float(value)
-                    steps.append(row)
-            duration_s = env.time_s
-            pending = env.pending_vehicles()
-            greens = [
-                {**label, **g, "green_s": g["end_s"] - g["start_s"],
-                 "maxout_countdown_s": env.timings.max_green_s - (g["end_s"] - g["start_s"])}
-                for g in env.green_log
-            ]  # fmt: skip
-            num_agents = len(env.possible_agents)
-            queue_log = env.queue_log  # built from the per-second records at each read: read once
-            queued_s = sum(int(log.sum()) for log in queue_log.values())  # every second from t = 0
-            queue_seconds = [
-                {**label, "agent": agent, "group": group, "queue_veh": queue, "seconds": seconds}
-                for agent, log in queue_log.items()
-                for group, members in lanes_of_group[agent].items()
-                for queue, seconds in enumerate(np.bincount(log[:, members].sum(axis=1)).tolist())
-                if seconds
-            ]  # fmt: skip
-        finally:
-            if os.getpid() != owner:  # a controller's forked child (signal_marl.planning) failed:
-                os._exit(1)  # closing here would end the parent's run and delete its files
-            env.close()  # SUMO writes its trip and statistics files here
-        vehicles = _vehicle_rows(Path(folder) / "tripinfo.xml", pending, label)
-        counts = _statistics(Path(folder) / "statistics.xml")
-    arrived = [v for v in vehicles if v["status"] == "arrived"]
-    summary = {
-        **label,
-        "mean_delay_s": mean_or_nan(v["delay_s"] for v in vehicles),
-        "mean_queue_veh": queued_s / max(duration_s, 1) / num_agents,
-        "throughput_veh": len(arrived),
-        "vehicles": counts["loaded"],
-        "arrived": len(arrived),
-        "in_network": sum(v["status"] == "in_network" for v in vehicles),
-        "not_inserted": len(pending),
-        "teleports": counts["teleports"],
-        "mean_travel_time_s": mean_or_nan(v["travel_time_s"] for v in arrived),
-        "mean_waiting_s": mean_or_nan(v["waiting_s"] for v in vehicles if v["status"] != "not_inserted"),
-        "mean_stops": mean_or_nan(v["stops"] for v in vehicles if v["status"] != "not_inserted"),
-        "wall_s": time.perf_counter() - start,
-    }
-    return RunRecord(summary, steps, greens, vehicles, queue_seconds)
-
-
-def _vehicle_rows(tripinfo: Path, pending: Mapping[str, float], label: dict) -> list[dict[str, Any]]:
-    rows = []
-    for trip in ET.parse(tripinfo).getroot().iter("tripinfo"):
-        a = trip.attrib
-        arrived = float(a["arrival"]) >= 0
-        rows.append({
-            **label, "vehicle": a["id"], "status": "arrived" if arrived else "in_network",
-            "depart_s": float(a["depart"]), "arrival_s": float(a["arrival"]) if arrived else math.nan,
-            "travel_time_s": float(a["duration"]),
-            "delay_s": float(a["timeLoss"]) + float(a["departDelay"]),
-            "waiting_s": float(a["waitingTime"]), "stops": int(a["waitingCount"]),
-        })  # fmt: skip
-    for vehicle, waited in sorted(pending.items()):
-        rows.append({
-            **label, "vehicle": vehicle, "status": "not_inserted", "depart_s": math.nan,
-            "arrival_s": math.nan, "travel_time_s": math.nan, "delay_s": float(waited),
-            "waiting_s": math.nan, "stops": 0,
-        })  # fmt: skip
-    return rows
-
-
-def _statistics(path: Path) -> dict[str, int]:
-    root = ET.parse(path).getroot()
-    vehicles, teleports = root.find("vehicles"), root.find("teleports")
-    return {"loaded": int(vehicles.get("loaded")), "teleports": int(teleports.get("total"))}
 
 
 def resolve_controllers(
@@ -571,7 +303,7 @@ def evaluate(
     index = {id(c): k for k, c in enumerate(resolved)}
     if parallel:
         count = workers or min(os.cpu_count() or 1, len(parallel))
-        for (c, _, p, s), record, error in _run_in_pool(parallel, count):
+        for (c, _, p, s), record, error in run_in_pool(run_one, parallel, count):
             if record is not None:
                 runs[(index[id(c)], p, s)] = record
             else:
@@ -581,7 +313,7 @@ def evaluate(
         try:
             runs[(index[id(c)], p, s)] = run_one(c, scenario_spec, p, s)
         except Exception as exc:  # noqa: BLE001
-            failures.append((c.name, p, s, _describe(exc)))
+            failures.append((c.name, p, s, describe(exc)))
         bar.update(1)
     bar.close()
     order = {p: k for k, p in enumerate(period_list)}
@@ -632,18 +364,6 @@ def delay_floor(
         }
         for (period, seed), delays in lowest.items()
     ]
-
-
-_WORKER_DIED = "its worker process died during the run (SUMO aborted, or the process was killed)"
-_NO_WORKER_STARTED = (
-    "the evaluation's worker processes ended before any run began (their error is printed above). "
-    "Workers start by importing the main module: in a script, call evaluate() under "
-    '`if __name__ == "__main__":`, or pass workers=0 to run in this process'
-)
-
-
-def _describe(exc: BaseException) -> str:
-    return traceback.format_exception_only(type(exc), exc)[-1].strip()
 
 
 def _progress(total: int, enabled: bool):

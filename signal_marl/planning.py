@@ -13,7 +13,7 @@ the first decision ``change_after_s`` seconds on, then follow the base controlle
 The cost (``objective``):
 
 - ``"stopped-delay"``: the halting vehicles on the signal's incoming lanes, from the true queues of
-  ``measure=True`` infos (which :func:`~signal_marl.evaluation.run_one` turns on), over the window:
+  ``measure=True`` infos (which :func:`~signal_marl.runner.run_one` turns on), over the window:
   vehicle-seconds of stopped delay. A step that crosses the window's end (a change's yellow,
   all-red and min green are one 15 s step) counts its mean queue for the part inside the window.
 - ``"time-loss"``: the evaluation's own measure, read from SUMO: the time every vehicle loses in the

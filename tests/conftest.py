@@ -9,6 +9,9 @@ from pathlib import Path
 import pytest
 
 import signal_marl
+from benchmarks.orphaned_workers import children, running
+
+__all__ = ["children", "rows", "run_episode", "running", "tiny_config"]
 
 
 @pytest.fixture
@@ -36,19 +39,6 @@ def run_episode(env, policy, seed: int = 0, max_steps: int | None = None):
         trajectory.append((observations, rewards, infos))
         steps += 1
     return trajectory
-
-
-def children(pid: int) -> list[int]:
-    """The child processes of ``pid`` (Linux ``/proc``)."""
-    return [int(c) for c in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
-
-
-def running(pid: int) -> bool:
-    """Whether process ``pid`` runs (neither gone nor a zombie)."""
-    try:
-        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
-    except FileNotFoundError:
-        return False
 
 
 def tiny_config(recipe, **overrides):

@@ -26,9 +26,9 @@ import signal_marl
 from signal_marl import ConfigurationError
 from signal_marl.cli import main
 from signal_marl.dqn import DQNController, load_checkpoint, save_checkpoint
-from signal_marl.evaluation import controller_context, run_one
 from signal_marl.observation import OBSERVATIONS, mirror_symmetries, observation_size
 from signal_marl.report import load_recipe
+from signal_marl.runner import controller_context, run_one
 from signal_marl.torchrl_env import GROUP, SignalTorchEnv
 from tests.conftest import children, rows, running, tiny_config
 

@@ -15,7 +15,7 @@ import pytest
 import signal_marl
 from signal_marl.controllers import MaxPressureController
 from signal_marl.detectors import CELLS, HALTING_SPEED_M_S
-from signal_marl.evaluation import controller_context
+from signal_marl.runner import controller_context
 from tests.conftest import run_episode
 
 

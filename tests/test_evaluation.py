@@ -455,18 +455,18 @@ def test_a_worker_that_dies_fails_its_own_run_and_no_other(tmp_path, monkeypatch
 
 
 def test_after_a_broken_pool_only_a_lone_workers_run_is_blamed():
-    from signal_marl.evaluation import _WORKER_DIED, _after_a_broken_pool
+    from signal_marl.pool import WORKER_DIED, after_a_broken_pool
 
     # one worker: the run under way killed it; the runs not begun go on
-    assert _after_a_broken_pool(1, [3, 4, 5], {1, 2, 3}, finished=2) == ([(3, _WORKER_DIED)], [], [4, 5])
+    assert after_a_broken_pool(1, [3, 4, 5], {1, 2, 3}, finished=2) == ([(3, WORKER_DIED)], [], [4, 5])
     # two workers: either may have died, a busy or an idle one, so no run is blamed: the two under
     # way run again alone, even when only one was (its sibling may have died idle)
-    assert _after_a_broken_pool(2, [3, 4, 5], {1, 2, 3, 4}, finished=2) == ([], [3, 4], [5])
-    assert _after_a_broken_pool(2, [4, 5], {1, 2, 3, 4}, finished=3) == ([], [4], [5])
+    assert after_a_broken_pool(2, [3, 4, 5], {1, 2, 3, 4}, finished=2) == ([], [3, 4], [5])
+    assert after_a_broken_pool(2, [4, 5], {1, 2, 3, 4}, finished=3) == ([], [4], [5])
     # a worker died idle after runs finished: nothing is blamed, the rest go on
-    assert _after_a_broken_pool(2, [4, 5], {1, 2, 3}, finished=3) == ([], [], [4, 5])
+    assert after_a_broken_pool(2, [4, 5], {1, 2, 3}, finished=3) == ([], [], [4, 5])
     # nothing began or finished: the workers die at start, trying again could loop
-    failed, alone, queued = _after_a_broken_pool(2, [0, 1], set(), finished=0)
+    failed, alone, queued = after_a_broken_pool(2, [0, 1], set(), finished=0)
     assert [k for k, _ in failed] == [0, 1] and alone == queued == []
     assert all("died before the run began" in error for _, error in failed)
 

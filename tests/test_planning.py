@@ -15,8 +15,9 @@ import pytest
 from signal_marl import ConfigurationError, SimulationError, Timings, parallel_env
 from signal_marl.cli import main
 from signal_marl.controllers import ActuatedController, ControllerContext, MaxPressureController
-from signal_marl.evaluation import controller_context, resolve_controllers, run_one
+from signal_marl.evaluation import resolve_controllers
 from signal_marl.planning import ClairvoyantController, _Rollout
+from signal_marl.runner import controller_context, run_one
 from signal_marl.simulation import TimeLossMeter
 
 

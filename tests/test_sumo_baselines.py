@@ -7,7 +7,7 @@ import pytest
 
 import signal_marl
 from signal_marl.controllers import BASELINES, make_controller
-from signal_marl.evaluation import controller_context
+from signal_marl.runner import controller_context
 from tests.sumo_networks import NETWORKS, check_link_rules, sumocfg
 from tests.test_safety import record_signal_states, topologies_by_agent
 
