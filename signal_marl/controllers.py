@@ -29,14 +29,13 @@ from __future__ import annotations
 import dataclasses
 import math
 import numbers
-import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Protocol, runtime_checkable
 
 import numpy as np
 
-from signal_marl.errors import ConfigurationError, closest_hint
+from signal_marl.errors import ConfigurationError
 from signal_marl.signals import CHANGE, KEEP, Timings
 
 if TYPE_CHECKING:
@@ -608,14 +607,16 @@ def controller_names() -> list[str]:
 
 
 def make_controller(name: str) -> Controller:
-    """A fresh controller by name; ``coordinated-80s`` is ``coordinated`` on an 80 s cycle."""
-    if cycle := re.fullmatch(r"coordinated-([0-9]+)s", name):
-        return CoordinatedActuatedController(int(cycle[1]))
-    try:
-        return _CONTROLLERS[name]()
-    except KeyError:
-        valid = [*controller_names(), *LOADED_CONTROLLERS]
-        raise ConfigurationError(
-            f"unknown controller {name!r}; valid: {valid} (and coordinated-<cycle>s, e.g. "
-            f"coordinated-80s).{closest_hint(name, valid)}"
-        ) from None
+    """A fresh baseline by name (:func:`~signal_marl.specs.parse_controller`); ``coordinated-80s`` is
+    ``coordinated`` on an 80 s cycle."""
+    from signal_marl.specs import BaselineSpec, CoordinatedSpec, parse_controller
+
+    spec = parse_controller(name)
+    if isinstance(spec, CoordinatedSpec):
+        return CoordinatedActuatedController(spec.cycle_s)
+    if isinstance(spec, BaselineSpec):
+        return _CONTROLLERS[spec.kind]()
+    raise ConfigurationError(
+        f"{name!r} is not a baseline: evaluate or run it (signal_marl.evaluation.resolve_controllers); "
+        f"the baselines are {controller_names()}"
+    )

@@ -36,6 +36,7 @@ from signal_marl.controllers import (
     BASELINES,
     Controller,
     ControllerContext,
+    CoordinatedActuatedController,
     HoldGroupController,
     make_controller,
 )
@@ -44,6 +45,7 @@ from signal_marl.pool import describe, run_in_pool
 from signal_marl.registry import Scenario, spec
 from signal_marl.results import FLOOR_FILE, RESULT_FILES, Evaluation, RunRecord, mean_or_nan, write_results
 from signal_marl.runner import run_one
+from signal_marl.specs import ClairvoyantSpec, ControllerSpec, CoordinatedSpec, TrainedSpec, parse_controller
 
 Policy = Callable[[Mapping[str, np.ndarray], Mapping[str, dict]], dict[str, int]]
 
@@ -151,8 +153,8 @@ def resolve_controllers(
     """Controllers from names (``"all"``: the baselines; ``"dqn"``: the policy in ``checkpoint``,
     checked against ``scenario``; ``"clairvoyant"``: the rollout planner's bound, and its variants
     such as ``"clairvoyant-time-loss-sight-137.9m"`` or ``"clairvoyant-over-dqn"`` (planning over the
-    policy in ``checkpoint``), see :mod:`signal_marl.planning`), controller
-    objects or plain policies."""
+    policy in ``checkpoint``), see :mod:`signal_marl.planning`), their specs
+    (:mod:`signal_marl.specs`), controller objects or plain policies."""
     items = (
         [controllers]
         if isinstance(controllers, str) or not isinstance(controllers, Sequence)
@@ -163,20 +165,10 @@ def resolve_controllers(
     for item in items:
         if item == "all":
             resolved += _applicable_baselines(scenario)
-        elif item == "dqn":
-            resolved.append(_trained(item, checkpoint, scenario))
-            uses_checkpoint = True
-        elif isinstance(item, str) and item.startswith("clairvoyant"):
-            from signal_marl.planning import ClairvoyantController
-
-            stem, over, base = item.partition("-over-")
-            if over and base == "dqn":  # over the trained policy instead of actuated control
-                resolved.append(ClairvoyantController.from_name(stem, _trained(item, checkpoint, scenario)))
-                uses_checkpoint = True
-            else:
-                resolved.append(ClairvoyantController.from_name(item))
-        elif isinstance(item, str):
-            resolved.append(make_controller(item))
+        elif isinstance(item, str | ControllerSpec):
+            settings = parse_controller(item) if isinstance(item, str) else item
+            resolved.append(_built(settings, checkpoint, scenario))
+            uses_checkpoint |= isinstance(settings, TrainedSpec) or getattr(settings, "over_trained", False)
         elif isinstance(item, Controller):
             resolved.append(item)
         elif callable(item):
@@ -199,6 +191,20 @@ def resolve_controllers(
             "clairvoyant-...-over-dqn planner) to the controllers, or leave the checkpoint out"
         )
     return resolved
+
+
+def _built(spec: ControllerSpec, checkpoint: Path | str | None, scenario: str | None) -> Controller:
+    """The controller of ``spec`` (a trained policy's from ``checkpoint``, checked against ``scenario``)."""
+    if isinstance(spec, TrainedSpec):
+        return _trained(spec.name, checkpoint, scenario)
+    if isinstance(spec, ClairvoyantSpec):
+        from signal_marl.planning import ClairvoyantController
+
+        base = _trained(spec.name, checkpoint, scenario) if spec.over_trained else None
+        return ClairvoyantController.from_spec(spec, base)
+    if isinstance(spec, CoordinatedSpec):
+        return CoordinatedActuatedController(spec.cycle_s)
+    return make_controller(spec.kind)
 
 
 def _applicable_baselines(scenario: str | Scenario | None) -> list[Controller]:

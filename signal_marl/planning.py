@@ -48,7 +48,6 @@ import contextlib
 import fcntl
 import functools
 import os
-import re
 import select
 import signal
 import stat
@@ -72,33 +71,13 @@ from signal_marl.simulation import (
     signal_links,
     vehicles_within,
 )
+from signal_marl.specs import DEFAULT_CHANGE_AFTER_S, DEFAULT_HORIZON_S, OBJECTIVES, ClairvoyantSpec
 
 if TYPE_CHECKING:
     from signal_marl.registry import Scenario
 
-OBJECTIVES = ("stopped-delay", "time-loss")
-"""The rollouts' costs; the first is the default."""
-_SECONDS = r"\d+(?:\.\d+)?"
-_NAME = re.compile(
-    rf"clairvoyant(?:-(stopped-delay|time-loss))?(?:-sight-({_SECONDS})m)?(?:-end-({_SECONDS})s)?"
-    rf"(?:-at-({_SECONDS}(?:-{_SECONDS})*)s|-(base-only))?(?:-window-({_SECONDS})s)?"
-)
-_DEFAULT_CHANGE_AFTER_S = (0.0, 3.0, 7.0, 12.0, 20.0)
-_DEFAULT_HORIZON_S = 75.0
-NAME_PATTERN = (
-    "clairvoyant[-time-loss][-sight-<metres>m][-end-<seconds>s][-at-<seconds>-<seconds>...s|-base-only]"
-    "[-window-<seconds>s][-over-dqn]"
-)
-"""How a planner's name gives its settings (see :attr:`ClairvoyantController.name`)."""
 _COST = struct.Struct("d")
 _OPEN_FILES = "/proc/self/fd"
-
-
-def _plans_name(changes: tuple[float, ...]) -> str:
-    """The part of a planner's name that gives its change times, when they are not the defaults."""
-    if changes == _DEFAULT_CHANGE_AFTER_S:
-        return ""
-    return f"-at-{'-'.join(f'{a:g}' for a in changes)}s" if changes else "-base-only"
 
 
 @dataclass
@@ -161,8 +140,8 @@ class ClairvoyantController:
 
     def __init__(
         self,
-        horizon_s: float = _DEFAULT_HORIZON_S,
-        change_after_s: Sequence[float] = _DEFAULT_CHANGE_AFTER_S,
+        horizon_s: float = DEFAULT_HORIZON_S,
+        change_after_s: Sequence[float] = DEFAULT_CHANGE_AFTER_S,
         base: Controller | None = None,
         rollout_timeout_s: float = 300.0,
         objective: str = "stopped-delay",
@@ -196,17 +175,6 @@ class ClairvoyantController:
         self.objective, self.sight_m = objective, None if sight_m is None else float(sight_m)
         self.end_charge_s = float(end_charge_s)
         changes = tuple(sorted({float(a) for a in after}))
-        self.name = (
-            "clairvoyant"
-            + (f"-{objective}" if objective != OBJECTIVES[0] else "")
-            + (f"-sight-{self.sight_m:g}m" if self.sight_m is not None else "")
-            + (f"-end-{self.end_charge_s:g}s" if self.end_charge_s else "")
-            + _plans_name(changes)
-            + (f"-window-{horizon_s:g}s" if horizon_s != _DEFAULT_HORIZON_S else "")
-        )
-        """``clairvoyant``, with the objective, the sight, the end charge, the change times, the window
-        and the base when not the defaults (``clairvoyant-time-loss-sight-137.9m-at-0-5-10s-over-dqn``),
-        so that variants can share one evaluation."""
         self.horizon_s = float(horizon_s)
         self.rollout_timeout_s = float(rollout_timeout_s)
         self.base = base if base is not None else ActuatedController()
@@ -214,8 +182,12 @@ class ClairvoyantController:
             raise ConfigurationError(
                 f"the base controller must decide every second through the agent; got {self.base.name!r}"
             )
-        if self.base.name != "actuated":
-            self.name += f"-over-{self.base.name}"
+        self.spec = ClairvoyantSpec(objective, self.sight_m, self.end_charge_s, changes, self.horizon_s)
+        """The settings (without the base)."""
+        self.name = self.spec.name + (f"-over-{self.base.name}" if self.base.name != "actuated" else "")
+        """The spec's name, with the base when not the default
+        (``clairvoyant-time-loss-sight-137.9m-at-0-5-10s-over-dqn``), so that variants can share one
+        evaluation."""
         self.observation, self.max_out = self.base.observation, self.base.max_out
         self.plans: tuple[float | None, ...] = (None, *changes)
         """``None``: the base controller's actions; a number: keep, change that many seconds on. On a
@@ -223,25 +195,13 @@ class ClairvoyantController:
         self._rollout: _Rollout | None = None
 
     @classmethod
-    def from_name(cls, name: str, base: Controller | None = None) -> ClairvoyantController:
-        """The planner a :attr:`name` stands for (``"clairvoyant-time-loss-sight-137.9m-end-5s"``),
-        over ``base`` (default: the paper's actuated control)."""
-        match = _NAME.fullmatch(name)
-        if match is None:
-            raise ConfigurationError(
-                f"unknown clairvoyant planner {name!r}: use {NAME_PATTERN}, e.g. "
-                "clairvoyant-time-loss-sight-137.9m"
-            )
-        objective, sight, end, changes, base_only, window = match.groups()
-        after = _DEFAULT_CHANGE_AFTER_S if changes is None else [float(a) for a in changes.split("-")]
+    def from_spec(cls, spec: ClairvoyantSpec, base: Controller | None = None) -> ClairvoyantController:
+        """The planner of ``spec``, over ``base`` (default: the paper's actuated control; a spec
+        ``over_trained`` needs the trained policy as ``base``)."""
         return cls(
-            objective=objective or OBJECTIVES[0],
-            sight_m=None if sight is None else float(sight),
-            end_charge_s=0.0 if end is None else float(end),
-            change_after_s=() if base_only else after,
-            horizon_s=_DEFAULT_HORIZON_S if window is None else float(window),
-            base=base,
-        )
+            horizon_s=spec.horizon_s, change_after_s=spec.change_after_s, base=base,
+            objective=spec.objective, sight_m=spec.sight_m, end_charge_s=spec.end_charge_s,
+        )  # fmt: skip
 
     @staticmethod
     def refuse_unsupported(signals: int) -> None:
