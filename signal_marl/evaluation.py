@@ -153,7 +153,7 @@ def resolve_controllers(
     """Controllers from names (``"all"``: the baselines; ``"dqn"``: the policy in ``checkpoint``,
     checked against ``scenario``; ``"clairvoyant"``: the rollout planner's bound, and its variants
     such as ``"clairvoyant-time-loss-sight-137.9m"`` or ``"clairvoyant-over-dqn"`` (planning over the
-    policy in ``checkpoint``), see :mod:`signal_marl.planning`), their specs
+    policy in ``checkpoint``), see :mod:`signal_marl.experimental.planning`), their specs
     (:mod:`signal_marl.specs`), controller objects or plain policies."""
     items = (
         [controllers]
@@ -198,7 +198,7 @@ def _built(spec: ControllerSpec, checkpoint: Path | str | None, scenario: str | 
     if isinstance(spec, TrainedSpec):
         return _trained(spec.name, checkpoint, scenario)
     if isinstance(spec, ClairvoyantSpec):
-        from signal_marl.planning import ClairvoyantController
+        from signal_marl.experimental.planning import ClairvoyantController
 
         base = _trained(spec.name, checkpoint, scenario) if spec.over_trained else None
         return ClairvoyantController.from_spec(spec, base)

@@ -97,7 +97,7 @@ def run_one(controller: Controller, scenario_id: str | Scenario, period: str, se
                 if seconds
             ]  # fmt: skip
         finally:
-            if os.getpid() != owner:  # a controller's forked child (signal_marl.planning) failed:
+            if os.getpid() != owner:  # a forked child (signal_marl.simulation.fork_in_process) failed:
                 os._exit(1)  # closing here would end the parent's run and delete its files
             env.close()  # SUMO writes its trip and statistics files here
         vehicles = _vehicle_rows(Path(folder) / "tripinfo.xml", pending, label)

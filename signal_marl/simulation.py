@@ -10,11 +10,14 @@ a socket: several per process, several times slower.
 from __future__ import annotations
 
 import contextlib
+import fcntl
 import io
 import itertools
 import os
+import stat
 import subprocess
 import tempfile
+import warnings
 import weakref
 from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
@@ -209,7 +212,7 @@ class Simulation:
             _libsumo_owner = None
         _close_quietly(api)
         if self._error_log is not None:
-            if os.getpid() == self._owner_pid:  # a forked copy (signal_marl.planning) leaves it alone
+            if os.getpid() == self._owner_pid:  # a forked copy (fork_in_process) leaves it alone
                 self._remove_error_log()
             self._error_log = None
         if self._process is not None:
@@ -230,8 +233,62 @@ def _message(exc: BaseException) -> str:
     return text or type(exc).__name__
 
 
-# The libsumo simulation that runs in this process, read and edited without its Simulation object:
-# for the clairvoyant planner (signal_marl.planning), which forks the process and edits each copy.
+# The libsumo simulation that runs in this process, forked, read and edited without its Simulation
+# object: for the clairvoyant planner (signal_marl.experimental.planning), which forks the process
+# (fork_in_process) and edits each copy.
+
+_OPEN_FILES = "/proc/self/fd"
+
+
+def can_fork() -> bool:
+    """Whether :func:`fork_in_process` works on this system (Linux: ``os.fork`` and ``/proc``)."""
+    return hasattr(os, "fork") and os.path.isdir(_OPEN_FILES)
+
+
+def fork_in_process() -> int:
+    """Fork this process, and with it the libsumo simulation it runs: ``0`` in the child, the child's
+    pid in the parent, as :func:`os.fork`. The child continues an identical copy of the simulation
+    (the same vehicles, the same random numbers) that it may step and edit without touching the
+    parent's: every open regular file gets a description of its own in the child, so that it neither
+    moves the parent's read offsets (SUMO reads its route file as the simulation goes) nor writes
+    into the parent's output files (those go to ``os.devnull``), and closing its copy leaves the
+    parent's files alone. The child must end with :func:`os._exit`, never unwinding into the
+    parent's episode. Raises :class:`SimulationError` unless a libsumo simulation runs here, and
+    :class:`ConfigurationError` where the system cannot fork (:func:`can_fork`)."""
+    require_in_process()
+    if not can_fork():
+        raise ConfigurationError("forking the simulation needs os.fork and /proc: Linux")
+    with warnings.catch_warnings():  # (libsumo's and torch's threads are not used by the child)
+        warnings.filterwarnings("ignore", "This process .* is multi-threaded", DeprecationWarning)
+        pid = os.fork()
+    if pid == 0:
+        try:
+            _detach_open_files()
+        except BaseException:  # noqa: BLE001 - the child ends at once; the parent sees it fail
+            os._exit(1)
+    return pid
+
+
+def _detach_open_files() -> None:
+    """In a forked child: give every open regular file a description of its own (read-only ones at
+    the same offset, the others on ``os.devnull``)."""
+    for name in os.listdir(_OPEN_FILES):
+        fd = int(name)
+        if fd <= 2:
+            continue
+        try:
+            if not stat.S_ISREG(os.fstat(fd).st_mode):
+                continue
+            flags = fcntl.fcntl(fd, fcntl.F_GETFL)
+        except OSError:
+            continue  # the listing's own descriptor, closed meanwhile
+        if flags & os.O_ACCMODE == os.O_RDONLY:
+            own = os.open(os.readlink(f"{_OPEN_FILES}/{fd}"), os.O_RDONLY)
+            os.lseek(own, os.lseek(fd, 0, os.SEEK_CUR), os.SEEK_SET)
+        else:
+            own = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(own, fd)
+        os.close(own)
 
 
 def _live_libsumo_owner() -> Simulation | None:

@@ -70,7 +70,7 @@ class TrainedSpec:
 
 @dataclass(frozen=True)
 class ClairvoyantSpec:
-    """The clairvoyant rollout planner's settings (see :mod:`signal_marl.planning`)."""
+    """The clairvoyant rollout planner's settings (see :mod:`signal_marl.experimental.planning`)."""
 
     objective: str = OBJECTIVES[0]
     """The rollouts' cost, one of :data:`OBJECTIVES`."""

@@ -16,7 +16,7 @@ from signal_marl import ConfigurationError, SimulationError, Timings, parallel_e
 from signal_marl.cli import main
 from signal_marl.controllers import ActuatedController, ControllerContext, MaxPressureController
 from signal_marl.evaluation import resolve_controllers
-from signal_marl.planning import ClairvoyantController, _Rollout
+from signal_marl.experimental.planning import ClairvoyantController, _Rollout
 from signal_marl.runner import controller_context, run_one
 from signal_marl.simulation import TimeLossMeter
 

@@ -3,7 +3,8 @@ future. A reference bound to measure controllers against, not a baseline: no fie
 see what it sees.
 
 At every second where its signal may either keep or change, :class:`ClairvoyantController` forks
-the whole process once per candidate plan. Each child continues the identical simulation (the same
+the whole process once per candidate plan, through the simulation's own
+:func:`~signal_marl.simulation.fork_in_process`. Each child continues the identical simulation (the same
 future arrivals, the same random numbers) for ``horizon_s`` under its plan, adds up its cost over
 that window, sends it to the parent through a pipe and exits. The parent takes the first action of
 the cheapest plan (the base's on a tie). The plans: the base controller's actions (by default the
@@ -45,14 +46,11 @@ time per simulated hour on two cores.
 from __future__ import annotations
 
 import contextlib
-import fcntl
 import functools
 import os
 import select
 import signal
-import stat
 import struct
-import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
@@ -64,6 +62,8 @@ from signal_marl.errors import ConfigurationError, SimulationError
 from signal_marl.signals import CHANGE, KEEP
 from signal_marl.simulation import (
     TimeLossMeter,
+    can_fork,
+    fork_in_process,
     lane_length,
     pending_vehicle_count,
     remove_vehicles_except,
@@ -77,7 +77,6 @@ if TYPE_CHECKING:
     from signal_marl.registry import Scenario
 
 _COST = struct.Struct("d")
-_OPEN_FILES = "/proc/self/fd"
 
 
 @dataclass
@@ -211,7 +210,7 @@ class ClairvoyantController:
             raise ConfigurationError(
                 f"the clairvoyant planner controls one signal; this scenario has {signals}"
             )
-        if not (hasattr(os, "fork") and os.path.isdir(_OPEN_FILES)):
+        if not can_fork():
             raise ConfigurationError("the clairvoyant planner forks the simulation: it needs Linux")
 
     def check_scenario(self, scenario: Scenario) -> None:
@@ -305,9 +304,7 @@ class ClairvoyantController:
         try:
             for plan in self.plans:
                 read, write = os.pipe()
-                with warnings.catch_warnings():
-                    warnings.filterwarnings("ignore", "This process .* is multi-threaded", DeprecationWarning)
-                    pid = os.fork()
+                pid = fork_in_process()
                 if pid == 0:
                     _in_child(
                         functools.partial(self._become_child, plan, start_s, end_s, read, write, children)
@@ -330,7 +327,6 @@ class ClairvoyantController:
         os.close(read)
         for _, other in siblings:
             os.close(other)
-        _detach_open_files()
         known = None
         if self._in_sight is not None:
             known = vehicles_within(*self._in_sight)
@@ -366,26 +362,3 @@ def _end_child(pid: int, read: int, kill: bool) -> None:
         with contextlib.suppress(ProcessLookupError):
             os.kill(pid, signal.SIGKILL)
     os.waitpid(pid, 0)
-
-
-def _detach_open_files() -> None:
-    """In a forked child: give every open regular file a description of its own, so that the child
-    neither moves the parent's read offsets (SUMO reads its route file as the simulation goes) nor
-    writes into the parent's output files (those go to ``os.devnull``)."""
-    for name in os.listdir(_OPEN_FILES):
-        fd = int(name)
-        if fd <= 2:
-            continue
-        try:
-            if not stat.S_ISREG(os.fstat(fd).st_mode):
-                continue
-            flags = fcntl.fcntl(fd, fcntl.F_GETFL)
-        except OSError:
-            continue  # the listing's own descriptor, closed meanwhile
-        if flags & os.O_ACCMODE == os.O_RDONLY:  # may raise: the caller ends the child, the parent fails
-            own = os.open(os.readlink(f"{_OPEN_FILES}/{fd}"), os.O_RDONLY)
-            os.lseek(own, os.lseek(fd, 0, os.SEEK_CUR), os.SEEK_SET)
-        else:
-            own = os.open(os.devnull, os.O_WRONLY)
-        os.dup2(own, fd)
-        os.close(own)
