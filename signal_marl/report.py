@@ -21,7 +21,7 @@ import json
 import os
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from types import ModuleType
 
@@ -54,6 +54,7 @@ from signal_marl.results import (
     write_csv,
     write_results,
 )
+from signal_marl.targets import Targets, project_targets
 from signal_marl.versions import software_versions
 
 EVALUATION_SEEDS = "10000-10004"
@@ -142,11 +143,14 @@ def reproduce(
     progress: bool = True,
     resume: bool = False,
     baselines_from: Path | None = None,
+    targets: Targets | None = None,
 ) -> Path:
     """Run every stage into ``out`` and return the path of ``report.md`` (``resume``: continue an
     interrupted run in ``out``, see above; ``preset``: the recipe's, ``"default"`` unless the resumed
     run's own; ``scenario``: the checkpoint's or the resumed run's own, else the reference one;
-    ``baselines_from``: an earlier ``reproduce`` folder whose baselines and floor to take, see above)."""
+    ``baselines_from``: an earlier ``reproduce`` folder whose baselines and floor to take, see above;
+    ``targets``: what the report checks the DQN's delay against, default the project's,
+    :func:`~signal_marl.targets.project_targets`)."""
     out = Path(out)
     if (out / "report.md").exists():
         raise ConfigurationError(f"{out} already holds a report; choose another folder or remove it")
@@ -226,7 +230,10 @@ def reproduce(
     figures = plot_results(out / "evaluation", out / "figures")
     stages["figures"] = time.perf_counter() - start
     report = out / "report.md"
-    atomic_write_text(report, _report_text(out, Path(checkpoint), result, floor, figures, stages))
+    atomic_write_text(
+        report,
+        _report_text(out, Path(checkpoint), result, floor, figures, stages, targets),
+    )
     return report
 
 
@@ -308,6 +315,7 @@ def _report_text(
     floor: Sequence[dict],
     figures: Sequence[Path],
     stages: dict[str, float],
+    targets: Targets | None = None,
 ) -> str:
     from signal_marl.dqn import load_checkpoint
 
@@ -338,18 +346,8 @@ def _report_text(
         "",
         "## Targets (mean delay per vehicle)",
         "",
-        "| period | dqn (s) | sumo-actuated (s) | dqn / sumo-actuated (target <= 0.85) | actuated (s) | "
-        "dqn < actuated | pretimed (s) | dqn / pretimed (target <= 0.5) |",
-        "|---|---|---|---|---|---|---|---|",
+        *_targets_table(targets or project_targets(), periods, mean_delay),
     ]
-    for period in periods:
-        dqn, sumo, act, pre = (
-            mean_delay(c, period) for c in ("dqn", "sumo-actuated", "actuated", "pretimed")
-        )
-        lines.append(
-            f"| {period} | {dqn:.2f} | {sumo:.2f} | {dqn / sumo:.2f} {_mark(dqn / sumo <= 0.85)} "
-            f"| {act:.2f} | {_mark(dqn < act)} | {pre:.2f} | {dqn / pre:.2f} {_mark(dqn / pre <= 0.5)} |"
-        )
     lines += [
         "", "## Delay the signal causes", "",
         "Part of every vehicle's delay is not the signal's: slower drivers ahead on the one-lane approaches,",
@@ -420,6 +418,32 @@ def _software_table(training: dict[str, str] | None) -> list[str]:
         names = dict.fromkeys([*now, *training])
         rows = [f"| {k} | {now.get(k, '-')} | {training.get(k, '-')} |" for k in names]
     return ["## Software", "", header, *rows]
+
+
+def _targets_table(
+    targets: Targets, periods: Sequence[str], mean_delay: Callable[[str, str], float]
+) -> list[str]:
+    """Per period, the controller's mean delay and each baseline's, and whether each target is met."""
+    mine = targets.controller
+    header = [f"{mine} (s)"]
+    for target in targets.targets:
+        base = target.baseline
+        check = (
+            f"{mine} < {base}"
+            if target.ratio_at_most is None
+            else f"{mine} / {base} (target <= {target.ratio_at_most:g})"
+        )
+        header += [f"{base} (s)", check]
+    lines = ["| period | " + " | ".join(header) + " |", "|---|" + "---|" * len(header)]
+    for period in periods:
+        delay = mean_delay(mine, period)
+        cells = [f"{delay:.2f}"]
+        for target in targets.targets:
+            base = mean_delay(target.baseline, period)
+            mark = _mark(target.met(delay, base))
+            cells += [f"{base:.2f}", mark if target.ratio_at_most is None else f"{delay / base:.2f} {mark}"]
+        lines.append(f"| {period} | " + " | ".join(cells) + " |")
+    return lines
 
 
 def _mark(ok: bool) -> str:

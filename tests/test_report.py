@@ -374,3 +374,26 @@ def test_reproduce_refuses_an_evaluation_folder_and_leaves_its_figures(tmp_path,
     with pytest.raises(ConfigurationError, match="holds an evaluation's results: give reproduce a folder"):
         report.reproduce(tmp_path, progress=False)
     assert (tmp_path / "figures" / "delay_by_controller.png").read_bytes() == b"kept"
+
+
+def test_the_project_targets_come_from_the_packages_file_and_others_can_be_passed(tmp_path):
+    from signal_marl.report import _targets_table
+    from signal_marl.targets import Target, Targets, project_targets
+
+    assert project_targets() == Targets(
+        "dqn", (Target("sumo-actuated", 0.85), Target("actuated"), Target("pretimed", 0.5))
+    )
+    delays = {"my-agent": 9.0, "webster": 10.0}
+    mine = Targets("my-agent", (Target("webster", 0.8),))  # 9 / 10 = 0.9 > 0.8
+    assert _targets_table(mine, ["midday"], lambda c, p: delays[c]) == [
+        "| period | my-agent (s) | webster (s) | my-agent / webster (target <= 0.8) |",
+        "|---|---|---|---|",
+        "| midday | 9.00 | 10.00 | 0.90 (not met) |",
+    ]
+    bad = tmp_path / "targets.json"
+    bad.write_text('{"controller": "dqn", "targets": [{"baseline": "actuated", "ratio_at_most": -1}]}')
+    with pytest.raises(ConfigurationError, match="needs a ratio > 0"):
+        Targets.from_file(bad)
+    bad.write_text('{"targets": []}')
+    with pytest.raises(ConfigurationError, match="is not a file of targets"):
+        Targets.from_file(bad)
