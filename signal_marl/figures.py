@@ -43,22 +43,28 @@ from typing import Any
 import numpy as np
 
 from signal_marl.errors import ConfigurationError
-from signal_marl.registry import PAPER_PERIODS
+from signal_marl.figure_data import (
+    GREENS_COUNTDOWN,
+    GRID_S,
+    WINDOW,
+    Period,
+    PlotData,
+    QueueHistogram,
+    below_text,
+    clock,
+    countdown_range,
+    load_plot_data,
+    ordered,
+    queue_histogram,
+    queue_moving_average,
+    queue_range,
+    smallest_seed,
+)
 from signal_marl.results import (
-    GREEN_FIELDS,
-    QUEUE_SECONDS_FIELDS,
-    STEP_FIELDS,
-    SUMMARY_FIELDS,
-    Table,
-    read_columns,
     student_t_interval,
     write_csv,
 )
 
-GRID_S = 5.0
-"""Spacing of the uniform grid queue series are resampled onto before the moving average."""
-WINDOW = 100
-"""Moving-average window, in grid samples."""
 MAXOUT_BIN_S = 5.0
 """Width of the max-out countdown histogram bins; bins are centred on multiples of it."""
 DPI = 150
@@ -67,19 +73,6 @@ FIGURE_FORMATS = ("png", "pdf", "svg")
 _VECTOR_RC = {"pdf.fonttype": 42, "svg.hashsalt": "signal_marl"}
 """TrueType fonts in PDFs (journals refuse Type 3 fonts); SVG ids that do not change from run to run."""
 _NO_DATE = {".pdf": {"CreationDate": None}, ".svg": {"Date": None}}
-
-SUMMARY_COLUMNS = SUMMARY_FIELDS[:4]
-"""The columns of ``summary.csv`` the figures read (of :data:`~signal_marl.results.SUMMARY_FIELDS`)."""
-STEPS_COLUMNS = STEP_FIELDS[:6]
-"""The columns of ``steps.csv`` the figures read, with every ``queue_<GROUP>`` column."""
-GREENS_COUNTDOWN = GREEN_FIELDS[-1]
-GREENS_COLUMNS = tuple(name for name in GREEN_FIELDS if name not in ("phase", GREENS_COUNTDOWN))
-"""The columns of ``greens.csv`` the figures read, with :data:`GREENS_COUNTDOWN`."""
-QUEUE_SECONDS_COLUMNS = QUEUE_SECONDS_FIELDS
-QUEUE_SHOWN = 0.995
-"""Share of each controller's time (per group) the queue histograms' shared x axis covers."""
-COUNTDOWN_SHOWN = 0.999
-"""Share of each controller's greens the max-out figures' shared countdown axis covers."""
 
 FIGURE_CAPTIONS = {
     "maxout_timeline": "max-out countdown (50 s minus the green's extension; negative past the "
@@ -119,235 +112,6 @@ _OTHER_CONTROLLER_COLOURS = ("tab:orange", "tab:pink", "tab:olive")
 
 
 # ----------------------------------------------------------------------------------------------------
-# Reading
-# ----------------------------------------------------------------------------------------------------
-
-
-def _seed_key(seed: str) -> tuple[int, float | str]:
-    try:
-        return (0, int(seed))
-    except ValueError:
-        return (1, seed)
-
-
-def _ordered(values: Iterable[str]) -> list[str]:
-    return list(dict.fromkeys(values))
-
-
-@dataclass(frozen=True)
-class _Period:
-    name: str
-    start_clock_s: float | None  # seconds after midnight; None when the period's clock time is unknown
-    nominal_s: float  # the period's length by its definition (observed length when unknown)
-    length_s: float  # the time axis: the nominal length, or longer if some data lie beyond it
-
-    @property
-    def label(self) -> str:
-        if self.start_clock_s is None:
-            return self.name
-        return f"{self.name} ({_clock(0, self.start_clock_s)}-{_clock(self.nominal_s, self.start_clock_s)})"
-
-
-def _clock(t_s: float, start_clock_s: float | None) -> str:
-    """``hh:mm`` of time ``t_s`` into a period; ``+h:mm`` since its start when its clock time is unknown."""
-    if start_clock_s is None:
-        minutes = round(t_s / 60)
-        return f"+{minutes // 60}:{minutes % 60:02d}"
-    minutes = round((start_clock_s + t_s) / 60) % (24 * 60)
-    return f"{minutes // 60:02d}:{minutes % 60:02d}"
-
-
-def _period(name: str, observed_end_s: float) -> _Period:
-    hours: tuple[str, ...] | None = PAPER_PERIODS.get(name)
-    if hours is None and re.fullmatch(r"[0-2]\d[0-5]\d", name):
-        hours = (name,)
-    if hours is None:
-        return _Period(name, None, observed_end_s, observed_end_s)
-    start = int(hours[0][:2]) * 3600 + int(hours[0][2:]) * 60
-    nominal = 3600.0 * len(hours)
-    return _Period(name, float(start), nominal, max(nominal, observed_end_s))
-
-
-def _sorted_periods(periods: Iterable[_Period]) -> list[_Period]:
-    periods = list(periods)
-    order = {p.name: i for i, p in enumerate(periods)}
-    return sorted(periods, key=lambda p: (p.start_clock_s is None, p.start_clock_s or 0.0, order[p.name]))
-
-
-@dataclass
-class _Series:
-    """One agent's steps in one (controller, period, seed), sorted by time."""
-
-    time_s: np.ndarray
-    step_s: np.ndarray
-    queues: dict[str, np.ndarray]
-
-
-@dataclass
-class _Results:
-    controllers: list[str]
-    periods: list[_Period]
-    groups: list[str]
-    summary: Table
-    steps: dict[tuple[str, str, str, str], _Series]  # (controller, period, seed, agent)
-    greens: Table
-    queue_seconds: Table
-    max_green_s: float | None
-    floor_s: dict[str, list[float]]  # period -> no-signal floor per seed (empty without floor.csv)
-
-
-def _load(results_dir: Path) -> _Results:
-    if not results_dir.is_dir():
-        raise ConfigurationError(f"results folder {results_dir} does not exist (or is not a folder)")
-    if not (results_dir / "summary.csv").exists() and (results_dir / "evaluation" / "summary.csv").is_file():
-        raise ConfigurationError(
-            f"{results_dir} holds a report, whose results are in {results_dir / 'evaluation'}: "
-            f"plot that folder (its figures: --out {results_dir / 'figures'})"
-        )
-    summary = read_columns(results_dir / "summary.csv", SUMMARY_COLUMNS)
-    steps_path = results_dir / "steps.csv"
-    steps = read_columns(
-        steps_path, STEPS_COLUMNS, lambda name: name.startswith("queue_") and name != "queue_veh"
-    )
-    queue_groups = [name[len("queue_") :] for name in steps.columns if name.startswith("queue_")]
-    if not queue_groups:
-        raise ConfigurationError(
-            f"{steps_path} has no per-group queue column: expected queue_<GROUP> columns (e.g. queue_WE)"
-        )
-    summary.numbers("mean_delay_s")  # fail on a bad value before drawing anything
-    greens = read_columns(results_dir / "greens.csv", (*GREENS_COLUMNS, GREENS_COUNTDOWN))
-    if not (results_dir / "queue_seconds.csv").is_file():
-        raise ConfigurationError(
-            f"missing results file {results_dir / 'queue_seconds.csv'}: the queue histograms count every "
-            "simulated second, which evaluations before it did not record; run the evaluation again"
-        )
-    queue_seconds = read_columns(results_dir / "queue_seconds.csv", QUEUE_SECONDS_COLUMNS)
-    queue_seconds.numbers("queue_veh"), queue_seconds.numbers("seconds")  # fail on a bad value first
-    groups = _ordered([*queue_groups, *greens.text("group"), *queue_seconds.text("group")])
-
-    series: dict[tuple[str, str, str, str], _Series] = {}
-    time_s, step_s = steps.numbers("time_s"), steps.numbers("step_s")
-    queues = {g: steps.numbers(f"queue_{g}") for g in queue_groups}
-    keys = list(zip(*(steps.text(c) for c in ("controller", "period", "seed", "agent")), strict=True))
-    rows: dict[tuple[str, str, str, str], list[int]] = {}
-    for row, key in enumerate(keys):
-        rows.setdefault(key, []).append(row)
-    for key, index in rows.items():
-        index = np.array(index)[np.argsort(time_s[index], kind="stable")]
-        series[key] = _Series(time_s[index], step_s[index], {g: q[index] for g, q in queues.items()})
-
-    ends: dict[str, float] = {}
-    for (_, period, _, _), s in series.items():
-        ends[period] = max(ends.get(period, 0.0), float(s.time_s.max()))
-    for period, end in zip(greens.text("period"), greens.numbers("end_s"), strict=True):
-        ends[period] = max(ends.get(period, 0.0), float(end))
-    period_names = _ordered([*summary.text("period"), *(k[1] for k in series), *greens.text("period")])
-    periods = _sorted_periods(_period(name, ends.get(name, 0.0)) for name in period_names)
-    controllers = _ordered([*summary.text("controller"), *(k[0] for k in series), *greens.text("controller")])
-
-    implied = greens.numbers("green_s") + greens.numbers(GREENS_COUNTDOWN)
-    max_green = float(np.median(implied)) if np.allclose(implied, np.median(implied), atol=0.05) else None
-    floor_s: dict[str, list[float]] = {}
-    if (results_dir / "floor.csv").is_file():
-        floor = read_columns(results_dir / "floor.csv", ("period", "floor_delay_s"))
-        for period, value in zip(floor.text("period"), floor.numbers("floor_delay_s"), strict=True):
-            floor_s.setdefault(period, []).append(float(value))
-    return _Results(controllers, periods, groups, summary, series, greens, queue_seconds, max_green, floor_s)
-
-
-# ----------------------------------------------------------------------------------------------------
-# Computation (pure; the CSVs beside the figures hold exactly these numbers)
-# ----------------------------------------------------------------------------------------------------
-
-
-def _resample(
-    time_s: np.ndarray, step_s: np.ndarray, values: np.ndarray, grid_s: float = GRID_S
-) -> tuple[np.ndarray, np.ndarray]:
-    """Values on the multiples of ``grid_s`` that the steps cover, each taken from the step covering
-    that time (a step ending at ``t`` with length ``d`` covers ``(t - d, t]``)."""
-    first = math.floor((time_s[0] - step_s[0]) / grid_s + 1e-9) + 1
-    last = math.floor(time_s[-1] / grid_s + 1e-9)
-    grid = grid_s * np.arange(first, last + 1)
-    return grid, values[np.searchsorted(time_s, grid - 1e-9, side="left")]
-
-
-def _moving_average(values: np.ndarray, window: int = WINDOW) -> np.ndarray:
-    """Trailing mean of the last ``window`` samples; NaN until ``window`` samples exist (as pandas'
-    ``rolling(window).mean()``)."""
-    out = np.full(len(values), np.nan)
-    if len(values) >= window:
-        cumulative = np.concatenate(([0.0], np.cumsum(values, dtype=float)))
-        out[window - 1 :] = (cumulative[window:] - cumulative[:-window]) / window
-    return out
-
-
-def _smallest_seed(seeds: Iterable[str]) -> str | None:
-    seeds = list(seeds)
-    return min(seeds, key=_seed_key) if seeds else None
-
-
-_QueueHistogram = tuple[dict[str, dict[int, float]], int, list[str]]
-"""Seconds at each queue length per group, the number of agents and the seeds (:func:`_queue_histogram`)."""
-
-
-def _queue_histogram(results: _Results, controller: str) -> _QueueHistogram:
-    """Seconds spent at each queue length per group, pooled over periods, seeds and agents."""
-    table = results.queue_seconds
-    seconds: dict[str, dict[int, float]] = {}
-    seeds: list[str] = []
-    agents: set[str] = set()
-    queues, times = table.numbers("queue_veh").astype(int).tolist(), table.numbers("seconds").tolist()
-    names = (table.text(c) for c in ("controller", "seed", "agent", "group"))
-    rows = zip(*names, queues, times, strict=True)
-    for c, seed, agent, group, queue, time_s in rows:
-        if c == controller and time_s > 0:
-            seeds.append(seed)
-            agents.add(agent)
-            per_group = seconds.setdefault(group, {})
-            per_group[queue] = per_group.get(queue, 0.0) + time_s
-    return seconds, len(agents), _ordered(seeds)
-
-
-def _queue_range(histograms: Iterable[_QueueHistogram]) -> tuple[int, int]:
-    """The queue histograms' (of :func:`_queue_histogram`) shared x range: from 0 to the smallest
-    queue at or below which every controller spent :data:`QUEUE_SHOWN` of its time, per group."""
-    high = 1
-    for seconds, _, _ in histograms:
-        for per_group in seconds.values():
-            values = np.array(sorted(per_group))
-            covered = np.cumsum([per_group[v] for v in values]) / sum(per_group.values())
-            high = max(high, int(values[np.searchsorted(covered, QUEUE_SHOWN - 1e-12)]))
-    return 0, high
-
-
-def _queue_moving_average(
-    results: _Results, controller: str, period: str
-) -> tuple[str | None, int, np.ndarray, dict[str, np.ndarray], dict[str, np.ndarray]]:
-    """Seed, number of agents, grid, resampled queue and its moving average per group (agents averaged)."""
-    seed = _smallest_seed(k[2] for k in results.steps if k[0] == controller and k[1] == period)
-    chosen = [s for k, s in results.steps.items() if k[:3] == (controller, period, seed)]
-    if not chosen:
-        return None, 0, np.empty(0), {}, {}
-    resampled: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
-    for s in chosen:
-        for group, queue in s.queues.items():
-            pair = _resample(s.time_s, s.step_s, queue)
-            if np.isfinite(queue).any() and len(pair[0]):  # else this agent has no such group
-                resampled.setdefault(group, []).append(pair)
-    pairs = [pair for per_group in resampled.values() for pair in per_group]
-    start = max((grid[0] for grid, _ in pairs), default=0.0)
-    stop = min((grid[-1] for grid, _ in pairs), default=-1.0)
-    grid = GRID_S * np.arange(round(start / GRID_S), round(stop / GRID_S) + 1)  # times every agent covers
-
-    def common(pair: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
-        first = round((start - pair[0][0]) / GRID_S)
-        return pair[1][first : first + len(grid)]
-
-    mean = {g: np.mean([common(p) for p in per_group], axis=0) for g, per_group in resampled.items()}
-    return seed, len(chosen), grid, mean, {g: _moving_average(v) for g, v in mean.items()}
-
-
-# ----------------------------------------------------------------------------------------------------
 # Drawing
 # ----------------------------------------------------------------------------------------------------
 
@@ -362,14 +126,14 @@ def _figure(width_in: float, height_in: float) -> Any:
     return Figure(figsize=(width_in, height_in), dpi=DPI, layout="constrained")
 
 
-def _time_axis(ax: Any, period: _Period, longest_s: float, what: str = "time") -> None:
+def _time_axis(ax: Any, period: Period, longest_s: float, what: str = "time") -> None:
     """hh:mm ticks, spaced alike in every panel (at most 7 ticks on the longest period)."""
     from matplotlib.ticker import FixedLocator, FuncFormatter
 
     step_min = next((m for m in (5, 10, 15, 20, 30, 60, 120, 180, 360) if longest_s / 60 / m <= 6), 720)
     ticks = np.arange(0.0, period.length_s + 1e-6, step_min * 60.0)
     ax.xaxis.set_major_locator(FixedLocator(ticks))
-    ax.xaxis.set_major_formatter(FuncFormatter(lambda t, _: _clock(t, period.start_clock_s)))
+    ax.xaxis.set_major_formatter(FuncFormatter(lambda t, _: clock(t, period.start_clock_s)))
     ax.set_xlim(0.0, period.length_s)
     known = period.start_clock_s is not None
     ax.set_xlabel(f"{what} of day (hh:mm)" if known else f"{what} since period start (h:mm)")
@@ -379,7 +143,7 @@ def _no_data(ax: Any, message: str) -> None:
     ax.text(0.5, 0.5, message, ha="center", va="center", transform=ax.transAxes, color="gray")
 
 
-def _colour(results: _Results, group: str) -> str:
+def _colour(results: PlotData, group: str) -> str:
     return _GROUP_COLOURS[results.groups.index(group) % len(_GROUP_COLOURS)]
 
 
@@ -421,48 +185,25 @@ def _checked_formats(formats: Sequence[str]) -> tuple[str, ...]:
     return chosen
 
 
-def _max_green_text(results: _Results) -> str:
+def _max_green_text(results: PlotData) -> str:
     return f"{results.max_green_s:g} s" if results.max_green_s is not None else "max green"
 
 
-def _countdown_range(results: _Results) -> tuple[float, float]:
-    """The countdowns the max-out figures show: from the lowest one above which every controller has
-    :data:`COUNTDOWN_SHOWN` of its greens (a rare green far past max green, as one resting with no
-    call, would squash every figure) to the highest, and 0 in any case."""
-    values = results.greens.numbers(GREENS_COUNTDOWN)
-    controllers = np.array(results.greens.text("controller"))
-    known = np.isfinite(values)
-    lows = [
-        float(np.quantile(values[known & (controllers == c)], 1 - COUNTDOWN_SHOWN, method="lower"))
-        for c in set(controllers[known].tolist())
-    ]
-    return min([0.0, *lows]), max([0.0, *values[known].tolist()])
-
-
-def _below_text(countdowns: np.ndarray, low: float) -> str:
-    """How many of ``countdowns`` lie below the axis, and the lowest ("" when none)."""
-    below = countdowns[countdowns < low]
-    if not len(below):
-        return ""
-    greens = f"{len(below)} green{'s' if len(below) > 1 else ''}"
-    return f"{greens} below {low:.3g} s not shown, the lowest {below.min():g} s"
-
-
 def _countdown_limits(shown: tuple[float, float]) -> tuple[float, float]:
-    """The timelines' y limits: the :func:`_countdown_range` ``shown``, padded."""
+    """The timelines' y limits: the :func:`countdown_range` ``shown``, padded."""
     lo, hi = shown
     pad = max(2.0, 0.05 * (hi - lo))
     return lo - pad, hi + pad
 
 
-def _period_widths(results: _Results) -> list[float]:
+def _period_widths(results: PlotData) -> list[float]:
     """Panel widths proportional to period length, none narrower than half the longest."""
     longest = max(p.length_s for p in results.periods)
     return [max(p.length_s, longest / 2) for p in results.periods]
 
 
 def _maxout_timeline(
-    results: _Results, controller: str, out: _Output, shown: tuple[float, float]
+    results: PlotData, controller: str, out: _Output, shown: tuple[float, float]
 ) -> list[Path]:
     g = results.greens
     cols = {name: g.text(name) for name in ("controller", "period", "seed", "agent", "group")}
@@ -476,7 +217,7 @@ def _maxout_timeline(
     limits = _countdown_limits(shown)
     for ax, period in zip(axes, results.periods, strict=True):
         in_period = [i for i in mine if cols["period"][i] == period.name]
-        seed = _smallest_seed(cols["seed"][i] for i in in_period)
+        seed = smallest_seed(cols["seed"][i] for i in in_period)
         chosen = [i for i in in_period if cols["seed"][i] == seed]
         ax.axhline(
             0.0,
@@ -502,7 +243,7 @@ def _maxout_timeline(
                 rows.append(
                     [
                         period.name, cols["seed"][i], cols["agent"][i], group, float(nums["start_s"][i]),
-                        float(nums["end_s"][i]), _clock(float(nums["start_s"][i]), period.start_clock_s),
+                        float(nums["end_s"][i]), clock(float(nums["start_s"][i]), period.start_clock_s),
                         float(nums["green_s"][i]), float(nums[GREENS_COUNTDOWN][i]),
                     ]
                 )  # fmt: skip
@@ -510,7 +251,7 @@ def _maxout_timeline(
             _no_data(ax, "no greens recorded")
         else:
             seeds.append(seed)
-            below = _below_text(nums[GREENS_COUNTDOWN][chosen], limits[0])
+            below = below_text(nums[GREENS_COUNTDOWN][chosen], limits[0])
             if below:
                 ax.text(0.01, 0.02, below, transform=ax.transAxes, fontsize=8, color="gray")
         ax.set_title(f"{period.label}" + (f", seed {seed}" if seed is not None else ""), fontsize=10)
@@ -553,7 +294,7 @@ def _legend_entries(axes: Iterable[Any]) -> tuple[list[Any], list[str]]:
 
 
 def _maxout_bins(shown: tuple[float, float]) -> np.ndarray:
-    """Bin edges over the :func:`_countdown_range` ``shown``."""
+    """Bin edges over the :func:`countdown_range` ``shown``."""
     lo, hi = shown
     half = MAXOUT_BIN_S / 2
     k_lo = math.floor((lo + half) / MAXOUT_BIN_S)
@@ -562,7 +303,7 @@ def _maxout_bins(shown: tuple[float, float]) -> np.ndarray:
 
 
 def _maxout_histogram(
-    results: _Results, controller: str, out: _Output, shown: tuple[float, float]
+    results: PlotData, controller: str, out: _Output, shown: tuple[float, float]
 ) -> list[Path]:
     g = results.greens
     edges = _maxout_bins(shown)
@@ -570,7 +311,7 @@ def _maxout_histogram(
     is_mine = np.array([c == controller for c in g.text("controller")])
     group_of = np.array(g.text("group"))
     countdown = g.numbers(GREENS_COUNTDOWN)
-    seeds = _ordered(s for s, m in zip(g.text("seed"), is_mine, strict=True) if m)
+    seeds = ordered(s for s, m in zip(g.text("seed"), is_mine, strict=True) if m)
     fig = _figure(7.5, 4.6)
     ax = fig.subplots()
     present = [grp for grp in results.groups if np.any(is_mine & (group_of == grp))]
@@ -580,7 +321,7 @@ def _maxout_histogram(
         of_group = countdown[is_mine & (group_of == group)]
         counts, _ = np.histogram(of_group, bins=edges)
         offset = (j - (len(present) - 1) / 2) * width
-        below = _below_text(of_group, float(edges[0]))
+        below = below_text(of_group, float(edges[0]))
         label = f"{group} greens" + (f"; {below}" if below else "")
         ax.bar(centres + offset, counts, width=width, color=_colour(results, group), label=label)
         total = int(np.isfinite(of_group).sum())
@@ -616,11 +357,11 @@ def _maxout_histogram(
 
 
 def _queue_histogram_figure(
-    results: _Results,
+    results: PlotData,
     controller: str,
     out: _Output,
     x_range: tuple[int, int],
-    histogram: _QueueHistogram,
+    histogram: QueueHistogram,
 ) -> list[Path]:
     seconds, n_agents, seeds = histogram
     lo, hi = x_range
@@ -664,7 +405,7 @@ def _queue_histogram_figure(
 
 
 def _queue_moving_average_figure(
-    results: _Results, controller: str, out: _Output, y_max: float, computed: dict[str, tuple]
+    results: PlotData, controller: str, out: _Output, y_max: float, computed: dict[str, tuple]
 ) -> list[Path]:
     n_panels = len(results.periods)
     fig = _figure(4.0 + 3.2 * n_panels, 4.4)
@@ -686,7 +427,7 @@ def _queue_moving_average_figure(
                     seed,
                     group,
                     float(t),
-                    _clock(float(t), period.start_clock_s),
+                    clock(float(t), period.start_clock_s),
                     float(q),
                     float(m),
                 ]
@@ -718,7 +459,7 @@ def _queue_moving_average_figure(
     return out.write(fig, name, header, rows)
 
 
-def _delay_figure(results: _Results, out: _Output) -> list[Path]:
+def _delay_figure(results: PlotData, out: _Output) -> list[Path]:
     s = results.summary
     delay = s.numbers("mean_delay_s")
     values: dict[tuple[str, str], list[float]] = {}
@@ -823,15 +564,15 @@ def plot_results(
     """
     chosen = _checked_formats(formats)
     results_dir = Path(results_dir)
-    results = _load(results_dir)
+    results = load_plot_data(results_dir)
     out = _Output(results_dir / "figures" if out_dir is None else Path(out_dir), chosen)
     out.folder.mkdir(parents=True, exist_ok=True)
 
-    histograms = {c: _queue_histogram(results, c) for c in results.controllers}
-    queue_range = _queue_range(histograms.values())
-    countdowns = _countdown_range(results)
+    histograms = {c: queue_histogram(results, c) for c in results.controllers}
+    queues_shown = queue_range(histograms.values())
+    countdowns = countdown_range(results)
     averages = {
-        c: {p.name: _queue_moving_average(results, c, p.name) for p in results.periods}
+        c: {p.name: queue_moving_average(results, c, p.name) for p in results.periods}
         for c in results.controllers
     }
     peak = [
@@ -847,7 +588,7 @@ def plot_results(
     for controller in results.controllers:
         written += _maxout_timeline(results, controller, out, countdowns)
         written += _maxout_histogram(results, controller, out, countdowns)
-        written += _queue_histogram_figure(results, controller, out, queue_range, histograms[controller])
+        written += _queue_histogram_figure(results, controller, out, queues_shown, histograms[controller])
         written += _queue_moving_average_figure(results, controller, out, y_max, averages[controller])
     written += _delay_figure(results, out)
     return written

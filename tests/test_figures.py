@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from signal_marl import figure_data
 from signal_marl.errors import ConfigurationError
 from signal_marl.figures import caption, plot_results
 
@@ -186,9 +187,9 @@ def test_queue_histogram_counts_the_seconds_pooled_over_seeds_and_periods(figure
 def test_queue_histogram_legend_gives_the_exact_mean_and_the_time_beyond_the_axis(tmp_path, monkeypatch):
     from signal_marl import figures
 
-    results = figures._load(_make_results(tmp_path))
-    histograms = {c: figures._queue_histogram(results, c) for c in results.controllers}
-    assert figures._queue_range(histograms.values()) == (0, 3)
+    results = figure_data.load_plot_data(_make_results(tmp_path))
+    histograms = {c: figure_data.queue_histogram(results, c) for c in results.controllers}
+    assert figure_data.queue_range(histograms.values()) == (0, 3)
     drawn, original = [], figures._figure
 
     def spy(*args):
@@ -218,8 +219,6 @@ def test_maxout_histogram_bins_are_5_s_wide_and_centred_on_multiples_of_5(figure
 
 
 def test_a_rare_green_far_past_max_green_does_not_set_every_figure_s_axis(tmp_path):
-    from signal_marl import figures
-
     folder = _make_results(tmp_path / "results")
     with (folder / "greens.csv").open("a", newline="") as handle:  # 1000 more fixed greens, one of 400 s
         writer = csv.writer(handle)
@@ -227,8 +226,8 @@ def test_a_rare_green_far_past_max_green_does_not_set_every_figure_s_axis(tmp_pa
             green = 400.0 if k == 0 else 60.0
             start = 1000 + 70 * k
             writer.writerow(["fixed", "morning", "9", "C", 2, "WE", start, start + green, green, 60 - green])
-    results = figures._load(folder)
-    assert figures._countdown_range(results) == (-20.0, 50.0)  # smart's -20: every controller's 99.9 %
+    results = figure_data.load_plot_data(folder)
+    assert figure_data.countdown_range(results) == (-20.0, 50.0)  # smart's -20: every controller's 99.9 %
     plot_results(folder)
     fixed = _rows(folder / "figures" / "maxout_histogram_fixed.csv")
     assert float(fixed[0]["bin_low_s"]) == -22.5  # the bin of -20, not of -340
@@ -236,7 +235,7 @@ def test_a_rare_green_far_past_max_green_does_not_set_every_figure_s_axis(tmp_pa
     assert sum(int(r["greens"]) for r in we) == 8 + 999  # the 400 s green is left out of the bins
     assert sum(float(r["share_of_group_greens"]) for r in we) == pytest.approx(1007 / 1008)
     countdowns = results.greens.numbers("maxout_countdown_s")
-    assert figures._below_text(countdowns, -20.0) == "1 green below -20 s not shown, the lowest -340 s"
+    assert figure_data.below_text(countdowns, -20.0) == "1 green below -20 s not shown, the lowest -340 s"
 
 
 def test_maxout_timeline_uses_the_smallest_seed_and_clock_times(figures):
@@ -250,10 +249,8 @@ def test_maxout_timeline_uses_the_smallest_seed_and_clock_times(figures):
 
 
 def test_resampling_starts_at_the_first_grid_time_a_step_covers():
-    from signal_marl import figures
-
     time_s = np.arange(11.0, 31.0)  # 1 s steps from 10 s on, as the evaluation records them
-    grid, values = figures._resample(time_s, np.ones_like(time_s), time_s * 10)
+    grid, values = figure_data.resample(time_s, np.ones_like(time_s), time_s * 10)
     assert grid.tolist() == [15.0, 20.0, 25.0, 30.0]  # 10 s is the first step's start, not covered
     assert values.tolist() == [150.0, 200.0, 250.0, 300.0]
 
