@@ -13,10 +13,11 @@ from pathlib import Path
 
 from signal_marl.controllers import BASELINES, LOADED_CONTROLLERS, controller_names
 from signal_marl.errors import ConfigurationError, SignalMarlError
-from signal_marl.evaluation import evaluate, resolve_controllers, run_one
+from signal_marl.evaluation import evaluate, resolve_controllers
 from signal_marl.figures import FIGURE_FORMATS
 from signal_marl.registry import load_scenario_plugins, registered_ids, spec
 from signal_marl.report import EVALUATION_SEEDS
+from signal_marl.runner import run_one
 from signal_marl.sumo_files import ROUTE_FILES_DEMAND
 from signal_marl.versions import software_versions
 
