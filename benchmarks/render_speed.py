@@ -19,8 +19,8 @@ from pathlib import Path
 
 from signal_marl.controllers import make_controller
 from signal_marl.diagrams import WINDOW_S, WINDOW_START_S, _network, _simulate_corridors
-from signal_marl.evaluation import run_one
 from signal_marl.registry import spec
+from signal_marl.runner import run_one
 from signal_marl.video import VideoRecorder
 
 

@@ -35,6 +35,7 @@ from typing import Any
 import numpy as np
 
 from signal_marl.errors import ConfigurationError
+from signal_marl.figure_data import Period, PlotData, load_plot_data, queue_moving_average, smallest_seed
 from signal_marl.figures import (  # the figures' shared reading and drawing helpers
     _CONTROLLER_COLOURS,
     _GROUP_COLOURS,
@@ -43,14 +44,9 @@ from signal_marl.figures import (  # the figures' shared reading and drawing hel
     _checked_formats,
     _figure,
     _fitted_legend,
-    _load,
     _no_data,
     _Output,
-    _Period,
-    _queue_moving_average,
-    _Results,
     _safe,
-    _smallest_seed,
     _time_axis,
 )
 from signal_marl.registry import Scenario, spec
@@ -83,7 +79,7 @@ def plot_diagrams(
     policy without its ``checkpoint``) is left out, and ``say`` tells why."""
     chosen = _checked_formats(formats)
     results_dir = Path(results_dir)
-    results = _load(results_dir)
+    results = load_plot_data(results_dir)
     out = _Output(results_dir / "figures" if out_dir is None else Path(out_dir), chosen)
     out.folder.mkdir(parents=True, exist_ok=True)
     scenario = _scenario(results_dir)
@@ -108,7 +104,7 @@ def plot_diagrams(
 
     period = results.periods[0]
     for name in results.controllers:
-        seed = _smallest_seed(s for c, p, s in _greens_keys(results) if c == name and p == period.name)
+        seed = smallest_seed(s for c, p, s in _greens_keys(results) if c == name and p == period.name)
         if name.startswith("clairvoyant") or seed is None:
             why = "it plans by simulating, as slowly as its evaluation" if seed is not None else "no greens"
             say(f"time_space_{_safe(name)}: not drawn: {why}")
@@ -129,12 +125,12 @@ def plot_diagrams(
 def _scenario(results_dir: Path) -> Scenario | None:
     if not (results_dir / "evaluation.json").is_file():
         return None
-    from signal_marl.evaluation import load_record
+    from signal_marl.results import load_record
 
     return spec(load_record(results_dir)["scenario"])
 
 
-def _window(period: _Period) -> tuple[float, float]:
+def _window(period: Period) -> tuple[float, float]:
     start = WINDOW_START_S if period.length_s >= WINDOW_START_S + WINDOW_S else 0.0
     return start, min(start + WINDOW_S, period.length_s)
 
@@ -144,7 +140,7 @@ def _controller_colours(controllers: Sequence[str]) -> dict[str, str]:
     return {c: _CONTROLLER_COLOURS.get(c) or next(others) for c in controllers}
 
 
-def _greens_keys(results: _Results) -> list[tuple[str, str, str]]:
+def _greens_keys(results: PlotData) -> list[tuple[str, str, str]]:
     g = results.greens
     return list(zip(g.text("controller"), g.text("period"), g.text("seed"), strict=True))
 
@@ -155,12 +151,12 @@ def _greens_keys(results: _Results) -> list[tuple[str, str, str]]:
 
 
 def _overlay(
-    results: _Results,
+    results: PlotData,
     out: _Output,
     name: str,
     texts: tuple[str, str, str],
     header: Sequence[str],
-    draw: Callable[[Any, _Period, str, str], list[list[object]]],
+    draw: Callable[[Any, Period, str, str], list[list[object]]],
 ) -> list[Path]:
     """One panel per period with every controller on its axes: ``draw(ax, period, controller, colour)``
     draws one controller's line and returns its CSV rows; ``texts`` are the title, the y label and what
@@ -187,12 +183,12 @@ def _overlay(
     return out.write(fig, name, header, rows)
 
 
-def _queue_overlay(results: _Results, out: _Output) -> list[Path]:
+def _queue_overlay(results: PlotData, out: _Output) -> list[Path]:
     """Every controller's queue moving average (all groups, mean over the intersections, smallest
     seed) on one set of axes per period."""
 
-    def draw(ax: Any, period: _Period, controller: str, colour: str) -> list[list[object]]:
-        seed, _, grid, _, averaged = _queue_moving_average(results, controller, period.name)
+    def draw(ax: Any, period: Period, controller: str, colour: str) -> list[list[object]]:
+        seed, _, grid, _, averaged = queue_moving_average(results, controller, period.name)
         if seed is None or not averaged:
             return []
         total = np.sum(list(averaged.values()), axis=0)
@@ -233,11 +229,11 @@ def _read_vehicles(path: Path) -> list[_Vehicle]:
     return vehicles
 
 
-def _delay_over_time(results: _Results, vehicles: Sequence[_Vehicle], out: _Output) -> list[Path]:
+def _delay_over_time(results: PlotData, vehicles: Sequence[_Vehicle], out: _Output) -> list[Path]:
     """Mean delay of the vehicles departing in each :data:`DELAY_BIN_S`, all seeds pooled, every
     controller on one set of axes per period."""
 
-    def draw(ax: Any, period: _Period, controller: str, colour: str) -> list[list[object]]:
+    def draw(ax: Any, period: Period, controller: str, colour: str) -> list[list[object]]:
         mine = [v for v in vehicles if v.controller == controller and v.period == period.name]
         if not mine:
             return []
@@ -259,7 +255,7 @@ def _delay_over_time(results: _Results, vehicles: Sequence[_Vehicle], out: _Outp
     return _overlay(results, out, "delay_over_time_by_controller", texts, header, draw)
 
 
-def _signal_timing(results: _Results, controller: str, timings: Timings, out: _Output) -> list[Path]:
+def _signal_timing(results: PlotData, controller: str, timings: Timings, out: _Output) -> list[Path]:
     """The greens of every signal (smallest seed) over a window of each period: one row per signal,
     each green in its group's colour, then the yellow and the all-red until the next green."""
     g = results.greens
@@ -276,7 +272,7 @@ def _signal_timing(results: _Results, controller: str, timings: Timings, out: _O
             for i in range(g.lines)
             if cols["controller"][i] == controller and cols["period"][i] == period.name
         ]
-        seed = _smallest_seed(cols["seed"][i] for i in mine)
+        seed = smallest_seed(cols["seed"][i] for i in mine)
         low, high = _window(period)
         for row, agent in enumerate(agents):
             greens = sorted(
@@ -478,7 +474,7 @@ def _simulate_corridors(
     window: tuple[float, float],
 ) -> _Trace:  # fmt: skip
     """Re-run ``controller`` to the window's end and record the corridors within it."""
-    from signal_marl.evaluation import run_one
+    from signal_marl.runner import run_one
 
     trace = _Trace(
         {c.name: c for c in corridors}, {c.name: {} for c in corridors}, {c.name: {} for c in corridors}, []
@@ -502,7 +498,7 @@ def _simulate_corridors(
 
 
 def _greens_match(
-    results: _Results, controller: str, seed: str, period: str, trace: _Trace, end_s: float
+    results: PlotData, controller: str, seed: str, period: str, trace: _Trace, end_s: float
 ) -> bool:
     """Whether the re-simulation's greens that ended before ``end_s`` are those of ``greens.csv``."""
     g = results.greens
@@ -527,7 +523,7 @@ def _greens_match(
 
 
 def _time_space_figure(
-    results: _Results,
+    results: PlotData,
     controller: str,
     seed: str,
     trace: _Trace,

@@ -12,8 +12,9 @@ import pytest
 
 from signal_marl.controllers import make_controller
 from signal_marl.diagrams import plot_diagrams
-from signal_marl.evaluation import Evaluation, run_one, write_results
 from signal_marl.figures import plot_results
+from signal_marl.results import Evaluation, write_results
+from signal_marl.runner import run_one
 from tests.test_figures import _make_results
 
 CONTROLLERS = ("actuated", "pretimed")

@@ -15,8 +15,8 @@ import signal_marl
 from signal_marl import ConfigurationError
 from signal_marl.controllers import make_controller
 from signal_marl.errors import EnvStateError
-from signal_marl.evaluation import run_one
 from signal_marl.rendering import HALTED, MOVING, SIGNAL_COLOURS, VEHICLE_SIZE_M
+from signal_marl.runner import run_one
 
 pytestmark = pytest.mark.sumo
 
