@@ -146,6 +146,7 @@ _CHECKPOINT_HELP = "trained DQN checkpoint, for --controller dqn (or clairvoyant
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The ``signal-marl`` command line: its commands and their options."""
     parser = argparse.ArgumentParser(
         prog="signal-marl",
         description="Train, run, evaluate and plot signal controllers on registered scenarios.",
@@ -285,6 +286,7 @@ def _terminate(signum: int, _frame: object) -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """Run ``signal-marl`` with ``argv`` (the process's arguments by default); return the exit status."""
     imports = argparse.ArgumentParser(add_help=False)
     imports.add_argument("--import", dest="imports", action="append", default=[])
     modules = imports.parse_known_args(argv)[0].imports

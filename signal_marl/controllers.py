@@ -164,6 +164,7 @@ class FixedTimeController(_OneSecondSteps):
         ]
 
     def act(self, observations, infos):
+        """Keep each green for its planned time, then change."""
         actions = {}
         for agent, info in infos.items():
             target = self.greens_s(agent, info["time_s"])[int(info["phase"])]
@@ -199,6 +200,7 @@ class WebsterController(FixedTimeController):
         self.saturation_flow_veh_h = saturation_flow_veh_h
 
     def reset(self, context: ControllerContext) -> None:
+        """Time every hour of the episode's demand with Webster's cycle and splits."""
         super().reset(context)
         t = context.timings
         self._greens: dict[str, list[list[float]]] = {}
@@ -218,6 +220,7 @@ class WebsterController(FixedTimeController):
             self._greens[agent] = per_hour
 
     def greens_s(self, agent: str, time_s: float) -> Sequence[float]:
+        """Each phase's green (s) for ``agent`` in the hour of ``time_s``."""
         hours = self._greens[agent]
         return hours[min(int(time_s // 3600), len(hours) - 1)]
 
@@ -252,12 +255,14 @@ class ActuatedController(_OneSecondSteps):
     action = "phase"
 
     def reset(self, context: ControllerContext) -> None:
+        """Start every agent's green timers for a new episode."""
         super().reset(context)
         self._timer = dict.fromkeys(context.agents, 0.0)
         self._last_elapsed = dict.fromkeys(context.agents, 0.0)
         self._phase = dict.fromkeys(context.agents, 0.0)  # every episode starts in phase 0's green
 
     def act(self, observations, infos):
+        """Extend a green while its presence detector is occupied; gap out or max out otherwise."""
         actions = {}
         t = self.context.timings
         for agent, info in infos.items():
@@ -488,6 +493,7 @@ class CoordinatedActuatedController(_OneSecondSteps):
         _check_cycle(self.cycle_s, scenario.timings, [len(plan.phase_cycle) for plan in scenario.plans])
 
     def reset(self, context: ControllerContext) -> None:
+        """Time the coordination plans for every hour of the episode's demand."""
         super().reset(context)
         self._cycle = {agent: context.cycle_of(agent) for agent in context.agents}
         self._over_cycles = context.over_the_cycles()  # phases as positions in each signal's cycle
@@ -499,6 +505,7 @@ class CoordinatedActuatedController(_OneSecondSteps):
         }
 
     def act(self, observations, infos):
+        """Follow each signal's cycle, split and offset, yielding to calls as the plan allows."""
         actions = {}
         for agent, info in infos.items():
             if not info["due"]:
@@ -535,6 +542,7 @@ class SumoActuatedController(_Base):
     program = "sumo-actuated"
 
     def act(self, observations, infos):
+        """Nothing to decide: SUMO's actuated program drives the signals."""
         return dict.fromkeys(infos, KEEP)
 
 
@@ -554,6 +562,8 @@ class MaxPressureController(_Base):
     action = "phase"
 
     def act(self, observations, infos):
+        """Serve the phase of highest pressure: the vehicles between the loops of its lanes, less those
+        on the lanes they feed at downstream signals."""
         queues = {a: info["in_zone_veh"] for a, info in infos.items()}
         actions = {}
         for agent, info in infos.items():
@@ -583,6 +593,7 @@ class HoldGroupController(_Base):
         self.name = f"hold-{group}"
 
     def act(self, observations, infos):
+        """Keep the held direction group green (change away from any other)."""
         actions = {}
         for agent, info in infos.items():
             groups = self.context.phase_groups[agent]
@@ -607,6 +618,7 @@ checkpoint (:mod:`signal_marl.dqn`) and the clairvoyant bound (:mod:`signal_marl
 
 
 def controller_names() -> list[str]:
+    """The baseline names :func:`make_controller` knows, in the order ``--controller all`` runs them."""
     return list(_CONTROLLERS)
 
 

@@ -41,6 +41,7 @@ class VolumeTable:
 
     @property
     def hours(self) -> tuple[str, ...]:
+        """The table's hours, in order (``"0700"``, ...)."""
         return tuple(self.rates)
 
 
@@ -53,6 +54,7 @@ class DemandSchedule:
 
     @property
     def duration_s(self) -> int:
+        """The schedule's length in simulated seconds."""
         return HOUR_S * len(self.blocks)
 
 

@@ -52,6 +52,7 @@ class DetectorLayout:
 
     @property
     def queue_zone_m(self) -> float:
+        """The length of the queue detector's zone upstream of the stop bar."""
         return self.advance_m if self.queue_m is None else self.queue_m
 
     def __post_init__(self) -> None:
@@ -92,6 +93,7 @@ class LanePlacement:
 
     @property
     def length_m(self) -> float:
+        """The approach's length as followed upstream: the sum of its lanes' lengths."""
         return sum(self.lengths_m)
 
     def point(self, distance_m: float) -> tuple[str, float]:

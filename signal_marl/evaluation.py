@@ -137,11 +137,13 @@ class PolicyController:
         self.policy, self.name = policy, name
 
     def reset(self, context: ControllerContext) -> None:
+        """Pass the episode's context on to the policy's own ``reset``, if it has one."""
         reset = getattr(self.policy, "reset", None)
         if callable(reset):
             reset(context)
 
     def act(self, observations, infos):
+        """The policy's actions for these observations and infos."""
         return self.policy(observations, infos)
 
 

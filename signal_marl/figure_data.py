@@ -48,6 +48,7 @@ COUNTDOWN_SHOWN = 0.999
 
 
 def seed_key(seed: str) -> tuple[int, float | str]:
+    """A sort key that orders seeds by number where they are numbers."""
     try:
         return (0, int(seed))
     except ValueError:
@@ -55,6 +56,7 @@ def seed_key(seed: str) -> tuple[int, float | str]:
 
 
 def ordered(values: Iterable[str]) -> list[str]:
+    """``values`` without repeats, in the order first seen."""
     return list(dict.fromkeys(values))
 
 
@@ -67,6 +69,7 @@ class Period:
 
     @property
     def label(self) -> str:
+        """The period's name with its hours, for axes and titles."""
         if self.start_clock_s is None:
             return self.name
         return f"{self.name} ({clock(0, self.start_clock_s)}-{clock(self.nominal_s, self.start_clock_s)})"
@@ -82,6 +85,8 @@ def clock(t_s: float, start_clock_s: float | None) -> str:
 
 
 def period_of(name: str, observed_end_s: float) -> Period:
+    """The period called ``name`` (one of the paper's, or an hour such as ``"1700"``), its time axis at
+    least ``observed_end_s`` long."""
     hours: tuple[str, ...] | None = PAPER_PERIODS.get(name)
     if hours is None and re.fullmatch(r"[0-2]\d[0-5]\d", name):
         hours = (name,)
@@ -93,6 +98,7 @@ def period_of(name: str, observed_end_s: float) -> Period:
 
 
 def sorted_periods(periods: Iterable[Period]) -> list[Period]:
+    """The periods in the order of the day."""
     periods = list(periods)
     order = {p.name: i for i, p in enumerate(periods)}
     return sorted(periods, key=lambda p: (p.start_clock_s is None, p.start_clock_s or 0.0, order[p.name]))
@@ -121,6 +127,7 @@ class PlotData:
 
 
 def load_plot_data(results_dir: Path) -> PlotData:
+    """Read an evaluation folder (or a ``reproduce`` folder's ``evaluation/``) for the figures."""
     if not results_dir.is_dir():
         raise ConfigurationError(f"results folder {results_dir} does not exist (or is not a folder)")
     if not (results_dir / "summary.csv").exists() and (results_dir / "evaluation" / "summary.csv").is_file():
@@ -206,6 +213,7 @@ def moving_average(values: np.ndarray, window: int = WINDOW) -> np.ndarray:
 
 
 def smallest_seed(seeds: Iterable[str]) -> str | None:
+    """The smallest of ``seeds`` (by :func:`seed_key`), or ``None`` for none."""
     seeds = list(seeds)
     return min(seeds, key=seed_key) if seeds else None
 

@@ -115,6 +115,7 @@ class SignalGymEnv(gymnasium.Env):
         return self.core.render()
 
     def close(self) -> None:
+        """Close the simulation."""
         self.core.close()
 
 

@@ -132,10 +132,12 @@ class SignalTopology:
 
     @property
     def in_lanes(self) -> tuple[str, ...]:
+        """The signal's incoming lanes, in link-index order, each once."""
         return tuple(dict.fromkeys(link.in_lane for link in self.links))
 
     @property
     def out_lanes(self) -> tuple[str, ...]:
+        """The signal's exit lanes, in link-index order, each once."""
         return tuple(dict.fromkeys(link.out_lane for link in self.links))
 
     @property

@@ -222,6 +222,7 @@ def is_sumo_config(name: object) -> bool:
 
 
 def registered_ids() -> list[str]:
+    """The ids of every registered scenario, sorted."""
     return sorted(_REGISTRY)
 
 

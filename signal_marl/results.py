@@ -84,6 +84,7 @@ class Evaluation:
 
     @property
     def summary(self) -> list[dict[str, Any]]:
+        """The summary row of every run."""
         return [run.summary for run in self.runs]
 
 

@@ -158,10 +158,12 @@ def register_reward(name: str, fn: RewardFn) -> None:
 
 
 def reward_names() -> list[str]:
+    """Every reward name the ``reward`` override takes, built-in and registered."""
     return list(_REWARDS)
 
 
 def get_reward(name: str) -> RewardFn:
+    """The reward function registered as ``name``."""
     try:
         return _REWARDS[name]
     except KeyError:

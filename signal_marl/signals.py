@@ -211,11 +211,14 @@ MAX_HEADWAY_S = 3.5
 class SignalWriter(Protocol):
     """What a controller needs from the simulation."""
 
-    def set_signal_state(self, tls_id: str, state: str) -> None: ...
+    def set_signal_state(self, tls_id: str, state: str) -> None:
+        """Show ``state`` (one character per link) at signal ``tls_id``."""
 
-    def set_signal_program(self, tls_id: str, program_id: str) -> None: ...
+    def set_signal_program(self, tls_id: str, program_id: str) -> None:
+        """Switch signal ``tls_id`` to SUMO's program ``program_id``."""
 
-    def signal_phase_index(self, tls_id: str) -> int: ...
+    def signal_phase_index(self, tls_id: str) -> int:
+        """The index of the phase that signal ``tls_id``'s SUMO program shows now."""
 
 
 class SignalController:
@@ -267,6 +270,7 @@ class SignalController:
 
     @property
     def num_phases(self) -> int:
+        """The number of green phases of the plan."""
         return len(self.plan.phases)
 
     @property
@@ -443,16 +447,19 @@ class SumoProgramFollower(SignalController):
     can_change = False
 
     def reset(self, time_s: int) -> None:
+        """Start following SUMO's program at ``time_s``."""
         super().reset(time_s)
         self._pending = []
         self._installed = False
         self._in_green = True
 
     def choose(self, time_s: int, phase: int) -> None:
+        """Nothing to choose: SUMO's program decides."""
         assert self.is_due(time_s), "a decision for an agent that is not due"
         self.next_decision_s = time_s + self.timings.decision_s
 
     def apply(self, time_s: int, writer: SignalWriter) -> None:
+        """Hand the signal to SUMO's actuated program (once); follow the phase it shows, for the records."""
         if not self._installed:
             writer.set_signal_program(self.plan.tls_id, SUMO_ACTUATED_PROGRAM_ID)
             self._installed = True

@@ -59,6 +59,7 @@ class Simulation:
 
     @property
     def running(self) -> bool:
+        """Whether a simulation is running."""
         return self.api is not None
 
     def start(

@@ -53,6 +53,7 @@ class SumoFiles:
 
     @property
     def duration_s(self) -> int:
+        """The window's length in simulated seconds (end - begin)."""
         return self.end_s - self.begin_s
 
     def sumo_args(self) -> list[str]:

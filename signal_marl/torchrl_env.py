@@ -153,6 +153,7 @@ class SignalTorchEnv(EnvBase):
         )
 
     def close(self, *, raise_if_closed: bool = True) -> None:
+        """Close the simulation."""
         self.core.close()
         super().close(raise_if_closed=raise_if_closed)
 

@@ -218,6 +218,7 @@ class ClairvoyantController:
         self.refuse_unsupported(len(scenario.plans))
 
     def reset(self, context: ControllerContext) -> None:
+        """Refuse a run the planner cannot make, and start a new episode."""
         self.refuse_unsupported(len(context.agents))
         if context.backend != "libsumo":
             raise ConfigurationError(
@@ -239,6 +240,7 @@ class ClairvoyantController:
         self.plans_made = 0
 
     def act(self, observations, infos):
+        """Where the signal may keep or change, roll every plan out and take the best one's first action."""
         if self._rollout is not None:  # a child: follow the plan until the window is over
             return _in_child(lambda: self._rollout_step(observations, infos))
         base_actions = self._base_actions(observations, infos)  # every step, so its timers stay current
