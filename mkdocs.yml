@@ -36,6 +36,7 @@ nav:
       - Controllers: reference/controllers.md
       - Evaluation: reference/evaluation.md
       - Training: reference/training.md
+      - Command line: reference/cli.md
       - Errors: reference/errors.md
   - Changelog: changelog.md
 
