@@ -66,7 +66,7 @@ def _umask() -> int:
 
 
 def atomic_write_text(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` whole or not at all (:func:`atomic_path`)."""
+    """Write ``text`` to ``path`` whole or not at all (`atomic_path`)."""
     with atomic_path(path) as tmp, open(tmp, "w", newline="") as handle:  # the text's own line ends
         handle.write(text)
 
@@ -99,7 +99,7 @@ def _digest_path(path: Path) -> Path:
 
 def install_verified(built: Path, path: Path) -> None:
     """Move the finished file ``built`` to ``path``, recording its SHA-256 beside it (``path.sha256``)
-    for :func:`cached_problem`. The digest lands first, so a reader checking without the writer's
+    for `cached_problem`. The digest lands first, so a reader checking without the writer's
     lock may see a mismatch (and then wait for the lock), never a wrong file passed as whole."""
     digest = hashlib.sha256(Path(built).read_bytes()).hexdigest()
     atomic_write_text(_digest_path(path), digest + "\n")
@@ -107,7 +107,7 @@ def install_verified(built: Path, path: Path) -> None:
 
 
 def cached_problem(path: Path) -> str | None:
-    """What is wrong with the cached ``path`` put there by :func:`install_verified`: ``None`` if it is
+    """What is wrong with the cached ``path`` put there by `install_verified`: ``None`` if it is
     whole, ``"is missing"``, ``"has no recorded digest"`` or ``"does not match its recorded SHA-256"``."""
     try:
         data = path.read_bytes()

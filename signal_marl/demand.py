@@ -108,7 +108,7 @@ def demand_names(table: VolumeTable, periods: Mapping[str, Sequence[str]]) -> li
 
 def check_demand(name: str, table: VolumeTable, periods: Mapping[str, Sequence[str]], where: str) -> None:
     """Refuse a period naming hours the volume table lacks (``where`` names the table), and a demand
-    name the table and periods do not offer (:func:`demand_names`)."""
+    name the table and periods do not offer (`demand_names`)."""
     for period, hours in periods.items():
         missing_hours = [h for h in hours if h not in table.rates]
         if missing_hours:
@@ -130,7 +130,7 @@ def resolve_demand(
 
     ``train``: every route's volume drawn from ``U(*train_range_veh_h)``; ``train-hours``: one hour
     of the table drawn at random, every route's volume scaled by a factor from
-    :data:`HOUR_SCALE_RANGE` (the real demand's patterns, on seeds of the training run's own)."""
+    `HOUR_SCALE_RANGE` (the real demand's patterns, on seeds of the training run's own)."""
     if name == TRAIN:
         low, high = train_range_veh_h
         rates = rng.uniform(low, high, size=len(routes))

@@ -10,7 +10,7 @@ Per incoming lane of a signal:
 - ``q_<lane>``: lane-area detector from the advance detector to the stop bar, giving the halting
   (queued) vehicles;
 - ``dis_<lane>``: induction loop at the start of the lane's exit lane (discharge detector);
-- ``cell<k>_<lane>``: with ``cells``, :data:`CELLS` lane-area detectors of equal length tiling the
+- ``cell<k>_<lane>``: with ``cells``, `CELLS` lane-area detectors of equal length tiling the
   zone from the advance detector to the stop bar (``k = 0`` at the stop bar), the vehicles by distance
   that a radar or video detector reports.
 """
@@ -80,7 +80,7 @@ Segment = tuple[str, float, float]
 @dataclass(frozen=True)
 class LanePlacement:
     """Where one incoming lane's detectors sit: distances from its stop bar upstream, along its
-    approach (:attr:`~signal_marl.network.SignalTopology.approaches`). Each zone is cut where the
+    approach (`approaches`). Each zone is cut where the
     approach ends; ``advance_m`` is then the real distance of the advance loop, not the layout's."""
 
     lane: str
@@ -116,7 +116,7 @@ class LanePlacement:
 
 
 def lane_placements(topology: SignalTopology, layout: DetectorLayout) -> list[LanePlacement]:
-    """Every incoming lane's :class:`LanePlacement`; a lane whose approach cannot hold a vehicle
+    """Every incoming lane's `LanePlacement`; a lane whose approach cannot hold a vehicle
     between its detectors is refused by name."""
     placements = []
     for lane in topology.in_lanes:

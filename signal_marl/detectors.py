@@ -1,5 +1,5 @@
 """Per-lane readings over each agent's decision interval, from the detectors laid out as in the paper
-(:mod:`signal_marl.detector_layout`).
+(`signal_marl.detector_layout`).
 
 Readings come only through SUMO's detector APIs, sampled every simulated second and summed into
 monotone counters (loops count the vehicles that reach them, as a loop's rising edges do); an
@@ -7,7 +7,7 @@ agent's interval is the difference of the counters between its decisions. Travel
 advance and stop-bar loop counts first in, first out (one lane, no overtaking), as input-output
 counting does in the field. The ``oracle`` mode reads the same quantities from ground truth (every
 vehicle on the lane: positions and speeds, the queue not limited to the detection zone) for
-comparison. Detector faults (:mod:`signal_marl.faults`) act on each second's raw readings.
+comparison. Detector faults (`signal_marl.faults`) act on each second's raw readings.
 """
 
 from __future__ import annotations
@@ -72,7 +72,7 @@ class LaneReadings:
     """Vehicles between the advance loop and the stop bar at the interval's end (advance count minus
     stop-bar count: input-output counting), moving or queued."""
     since_arrival_s: np.ndarray
-    """Seconds since the advance loop last counted a vehicle, at most :data:`GAP_CAP_S` (the gap a
+    """Seconds since the advance loop last counted a vehicle, at most `GAP_CAP_S` (the gap a
     fully actuated controller times on the green approach)."""
     oldest_wait_s: np.ndarray
     """Seconds since the oldest vehicle still between the loops passed the advance loop (0 when none):
@@ -82,7 +82,7 @@ class LaneReadings:
     duration_s: int
     """Length of the interval."""
     cells: np.ndarray | None = None
-    """Vehicles on each of the :data:`CELLS` zones between the stop bar and the advance detector at the
+    """Vehicles on each of the `CELLS` zones between the stop bar and the advance detector at the
     interval's end, shape ``(lanes, CELLS)``, the stop bar's zone first (``None`` without them). A
     zone counts every vehicle on it, so one that straddles two zones counts in both."""
 
@@ -206,7 +206,7 @@ class SensorBank:
         ]
         self._faults = FaultLayer(faults, self._detector_ids())
         self.diagnosed = DIAGNOSED if presence else tuple(k for k in DIAGNOSED if k != "presence")
-        """The detector kinds whose diagnostics :meth:`diagnostics` reports."""
+        """The detector kinds whose diagnostics `diagnostics` reports."""
         self._diagnostics = (
             None if diagnostics is None else DiagnosticsMonitor(diagnostics, 4 * len(self.lanes))
         )
@@ -239,7 +239,7 @@ class SensorBank:
         self.reset(None)
 
     def _detector_ids(self) -> dict[str, dict[str, str]]:
-        """Per detector kind (:data:`~signal_marl.faults.DETECTORS`), each lane's detector id."""
+        """Per detector kind (`DETECTORS`), each lane's detector id."""
         ids = {
             "advance": {self.lanes[i]: loop for loop, fed in self._advance_loops for i in fed},
             "stopbar": {lane: f"sb_{lane}" for lane in self.lanes},
@@ -458,7 +458,7 @@ class SensorBank:
 
     def diagnostics(self, tls_id: str, time_s: int) -> dict[str, np.ndarray]:
         """With diagnostics: per diagnosed detector kind, ``<kind>_diagnostic``, the flags of each of
-        ``tls_id``'s lanes' detector at ``time_s`` (:mod:`signal_marl.diagnostics`)."""
+        ``tls_id``'s lanes' detector at ``time_s`` (`signal_marl.diagnostics`)."""
         if self._diagnostics is None:
             return {}
         flags, lanes, n = (

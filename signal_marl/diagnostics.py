@@ -1,13 +1,13 @@
 """Detector diagnostics as field controllers run them on each detector channel: max presence, no
 activity and erratic counts, judged every second on what the detector reports (faults included:
-:mod:`signal_marl.faults`), never on ground truth.
+`signal_marl.faults`), never on ground truth.
 
 A detector's flags (bits of one number per detector, 0 when it looks healthy):
 
-- :data:`MAX_PRESENCE` (1): it has shown a vehicle without a break for ``max_presence_s``;
-- :data:`NO_ACTIVITY` (2): it has counted no vehicle (a loop: no passage; a lane-area detector: its
+- `MAX_PRESENCE` (1): it has shown a vehicle without a break for ``max_presence_s``;
+- `NO_ACTIVITY` (2): it has counted no vehicle (a loop: no passage; a lane-area detector: its
   vehicle count has not risen) for ``no_activity_s``, counted from the episode's start;
-- :data:`ERRATIC` (4): it counted more than ``erratic_per_min`` vehicles over the last 60 s (a
+- `ERRATIC` (4): it counted more than ``erratic_per_min`` vehicles over the last 60 s (a
   lane-area detector: the rises of its vehicle count).
 
 A loop stuck on raises max presence and no activity; stuck off, no activity; chatter, erratic counts
@@ -38,7 +38,7 @@ ERRATIC_WINDOW_S = 60
 @dataclass(frozen=True)
 class DetectorDiagnostics:
     """The thresholds of the detector diagnostics (the ``diagnostics`` override); see
-    :mod:`signal_marl.diagnostics`."""
+    `signal_marl.diagnostics`."""
 
     max_presence_s: float = 180.0
     """Continuous presence that flags a detector (longer than the reds the scenarios serve)."""
@@ -93,7 +93,7 @@ class DiagnosticsMonitor:
         self.loop(j, vehicles > 0, rise, now)
 
     def flags(self, j: int, now: int) -> int:
-        """Detector ``j``'s flags at ``now``: :data:`MAX_PRESENCE`, :data:`NO_ACTIVITY`, :data:`ERRATIC`."""
+        """Detector ``j``'s flags at ``now``: `MAX_PRESENCE`, `NO_ACTIVITY`, `ERRATIC`."""
         settings, since = self.settings, self._occupied_since[j]
         flags = MAX_PRESENCE if since is not None and now - since >= settings.max_presence_s else 0
         if now - self._last_count_s[j] >= settings.no_activity_s:

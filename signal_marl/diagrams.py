@@ -1,4 +1,4 @@
-"""Diagrams of an evaluation folder beside the paper's figures (:mod:`signal_marl.figures`), drawn by
+"""Diagrams of an evaluation folder beside the paper's figures (`signal_marl.figures`), drawn by
 ``signal-marl plot``:
 
 =============================================  ===================================================
@@ -230,7 +230,7 @@ def _read_vehicles(path: Path) -> list[_Vehicle]:
 
 
 def _delay_over_time(results: PlotData, vehicles: Sequence[_Vehicle], out: _Output) -> list[Path]:
-    """Mean delay of the vehicles departing in each :data:`DELAY_BIN_S`, all seeds pooled, every
+    """Mean delay of the vehicles departing in each `DELAY_BIN_S`, all seeds pooled, every
     controller on one set of axes per period."""
 
     def draw(ax: Any, period: Period, controller: str, colour: str) -> list[list[object]]:

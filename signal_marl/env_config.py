@@ -1,6 +1,6 @@
-"""The environment's configuration: :class:`EnvConfig`, the overrides every environment accepts, each
+"""The environment's configuration: `EnvConfig`, the overrides every environment accepts, each
 checked when it is made (a bad value is refused with what was given and what is valid), and
-:func:`scenario_network`, which checks them against a scenario and gives its network."""
+`scenario_network`, which checks them against a scenario and gives its network."""
 
 from __future__ import annotations
 
@@ -40,7 +40,7 @@ def _check_whole_or_none(name: str, value: object, minimum: int) -> None:
 
 @dataclass(frozen=True)
 class EnvConfig:
-    """The overrides :func:`~signal_marl.parallel_env`, :func:`~signal_marl.env` and ``gymnasium.make``
+    """The overrides `parallel_env`, `env` and ``gymnasium.make``
     accept as keyword arguments (``None`` = the scenario's own); each is checked here, an unknown name
     is refused with the closest valid one."""
 
@@ -57,12 +57,12 @@ class EnvConfig:
     reward: str = "paper"
     """``"paper"`` (Tan et al.'s multi-goal reward, weighted by ``weights``), ``"queue"``,
     ``"wait-change"``, ``"pressure"``, ``"paper-time-weighted"``, ``"halting-time"``, ``"time-loss"``
-    (see :mod:`signal_marl.rewards`), or a name added by :func:`~signal_marl.register_reward`."""
+    (see `signal_marl.rewards`), or a name added by `register_reward`."""
     observation: str = "paper"
     """``"paper"`` (the paper's state), ``"extended"`` (also presence and vehicles in the zone per
     lane), ``"timed"`` (also the advance loop's gap and the oldest wait per lane) or ``"radar"``
     (``extended`` and the vehicles on six zones between the loops per lane); see
-    :mod:`signal_marl.observation`."""
+    `signal_marl.observation`."""
     sensors: str = "detector"
     """``"detector"`` (induction loops and lane-area detectors) or ``"oracle"`` (ground truth)."""
     backend: str = "libsumo"
@@ -112,13 +112,13 @@ class EnvConfig:
     measure: bool = False
     """Also read the true queue of every incoming lane each second (for evaluation, slower): infos then
     carry ``true_queue_veh``, the per-lane mean over the step just taken, and
-    :attr:`~signal_marl.environment.SignalParallelEnv.queue_log` holds every second's."""
+    `queue_log` holds every second's."""
     render_mode: str | None = None
     """``None``; ``"rgb_array"``: ``render()`` returns the run now as an ``(H, W, 3)`` uint8 frame
-    (:mod:`signal_marl.rendering`; no display needed); ``"human"``: sumo-gui shows the run in a
+    (`signal_marl.rendering`; no display needed); ``"human"``: sumo-gui shows the run in a
     window, driven over traci whatever the ``backend`` (needs a display)."""
     faults: tuple[DetectorFault, ...] = ()
-    """Detector faults (:class:`~signal_marl.DetectorFault`, a tuple or list), applied to the
+    """Detector faults (`DetectorFault`, a tuple or list), applied to the
     detectors' readings before anything reads them (observations, rewards, infos); ground truth
     (``true_queue_veh``, trip outputs) is untouched. Each fault's ``probability`` is drawn at every
     reset from the seed. For ``sensors="detector"`` only."""
@@ -126,7 +126,7 @@ class EnvConfig:
     """Run detector diagnostics (max presence, no activity, erratic counts) with these thresholds:
     infos then carry, per lane, ``advance_diagnostic``, ``stopbar_diagnostic``, ``queue_diagnostic``
     and ``presence_diagnostic`` (with the presence detector), each detector's flags now
-    (:mod:`signal_marl.diagnostics`; 0: healthy); the ``actuated`` baseline places a recall on the
+    (`signal_marl.diagnostics`; 0: healthy); the ``actuated`` baseline places a recall on the
     lanes whose presence detector is flagged. ``None``: no diagnostics. For ``sensors="detector"``."""
 
     def __post_init__(self) -> None:

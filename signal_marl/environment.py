@@ -1,7 +1,7 @@
 """The PettingZoo environment: every signalised node of a scenario is an agent.
 
 This is the one module that wires the stages together (network -> simulation -> detectors ->
-observation / reward -> signal controller); see :class:`SignalParallelEnv` for the full spec.
+observation / reward -> signal controller); see `SignalParallelEnv` for the full spec.
 """
 
 from __future__ import annotations
@@ -56,8 +56,8 @@ __all__ = ["ACTIONS", "NETWORKS", "EnvConfig", "SignalParallelEnv", "env", "para
 class SignalParallelEnv(ParallelEnv):
     """Adaptive signal control over SUMO, one agent per signalised node (PettingZoo ``ParallelEnv``).
 
-    Made by :func:`parallel_env` (:func:`env`: the AEC form; ``gymnasium.make``: one signal, see
-    :mod:`signal_marl.gym_env`); times are the default :class:`~signal_marl.Timings`.
+    Made by `parallel_env` (`env`: the AEC form; ``gymnasium.make``: one signal, see
+    `signal_marl.gym_env`); times are the default `Timings`.
 
     ```python
     env = signal_marl.parallel_env("douglas-70th-v0", demand="evening")
@@ -78,11 +78,11 @@ class SignalParallelEnv(ParallelEnv):
     reward of 0 and its last decision's observation; its action is taken as keep. With
     ``Timings(max_out=True)`` a due agent whose green has run ``max_green_s`` may not keep (a keep is
     a change). With one agent every step is a decision, 3 s or 15 s long (the last may end sooner).
-    ``due_agents_only=True`` leaves the agents not due out of the step's dicts and :attr:`agents`.
+    ``due_agents_only=True`` leaves the agents not due out of the step's dicts and `agents`.
 
     **Observation.** ``Box(0, inf, float32)`` per agent, of size ``2n + p + 1`` for ``n`` incoming
-    lanes and ``p`` phases (11 on the reference intersection); :mod:`signal_marl.observation` tables
-    every layout, :meth:`observation_layout` gives an agent's slices:
+    lanes and ``p`` phases (11 on the reference intersection); `signal_marl.observation` tables
+    every layout, `observation_layout` gives an agent's slices:
 
     | entries | unit | meaning |
     |---|---|---|
@@ -95,14 +95,14 @@ class SignalParallelEnv(ParallelEnv):
     far) those still between the loops; 0 with none. ``observation="extended"``, ``"timed"`` and ``"radar"``
     append presence, loop timers and zone counts. Readings come from detectors (``"detector"``:
     loops 137.9 m upstream and at the stop bar, a 55 m presence detector, lane-area detectors between
-    them; see :class:`~signal_marl.DetectorLayout`) or ground truth (``sensors="oracle"``).
-    :meth:`state` is the global state, for centralised critics.
+    them; see `DetectorLayout`) or ground truth (``sensors="oracle"``).
+    `state` is the global state, for centralised critics.
 
     **Reward.** ``reward="paper"``, Tan et al.'s, over the agent's interval since its own previous
     decision: ``R = w1*sum(L) + w2*sum(D) + w3*sum(F)*C**counter + w4*sum(S)`` over its incoming lanes
     (queue, delay ratio, discharged and stuck vehicles; ``counter``: decisions past the recommended
-    60 s maximum green) with :class:`~signal_marl.PaperWeights` (-1, -0.5, 2, -1; C = 0.9). Others:
-    :mod:`signal_marl.rewards`, :func:`signal_marl.register_reward`.
+    60 s maximum green) with `PaperWeights` (-1, -0.5, 2, -1; C = 0.9). Others:
+    `signal_marl.rewards`, `signal_marl.register_reward`.
 
     **Infos** (numeric, keys fixed from ``reset`` on): ``time_s``, ``due``, ``phase``,
     ``elapsed_green_s``, ``counter``, ``action_mask`` (int8), the paper's terms ``queue_veh``,
@@ -112,19 +112,19 @@ class SignalParallelEnv(ParallelEnv):
     (``advance_diagnostic``, ``stopbar_diagnostic``, ``queue_diagnostic``, ``presence_diagnostic``).
 
     **Detector faults.** ``faults=(DetectorFault(...), ...)`` makes detectors fail (stuck off or on,
-    chatter, count noise, dropped or delayed readings; :mod:`signal_marl.faults`) between SUMO and
-    every reading above; ground truth (``true_queue_veh``, :meth:`pending_vehicles`, SUMO's trip
+    chatter, count noise, dropped or delayed readings; `signal_marl.faults`) between SUMO and
+    every reading above; ground truth (``true_queue_veh``, `pending_vehicles`, SUMO's trip
     outputs) is untouched, and the same seed draws the same faults.
 
     **Start and end.** ``reset`` starts SUMO, shows phase 0 and serves its minimum green: the first
     observation is at t = 10 s, every agent due. The episode lasts the demand's duration (an hour per
     volume-table hour, the SUMO files' window) or ``duration_s``; then every agent is truncated, with
     fresh readings, its interval's reward and ``due == 0``. Nothing terminates. SUMO stays open (for
-    :meth:`pending_vehicles`) until ``reset`` or ``close``. The default backend, libsumo, runs one
+    `pending_vehicles`) until ``reset`` or ``close``. The default backend, libsumo, runs one
     simulation per process: close an environment before starting another, or use ``backend="traci"``
     (PettingZoo's ``parallel_seed_test`` runs two side by side: it passes with ``"traci"``).
 
-    **Arguments.** :class:`EnvConfig`. **Version history.** v0: initial release.
+    **Arguments.** `EnvConfig`. **Version history.** v0: initial release.
     """
 
     metadata: ClassVar[dict[str, Any]] = {
@@ -191,7 +191,7 @@ class SignalParallelEnv(ParallelEnv):
             for a in self._controllers
         ]
         self.state_space = spaces.Box(low=0.0, high=np.inf, shape=(sum(sizes),), dtype=np.float32)
-        """The space of :meth:`state`."""
+        """The space of `state`."""
         self._last_obs: dict[str, np.ndarray] = {}  # every agent's observation at the last step
         self._choose_phase = config.action == "phase"
         self._action_spaces = {
@@ -417,9 +417,9 @@ class SignalParallelEnv(ParallelEnv):
         """The global state, for centralised critics and mixers (MAPPO, QMIX): agent by agent, in
         ``possible_agents`` order, the agent's observation at this step (a not-due agent's is its last
         decision's, as ``step`` gives it), then its signal now in ``p + 3`` entries
-        (:meth:`~signal_marl.signals.SignalController.status`): the phase one-hot, the seconds of
+        (`status`): the phase one-hot, the seconds of
         green served, 1 in yellow / all-red (else 0) and the seconds to its next decision (0 when
-        due). ``float32``, in :attr:`state_space`; from ``reset`` on (at the end, the last step's)."""
+        due). ``float32``, in `state_space`; from ``reset`` on (at the end, the last step's)."""
         if not self._last_obs:
             raise EnvStateError("call reset() first: the state is the running episode's")
         now = self._sim.time_s
@@ -611,19 +611,19 @@ class SignalParallelEnv(ParallelEnv):
 
 
 def parallel_env(scenario_id: str | os.PathLike | Scenario, **overrides: Any) -> SignalParallelEnv:
-    """The PettingZoo ``ParallelEnv`` of a scenario (its spec: :class:`SignalParallelEnv`).
+    """The PettingZoo ``ParallelEnv`` of a scenario (its spec: `SignalParallelEnv`).
 
     Args:
-        scenario_id: a registered id (:func:`~signal_marl.pprint_registry` lists them), the path of a
-            ``.sumocfg``, or a :class:`~signal_marl.Scenario`.
-        **overrides: :class:`EnvConfig` fields, such as ``demand="evening"`` or ``duration_s=600``.
+        scenario_id: a registered id (`pprint_registry` lists them), the path of a
+            ``.sumocfg``, or a `Scenario`.
+        **overrides: `EnvConfig` fields, such as ``demand="evening"`` or ``duration_s=600``.
     """
     scenario = spec(scenario_id)
     return SignalParallelEnv(scenario, EnvConfig.from_overrides(overrides))
 
 
 def env(scenario_id: str | os.PathLike | Scenario, **overrides: Any):
-    """The AEC form of :func:`parallel_env` (agents act in turn; the step runs once all have acted)."""
+    """The AEC form of `parallel_env` (agents act in turn; the step runs once all have acted)."""
     if overrides.get("due_agents_only"):
         raise ConfigurationError("due_agents_only is for parallel_env: in the AEC form agents act in turn")
     return parallel_to_aec(parallel_env(scenario_id, **overrides))

@@ -1,6 +1,6 @@
 """The package's exception types.
 
-Every error a user can trigger derives from :class:`SignalMarlError`; the subclasses also derive from
+Every error a user can trigger derives from `SignalMarlError`; the subclasses also derive from
 the builtin they refine (``ValueError``, ``KeyError``, ``RuntimeError``) so generic handlers still work.
 """
 

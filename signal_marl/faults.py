@@ -1,4 +1,4 @@
-"""Detector faults: :class:`DetectorFault` specs, and the :class:`FaultLayer` that applies them to each
+"""Detector faults: `DetectorFault` specs, and the `FaultLayer` that applies them to each
 detector's raw reading every simulated second, between SUMO and everything that reads the detectors
 (observations, the reward terms, the infos the baselines read). Ground truth (``measure=True``'s true
 queue, pending vehicles, SUMO's trip outputs) never passes through it.
@@ -31,7 +31,7 @@ mode            loops                                       lane-area detectors
                 ``end_s``)                                   episode's start)
 =============== =========================================== ================================================
 
-How the readings use a loop's passages (:class:`~signal_marl.detectors.SensorBank`): a spurious advance
+How the readings use a loop's passages (`SensorBank`): a spurious advance
 passage counts a vehicle into the zone between the loops (an arrival; it stays until the zone's queue
 detector reads it empty); a spurious stop-bar passage counts a crossing of a vehicle that was not
 counted in (its travel time adds nothing); a spurious exit passage counts a discharge of the first
@@ -59,9 +59,9 @@ import numpy as np
 from signal_marl.errors import ConfigurationError
 
 DETECTORS = ("advance", "stopbar", "presence", "queue", "exit")
-"""The detector kinds a fault can hit (see :mod:`signal_marl.detectors`)."""
+"""The detector kinds a fault can hit (see `signal_marl.detectors`)."""
 MODES = ("stuck-off", "stuck-on", "chatter", "count-noise", "drop", "delay")
-"""How a detector fails (see :mod:`signal_marl.faults`)."""
+"""How a detector fails (see `signal_marl.faults`)."""
 MODE_PARAMETERS = {"chatter": "rate_veh_h", "count-noise": "noise_veh", "drop": "drop_probability",
                    "delay": "delay_s"}  # fmt: skip
 """Each mode's own parameter (the modes not named here take none)."""
@@ -86,7 +86,7 @@ def _is_whole(value: object) -> bool:
 
 @dataclass(frozen=True, kw_only=True)
 class DetectorFault:
-    """A detector fault (what each mode does: :mod:`signal_marl.faults`), for the ``faults`` override::
+    """A detector fault (what each mode does: `signal_marl.faults`), for the ``faults`` override::
 
     faults=(DetectorFault(detector="advance", lane="W2C_0", mode="stuck-off"),
             DetectorFault(detector="queue", mode="count-noise", noise_veh=1, probability=0.5))
@@ -160,7 +160,7 @@ class DetectorFault:
 
 
 def check_faults(faults: object) -> tuple[DetectorFault, ...]:
-    """``faults`` as a tuple of :class:`DetectorFault`, or a :class:`ConfigurationError`."""
+    """``faults`` as a tuple of `DetectorFault`, or a `ConfigurationError`."""
     if isinstance(faults, DetectorFault) or not isinstance(faults, Sequence) or isinstance(faults, str):
         raise ConfigurationError(
             f"faults must be a tuple of DetectorFault, e.g. faults=(DetectorFault(detector='advance', "

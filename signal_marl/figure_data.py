@@ -1,4 +1,4 @@
-"""The numbers the evaluation figures draw, read from an evaluation folder (:func:`load_plot_data`) and
+"""The numbers the evaluation figures draw, read from an evaluation folder (`load_plot_data`) and
 computed from it, without matplotlib: periods on the clock, each agent's queue series, the queue
 histograms and moving averages, the max-out countdowns' shared range.
 """
@@ -29,12 +29,12 @@ GRID_S = 5.0
 WINDOW = 100
 """Moving-average window, in grid samples."""
 SUMMARY_COLUMNS = SUMMARY_FIELDS[:4]
-"""The columns of ``summary.csv`` the figures read (of :data:`~signal_marl.results.SUMMARY_FIELDS`)."""
+"""The columns of ``summary.csv`` the figures read (of `SUMMARY_FIELDS`)."""
 STEPS_COLUMNS = STEP_FIELDS[:6]
 """The columns of ``steps.csv`` the figures read, with every ``queue_<GROUP>`` column."""
 GREENS_COUNTDOWN = GREEN_FIELDS[-1]
 GREENS_COLUMNS = tuple(name for name in GREEN_FIELDS if name not in ("phase", GREENS_COUNTDOWN))
-"""The columns of ``greens.csv`` the figures read, with :data:`GREENS_COUNTDOWN`."""
+"""The columns of ``greens.csv`` the figures read, with `GREENS_COUNTDOWN`."""
 QUEUE_SECONDS_COLUMNS = QUEUE_SECONDS_FIELDS
 QUEUE_SHOWN = 0.995
 """Share of each controller's time (per group) the queue histograms' shared x axis covers."""
@@ -213,13 +213,13 @@ def moving_average(values: np.ndarray, window: int = WINDOW) -> np.ndarray:
 
 
 def smallest_seed(seeds: Iterable[str]) -> str | None:
-    """The smallest of ``seeds`` (by :func:`seed_key`), or ``None`` for none."""
+    """The smallest of ``seeds`` (by `seed_key`), or ``None`` for none."""
     seeds = list(seeds)
     return min(seeds, key=seed_key) if seeds else None
 
 
 QueueHistogram = tuple[dict[str, dict[int, float]], int, list[str]]
-"""Seconds at each queue length per group, the number of agents and the seeds (:func:`queue_histogram`)."""
+"""Seconds at each queue length per group, the number of agents and the seeds (`queue_histogram`)."""
 
 
 def queue_histogram(results: PlotData, controller: str) -> QueueHistogram:
@@ -241,8 +241,8 @@ def queue_histogram(results: PlotData, controller: str) -> QueueHistogram:
 
 
 def queue_range(histograms: Iterable[QueueHistogram]) -> tuple[int, int]:
-    """The queue histograms' (of :func:`queue_histogram`) shared x range: from 0 to the smallest
-    queue at or below which every controller spent :data:`QUEUE_SHOWN` of its time, per group."""
+    """The queue histograms' (of `queue_histogram`) shared x range: from 0 to the smallest
+    queue at or below which every controller spent `QUEUE_SHOWN` of its time, per group."""
     high = 1
     for seconds, _, _ in histograms:
         for per_group in seconds.values():
@@ -281,7 +281,7 @@ def queue_moving_average(
 
 def countdown_range(results: PlotData) -> tuple[float, float]:
     """The countdowns the max-out figures show: from the lowest one above which every controller has
-    :data:`COUNTDOWN_SHOWN` of its greens (a rare green far past max green, as one resting with no
+    `COUNTDOWN_SHOWN` of its greens (a rare green far past max green, as one resting with no
     call, would squash every figure) to the highest, and 0 in any case."""
     values = results.greens.numbers(GREENS_COUNTDOWN)
     controllers = np.array(results.greens.text("controller"))

@@ -1,6 +1,6 @@
 """Figures of one evaluation folder: the paper's max-out, queue-histogram and moving-average figures.
 
-:func:`plot_results` reads the ``summary.csv``, ``steps.csv``, ``greens.csv`` and ``queue_seconds.csv``
+`plot_results` reads the ``summary.csv``, ``steps.csv``, ``greens.csv`` and ``queue_seconds.csv``
 an evaluation run wrote into one folder (one scenario, several controllers, periods and seeds) and
 writes, per controller:
 
@@ -15,7 +15,7 @@ writes, per controller:
 
 plus ``delay_by_controller.png`` (mean delay per controller and period with 95 % Student-t intervals
 over seeds, and the no-signal floor as a dashed line when the folder holds a ``floor.csv`` from
-:func:`~signal_marl.evaluation.delay_floor`). Every figure is a PNG (and a PDF or SVG too when asked,
+`delay_floor`). Every figure is a PNG (and a PDF or SVG too when asked,
 for a paper), with a CSV of the plotted numbers with the same stem beside it. Direction groups are
 read from the ``queue_<GROUP>`` columns of ``steps.csv`` and the ``group`` columns of ``greens.csv``
 and ``queue_seconds.csv``. Axis ranges are shared across controllers
@@ -70,7 +70,7 @@ MAXOUT_BIN_S = 5.0
 """Width of the max-out countdown histogram bins; bins are centred on multiples of it."""
 DPI = 150
 FIGURE_FORMATS = ("png", "pdf", "svg")
-"""The formats :func:`plot_results` writes: PNG for the screen and the report, the others for a paper."""
+"""The formats `plot_results` writes: PNG for the screen and the report, the others for a paper."""
 _VECTOR_RC = {"pdf.fonttype": 42, "svg.hashsalt": "signal_marl"}
 """TrueType fonts in PDFs (journals refuse Type 3 fonts); SVG ids that do not change from run to run."""
 _NO_DATE = {".pdf": {"CreationDate": None}, ".svg": {"Date": None}}
@@ -91,7 +91,7 @@ FIGURE_CAPTIONS = {
 
 
 def caption(png: Path) -> str:
-    """A one-line caption for a figure :func:`plot_results` wrote (by its file name)."""
+    """A one-line caption for a figure `plot_results` wrote (by its file name)."""
     for kind, text in FIGURE_CAPTIONS.items():
         if png.stem == kind:
             return text[0].upper() + text[1:] + "."
@@ -191,7 +191,7 @@ def _max_green_text(results: PlotData) -> str:
 
 
 def _countdown_limits(shown: tuple[float, float]) -> tuple[float, float]:
-    """The timelines' y limits: the :func:`countdown_range` ``shown``, padded."""
+    """The timelines' y limits: the `countdown_range` ``shown``, padded."""
     lo, hi = shown
     pad = max(2.0, 0.05 * (hi - lo))
     return lo - pad, hi + pad
@@ -315,7 +315,7 @@ def _legend_entries(axes: Iterable[Any]) -> tuple[list[Any], list[str]]:
 
 
 def _maxout_bins(shown: tuple[float, float]) -> np.ndarray:
-    """Bin edges over the :func:`countdown_range` ``shown``."""
+    """Bin edges over the `countdown_range` ``shown``."""
     lo, hi = shown
     half = MAXOUT_BIN_S / 2
     k_lo = math.floor((lo + half) / MAXOUT_BIN_S)
@@ -578,11 +578,11 @@ def plot_results(
     """Draw the evaluation figures of ``results_dir`` into ``out_dir`` (default ``results_dir/figures``).
 
     Reads ``summary.csv``, ``steps.csv``, ``greens.csv`` and ``queue_seconds.csv``; writes each figure
-    in every one of ``formats`` (:data:`FIGURE_FORMATS`: PNG, and PDF or SVG for a paper, the PDF's
+    in every one of ``formats`` (`FIGURE_FORMATS`: PNG, and PDF or SVG for a paper, the PDF's
     fonts embedded as TrueType, neither with a creation date, so that the same results give the same
     files) plus a CSV of the plotted numbers with the same stem, and returns the written paths (each
     figure's files in the order of ``formats``, then its CSV).
-    Raises :class:`~signal_marl.errors.ConfigurationError` for an unknown or repeated format, a missing
+    Raises `ConfigurationError` for an unknown or repeated format, a missing
     folder or file, a missing column, a non-numeric value or a file without rows.
     """
     chosen = _checked_formats(formats)

@@ -181,7 +181,7 @@ def _write_sources(name: str, texts: dict[str, str]) -> Path:
 
 
 def check_size(kind: str, size: int) -> None:
-    """Refuse a grid side or corridor length outside 1 .. :data:`MAX_SIDE`."""
+    """Refuse a grid side or corridor length outside 1 .. `MAX_SIDE`."""
     if not 1 <= size <= MAX_SIDE:
         raise ConfigurationError(f"a {kind} must have 1 to {MAX_SIDE} signals, got {size}")
 

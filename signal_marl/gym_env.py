@@ -1,9 +1,9 @@
 """Gymnasium's single-agent API on a one-signal scenario: ``gymnasium.make("signal_marl/douglas-70th-v0")``.
 
-Importing :mod:`signal_marl` registers every scenario of its registry with Gymnasium, under the
-``signal_marl`` namespace (:func:`~signal_marl.register` does so for each one added later); nothing
+Importing `signal_marl` registers every scenario of its registry with Gymnasium, under the
+``signal_marl`` namespace (`register` does so for each one added later); nothing
 is built or started until ``gymnasium.make``. Keyword arguments of ``make`` are
-:class:`~signal_marl.EnvConfig` overrides, plus ``mask_in_observation``.
+`EnvConfig` overrides, plus ``mask_in_observation``.
 
 ```python
 import gymnasium
@@ -15,8 +15,8 @@ observation, reward, terminated, truncated, info = env.step(info["action_mask"].
 ```
 
 A scenario of several signals is refused (its agents act together: use
-:func:`~signal_marl.parallel_env`). A ``.sumocfg`` not registered under an id runs through
-:data:`~signal_marl.registry.GYMNASIUM_ANY_SCENARIO_ID`:
+`parallel_env`). A ``.sumocfg`` not registered under an id runs through
+`GYMNASIUM_ANY_SCENARIO_ID`:
 ``gymnasium.make("signal_marl/Scenario-v0", scenario="my.sumocfg")``.
 """
 
@@ -36,7 +36,7 @@ from signal_marl.registry import GYMNASIUM_NAMESPACE, Scenario, registered_ids, 
 
 class SignalGymEnv(gymnasium.Env):
     """The one agent of a one-signal scenario as a Gymnasium ``Env``, over
-    :class:`~signal_marl.environment.SignalParallelEnv`.
+    `SignalParallelEnv`.
 
     Observation, action, reward, episode end and info are that agent's, as the parallel environment
     specifies them (one agent: every step is a decision, 3 s after a keep, 15 s after a change);
@@ -46,12 +46,12 @@ class SignalGymEnv(gymnasium.Env):
     change. The episode ends truncated (``terminated`` is always ``False``).
 
     Args:
-        scenario: a registered id, a ``.sumocfg`` path or a :class:`~signal_marl.Scenario`, with one
+        scenario: a registered id, a ``.sumocfg`` path or a `Scenario`, with one
             signal.
         mask_in_observation: make the observation a ``Dict`` of ``"observation"`` (the ``Box``) and
             ``"action_mask"`` (``MultiBinary``), for learners that read the mask from it.
         render_mode: passed on to the parallel environment when given.
-        **overrides: :class:`~signal_marl.EnvConfig` overrides (``demand="evening"``, ...).
+        **overrides: `EnvConfig` overrides (``demand="evening"``, ...).
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": SignalParallelEnv.metadata["render_modes"]}

@@ -29,7 +29,7 @@ def scenario_from_sumo(
     timings: Timings | None = None,
     layout: DetectorLayout | None = None,
 ) -> Scenario:
-    """A :class:`~signal_marl.registry.Scenario` of a ready SUMO network and its demand.
+    """A `Scenario` of a ready SUMO network and its demand.
 
     ``sumocfg`` names the network, route files, time window and other options; the keyword
     arguments give them instead or replace the configuration's (``net_file``, ``route_files``,
@@ -37,7 +37,7 @@ def scenario_from_sumo(
     ``{"time-to-teleport": 300}``, but not those the environment sets itself). Every traffic light
     of the network is an agent (``signals``: only these; the others run their own programs), its
     phases the green phases of its program in the network, with yellow and all-red from ``timings``.
-    ``id`` defaults to the configuration's (or network's) path; :func:`~signal_marl.registry.register`
+    ``id`` defaults to the configuration's (or network's) path; `register`
     needs an id like ``"my-junction-v0"``.
     """
     files = sumo_files(

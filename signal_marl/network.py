@@ -89,7 +89,7 @@ def build_network(source_dir: Path, sources: Sequence[str]) -> Path:
 
 
 APPROACH_REACH_M = 1000.0
-"""How far upstream of a stop bar :func:`signal_topologies` follows an approach's lanes."""
+"""How far upstream of a stop bar `signal_topologies` follows an approach's lanes."""
 
 
 def imported_folder(net_file: Path) -> Path:
@@ -127,7 +127,7 @@ class SignalTopology:
     (SUMO's response matrix: ``a``'s request is answered by ``b``)."""
     approaches: Mapping[str, tuple[str, ...]] = field(default_factory=dict)
     """Per incoming lane, the lanes from its stop bar upstream that every vehicle on them drives on
-    to one of this signal's stop bars (the lane itself first; up to :data:`APPROACH_REACH_M`, or to
+    to one of this signal's stop bars (the lane itself first; up to `APPROACH_REACH_M`, or to
     where the road begins, merges or leaves the approach). ``lane_length_m`` has each of them."""
 
     @property
@@ -152,7 +152,7 @@ class SignalTopology:
 
 def read_net(net_file: Path) -> Any:
     """``net_file`` parsed by sumolib (without internal lanes): read once, query with the functions below.
-    A file that is not well-formed XML is refused with :class:`~signal_marl.errors.ConfigurationError`."""
+    A file that is not well-formed XML is refused with `ConfigurationError`."""
     import sumolib
 
     try:
@@ -170,7 +170,7 @@ def read_topology(net_file: Path) -> dict[str, SignalTopology]:
 
 
 def signal_topologies(net: Any) -> dict[str, SignalTopology]:
-    """Every traffic light of a parsed network (:func:`read_net`); see :func:`read_topology`."""
+    """Every traffic light of a parsed network (`read_net`); see `read_topology`."""
     result = {}
     for tls in sorted(net.getTrafficLights(), key=lambda t: t.getID()):
         links, junction_index = [], {}
@@ -214,7 +214,7 @@ def _responds(node: Any, request: int, other: int) -> bool:
 
 
 def _approaches(net: Any, in_lanes: Sequence[str]) -> dict[str, tuple[str, ...]]:
-    """Each incoming lane's approach (see :attr:`SignalTopology.approaches`): a lane's one upstream
+    """Each incoming lane's approach (see `SignalTopology.approaches`): a lane's one upstream
     lane is added while its connection is no signal's and every lane it feeds is on the approach."""
     chains = {lane: [net.getLane(lane)] for lane in dict.fromkeys(in_lanes)}
     members = {lane for lane in chains}
@@ -238,7 +238,7 @@ def _approaches(net: Any, in_lanes: Sequence[str]) -> dict[str, tuple[str, ...]]
 
 
 def lane_counts(net: Any) -> dict[str, int]:
-    """Lanes of every (non-internal) edge of a parsed network (:func:`read_net`)."""
+    """Lanes of every (non-internal) edge of a parsed network (`read_net`)."""
     return {edge.getID(): edge.getLaneNumber() for edge in net.getEdges()}
 
 

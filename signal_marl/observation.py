@@ -35,7 +35,7 @@ slice                          unit    meaning
 =============================  ======  ========================================================
 
 ``"radar"`` appends to ``"extended"`` where the vehicles between the loops are: the vehicles on each
-of :data:`~signal_marl.detectors.CELLS` zones of equal length (23 m) from the stop bar to the advance
+of `CELLS` zones of equal length (23 m) from the stop bar to the advance
 detector, as a radar or video detector reports them by distance (lane-area detectors in SUMO).
 
 =========================================  ======  ============================================
@@ -65,7 +65,7 @@ EXTRA_LANE_READINGS: dict[str, tuple[str, ...]] = {
     "timed": ("presence", "in_zone", "since_arrival_s", "oldest_wait_s"),
     "radar": ("presence", "in_zone", "cells"),
 }
-"""Per layout, the :class:`LaneReadings` fields appended per lane after the elapsed green, in order."""
+"""Per layout, the `LaneReadings` fields appended per lane after the elapsed green, in order."""
 OBSERVATIONS = tuple(EXTRA_LANE_READINGS)
 
 
@@ -92,7 +92,7 @@ def reading_width(name: str) -> int:
 
 
 class Block(NamedTuple):
-    """A run of observation entries: ``width`` per lane of the :class:`LaneReadings` field ``name``
+    """A run of observation entries: ``width`` per lane of the `LaneReadings` field ``name``
     (lane by lane), or, for the signal's own state (``per_lane=False``), ``width`` in all."""
 
     name: str
@@ -136,7 +136,7 @@ class LayoutEntry(NamedTuple):
 
 def observation_layout(lanes: Sequence[str], phases: Sequence[str], kind: str = "paper") -> list[LayoutEntry]:
     """The layout of the observation of an agent with incoming ``lanes`` and phases named ``phases``
-    (see :meth:`signal_marl.SignalParallelEnv.observation_layout`)."""
+    (see `signal_marl.SignalParallelEnv.observation_layout`)."""
     layout, start = [], 0
     for block in observation_blocks(len(phases), kind):
         stop = start + block_size(block, len(lanes))
@@ -201,7 +201,7 @@ def lane_permutation(order: Sequence[int], num_phases: int, kind: str = "paper")
 def mirror_symmetries(
     phase_lanes: Sequence[Sequence[int]], num_lanes: int, kind: str = "paper"
 ) -> list[list[int]]:
-    """The observation permutations (see :func:`lane_permutation`) of the mirror images of a junction
+    """The observation permutations (see `lane_permutation`) of the mirror images of a junction
     whose every phase serves two opposing approaches: each phase's two lanes swapped or not, every
     combination (four for a two-phase junction: as it is, west <-> east, north <-> south, both). An
     isolated junction whose opposing approaches are alike looks the same to its signal in each."""

@@ -1,15 +1,15 @@
 """Worker processes for independent jobs: a supervised process pool.
 
-:func:`run_in_pool` runs ``function(*job)`` for every job in spawned worker processes (libsumo runs one
+`run_in_pool` runs ``function(*job)`` for every job in spawned worker processes (libsumo runs one
 simulation per process) and yields each job's result or error as it ends. Its supervision:
 
 - **a worker that dies** (SUMO aborting, a killed process) breaks the pool: the jobs it had not
   finished go on in a new one, so that only the job that killed its worker is reported failed
-  (:func:`after_a_broken_pool`);
+  (`after_a_broken_pool`);
 - **Ctrl-C or SIGTERM** in this process ends the workers at once, not once the queued jobs are done;
 - **this process killed** (SIGKILL, no chance to clean up): each worker notices that its parent is
   gone, removes the pool's scratch folder and exits (Linux: ``PR_SET_PDEATHSIG``, at once; elsewhere
-  a poll of the parent's pid every :data:`PARENT_POLL_S`); a scratch folder left by a pool whose
+  a poll of the parent's pid every `PARENT_POLL_S`); a scratch folder left by a pool whose
   process is dead is removed by the next pool;
 - **temporary files**: the workers' go in one scratch folder of this process's
   (``signal_marl-workers-<pid>-*`` in the system's temporary folder), removed once the workers ended.
@@ -72,7 +72,7 @@ def run_in_pool(
     whose worker died, from ``count`` spawned worker processes, in the order they end. ``function``
     and the jobs must be picklable (``function`` defined at a module's top level). See the module's
     description for what happens when a worker dies, on Ctrl-C or SIGTERM, and when this process is
-    killed. Raises :class:`~signal_marl.errors.SimulationError` when the workers die before any job
+    killed. Raises `SimulationError` when the workers die before any job
     began (a script without its ``if __name__ == "__main__":`` guard)."""
     remove_stale_scratch()
     prefix = f"{SCRATCH_PREFIX}{os.getpid()}-"
@@ -183,9 +183,9 @@ def _start_worker(began: SimpleQueue, scratch: str, parent: int) -> None:
     """A pool worker's initializer; ``began`` is the queue on which it reports each job it begins,
     ``scratch`` the folder of the pool's process where its temporary files go and ``parent`` that
     process's pid. Ctrl-C reaches the whole process group; the pool's process ends the workers
-    (:func:`stop_workers`). The worker was started with Ctrl-C held (:func:`_ctrl_c_held`): ignored
+    (`stop_workers`). The worker was started with Ctrl-C held (`_ctrl_c_held`): ignored
     from here on. A SIGTERM ends it at once: what its job leaves goes with ``scratch``. When
-    ``parent`` dies, the worker removes ``scratch`` and exits (:func:`_watch_parent`)."""
+    ``parent`` dies, the worker removes ``scratch`` and exits (`_watch_parent`)."""
     _WORKER["began"] = began
     tempfile.tempdir = scratch
     signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -198,7 +198,7 @@ def _start_worker(began: SimpleQueue, scratch: str, parent: int) -> None:
 def _watch_parent(parent: int, scratch: str) -> None:
     """Remove ``scratch`` and exit when process ``parent`` ends: on Linux, told by the kernel at once
     (``PR_SET_PDEATHSIG``); everywhere, by a thread that polls the parent's pid every
-    :data:`PARENT_POLL_S` (a worker whose parent died is adopted by another process)."""
+    `PARENT_POLL_S` (a worker whose parent died is adopted by another process)."""
 
     def orphaned(*_: object) -> None:
         if os.getppid() == parent:  # the thread that started the worker ended, not its process
@@ -230,7 +230,7 @@ def _run_in_worker(function: Callable[..., Any], key: int, *job: Any) -> Any:
 
 @contextlib.contextmanager
 def _ctrl_c_held() -> Iterator[None]:
-    """Hold Ctrl-C while pool workers are spawned (they inherit it held, see :func:`_start_worker`);
+    """Hold Ctrl-C while pool workers are spawned (they inherit it held, see `_start_worker`);
     one that came meanwhile is raised on leaving. Where signals cannot be held (Windows), it does nothing."""
     if not _CAN_HOLD_SIGNALS:
         yield

@@ -1,6 +1,6 @@
 """The scenario registry, in Gymnasium's manner: versioned ids, ``register``, ``spec``, ``pprint_registry``.
 
-A :class:`Scenario` bundles everything that defines a problem: network sources, signal plans,
+A `Scenario` bundles everything that defines a problem: network sources, signal plans,
 detector layout, timings and demand. Bump the ``-vN`` suffix whenever any of it changes the dynamics.
 """
 
@@ -43,8 +43,8 @@ class Scenario:
 
     A built-in scenario names a folder of ``networks/`` (``network``) holding plain XML ``sources``
     and an hourly volume table over named ``routes``. One built from SUMO files (``files``, see
-    :meth:`from_sumo`) simulates a ready ``.net.xml`` with its own route files over its own time
-    window, its one demand :data:`~signal_marl.sumo_files.ROUTE_FILES_DEMAND`."""
+    `from_sumo`) simulates a ready ``.net.xml`` with its own route files over its own time
+    window, its one demand `ROUTE_FILES_DEMAND`."""
 
     id: str
     description: str
@@ -62,7 +62,7 @@ class Scenario:
     and detectors with shorter approaches, so SUMO simulates fewer vehicles the sensors cannot see.
     ``None``: training uses ``sources``."""
     files: SumoFiles | None = None
-    """The SUMO files of a scenario built from them (:meth:`from_sumo`); ``None`` for a built-in one."""
+    """The SUMO files of a scenario built from them (`from_sumo`); ``None`` for a built-in one."""
 
     def __post_init__(self) -> None:
         if not isinstance(self.id, str) or not (_ID.fullmatch(self.id) or self.files is not None):
@@ -121,7 +121,7 @@ class Scenario:
     @classmethod
     def from_sumo(cls, sumocfg: str | Path | None = None, **kwargs: Any) -> Scenario:
         """A scenario from SUMO files: a ``.sumocfg``, or ``net_file=`` and ``route_files=``; see
-        :func:`signal_marl.imported.scenario_from_sumo` for every argument. Register it to use it by id."""
+        `signal_marl.imported.scenario_from_sumo` for every argument. Register it to use it by id."""
         from signal_marl.imported import scenario_from_sumo  # reads the network: a later stage
 
         return scenario_from_sumo(sumocfg, **kwargs)
@@ -133,7 +133,7 @@ _REGISTRY: dict[str, Scenario] = {}
 @dataclass(frozen=True)
 class ScenarioFamily:
     """Ids of one pattern, each built when first asked for (``grid-10x10-v0``); see
-    :func:`register_family`."""
+    `register_family`."""
 
     pattern: re.Pattern[str]
     make: Callable[[re.Match[str]], Scenario]
@@ -144,7 +144,7 @@ class ScenarioFamily:
 _FAMILIES: list[ScenarioFamily] = []
 
 _FROM_FILES: dict[tuple[str, int, int], Scenario] = {}
-"""Scenarios built from a ``.sumocfg`` path by :func:`spec`, by path, size and modification time."""
+"""Scenarios built from a ``.sumocfg`` path by `spec`, by path, size and modification time."""
 
 
 def register(scenario: Scenario, replace: bool = False) -> None:
@@ -170,8 +170,8 @@ def register_family(
     """Register ids of one pattern (a regular expression matched whole, such as
     ``grid-(?P<rows>\\d+)x(?P<columns>\\d+)-v0``): the first time an id matches and no scenario of
     that id is registered, ``make(match)`` builds it and it is registered. ``make`` refuses ids it
-    cannot build with a :class:`~signal_marl.errors.ConfigurationError`. ``template`` and
-    ``description`` are what :func:`pprint_registry` shows."""
+    cannot build with a `ConfigurationError`. ``template`` and
+    ``description`` are what `pprint_registry` shows."""
     _FAMILIES.append(ScenarioFamily(re.compile(pattern), make, template, description))
 
 
@@ -201,11 +201,11 @@ GYMNASIUM_NAMESPACE = "signal_marl"
 
 GYMNASIUM_ANY_SCENARIO_ID = f"{GYMNASIUM_NAMESPACE}/Scenario-v0"
 """The Gymnasium id that takes the scenario as an argument (``scenario=``: an id, a ``.sumocfg`` path
-or a :class:`Scenario`); every registered scenario also has an id of its own."""
+or a `Scenario`); every registered scenario also has an id of its own."""
 
 
 def _register_with_gymnasium(gymnasium_id: str, kwargs: dict[str, Any]) -> None:
-    """Register :class:`~signal_marl.gym_env.SignalGymEnv` with Gymnasium (by its path: nothing is
+    """Register `SignalGymEnv` with Gymnasium (by its path: nothing is
     imported or built until ``gymnasium.make``); a scenario registered again replaces its id."""
     gymnasium_registration.registry.pop(gymnasium_id, None)  # without Gymnasium's "overriding" warning
     gymnasium_registration.register(
@@ -217,7 +217,7 @@ _register_with_gymnasium(GYMNASIUM_ANY_SCENARIO_ID, {})
 
 
 def is_sumo_config(name: object) -> bool:
-    """Whether ``name`` is a path to a ``.sumocfg`` (which :func:`spec` accepts beside ids)."""
+    """Whether ``name`` is a path to a ``.sumocfg`` (which `spec` accepts beside ids)."""
     return isinstance(name, str | os.PathLike) and str(name).endswith(".sumocfg")
 
 
@@ -228,9 +228,9 @@ def registered_ids() -> list[str]:
 
 def spec(scenario_id: str | os.PathLike | Scenario) -> Scenario:
     """The scenario registered as ``scenario_id``, or the one a ``.sumocfg`` at that path describes
-    (:meth:`Scenario.from_sumo`, built once per file version); a :class:`Scenario` is returned as it is.
+    (`Scenario.from_sumo`, built once per file version); a `Scenario` is returned as it is.
     An id not yet registered is looked for in the installed packages' ``signal_marl.scenarios`` entry
-    points (:func:`load_scenario_plugins`); an unknown id names the closest one."""
+    points (`load_scenario_plugins`); an unknown id names the closest one."""
     if isinstance(scenario_id, Scenario):
         return scenario_id
     if is_sumo_config(scenario_id):
@@ -265,7 +265,7 @@ _PLUGINS_LOADED: list[bool] = []
 
 
 def load_scenario_plugins(modules: Sequence[str] = ()) -> None:
-    """Register the scenarios of the installed packages' :data:`ENTRY_POINT_GROUP` entry points (once
+    """Register the scenarios of the installed packages' `ENTRY_POINT_GROUP` entry points (once
     per process) and of ``modules`` (imported by name, as ``signal-marl --import MODULE`` does)."""
     if not _PLUGINS_LOADED:
         _PLUGINS_LOADED.append(True)

@@ -3,12 +3,12 @@
 ``render_mode="rgb_array"`` draws each frame with numpy over a background that matplotlib's Agg
 canvas draws once (no display needed): the lanes as SUMO lays them out, the detectors (advance
 loops, stop-bar presence zones, stop-bar and discharge loops), the vehicles (blue moving, purple
-halted, never drawn thinner than :data:`MIN_VEHICLE_PX`) and, at each stop line, one signal head
+halted, never drawn thinner than `MIN_VEHICLE_PX`) and, at each stop line, one signal head
 per link in the colour the signal shows now (green ``G``, dark green permissive ``g``, yellow,
 red), with the simulated time since the start in the top left corner. ``render_mode="human"`` runs
 sumo-gui instead, which shows every second itself.
 
-Everything is read through :class:`~signal_marl.simulation.Simulation`'s read-only methods; nothing
+Everything is read through `Simulation`'s read-only methods; nothing
 here changes the simulation.
 """
 
@@ -48,7 +48,7 @@ DETECTOR_KINDS = {
     "sb_": "stop-bar loop",
     "dis_": "discharge loop",
 }
-"""The detectors drawn, by the prefix of their id (as :func:`~signal_marl.detectors.write_detector_file`
+"""The detectors drawn, by the prefix of their id (as `write_detector_file`
 names them); the queue zones and radar cells, which span the approach, are not drawn."""
 
 BACKGROUND = (245, 245, 240)
@@ -58,7 +58,7 @@ JUNCTION_LANE = (175, 175, 175)
 MOVING = (25, 85, 200)
 """... a vehicle moving, ..."""
 HALTED = (125, 30, 150)
-"""... a halted one (slower than :data:`HALTING_SPEED_M_S`), ..."""
+"""... a halted one (slower than `HALTING_SPEED_M_S`), ..."""
 LOOP = (0, 140, 170)
 """... an induction loop, ..."""
 ZONE = (160, 215, 205)
@@ -97,7 +97,7 @@ def display_available() -> bool:
 
 @dataclass(frozen=True)
 class Detector:
-    """A detector as drawn: its id, kind (:data:`DETECTOR_KINDS`), lane and stretch along it (m)."""
+    """A detector as drawn: its id, kind (`DETECTOR_KINDS`), lane and stretch along it (m)."""
 
     id: str
     kind: str
@@ -173,7 +173,7 @@ def _unit(vector: np.ndarray) -> np.ndarray:
 
 class FramePainter:
     """Draws frames of one network: the still parts once, the vehicles, signal heads and clock each
-    frame. Frames are ``(height, width, 3)`` uint8 with the longer side :data:`FRAME_PX`."""
+    frame. Frames are ``(height, width, 3)`` uint8 with the longer side `FRAME_PX`."""
 
     def __init__(self, geometry: NetworkGeometry, frame_px: int = FRAME_PX) -> None:
         self.geometry = geometry
@@ -203,7 +203,7 @@ class FramePainter:
         time_s: int,
     ) -> np.ndarray:
         """A frame: the signals showing ``states``, the vehicles ``(front xy, heading, speed)`` of
-        :meth:`~signal_marl.simulation.Simulation.vehicle_poses`, the clock at ``time_s``."""
+        `vehicle_poses`, the clock at ``time_s``."""
         image = self._background.copy()
         flat = image.reshape(-1, 3)
         xy, heading, speed = vehicles
@@ -305,7 +305,7 @@ def draw_network(
 ) -> dict[str, Any]:
     """Draw the lanes and detectors of ``geometry`` on matplotlib axes in metres (the induction loops
     only with ``loops``); ``lane_width(lane)`` gives a lane's line width in points, ``point_px`` how
-    many points a pixel is. Returns one artist per kind drawn (``"lane"`` and :data:`DETECTOR_KINDS`'
+    many points a pixel is. Returns one artist per kind drawn (``"lane"`` and `DETECTOR_KINDS`'
     kinds), for a legend."""
     from matplotlib.collections import LineCollection
 
@@ -390,7 +390,7 @@ def _write_clock(image: np.ndarray, time_s: int) -> None:
 
 
 class SumoView:
-    """A read-only view of an environment's simulation: frames (:meth:`frame`), geometry, signal
+    """A read-only view of an environment's simulation: frames (`frame`), geometry, signal
     states and vehicles, and ``listeners`` called after every simulated second (a video records each
     one). The geometry is read once, at the first use after the run has started."""
 

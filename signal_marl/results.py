@@ -1,14 +1,14 @@
 """Result files of an evaluation: their columns, reading and writing them, and their statistics.
 
-An evaluation folder (written by :func:`~signal_marl.evaluation.evaluate`) holds ``summary.csv``
-(:data:`SUMMARY_FIELDS`), ``steps.csv`` (:data:`STEP_FIELDS`, then a column per direction group and
-lane), ``greens.csv`` (:data:`GREEN_FIELDS`), ``queue_seconds.csv`` (:data:`QUEUE_SECONDS_FIELDS`),
-``vehicles.csv`` (:data:`VEHICLE_FIELDS`), ``failures.csv`` (:data:`FAILURE_FIELDS`), ``summary.md``
-(:func:`summary_markdown`), ``evaluation.json`` and, for a report, ``floor.csv`` (:data:`FLOOR_FIELDS`).
+An evaluation folder (written by `evaluate`) holds ``summary.csv``
+(`SUMMARY_FIELDS`), ``steps.csv`` (`STEP_FIELDS`, then a column per direction group and
+lane), ``greens.csv`` (`GREEN_FIELDS`), ``queue_seconds.csv`` (`QUEUE_SECONDS_FIELDS`),
+``vehicles.csv`` (`VEHICLE_FIELDS`), ``failures.csv`` (`FAILURE_FIELDS`), ``summary.md``
+(`summary_markdown`), ``evaluation.json`` and, for a report, ``floor.csv`` (`FLOOR_FIELDS`).
 The evaluation, the figures and the report read and write them through this module alone.
 
-Statistics across seeds: :func:`confidence_interval` (Student t, from scipy), :func:`paired_comparison`
-(seed by seed, common random numbers) and :func:`summary_markdown`.
+Statistics across seeds: `confidence_interval` (Student t, from scipy), `paired_comparison`
+(seed by seed, common random numbers) and `summary_markdown`.
 """
 
 from __future__ import annotations
@@ -51,9 +51,9 @@ RESULT_FILES = (
     "summary.csv", "summary.md", "steps.csv", "greens.csv", "queue_seconds.csv", "vehicles.csv",
     "failures.csv", "evaluation.json",
 )  # fmt: skip
-"""The files :func:`~signal_marl.evaluation.evaluate` writes."""
+"""The files `evaluate` writes."""
 FLOOR_FILE = "floor.csv"
-"""The no-signal floor of an evaluation folder (the rows of :func:`~signal_marl.evaluation.delay_floor`),
+"""The no-signal floor of an evaluation folder (the rows of `delay_floor`),
 drawn by its figures."""
 FLOOR_FIELDS = ("period", "seed", "floor_delay_s", "vehicles")
 """Columns of ``floor.csv``."""
@@ -123,7 +123,7 @@ _INTEGER = re.compile(r"-?[0-9]+")
 
 
 def load_results(folder: Path | str) -> Evaluation:
-    """An evaluation folder written by :func:`~signal_marl.evaluation.evaluate`, read back: its runs
+    """An evaluation folder written by `evaluate`, read back: its runs
     (numbers as numbers, an empty cell as NaN), failures and ``evaluation.json`` (``settings``, with
     ``"software"``).
 
@@ -170,12 +170,12 @@ def load_record(folder: Path | str) -> dict[str, Any]:
 
 
 def load_summary(folder: Path | str) -> list[dict[str, Any]]:
-    """The rows of an evaluation folder's ``summary.csv`` alone (:data:`SUMMARY_FIELDS`)."""
+    """The rows of an evaluation folder's ``summary.csv`` alone (`SUMMARY_FIELDS`)."""
     return _read_rows(Path(folder) / "summary.csv", SUMMARY_FIELDS)
 
 
 def load_floor(folder: Path | str) -> list[dict[str, Any]]:
-    """The rows of an evaluation folder's ``floor.csv`` (:data:`FLOOR_FIELDS`)."""
+    """The rows of an evaluation folder's ``floor.csv`` (`FLOOR_FIELDS`)."""
     return _read_rows(Path(folder) / FLOOR_FILE, FLOOR_FIELDS)
 
 
@@ -185,7 +185,7 @@ def _run_key(row: Mapping[str, Any]) -> tuple[str, str, int]:
 
 def _read_rows(path: Path, fields: Sequence[str]) -> list[dict[str, Any]]:
     """The rows of a result file whose header starts with ``fields``, each cell back to what
-    :func:`write_csv` was given."""
+    `write_csv` was given."""
     if not path.is_file():
         raise ConfigurationError(f"{path} is missing: the evaluation folder is not whole")
     try:
@@ -237,7 +237,7 @@ def _format(value: Any, digits: int | None) -> Any:
 
 @dataclass
 class Table:
-    """The columns of a result file as read by :func:`read_columns`: text cells, by column name."""
+    """The columns of a result file as read by `read_columns`: text cells, by column name."""
 
     path: Path
     columns: dict[str, list[str]]
@@ -249,7 +249,7 @@ class Table:
         return self.columns[name]
 
     def numbers(self, name: str) -> np.ndarray:
-        """The column as floats; an empty cell (how :func:`write_csv` writes NaN) is NaN."""
+        """The column as floats; an empty cell (how `write_csv` writes NaN) is NaN."""
         values = [value or "nan" for value in self.columns[name]]
         try:
             return np.array(values, dtype=float)
@@ -311,7 +311,7 @@ def _columns(
 
 @dataclass(frozen=True)
 class Interval:
-    """A Student-t confidence interval of a mean over seeds (see :func:`student_t_interval`)."""
+    """A Student-t confidence interval of a mean over seeds (see `student_t_interval`)."""
 
     count: int
     """How many values (NaN left out)."""
@@ -349,7 +349,7 @@ def confidence_interval(values: Sequence[float], level: float = 0.95) -> tuple[f
 
 @dataclass(frozen=True)
 class PairedComparison:
-    """One controller against another in one period, seed by seed (see :func:`paired_comparison`)."""
+    """One controller against another in one period, seed by seed (see `paired_comparison`)."""
 
     seeds: int
     difference: tuple[float, float]
@@ -366,7 +366,7 @@ def paired_comparison(
     """Per period, ``controller``'s ``key`` against ``against``'s on the seeds both ran (a failed or
     empty value leaves its seed out; a ratio over zero is left out of the ratio). A seed gives every
     controller the same arrivals, so the per-seed difference and ratio are rid of most of what the
-    seeds' demand does to both (common random numbers). ``rows``: :attr:`Evaluation.summary` or the
+    seeds' demand does to both (common random numbers). ``rows``: `Evaluation.summary` or the
     rows of a ``summary.csv``."""
     values: dict[tuple[str, str], dict[int, float]] = {}
     for row in rows:

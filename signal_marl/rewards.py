@@ -5,13 +5,13 @@
 lane L is the queue, D the delay ratio (mean travel time / free-flow travel time), F the vehicles
 discharged and S the vehicles stuck in the queue since the previous decision, and ``counter`` counts
 the decisions taken after the green passed the recommended maximum. Every term is reported in the
-infos (:data:`TERM_KEYS`) so other combinations can be built from them. Also available: ``queue``
+infos (`TERM_KEYS`) so other combinations can be built from them. Also available: ``queue``
 (``-sum(L)``), ``wait-change`` (drop in mean halting vehicles from the previous interval) and
 ``pressure`` (``-(sum(L) - downstream queue)``), ``paper-time-weighted`` (the paper's terms with
 L, D and S counted once per 3 s of the interval) and ``halting-time`` (minus the halting
 vehicle-seconds of the interval: the stopped delay it added, so a 15 s change step and five 3 s keep
 steps are charged alike) and ``time-loss`` (minus the vehicle-seconds lost in the detection zones:
-the delay, also of vehicles slowed but not stopped). :func:`register_reward` adds custom ones.
+the delay, also of vehicles slowed but not stopped). `register_reward` adds custom ones.
 """
 
 from __future__ import annotations
@@ -147,7 +147,7 @@ _REWARDS: dict[str, RewardFn] = {
 
 
 def register_reward(name: str, fn: RewardFn) -> None:
-    """Make ``fn`` selectable as ``reward=name``; it receives :class:`RewardInputs`."""
+    """Make ``fn`` selectable as ``reward=name``; it receives `RewardInputs`."""
     if not isinstance(name, str) or not name:
         raise ConfigurationError(f"a reward name must be a non-empty string, got {name!r}")
     if not callable(fn):

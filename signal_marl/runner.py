@@ -1,7 +1,7 @@
-"""One episode of one controller, and everything recorded of it (:func:`run_one`).
+"""One episode of one controller, and everything recorded of it (`run_one`).
 
-The episode runs in this process (libsumo runs one simulation per process; :mod:`signal_marl.pool`
-runs many in worker processes). Its records (:class:`~signal_marl.results.RunRecord`): the run's
+The episode runs in this process (libsumo runs one simulation per process; `signal_marl.pool`
+runs many in worker processes). Its records (`RunRecord`): the run's
 summary row, the steps, the greens, every vehicle demanded and the seconds spent at each queue length.
 """
 
@@ -52,9 +52,9 @@ def run_one(
     each_second: Callable[[SumoView], None] | None = None,
 ) -> RunRecord:
     """Run one episode of ``period`` (any ``demand`` value) with ``controller`` and collect its records;
-    the scenario is an id, a ``.sumocfg`` path or a :class:`~signal_marl.registry.Scenario`.
+    the scenario is an id, a ``.sumocfg`` path or a `Scenario`.
     ``duration_s`` ends the episode early; ``each_second(view)`` is called with the environment's
-    :class:`~signal_marl.rendering.SumoView` after every simulated second (to record a video)."""
+    `SumoView` after every simulated second (to record a video)."""
     scenario = spec(scenario_id)
     timings = scenario.timings.for_agent(controller.decision_s, controller.max_out)
     start, owner = time.perf_counter(), os.getpid()

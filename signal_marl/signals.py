@@ -187,7 +187,7 @@ class SignalPlan:
     @classmethod
     def from_program(cls, tls_id: str, green_phases: Sequence[ProgramPhase]) -> SignalPlan:
         """The plan of a network's own program: its green phases (see
-        :func:`signal_marl.network.program_green_states`), each named by its index there and keeping
+        `signal_marl.network.program_green_states`), each named by its index there and keeping
         its duration as ``green_s``."""
         if len(green_phases) < 2:
             raise ConfigurationError(
@@ -201,8 +201,8 @@ class SignalPlan:
 
 
 PROGRAMS = ("agent", "sumo-actuated")
-"""Who drives the signals: the agents (through :class:`SignalController`) or SUMO's own actuated
-program (followed by :class:`SumoProgramFollower`, an outside reference)."""
+"""Who drives the signals: the agents (through `SignalController`) or SUMO's own actuated
+program (followed by `SumoProgramFollower`, an outside reference)."""
 SUMO_ACTUATED_PROGRAM_ID = "signal_marl_actuated"
 MAX_HEADWAY_S = 3.5
 """The paper's maximum allowable headway for actuated extension."""
@@ -258,7 +258,7 @@ class SignalController:
         self.reset(0)
 
     def _changes(self, cycle: Sequence[int]) -> list[int]:
-        """Per phase, the phase a change moves to (see :class:`SignalPlan`)."""
+        """Per phase, the phase a change moves to (see `SignalPlan`)."""
         following = []
         for k, state in enumerate(self._green_states):
             if k in cycle:
@@ -345,12 +345,12 @@ class SignalController:
 
     def decide(self, time_s: int, action: int) -> None:
         """Apply a keep (0) or change (1) decision taken at ``time_s``; the agent must be due. A keep
-        past a maxed-out green (:meth:`must_change`) is taken as a change."""
+        past a maxed-out green (`must_change`) is taken as a change."""
         self.choose(time_s, self._next_phase[self.phase] if action == CHANGE else self.phase)
 
     def choose(self, time_s: int, phase: int) -> None:
         """Apply the choice of the next green phase at ``time_s`` (the current one: keep it for the keep
-        step); the agent must be due. Keeping a maxed-out green (:meth:`must_change`) is taken as a
+        step); the agent must be due. Keeping a maxed-out green (`must_change`) is taken as a
         change to the next phase."""
         assert self.is_due(time_s), "a decision for an agent that is not due"
         t = self.timings
@@ -423,7 +423,7 @@ def unsafe_greens(topology: SignalTopology, state: str) -> tuple[int, int, str] 
 
 
 def check_plan_safety(controller: SignalController, topology: SignalTopology) -> None:
-    """Refuse a plan any of whose phases gives green unsafely (see :func:`unsafe_greens`)."""
+    """Refuse a plan any of whose phases gives green unsafely (see `unsafe_greens`)."""
     plan, links = controller.plan, controller.links
     for phase, state in zip(plan.phases, controller.green_states, strict=True):
         unsafe = unsafe_greens(topology, state)
@@ -439,7 +439,7 @@ def check_plan_safety(controller: SignalController, topology: SignalTopology) ->
 class SumoProgramFollower(SignalController):
     """Lets SUMO's own actuated program drive the signal and follows it second by second.
 
-    It installs the program (see :func:`actuated_program_xml`) at the first ``apply`` and tracks the
+    It installs the program (see `actuated_program_xml`) at the first ``apply`` and tracks the
     phase, green start and completed greens from SUMO's phase index, so observations, rewards and
     records stay comparable. Agents' actions have no effect: every decision is taken as keep.
     """
@@ -479,7 +479,7 @@ class SumoProgramFollower(SignalController):
 
 
 def _stages(timings: Timings) -> int:
-    """SUMO phases per plan phase in :func:`actuated_program_xml`: green, yellow and (if any) all-red."""
+    """SUMO phases per plan phase in `actuated_program_xml`: green, yellow and (if any) all-red."""
     return 3 if timings.all_red_s else 2
 
 

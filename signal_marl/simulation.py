@@ -186,7 +186,7 @@ class Simulation:
 
     @contextlib.contextmanager
     def guard(self) -> Iterator[None]:
-        """Turn SUMO's errors inside the block into :class:`SimulationError` (and end the run)."""
+        """Turn SUMO's errors inside the block into `SimulationError` (and end the run)."""
         try:
             yield
         except self._sumo_errors() as exc:
@@ -341,20 +341,20 @@ _OPEN_FILES = "/proc/self/fd"
 
 
 def can_fork() -> bool:
-    """Whether :func:`fork_in_process` works on this system (Linux: ``os.fork`` and ``/proc``)."""
+    """Whether `fork_in_process` works on this system (Linux: ``os.fork`` and ``/proc``)."""
     return hasattr(os, "fork") and os.path.isdir(_OPEN_FILES)
 
 
 def fork_in_process() -> int:
     """Fork this process, and with it the libsumo simulation it runs: ``0`` in the child, the child's
-    pid in the parent, as :func:`os.fork`. The child continues an identical copy of the simulation
+    pid in the parent, as `os.fork`. The child continues an identical copy of the simulation
     (the same vehicles, the same random numbers) that it may step and edit without touching the
     parent's: every open regular file gets a description of its own in the child, so that it neither
     moves the parent's read offsets (SUMO reads its route file as the simulation goes) nor writes
     into the parent's output files (those go to ``os.devnull``), and closing its copy leaves the
-    parent's files alone. The child must end with :func:`os._exit`, never unwinding into the
-    parent's episode. Raises :class:`SimulationError` unless a libsumo simulation runs here, and
-    :class:`ConfigurationError` where the system cannot fork (:func:`can_fork`)."""
+    parent's files alone. The child must end with `os._exit`, never unwinding into the
+    parent's episode. Raises `SimulationError` unless a libsumo simulation runs here, and
+    `ConfigurationError` where the system cannot fork (`can_fork`)."""
     require_in_process()
     if not can_fork():
         raise ConfigurationError("forking the simulation needs os.fork and /proc: Linux")
@@ -396,7 +396,7 @@ def _live_libsumo_owner() -> Simulation | None:
 
 
 def _in_process() -> Any:
-    """The libsumo API of the simulation this process runs (:class:`SimulationError` if none runs)."""
+    """The libsumo API of the simulation this process runs (`SimulationError` if none runs)."""
     owner = _live_libsumo_owner()
     if owner is None or not owner.running:
         raise SimulationError("no libsumo simulation runs in this process")
@@ -404,7 +404,7 @@ def _in_process() -> Any:
 
 
 def require_in_process() -> None:
-    """Raise :class:`SimulationError` unless a libsumo simulation runs in this process."""
+    """Raise `SimulationError` unless a libsumo simulation runs in this process."""
     _in_process()
 
 

@@ -1,8 +1,8 @@
 """Controllers' settings as typed specs, and the one place where a controller's name is parsed.
 
 A name such as ``coordinated-80s`` or ``clairvoyant-time-loss-sight-137.9m-at-0-1-2s-over-dqn`` packs a
-controller's settings; :func:`parse_controller` turns it into a spec (:class:`BaselineSpec`,
-:class:`CoordinatedSpec`, :class:`TrainedSpec` or :class:`ClairvoyantSpec`), whose ``name`` gives the
+controller's settings; `parse_controller` turns it into a spec (`BaselineSpec`,
+`CoordinatedSpec`, `TrainedSpec` or `ClairvoyantSpec`), whose ``name`` gives the
 same name back, so that results files and their labels keep it. Code that builds controllers reads
 the spec's fields, never the name.
 """
@@ -25,7 +25,7 @@ CLAIRVOYANT_PATTERN = (
     "clairvoyant[-time-loss][-sight-<metres>m][-end-<seconds>s][-at-<seconds>-<seconds>...s|-base-only]"
     "[-window-<seconds>s][-over-dqn]"
 )
-"""How a clairvoyant planner's name gives its settings (see :class:`ClairvoyantSpec`)."""
+"""How a clairvoyant planner's name gives its settings (see `ClairvoyantSpec`)."""
 _SECONDS = r"\d+(?:\.\d+)?"
 _CLAIRVOYANT = re.compile(
     rf"clairvoyant(?:-(stopped-delay|time-loss))?(?:-sight-({_SECONDS})m)?(?:-end-({_SECONDS})s)?"
@@ -70,10 +70,10 @@ class TrainedSpec:
 
 @dataclass(frozen=True)
 class ClairvoyantSpec:
-    """The clairvoyant rollout planner's settings (see :mod:`signal_marl.experimental.planning`)."""
+    """The clairvoyant rollout planner's settings (see `signal_marl.experimental.planning`)."""
 
     objective: str = OBJECTIVES[0]
-    """The rollouts' cost, one of :data:`OBJECTIVES`."""
+    """The rollouts' cost, one of `OBJECTIVES`."""
     sight_m: float | None = None
     """How far upstream of the stop bar the rollouts see vehicles (``None``: all, and the future)."""
     end_charge_s: float = 0.0

@@ -143,7 +143,7 @@ def sumo_files(
     end_s: int | None = None,
     options: Mapping[str, object] | None = None,
 ) -> SumoFiles:
-    """:class:`SumoFiles` from a ``.sumocfg`` and/or files given one by one (which replace the
+    """`SumoFiles` from a ``.sumocfg`` and/or files given one by one (which replace the
     configuration's). The ``.sumocfg``'s other options are kept as extra options; one that sets a
     step length other than 1 s is refused, and one that sets a seed is left out with a warning (the
     environment's seed draws SUMO's)."""

@@ -1,8 +1,8 @@
 """The targets a report checks a trained controller's mean delay against, per period.
 
-The project's own are in ``targets.json`` beside this module (:func:`project_targets`): the DQN agent's
+The project's own are in ``targets.json`` beside this module (`project_targets`): the DQN agent's
 mean delay at most 0.85 of SUMO's actuated control's, below the paper's actuated control's, and at most
-half the pre-timed control's. A caller may pass others to :func:`~signal_marl.report.reproduce`.
+half the pre-timed control's. A caller may pass others to `reproduce`.
 """
 
 from __future__ import annotations
@@ -63,5 +63,5 @@ class Targets:
 
 
 def project_targets() -> Targets:
-    """The project's targets (:data:`PROJECT_TARGETS_FILE`)."""
+    """The project's targets (`PROJECT_TARGETS_FILE`)."""
     return Targets.from_file(PROJECT_TARGETS_FILE)

@@ -1,6 +1,6 @@
 """A lean TorchRL environment over the same core as the PettingZoo one (needs the ``train`` extra).
 
-``SignalTorchEnv`` wraps :class:`~signal_marl.environment.SignalParallelEnv` directly (no PettingZoo
+``SignalTorchEnv`` wraps `SignalParallelEnv` directly (no PettingZoo
 wrapper in between) and stacks every agent into one group, ``"agents"``: the layout TorchRL's
 multi-agent modules and losses expect. Keys (``n`` agents, ``d`` observation entries):
 
@@ -8,7 +8,7 @@ multi-agent modules and losses expect. Keys (``n`` agents, ``d`` observation ent
 key                                 shape      meaning
 ==================================  =========  ====================================================
 ``"episode"``                       (1,)       the running episode's index (its demand seed: ``seed`` plus it)
-``("agents", "observation")``       (n, d)     the agents' observations (see :mod:`observation`)
+``("agents", "observation")``       (n, d)     the agents' observations (see `observation`)
 ``("agents", "action_mask")``       (n, 2)     keep allowed (unless a green maxes out); change only when due
 ``("agents", "due")``               (n, 1)     whether the agent decided at this step
 ``("agents", "duration_s")``        (n, 1)     simulated seconds the step just taken lasted (0 at reset)
@@ -44,7 +44,7 @@ _INFO_KEYS = ("queue_veh", "delay_ratio")
 
 
 class SignalTorchEnv(EnvBase):
-    """TorchRL ``EnvBase`` of a registered scenario; ``overrides`` as for :func:`parallel_env`."""
+    """TorchRL ``EnvBase`` of a registered scenario; ``overrides`` as for `parallel_env`."""
 
     def __init__(
         self,
@@ -159,7 +159,7 @@ class SignalTorchEnv(EnvBase):
 
 
 def training_env(scenario_id: str, **kwargs: Any) -> SignalTorchEnv:
-    """:class:`SignalTorchEnv` for a collector worker process, with one torch thread: the paper's
+    """`SignalTorchEnv` for a collector worker process, with one torch thread: the paper's
     tiny network runs fastest single-threaded, and the worker's core is busy with SUMO."""
     torch.set_num_threads(1)
     return SignalTorchEnv(scenario_id, **kwargs)

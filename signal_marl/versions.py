@@ -14,8 +14,8 @@ SOFTWARE = ("signal_marl", "eclipse-sumo", "libsumo", "pettingzoo", "torch", "to
 
 
 def software_versions() -> dict[str, str]:
-    """The installed version of each of :data:`SOFTWARE` (``"not installed"`` for one that is not),
-    the digest of the package's source (:func:`source_digest`), Python's, and the platform with the
+    """The installed version of each of `SOFTWARE` (``"not installed"`` for one that is not),
+    the digest of the package's source (`source_digest`), Python's, and the platform with the
     processors this process may use."""
     versions = {}
     for name in SOFTWARE:

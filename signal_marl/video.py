@@ -2,7 +2,7 @@
 hours; the optional extra ``signal_marl[video]``) or ``.gif`` through Pillow (its frames held in
 memory until the end, about one byte per pixel each: for short runs).
 
-The path is checked before anything is simulated (:func:`check_video_path`), and the video appears
+The path is checked before anything is simulated (`check_video_path`), and the video appears
 under its name only once it is complete: a run that fails or is stopped leaves no half-written file.
 """
 
@@ -26,7 +26,7 @@ _INSTALL_VIDEO = "pip install 'signal_marl[video]'"
 
 def check_video_path(path: str | os.PathLike) -> Path:
     """``path`` if a video can be written there (its folder is created if missing); else a
-    :class:`~signal_marl.errors.ConfigurationError` naming what is wrong and what to do."""
+    `ConfigurationError` naming what is wrong and what to do."""
     path = Path(path)
     suffix = path.suffix.lower()
     if suffix not in VIDEO_FORMATS:
@@ -61,7 +61,7 @@ def check_video_path(path: str | os.PathLike) -> Path:
 
 class VideoRecorder:
     """Frames in, a video out. Use as a context manager: the video is complete at a normal exit and
-    removed after an exception. :meth:`record` records an environment's view every ``every_s``
+    removed after an exception. `record` records an environment's view every ``every_s``
     simulated seconds: ``env.view.listeners.append(lambda: recorder.record(env.view))``."""
 
     def __init__(self, path: str | os.PathLike, fps: float = RENDER_FPS, every_s: int = 1) -> None:

@@ -2,9 +2,9 @@
 future. A reference bound to measure controllers against, not a baseline: no field controller can
 see what it sees.
 
-At every second where its signal may either keep or change, :class:`ClairvoyantController` forks
+At every second where its signal may either keep or change, `ClairvoyantController` forks
 the whole process once per candidate plan, through the simulation's own
-:func:`~signal_marl.simulation.fork_in_process`. Each child continues the identical simulation (the same
+`fork_in_process`. Each child continues the identical simulation (the same
 future arrivals, the same random numbers) for ``horizon_s`` under its plan, adds up its cost over
 that window, sends it to the parent through a pipe and exits. The parent takes the first action of
 the cheapest plan (the base's on a tie). The plans: the base controller's actions (by default the
@@ -14,7 +14,7 @@ the first decision ``change_after_s`` seconds on, then follow the base controlle
 The cost (``objective``):
 
 - ``"stopped-delay"``: the halting vehicles on the signal's incoming lanes, from the true queues of
-  ``measure=True`` infos (which :func:`~signal_marl.runner.run_one` turns on), over the window:
+  ``measure=True`` infos (which `run_one` turns on), over the window:
   vehicle-seconds of stopped delay. A step that crosses the window's end (a change's yellow,
   all-red and min green are one 15 s step) counts its mean queue for the part inside the window.
 - ``"time-loss"``: the evaluation's own measure, read from SUMO: the time every vehicle loses in the
@@ -39,7 +39,7 @@ alone.
 One signal only; needs Linux (``os.fork`` and ``/proc``) and the in-process libsumo backend (the
 default; ``time-loss`` and ``sight_m`` read and edit that simulation). A child that fails ends at
 once, without unwinding into the episode, and the run fails with a
-:class:`~signal_marl.errors.SimulationError`. Slow: with the default six plans, about 3.4 min of wall
+`SimulationError`. Slow: with the default six plans, about 3.4 min of wall
 time per simulated hour on two cores.
 """
 
@@ -204,7 +204,7 @@ class ClairvoyantController:
 
     @staticmethod
     def refuse_unsupported(signals: int) -> None:
-        """Raise :class:`ConfigurationError` where the planner cannot run: on a scenario of ``signals``
+        """Raise `ConfigurationError` where the planner cannot run: on a scenario of ``signals``
         signals other than one, or on a system where it cannot fork the simulation (not Linux)."""
         if signals != 1:
             raise ConfigurationError(
