@@ -16,13 +16,13 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from signal_marl.dqn import GROUP, build_policy
 from tensordict.nn import TensorDictSequential
 from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, ReplayBuffer
 from torchrl.modules import EGreedyModule
 
 import signal_marl
-from signal_marl.dqn import GROUP, build_policy
 from signal_marl.report import load_recipe
 
 SCENARIO = "douglas-70th-v0"

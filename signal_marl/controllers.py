@@ -600,7 +600,7 @@ BASELINES = tuple(_CONTROLLERS)
 """What ``--controller all`` evaluates: every baseline, in this order."""
 LOADED_CONTROLLERS = ("dqn", "clairvoyant")
 """Names :func:`signal_marl.evaluation.resolve_controllers` builds from other modules: a trained
-checkpoint (:mod:`signal_marl.dqn`) and the clairvoyant bound (:mod:`signal_marl.planning`)."""
+checkpoint (:mod:`signal_marl.training`) and the clairvoyant bound (:mod:`signal_marl.planning`)."""
 
 
 def controller_names() -> list[str]:

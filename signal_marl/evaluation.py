@@ -553,7 +553,7 @@ def _trained(name: str, checkpoint: Path | str | None, scenario: str | None) -> 
     if checkpoint is None:
         raise ConfigurationError(f"controller {name!r} needs a checkpoint (--checkpoint PATH)")
     try:
-        from signal_marl.dqn import DQNController
+        from signal_marl.training.controller import DQNController
     except ImportError as exc:
         raise ConfigurationError(
             f"controller {name!r} needs the package's train extra ({exc}): pip install -e '.[train]'"

@@ -1,9 +1,10 @@
 """``signal-marl reproduce``: train the paper's agent, evaluate it beside every baseline, write a report.
 
-Stages (each timed in the report): train with ``recipes/dqn.py`` (or take ``checkpoint``), evaluate
-``dqn`` and every baseline on the three periods over seeds the agent never trained on, measure
-the no-signal delay floor on the same seeds (:func:`~signal_marl.evaluation.delay_floor`,
-``OUT/evaluation/floor.csv``), draw the paper's figures, and write ``OUT/report.md``.
+Stages (each timed in the report): train with :func:`signal_marl.training.train` (or take
+``checkpoint``), evaluate ``dqn`` and every baseline on the three periods over seeds the agent
+never trained on, measure the no-signal delay floor on the same seeds
+(:func:`~signal_marl.evaluation.delay_floor`, ``OUT/evaluation/floor.csv``), draw the paper's figures,
+and write ``OUT/report.md``.
 
 ``baselines_from`` takes the baselines' runs and the floor from an earlier ``reproduce`` folder of
 the same scenario, seeds and software instead of running them again (they do not depend on the
@@ -16,10 +17,8 @@ again, replacing what an earlier attempt of them wrote.
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import os
-import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -101,32 +100,15 @@ def training_network_note(scenario_id: str) -> str:
     )
 
 
-def recipe_path() -> Path:
-    """``recipes/dqn.py``: inside the installed package, or at the project root of a checkout."""
-    here = Path(__file__).resolve().parent
-    for candidate in (here / "recipes" / "dqn.py", here.parent / "recipes" / "dqn.py"):
-        if candidate.is_file():
-            return candidate
-    raise ConfigurationError(f"cannot find recipes/dqn.py next to {here}")
-
-
-def load_recipe() -> ModuleType:
-    """Import the DQN recipe as a module (it is a script, not part of the package's namespace)."""
-    spec = importlib.util.spec_from_file_location("signal_marl_dqn_recipe", recipe_path())
-    module = importlib.util.module_from_spec(spec)
-    previous = sys.modules.get(spec.name)
-    sys.modules[spec.name] = module
+def load_training() -> ModuleType:
+    """:mod:`signal_marl.training`, which needs the package's ``train`` extra (torch, torchrl, tyro)."""
     try:
-        spec.loader.exec_module(module)
+        import signal_marl.training as training
     except ImportError as exc:
-        if previous is None:
-            del sys.modules[spec.name]
-        else:  # the recipe loaded before stays the one its pickled functions are found in
-            sys.modules[spec.name] = previous
         raise ConfigurationError(
             f"training needs the package's train extra ({exc}): pip install -e '.[train]'"
         ) from None
-    return module
+    return training
 
 
 def reproduce(
@@ -142,7 +124,7 @@ def reproduce(
     baselines_from: Path | None = None,
 ) -> Path:
     """Run every stage into ``out`` and return the path of ``report.md`` (``resume``: continue an
-    interrupted run in ``out``, see above; ``preset``: the recipe's, ``"default"`` unless the resumed
+    interrupted run in ``out``, see above; ``preset``: the training's, ``"default"`` unless the resumed
     run's own; ``scenario``: the checkpoint's or the resumed run's own, else the reference one;
     ``baselines_from``: an earlier ``reproduce`` folder whose baselines and floor to take, see above)."""
     out = Path(out)
@@ -160,19 +142,17 @@ def reproduce(
             "episodes and preset set the training, and with a checkpoint there is none: give either"
         )
     stages: dict[str, float] = {}
-    recipe = load_recipe()
+    training = load_training()
     if checkpoint is not None:
-        from signal_marl.dqn import load_checkpoint
-
         # a bad file, or another scenario's than the one given, is refused before anything is removed
-        scenario = load_checkpoint(Path(checkpoint), scenario)["scenario"]
-        _refuse_seeds_used(seed_list, recipe.checkpoint_seeds(Path(checkpoint)))
+        scenario = training.load_checkpoint(Path(checkpoint), scenario)["scenario"]
+        _refuse_seeds_used(seed_list, training.checkpoint_seeds(Path(checkpoint)))
     earlier = _earlier_evaluation(Path(baselines_from), out) if baselines_from is not None else None
     if earlier is not None and checkpoint is not None:  # (a training's scenario is checked below)
         _check_earlier_baselines(earlier, scenario, seed_list)
     if not resume:  # an occupied folder is found now, not after the training
         if checkpoint is None:
-            recipe.refuse_existing_run(out / "training")
+            training.refuse_existing_run(out / "training")
         refuse_existing_results(out / "evaluation")
     if checkpoint is None:
         if resume and not (out / "training" / "checkpoint.pt").exists():
@@ -182,7 +162,7 @@ def reproduce(
             )
         if resume:
             given = {"preset": preset, "scenario": scenario}
-            run = recipe.check_resume(out / "training", {k: v for k, v in given.items() if v is not None})
+            run = training.check_resume(out / "training", {k: v for k, v in given.items() if v is not None})
             preset, scenario = run.preset, run.scenario
             episodes = run.episodes if episodes is None else episodes  # the run keeps its length
         scenario = scenario or "douglas-70th-v0"
@@ -190,13 +170,13 @@ def reproduce(
             _check_earlier_baselines(earlier, scenario, seed_list)
         overrides = {"scenario": scenario} | ({"episodes": episodes} if episodes is not None else {})
         try:
-            config = recipe.make_config(preset or "default", **overrides)
-        except ValueError as error:  # the recipe's checks of its configuration, e.g. of the episodes
+            config = training.make_config(preset or "default", **overrides)
+        except ValueError as error:  # the configuration's own checks, e.g. of the episodes
             raise ConfigurationError(str(error)) from None
-        _refuse_seeds_used(seed_list, recipe.seeds_used(config, out / "training" if resume else None))
+        _refuse_seeds_used(seed_list, training.run_seeds(config, out / "training" if resume else None))
         check_output_folder(out)  # (the evaluation checks its own folder before its first run)
         start = time.perf_counter()
-        checkpoint = recipe.train(config, out / "training", resume=resume, progress=progress)
+        checkpoint = training.train(config, out / "training", resume=resume, progress=progress)
         stages["training, resumed" if resume else "training"] = time.perf_counter() - start
     if resume:  # the later stages run again on the checkpoint
         for path in [out / "evaluation" / name for name in (*RESULT_FILES, FLOOR_FILE)]:
@@ -307,9 +287,7 @@ def _report_text(
     figures: Sequence[Path],
     stages: dict[str, float],
 ) -> str:
-    from signal_marl.dqn import load_checkpoint
-
-    payload = load_checkpoint(checkpoint)
+    payload = load_training().load_checkpoint(checkpoint)
     config = payload["config"]
     rows = result.summary
     periods = list(dict.fromkeys(r["period"] for r in rows))

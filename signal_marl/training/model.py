@@ -1,35 +1,29 @@
-"""The paper's Q-network, its checkpoints, and a trained checkpoint as an evaluation controller.
+"""The paper's Q-network (one MLP shared by every agent of the group), its greedy policy and its
+epsilon-greedy exploration.
 
-Needs the ``train`` extra (torch, torchrl, tensordict). The network reads ``("agents",
-"observation")``, scales it by fixed physical units when ``normalise`` is on (travel times / 60 s,
-queues / 10 veh, elapsed green / 60 s, presence / 5 veh, vehicles in the zone / 10 veh, the
-advance loop's gap / 10 s, the oldest wait / 60 s, the vehicles on each of the radar's zones / 3 veh),
-and outputs ``("agents", "action_value")``: one MLP shared by every agent of the group (parameter
-sharing, decentralised execution).
+The network reads ``("agents", "observation")``, scales it by fixed physical units when
+``normalise`` is on (travel times / 60 s, queues / 10 veh, elapsed green / 60 s, presence / 5 veh,
+vehicles in the zone / 10 veh, the advance loop's gap / 10 s, the oldest wait / 60 s, the vehicles on
+each of the radar's zones / 3 veh), and outputs ``("agents", "action_value")`` (parameter sharing,
+decentralised execution).
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from pathlib import Path
 from typing import Any
 
-import numpy as np
 import torch
 from tensordict.nn import TensorDictModule, TensorDictSequential
 from torch import nn
 from torchrl.data import Categorical
-from torchrl.modules import MLP, QValueModule
+from torchrl.modules import MLP, EGreedyModule, QValueModule
 
-from signal_marl.cache import atomic_path
-from signal_marl.controllers import ControllerContext
 from signal_marl.errors import ConfigurationError
 from signal_marl.observation import block_size, observation_blocks
-from signal_marl.signals import KEEP
-
-GROUP = "agents"
-CHECKPOINT_FORMAT = "signal_marl.dqn/1"
-
+from signal_marl.torchrl_env import GROUP
+from signal_marl.training.config import DQNConfig
+from signal_marl.training.environment import EnvShape
 
 _BLOCK_SCALE = {
     "travel_time_s": 60.0,
@@ -137,43 +131,6 @@ def build_policy(
     return TensorDictSequential(q_net, greedy)
 
 
-def save_checkpoint(path: Path, payload: Mapping[str, Any]) -> None:
-    """Write ``payload`` with torch.save to ``path`` atomically (a crash leaves the old file)."""
-    with atomic_path(path) as tmp:
-        torch.save({"format": CHECKPOINT_FORMAT, **payload}, tmp)
-
-
-def load_checkpoint(path: Path, scenario_id: str | None = None, holds: str = "policy") -> dict[str, Any]:
-    """Read a checkpoint; a missing, corrupted or foreign file, another scenario's, or one that does
-    not hold ``holds`` (``"policy"``: a training's checkpoint or best policy; ``"buffer"``: its replay
-    buffer) is refused."""
-    path = Path(path)
-    if path.is_dir():
-        raise ConfigurationError(
-            f"checkpoint {path} is a folder: give a file in it, such as {path / 'best.pt'}"
-        )
-    if not path.is_file():
-        raise ConfigurationError(f"checkpoint {path} does not exist")
-    try:  # weights_only: tensors and plain containers only, so a stranger's file cannot run code
-        payload = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:  # noqa: BLE001 - torch raises many kinds for a bad file
-        reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        raise ConfigurationError(
-            f"checkpoint {path} is not readable ({type(exc).__name__}: {reason})"
-        ) from None
-    if not isinstance(payload, dict) or payload.get("format") != CHECKPOINT_FORMAT:
-        raise ConfigurationError(f"{path} is not a signal_marl DQN checkpoint")
-    if holds not in payload:
-        what = "a replay buffer" if "buffer" in payload else "a training's checkpoint"
-        wanted = "a trained policy (checkpoint.pt or best.pt)" if holds == "policy" else "a replay buffer"
-        raise ConfigurationError(f"{path} holds {what}, not {wanted}")
-    if scenario_id is not None and payload["scenario"] != scenario_id:
-        raise ConfigurationError(
-            f"checkpoint {path} was trained on {payload['scenario']!r}, not {scenario_id!r}"
-        )
-    return payload
-
-
 def policy_from_checkpoint(payload: Mapping[str, Any]) -> TensorDictSequential:
     """The greedy policy stored in a checkpoint. The caller's random numbers are left alone: the
     layers' initial weights, which the stored ones replace, are drawn from a forked generator (a
@@ -187,43 +144,21 @@ def policy_from_checkpoint(payload: Mapping[str, Any]) -> TensorDictSequential:
     return policy.eval()
 
 
-class DQNController:
-    """A trained checkpoint as a :class:`~signal_marl.controllers.Controller` (greedy, no exploration)."""
+def make_policy(config: DQNConfig, shape: EnvShape) -> TensorDictSequential:
+    """The greedy policy :func:`build_policy` of ``config`` for environments of ``shape``."""
+    scale = (
+        observation_scale(shape.num_lanes, shape.num_phases, config.observation) if config.normalise else None
+    )
+    return build_policy(
+        shape.obs_dim, config.hidden, scale, config.dueling, shape.symmetries, shape.num_actions
+    )
 
-    name = "dqn"
-    program = "agent"
 
-    def __init__(self, checkpoint: Path | str, scenario_id: str | None = None) -> None:
-        self.checkpoint = Path(checkpoint)
-        payload = load_checkpoint(self.checkpoint, scenario_id)  # fail early on a bad or foreign file
-        self.observation = payload["config"].get("observation", "paper")
-        self.decision_s = payload["config"].get("decision_s")
-        self.max_out = payload["config"].get("max_out", False)
-        self.action = payload["config"].get("action", "keep-change")
-        self._trained_on = payload["agents"], payload["scenario"], payload["num_phases"]
-        self._net = policy_from_checkpoint(payload)[0].module  # the weights read here serve every run
-
-    def reset(self, context: ControllerContext) -> None:
-        agents, scenario, num_phases = self._trained_on
-        if agents != list(context.agents):
-            raise ConfigurationError(
-                f"checkpoint {self.checkpoint} controls {agents} ({scenario}), not {list(context.agents)}"
-            )
-        phase_counts = {len(lanes) for lanes in context.phase_lanes.values()}
-        if phase_counts != {num_phases}:
-            raise ConfigurationError(
-                f"checkpoint {self.checkpoint} was trained on signals of {num_phases} phases, "
-                f"these have {sorted(phase_counts)}"
-            )
-        self._agents = list(context.agents)
-
-    def act(self, observations: Mapping[str, np.ndarray], infos: Mapping[str, dict]) -> dict[str, int]:
-        with torch.no_grad():
-            obs = torch.as_tensor(np.stack([observations[a] for a in self._agents]))
-            values = self._net(obs)
-            if self.action == "phase":  # a phase the mask forbids (a maxed-out green) is never chosen
-                mask = torch.as_tensor(np.stack([infos[a]["action_mask"] for a in self._agents]).astype(bool))
-                values = values.masked_fill(~mask, -torch.inf)
-            greedy = values.argmax(-1).tolist()
-        keep = {a: int(infos[a]["phase"]) if self.action == "phase" else KEEP for a in self._agents}
-        return {a: (greedy[i] if infos[a]["due"] else keep[a]) for i, a in enumerate(self._agents)}
+def make_exploration(config: DQNConfig, shape: EnvShape) -> EGreedyModule:
+    """Epsilon-greedy exploration over the action mask, ``eps_start`` to ``eps_end`` over
+    ``eps_steps`` frames (``.step(frames)`` anneals it)."""
+    return EGreedyModule(
+        spec=shape.action_spec, eps_init=config.eps_start, eps_end=config.eps_end,
+        annealing_num_steps=config.eps_steps, action_key=(GROUP, "action"),
+        action_mask_key=(GROUP, "action_mask"),
+    )  # fmt: skip
