@@ -1,5 +1,5 @@
 """Shared fixtures: every environment a test opens is closed, even when the test fails; helpers for
-processes and for the training recipe's tests."""
+processes and for the training's tests (a tiny configuration, a tiny trained run)."""
 
 from __future__ import annotations
 
@@ -51,13 +51,47 @@ def running(pid: int) -> bool:
         return False
 
 
-def tiny_config(recipe, **overrides):
+def tiny_config(**overrides):
     """Two episodes of the default preset, learning early, collected in process, uncompiled,
     validating (when ``validate_every`` asks it) on the morning alone."""
+    from signal_marl.training import make_config
+
     base = {"episodes": 2, "replay_start": 200, "frames_per_batch": 64, "collector_workers": 0,
             "checkpoint_every": 1, "eps_steps": 500, "compile": False,
             "validation_periods": ("morning",)}  # fmt: skip
-    return recipe.make_config("default", **{**base, **overrides})
+    return make_config("default", **{**base, **overrides})
+
+
+@pytest.fixture(scope="session")
+def trained(tmp_path_factory):
+    """A compiled tiny run validated after each episode, checkpointed only with a new best policy and
+    at its end: its folder, the policy it returned and its saves (file name, episodes)."""
+    from signal_marl.training import run
+
+    out = tmp_path_factory.mktemp("dqn")
+    saves = []
+
+    def recorded(write):
+        def save(path, payload):
+            saves.append((Path(path).name, payload.get("counters", {}).get("episodes")))
+            write(path, payload)
+
+        return save
+
+    config = tiny_config(validate_every=1, checkpoint_every=10, compile=True)
+    with pytest.MonkeyPatch.context() as patch:
+        for name in ("save_checkpoint", "save_keeping_previous"):
+            patch.setattr(run, name, recorded(getattr(run, name)))
+        checkpoint = run.train(config, out, progress=False)
+    return out, checkpoint, saves
+
+
+def copy_run(out: Path, folder: Path) -> Path:
+    """A copy of the run in ``out`` (its checkpoint, replay buffer and log) in ``folder``."""
+    folder.mkdir()
+    for name in ("checkpoint.pt", "replay.pt", "training.csv"):
+        (folder / name).write_bytes((out / name).read_bytes())
+    return folder
 
 
 def rows(path: Path) -> list[dict]:

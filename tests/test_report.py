@@ -17,18 +17,19 @@ import pytest
 from signal_marl import ConfigurationError
 from signal_marl.cli import main
 from signal_marl.controllers import BASELINES
-from signal_marl.dqn import load_checkpoint, save_checkpoint
 from signal_marl.figures import FIGURE_CAPTIONS
-from signal_marl.report import load_recipe, training_network_note
+from signal_marl.report import training_network_note
+from signal_marl.training import load_checkpoint, save_checkpoint
 from tests.conftest import rows, tiny_config
 
 
 @pytest.fixture(scope="module")
 def trained(tmp_path_factory) -> tuple[Path, Path]:
     """A tiny run (seed 0, 2 episodes) validated after each episode: its folder and its best.pt."""
-    recipe = load_recipe()
+    from signal_marl import training
+
     out = tmp_path_factory.mktemp("dqn")
-    return out, recipe.train(tiny_config(recipe, validate_every=1), out, progress=False)
+    return out, training.train(tiny_config(validate_every=1), out, progress=False)
 
 
 def test_the_stopped_reproduce_names_the_command_that_continues_it():
@@ -207,7 +208,7 @@ def test_reproduce_refuses_bad_evaluation_settings_before_it_trains(trained, tmp
     from signal_marl import report
 
     _, checkpoint = trained  # seed 0, 2 episodes, validated: seeds from 0 and 20000 are its own
-    monkeypatch.setattr(report, "load_recipe", lambda: pytest.fail("the recipe was loaded to train"))
+    monkeypatch.setattr(report, "load_training", lambda: pytest.fail("the training was loaded to train"))
     for kwargs, message in [
         ({"seeds": "9-1"}, "the end is below the start"),
         ({"workers": -3}, "workers must be >= 0"),
@@ -223,14 +224,15 @@ def test_reproduce_refuses_bad_evaluation_settings_before_it_trains(trained, tmp
             ConfigurationError, match=rf"seed\(s\) {re.escape(seen)} are among those the agent"
         ):
             report.reproduce(tmp_path / "rep", checkpoint=checkpoint, seeds=seeds, progress=False)
-    recipe = load_recipe()
+    from signal_marl import training
+
     # before training: three episodes that two workers may share unevenly (one running all three
     # and delivering frames of a fourth, its indices 0, 2, 4, 6, the other of 1), and the validation seed
     base = 1_000_003
-    three = recipe.make_config("default", seed=1, episodes=3)
-    assert recipe.seeds_used(three) == {*range(base, base + 8), 20000}
+    three = training.make_config("default", seed=1, episodes=3)
+    assert training.run_seeds(three) == {*range(base, base + 8), 20000}
     elsewhere = dataclasses.replace(three, validation_seeds=(30000, 30001))  # the run's own validation
-    assert recipe.seeds_used(elsewhere) == {*range(base, base + 8), 30000, 30001}
+    assert training.run_seeds(elsewhere) == {*range(base, base + 8), 30000, 30001}
     # resuming a run (one worker, in process) to 5 episodes from a checkpoint of 2 that had reached
     # index 2: indices 2, 3, 4 and the one under way at the end, 5; a checkpoint from before the
     # index was kept counts from 1 * (2 + 1) = 3 on
@@ -238,17 +240,17 @@ def test_reproduce_refuses_bad_evaluation_settings_before_it_trains(trained, tmp
     state["counters"] = {**state["counters"], "episodes": 2, "next_episode": 2}
     (tmp_path / "run").mkdir()
     save_checkpoint(tmp_path / "run" / "checkpoint.pt", state)
-    five = recipe.make_config("default", episodes=5, seed=7)  # the run's seed (0) is the one taken
-    assert recipe.seeds_used(five, tmp_path / "run") == {*range(6), 20000}
+    five = training.make_config("default", episodes=5, seed=7)  # the run's seed (0) is the one taken
+    assert training.run_seeds(five, tmp_path / "run") == {*range(6), 20000}
     del state["counters"]["next_episode"]
     save_checkpoint(tmp_path / "run" / "checkpoint.pt", state)
-    assert recipe.seeds_used(five, tmp_path / "run") == {*range(7), 20000}
+    assert training.run_seeds(five, tmp_path / "run") == {*range(7), 20000}
     # once trained: the indices its batches reached and one more per worker (the fixture: one in process)
-    assert recipe.checkpoint_seeds(checkpoint) == {*range(reached + 1), 20000}
+    assert training.checkpoint_seeds(checkpoint) == {*range(reached + 1), 20000}
     state = load_checkpoint(checkpoint)  # a run validated on seeds of its own: those count instead
     state["config"] = {**state["config"], "validation_seeds": [10000, 20005]}
     save_checkpoint(tmp_path / "elsewhere.pt", state)
-    assert recipe.checkpoint_seeds(tmp_path / "elsewhere.pt") == {*range(reached + 1), 10000, 20005}
+    assert training.checkpoint_seeds(tmp_path / "elsewhere.pt") == {*range(reached + 1), 10000, 20005}
     with pytest.raises(ConfigurationError, match=r"seed\(s\) \[10000\] are among those the agent"):
         report.reproduce(tmp_path / "rep", checkpoint=tmp_path / "elsewhere.pt", progress=False)
     assert not (tmp_path / "rep").exists()
@@ -258,24 +260,23 @@ def test_without_the_train_extra_dqn_and_training_say_to_install_it(monkeypatch)
     from signal_marl import report
     from signal_marl.evaluation import resolve_controllers
 
-    monkeypatch.setitem(sys.modules, "signal_marl.dqn", None)  # its import fails as without torch
+    for module in [name for name in sys.modules if name.startswith("signal_marl.training")]:
+        monkeypatch.delitem(sys.modules, module)  # imported afresh, as in a process without torch
+    monkeypatch.setitem(sys.modules, "torch", None)  # its import fails as without the train extra
     with pytest.raises(
         ConfigurationError, match=r"controller 'dqn' needs the package's train extra .*\[train\]"
     ):
         resolve_controllers("dqn", checkpoint="best.pt")
-    loaded = sys.modules.get("signal_marl_dqn_recipe")
-    monkeypatch.setitem(sys.modules, "torch", None)
     with pytest.raises(ConfigurationError, match=r"training needs the package's train extra .*\[train\]"):
-        report.load_recipe()
-    assert sys.modules.get("signal_marl_dqn_recipe") is loaded  # no half-loaded recipe left in its place
+        report.load_training()
+    with pytest.raises(ConfigurationError, match=r"training needs the package's train extra .*\[train\]"):
+        report.reproduce(Path("unused"), episodes=1, progress=False)
 
 
 def test_reproduce_into_a_file_is_refused_before_it_trains(tmp_path, monkeypatch):
-    from signal_marl import report
+    from signal_marl import report, training
 
-    recipe = load_recipe()
-    monkeypatch.setattr(recipe, "train", lambda *args, **kwargs: pytest.fail("it trained"))
-    monkeypatch.setattr(report, "load_recipe", lambda: recipe)
+    monkeypatch.setattr(training, "train", lambda *args, **kwargs: pytest.fail("it trained"))
     a_file = tmp_path / "runs"
     a_file.write_text("kept\n")
     with pytest.raises(ConfigurationError, match="is a file, not a folder"):
@@ -367,7 +368,7 @@ def test_the_report_says_where_the_scenario_trains():
 def test_reproduce_refuses_an_evaluation_folder_and_leaves_its_figures(tmp_path, monkeypatch):
     from signal_marl import report
 
-    monkeypatch.setattr(report, "load_recipe", lambda: pytest.fail("the recipe was loaded to train"))
+    monkeypatch.setattr(report, "load_training", lambda: pytest.fail("the training was loaded to train"))
     (tmp_path / "summary.csv").write_text("controller,period\n")
     (tmp_path / "figures").mkdir()
     (tmp_path / "figures" / "delay_by_controller.png").write_bytes(b"kept")

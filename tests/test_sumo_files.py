@@ -199,13 +199,12 @@ def test_all_baselines_leave_out_coordinated_on_a_networks_own_programs_and_say_
 
 
 def test_the_recipe_trains_a_scenario_of_sumo_files_on_its_own_routes(single):
-    from signal_marl.report import load_recipe
+    from signal_marl import training
 
-    recipe = load_recipe()
-    config = recipe.make_config("default", scenario=str(write_config(single)), action="phase")
-    assert recipe.training_demand(config) == "routes"
-    assert recipe.training_demand(recipe.make_config("default")) == "train-hours"
-    env = recipe.env_factory(config)()
+    config = training.make_config("default", scenario=str(write_config(single)), action="phase")
+    assert training.training_demand(config) == "routes"
+    assert training.training_demand(training.make_config("default")) == "train-hours"
+    env = training.env_factory(config)()
     try:
         assert env.core.action_space("t").n == 2  # the single intersection's two green phases
         assert env.core.config.demand == "routes"

@@ -65,7 +65,7 @@ class EnvShape:
             num_lanes = len(env.core.sensor_lanes[env.agent_ids[0]])
             phase_lanes = env.core.phase_lanes
             symmetries = (
-                _mirror_symmetries(phase_lanes, num_lanes, config.observation) if config.mirror else None
+                shared_symmetries(phase_lanes, num_lanes, config.observation) if config.mirror else None
             )
             action_spec = env.full_action_spec[GROUP, "action"]
             return cls(
@@ -77,7 +77,7 @@ class EnvShape:
             env.close()
 
 
-def _mirror_symmetries(phase_lanes: dict, num_lanes: int, observation: str) -> list[list[int]]:
+def shared_symmetries(phase_lanes: dict, num_lanes: int, observation: str) -> list[list[int]]:
     """The mirror images the shared network averages over: every agent's must be the same."""
     images = {agent: mirror_symmetries(lanes, num_lanes, observation) for agent, lanes in phase_lanes.items()}
     first = next(iter(images.values()))
