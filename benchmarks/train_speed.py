@@ -16,14 +16,15 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from signal_marl.dqn import GROUP, build_policy
 from tensordict.nn import TensorDictSequential
 from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, ReplayBuffer
 from torchrl.modules import EGreedyModule
 
-import signal_marl
-from signal_marl.report import load_recipe
+from signal_marl import training
+from signal_marl.torchrl_env import GROUP
+from signal_marl.training import build_policy
+from signal_marl.training.transitions import REPLAY_KEYS
 
 SCENARIO = "douglas-70th-v0"
 
@@ -31,8 +32,7 @@ SCENARIO = "douglas-70th-v0"
 def collection(frames: int) -> tuple[float, list[torch.Tensor], float]:
     """Frames per second of the TorchRL collector (exploring policy) and SUMO's share of the time, on
     the paper recipe's training environment."""
-    recipe = load_recipe()
-    env = recipe.env_factory(recipe.make_config("paper", scenario=SCENARIO))()
+    env = training.env_factory(training.make_config("paper", scenario=SCENARIO))()
     policy = build_policy(env.observation_spec[GROUP, "observation"].shape[-1], (32, 16), None)
     greedy = EGreedyModule(spec=env.full_action_spec[GROUP, "action"], action_key=(GROUP, "action"),
                            action_mask_key=(GROUP, "action_mask"))  # fmt: skip
@@ -65,19 +65,18 @@ def collection(frames: int) -> tuple[float, list[torch.Tensor], float]:
 def learning(batches: list, updates: int) -> float:
     """Gradient steps per second of the recipe's update (compiled DQNLoss, fused Adam, HardUpdate) at
     minibatch 16, after compiling, 128 at a time (one collector batch's worth, as in the recipe)."""
-    recipe = load_recipe()
-    config = recipe.make_config("paper")
+    config = training.make_config("paper")
     policy = build_policy(batches[0][GROUP, "observation"].shape[-1], (32, 16), None)
-    loss, target = recipe.make_loss(policy, config)
+    loss, target = training.make_loss(policy, config)
     optimiser = torch.optim.Adam(loss.parameters(), lr=1e-3, fused=True)
-    gradient = recipe.make_gradient(loss)
+    gradient = training.make_gradient(loss)
     buffer = ReplayBuffer(storage=LazyTensorStorage(100_000))
     for batch in batches:
         batch["next", GROUP, "steps_to_next_obs"] = torch.ones_like(batch["next", GROUP, "reward"])
-        buffer.extend(batch.select(*recipe.REPLAY_KEYS))
+        buffer.extend(batch.select(*REPLAY_KEYS))
 
     def steps(n: int) -> None:
-        for _ in recipe.learn(buffer, n, 16, gradient, optimiser, target):
+        for _ in training.learn(buffer, n, 16, gradient, optimiser, target):
             pass
 
     steps(1)  # compiles
@@ -88,13 +87,12 @@ def learning(batches: list, updates: int) -> float:
 
 
 def full_loop(episodes: int, workers: int) -> float:
-    recipe = load_recipe()
-    config = recipe.make_config("paper", episodes=episodes, replay_start=256, collector_workers=workers)
+    config = training.make_config("paper", episodes=episodes, replay_start=256, collector_workers=workers)
     with tempfile.TemporaryDirectory() as folder:
         start = time.perf_counter()
-        checkpoint = recipe.train(config, Path(folder), progress=False)
+        checkpoint = training.train(config, Path(folder), progress=False)
         wall = time.perf_counter() - start
-        frames = signal_marl.dqn.load_checkpoint(checkpoint)["counters"]["frames"]
+        frames = training.load_checkpoint(checkpoint)["counters"]["frames"]
     return frames / wall
 
 
