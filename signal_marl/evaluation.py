@@ -236,7 +236,7 @@ def _start_worker(began: Any, scratch: str) -> None:
     """A pool worker's initializer; ``began`` is the queue on which it reports each job it begins, and
     ``scratch`` the folder of the evaluation's process where its temporary files go (see
     :func:`_run_in_pool`). Ctrl-C reaches the whole process group; the evaluation's own process ends
-    the workers (:func:`_stop_workers`). The worker was started with Ctrl-C held (:func:`_ctrl_c_held`):
+    the workers (:func:`_stop_workers`). The worker was started with Ctrl-C held (:func:`ctrl_c_held`):
     ignored from here on. A SIGTERM ends it at once: what its run leaves goes with ``scratch``."""
     _WORKER["began"] = began
     tempfile.tempdir = scratch
@@ -253,9 +253,10 @@ def _run_in_worker(key: int, *job: Any) -> RunRecord:
 
 
 @contextlib.contextmanager
-def _ctrl_c_held() -> Iterator[None]:
-    """Hold Ctrl-C while pool workers are spawned (they inherit it held, see :func:`_start_worker`);
-    one that came meanwhile is raised on leaving. Where signals cannot be held (Windows), it does nothing."""
+def ctrl_c_held() -> Iterator[None]:
+    """Hold Ctrl-C while worker processes are spawned (they inherit it held, see :func:`_start_worker`;
+    the training's collector workers keep it held for good); one that came meanwhile is raised on
+    leaving. Where signals cannot be held (Windows), it does nothing."""
     if not _CAN_HOLD_SIGNALS:
         yield
         return
@@ -289,7 +290,7 @@ def _run_in_pool(jobs: list[tuple], count: int) -> Iterator[tuple[tuple, RunReco
             )
             with pool:
                 try:
-                    with _ctrl_c_held():  # submitting spawns the workers
+                    with ctrl_c_held():  # submitting spawns the workers
                         futures = {pool.submit(_run_in_worker, key, *jobs[key]): key for key in batch}
                     for future in as_completed(futures):
                         key = futures[future]

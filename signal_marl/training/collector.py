@@ -12,9 +12,9 @@ from torchrl.collectors import Collector
 from torchrl.weight_update import SharedMemWeightSyncScheme
 
 import signal_marl
+from signal_marl.evaluation import ctrl_c_held
 from signal_marl.training.config import DQNConfig
 from signal_marl.training.environment import env_factory
-from signal_marl.training.stop import interrupts_kept_from_children
 
 
 @contextlib.contextmanager
@@ -39,7 +39,7 @@ def make_collector(
         env_fns = [env_factory(config, first_episode, worker, count, folder) for worker in range(count)]
         weight_sync = SharedMemWeightSyncScheme(atomic=True)
         cleanup.callback(weight_sync.shutdown)  # now: left to the interpreter's exit, it can hang there
-        with interrupts_kept_from_children():
+        with ctrl_c_held():  # the workers start with Ctrl-C held: the learner alone takes it
             collector = Collector(
                 create_env_fn=env_fns or env_factory(config, first_episode)(), policy=policy,
                 frames_per_batch=config.frames_per_batch, total_frames=-1,

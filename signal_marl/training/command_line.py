@@ -71,11 +71,14 @@ def parse_command(argv: Sequence[str] | None = None, prog: str | None = None) ->
 @contextlib.contextmanager
 def exit_on_error(prog: str | None = None) -> Iterator[None]:
     """Inside the block, a bad setting, an occupied folder, an unknown scenario or a dead collector
-    worker ends the program with its message and exit status 2, not a traceback."""
+    worker ends the program with its message and exit status 2, not a traceback; a Ctrl-C (the
+    checkpoint saved) with exit status 130."""
     try:
         yield
     except (ConfigurationError, UnknownScenarioError, SimulationError) as error:
         _exit(prog, error)
+    except KeyboardInterrupt:
+        raise SystemExit(130) from None
 
 
 def _exit(prog: str | None, error: Exception) -> None:
@@ -90,9 +93,6 @@ def main(argv: Sequence[str] | None = None, prog: str | None = None) -> int:
     evaluate. Exit status 0, 2 for bad input, 130 or 143 when stopped (the checkpoint saved)."""
     command = parse_command(argv, prog)
     with exit_on_error(prog):
-        try:
-            path = train(command.config, command.out, resume=command.resume, restart=command.restart)
-        except KeyboardInterrupt:
-            return 130
+        path = train(command.config, command.out, resume=command.resume, restart=command.restart)
     print(f"checkpoint: {path}")
     return 0

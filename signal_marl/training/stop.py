@@ -9,11 +9,9 @@ second stop ends the run at once, keeping the last checkpoint saved.
 
 from __future__ import annotations
 
-import contextlib
 import os
 import signal
 import threading
-from collections.abc import Iterator
 from types import FrameType, TracebackType
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
@@ -63,18 +61,3 @@ class StopRequests:
         if self.signum == signal.SIGINT:
             raise KeyboardInterrupt
         raise SystemExit(128 + (self.signum or signal.SIGTERM))
-
-
-@contextlib.contextmanager
-def interrupts_kept_from_children() -> Iterator[None]:
-    """Processes started inside the block (collector and validation workers) never see SIGINT: a
-    Ctrl-C, which the terminal sends to every process of the group, reaches the learner alone, which
-    saves and then shuts them down. Blocked here, SIGINT waits until the block ends."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    blocked = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
-    try:
-        yield
-    finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, blocked)

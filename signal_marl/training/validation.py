@@ -9,7 +9,6 @@ from pathlib import Path
 
 import signal_marl
 from signal_marl.training.config import DQNConfig
-from signal_marl.training.stop import interrupts_kept_from_children
 
 
 def validate(save: Callable[[Path], None], out: Path, config: DQNConfig, in_process: bool) -> float:
@@ -21,10 +20,9 @@ def validate(save: Callable[[Path], None], out: Path, config: DQNConfig, in_proc
     candidate = out / "validation.pt"
     save(candidate)
     try:
-        with interrupts_kept_from_children():
-            result = signal_marl.evaluate("dqn", config.scenario, periods=config.validation_periods,
-                                          seeds=config.validation_seeds, workers=0 if in_process else 1,
-                                          progress=False, checkpoint=candidate)  # fmt: skip
+        result = signal_marl.evaluate("dqn", config.scenario, periods=config.validation_periods,
+                                      seeds=config.validation_seeds, workers=0 if in_process else 1,
+                                      progress=False, checkpoint=candidate)  # fmt: skip
     finally:
         candidate.unlink()
     if result.failures:
