@@ -156,3 +156,15 @@ def test_a_resume_takes_the_runs_own_scenario_and_settings(trained, tmp_path, mo
     with pytest.raises(ConfigurationError, match="scenario='arterial-3-v0' \\(given 'douglas-70th-v0'\\)"):
         report.reproduce(rep, scenario="douglas-70th-v0", seeds="10000", progress=False, resume=True)
     assert len(seen) == 2
+
+
+def test_the_set_of_before_is_answered_with_the_flags_that_replace_it(tmp_path, capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        training.main(["--out", str(tmp_path), "--set", "lr=0.0005", "hidden=[64,64]", "compile=false",
+                       'observation="radar"', "decision_s=null", "--episodes", "3"])  # fmt: skip
+    assert exit_info.value.code == 2
+    assert (
+        f"--set is gone: every setting has a flag of its own; use --out {tmp_path} --lr 0.0005 "
+        "--hidden 64 64 --compile False --observation radar --decision_s None --episodes 3" in said(capsys)
+    )
+    assert list(tmp_path.iterdir()) == []

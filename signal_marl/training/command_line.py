@@ -11,6 +11,8 @@ from __future__ import annotations
 import argparse
 import contextlib
 import dataclasses
+import json
+import shlex
 import sys
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
@@ -46,6 +48,11 @@ def parse_command(argv: Sequence[str] | None = None, prog: str | None = None) ->
     """The command of ``argv`` (default: ``sys.argv[1:]``); a bad value, an unknown flag or a
     resume that would change the run's configuration ends the program with its message (exit 2)."""
     argv = list(sys.argv[1:] if argv is None else argv)
+    if "--set" in argv:
+        _exit(prog, ConfigurationError(
+            f"--set is gone: every setting has a flag of its own; use {shlex.join(_as_flags(argv))} "
+            "(--help lists them)"
+        ))  # fmt: skip
     known = argparse.ArgumentParser(add_help=False)
     known.add_argument("--out", type=Path, default=TrainCommand.out)
     known.add_argument("--resume", action="store_true")
@@ -66,6 +73,22 @@ def parse_command(argv: Sequence[str] | None = None, prog: str | None = None) ->
     except (ValueError, UnknownScenarioError) as error:  # and ConfigurationError
         _exit(prog, error)
     return command
+
+
+def _as_flags(argv: list[str]) -> list[str]:
+    """``argv`` with the ``--set KEY=VALUE`` items of before (JSON values) spelled as flags."""
+    start = argv.index("--set")
+    end = next((i for i in range(start + 1, len(argv)) if argv[i].startswith("--")), len(argv))
+    flags = []
+    for item in argv[start + 1 : end]:
+        key, _, text = item.partition("=")
+        try:
+            value = json.loads(text)
+        except json.JSONDecodeError:
+            value = text
+        values = value if isinstance(value, list) else [value]
+        flags += [f"--{key}", *("None" if v is None else str(v) for v in values)]
+    return argv[:start] + flags + argv[end:]
 
 
 @contextlib.contextmanager
