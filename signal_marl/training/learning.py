@@ -183,7 +183,7 @@ class Learner:
         return updates
 
     def state_dict(self) -> dict[str, Any]:
-        """The learning state a checkpoint holds (the replay buffer apart: see :meth:`buffer`)."""
+        """The learning state a checkpoint holds (the replay buffer goes in a file of its own)."""
         return {"policy": self.policy.state_dict(), "loss": self.loss.state_dict(),
                 "optimiser": self.optimiser.state_dict(), "exploration": self.exploration.state_dict(),
                 "counters": dict(self.counters)}  # fmt: skip

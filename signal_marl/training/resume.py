@@ -52,11 +52,11 @@ def run_config(out: Path) -> DQNConfig | None:
         return checkpoint_config(path)
     except ConfigurationError as exc:
         raise ConfigurationError(
-            f"{exc}: the run in {out} cannot be resumed from it. {ways_out(Path(out))}"
+            f"{exc}: the run in {out} cannot be resumed from it. {_ways_out(Path(out))}"
         ) from None
 
 
-def ways_out(out: Path) -> str:
+def _ways_out(out: Path) -> str:
     """What a user can do with the run in ``out`` whose checkpoint cannot be read."""
     ways = []
     previous = previous_path(out / CHECKPOINT)

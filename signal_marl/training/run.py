@@ -75,16 +75,19 @@ class TrainingRun:
     ) -> None:
         self.config, self.out, self.shape, self.learner, self.stop = config, Path(out), shape, learner, stop
         self.out.mkdir(parents=True, exist_ok=True)  # the environment's settings were checked in building it
-        self.counters = learner.counters
         if state is not None:
             learner.load_state_dict(state)
-            self.counters = learner.counters
             restore_replay(learner.buffer, self.out / REPLAY, config.scenario, self.counters["frames"])
         self.log = TrainingLog(self.out, self.counters["episodes"] if state is not None else None)
         self.tracker = EpisodeTracker(config.reward_scale)
         self.bar = tqdm(total=config.episodes, initial=self.counters["episodes"], unit="episode",
                         disable=not progress)  # fmt: skip
         self.started = time.perf_counter()
+
+    @property
+    def counters(self) -> dict[str, Any]:
+        """The run's counters (the learner's): frames, episodes, next_episode, updates, best validation."""
+        return self.learner.counters
 
     @property
     def done(self) -> bool:
