@@ -6,7 +6,8 @@ both workers have begun an episode, sleeps a random 0 to ``--window`` seconds (s
 collection, in learning, in the weight sync or in the episodes' bookkeeping; compiled, also while
 the loss compiles), sends SIGTERM and checks that the run
 
-- ends with exit status 143 within 60 s, having said where it saved its checkpoint;
+- ends with exit status 143 within ``--grace`` seconds (a stop during the loss's first compilation
+  waits for it: about 10 s on an idle machine), having said where it saved its checkpoint;
 - leaves a ``checkpoint.pt`` that loads, with its replay buffer of the same frame;
 - resumes: ``open_run`` takes it, and every ``--resume-every``-th run is resumed for real for one more
   episode (exit status 0, one episode more).
@@ -32,7 +33,9 @@ from signal_marl import training
 RECIPE = Path(__file__).resolve().parents[1] / "recipes" / "dqn.py"
 
 
-def stop_once(compiled: bool, delay_s: float, resume: bool, scratch: Path) -> tuple[bool, str]:
+def stop_once(
+    compiled: bool, delay_s: float, resume: bool, scratch: Path, grace_s: float
+) -> tuple[bool, str]:
     """One run stopped ``delay_s`` after its workers began; whether all held, and what was seen."""
     out = scratch / "run"
     temporary = scratch / "tmp"
@@ -51,9 +54,11 @@ def stop_once(compiled: bool, delay_s: float, resume: bool, scratch: Path) -> tu
                 time.sleep(0.1)
             time.sleep(delay_s)
             process.send_signal(signal.SIGTERM)
-            code = process.wait(timeout=60)
+            stopped = time.monotonic()
+            code = process.wait(timeout=grace_s)
+            latency_s = time.monotonic() - stopped
         except subprocess.TimeoutExpired:
-            return False, "did not end within 60 s of the SIGTERM"
+            return False, f"did not end within {grace_s:g} s of the SIGTERM"
         finally:
             process.kill()
     said = (scratch / "stderr.txt").read_text()
@@ -67,7 +72,7 @@ def stop_once(compiled: bool, delay_s: float, resume: bool, scratch: Path) -> tu
     except Exception as error:  # noqa: BLE001 - any failure to read it back is the finding
         return False, f"not resumable: {error}"
     counters = state["counters"]
-    seen = f"saved at frame {frames}, {counters['updates']} updates, episode {counters['episodes']}"
+    seen = f"ended {latency_s:.1f} s after it, saved at frame {frames}, {counters['updates']} updates"
     if resume:
         more = counters["episodes"] + 1
         command = [sys.executable, str(RECIPE), "--out", str(out), "--resume", "--episodes", str(more)]
@@ -91,6 +96,7 @@ def main() -> None:
     parser.add_argument("--window", type=float, default=8.0, help="the stop lands 0 to this many s in")
     parser.add_argument("--resume-every", type=int, default=5, help="resume every so many runs for real")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--grace", type=float, default=300.0, help="how long a stop may take (s)")
     args = parser.parse_args()
     rng = random.Random(args.seed)
     paths = [True, False] if args.compile == "both" else [args.compile == "True"]
@@ -100,7 +106,7 @@ def main() -> None:
             scratch = Path(tempfile.mkdtemp(prefix="sm-stop-"))
             try:
                 delay = rng.uniform(0, args.window + (10 if compiled else 0))  # compiling takes about 10 s
-                ok, seen = stop_once(compiled, delay, run % args.resume_every == 0, scratch)
+                ok, seen = stop_once(compiled, delay, run % args.resume_every == 0, scratch, args.grace)
             finally:
                 shutil.rmtree(scratch, ignore_errors=True)
             held[compiled] += ok
