@@ -209,3 +209,17 @@ def test_a_stop_during_validation_leaves_the_episode_to_the_resumed_run(monkeypa
     training.train(config, tmp_path, resume=True, progress=False)
     (log,) = rows(tmp_path / "training.csv")
     assert int(log["episode"]) == 1 and 0 < float(log["validation_delay_s"]) < 3600
+
+
+def test_a_stop_after_the_last_safe_point_still_ends_the_call(monkeypatch, tmp_path):
+    from signal_marl.training import run
+
+    config = tiny_config(episodes=1)
+    raise_signal_at(monkeypatch, run, "draw_training_curve")  # the run is whole, its curve being drawn
+    with pytest.raises(SystemExit):
+        training.train(config, tmp_path, progress=False)
+    assert load_checkpoint(tmp_path / "checkpoint.pt")["counters"]["episodes"] == 1
+    assert (tmp_path / "training_curve.png").exists()
+    assert (
+        training.train(config, tmp_path, resume=True, progress=False) == tmp_path / "checkpoint.pt"
+    )  # as it is

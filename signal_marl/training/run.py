@@ -198,21 +198,30 @@ def train(
     then end the call as the signal does (``KeyboardInterrupt``, ``SystemExit(143)``)."""
     out = Path(out)
     with StopRequests() as stop:
-        config, state = open_run(config, out, resume, restart)
-        if state is not None and state["counters"]["episodes"] >= config.episodes:  # finished: kept as it is
-            if not (out / CURVE).exists():  # the stop came while it was drawn
-                draw_training_curve(config, out)
-            return finished_checkpoint(out)
-        seed_learner(config)
-        shape = EnvShape.probe(config)
-        learner = build_learner(config, shape)
-        run = TrainingRun(config, out, shape, learner, stop, state, progress)
-        explore = TensorDictSequential(learner.policy, learner.exploration)
-        with run, make_collector(config, explore, run.counters["next_episode"]) as collector:
-            for batch in collector:
-                batch = learner.observe(batch)
-                learner.learn()
-                run.sync(collector)
-                if run.end_episodes(batch):
-                    break
-        return run.finish()
+        path = _train(config, out, resume, restart, progress, stop)
+    if stop.requested:  # after the last safe point (the curve was being drawn): all is saved
+        stop.raise_stop()
+    return path
+
+
+def _train(
+    config: DQNConfig, out: Path, resume: bool, restart: bool, progress: bool, stop: StopRequests
+) -> Path:
+    config, state = open_run(config, out, resume, restart)
+    if state is not None and state["counters"]["episodes"] >= config.episodes:  # finished: kept as it is
+        if not (out / CURVE).exists():  # the stop came while it was drawn
+            draw_training_curve(config, out)
+        return finished_checkpoint(out)
+    seed_learner(config)
+    shape = EnvShape.probe(config)
+    learner = build_learner(config, shape)
+    run = TrainingRun(config, out, shape, learner, stop, state, progress)
+    explore = TensorDictSequential(learner.policy, learner.exploration)
+    with run, make_collector(config, explore, run.counters["next_episode"]) as collector:
+        for batch in collector:
+            batch = learner.observe(batch)
+            learner.learn()
+            run.sync(collector)
+            if run.end_episodes(batch):
+                break
+    return run.finish()
