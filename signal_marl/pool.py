@@ -94,7 +94,7 @@ def run_in_pool(
             earlier, workers = set(active_children()), []
             with pool:
                 try:
-                    with _ctrl_c_held():  # submitting spawns the workers, in this thread
+                    with ctrl_c_held():  # submitting spawns the workers, in this thread
                         futures = {pool.submit(_run_in_worker, function, k, *jobs[k]): k for k in batch}
                     workers = [p for p in active_children() if p not in earlier]
                     for future in as_completed(futures):
@@ -183,7 +183,7 @@ def _start_worker(began: SimpleQueue, scratch: str, parent: int) -> None:
     """A pool worker's initializer; ``began`` is the queue on which it reports each job it begins,
     ``scratch`` the folder of the pool's process where its temporary files go and ``parent`` that
     process's pid. Ctrl-C reaches the whole process group; the pool's process ends the workers
-    (`stop_workers`). The worker was started with Ctrl-C held (`_ctrl_c_held`): ignored
+    (`stop_workers`). The worker was started with Ctrl-C held (`ctrl_c_held`): ignored
     from here on. A SIGTERM ends it at once: what its job leaves goes with ``scratch``. When
     ``parent`` dies, the worker removes ``scratch`` and exits (`_watch_parent`)."""
     _WORKER["began"] = began
@@ -229,9 +229,10 @@ def _run_in_worker(function: Callable[..., Any], key: int, *job: Any) -> Any:
 
 
 @contextlib.contextmanager
-def _ctrl_c_held() -> Iterator[None]:
-    """Hold Ctrl-C while pool workers are spawned (they inherit it held, see `_start_worker`);
-    one that came meanwhile is raised on leaving. Where signals cannot be held (Windows), it does nothing."""
+def ctrl_c_held() -> Iterator[None]:
+    """Hold Ctrl-C while worker processes are spawned (they inherit it held, see `_start_worker`;
+    the training's collector workers keep it held for good); one that came meanwhile is raised on
+    leaving. Where signals cannot be held (Windows), it does nothing."""
     if not _CAN_HOLD_SIGNALS:
         yield
         return
