@@ -105,7 +105,7 @@ class Controller(Protocol):
     program: str
     """``"agent"`` (acts through the signal controller) or ``"sumo-actuated"``."""
     observation: str
-    """The observation layout the controller reads (see :mod:`signal_marl.observation`)."""
+    """The observation layout the controller reads (see `signal_marl.observation`)."""
 
     def reset(self, context: ControllerContext) -> None:
         """Prepare for a new episode."""
@@ -116,7 +116,7 @@ class Controller(Protocol):
         ...
 
     # A controller may also have ``check_scenario(scenario)``, which the evaluation calls before any
-    # run to refuse a scenario (a :class:`~signal_marl.registry.Scenario`) it cannot run on, and
+    # run to refuse a scenario (a `Scenario`) it cannot run on, and
     # ``action = "phase"``: it sends the next green phase instead of keep (0) / change (1) (see
     # ``EnvConfig.action``; the built-in ones say which they send).
 
@@ -374,11 +374,11 @@ def coordination_plans(
     cycle_s: int | None = None,
     saturation_flow_veh_h: float = SATURATION_FLOW_VEH_H,
 ) -> dict[str, CoordinationPlan]:
-    """Every signal's :class:`CoordinationPlan` for one hour of ``context``'s demand.
+    """Every signal's `CoordinationPlan` for one hour of ``context``'s demand.
 
     The cycle (``cycle_s`` unless given) is the longest of the signals' Webster cycles, each with its
     phases held at the minimum green counted as lost time, and is shared by every signal; each signal
-    splits it by Webster's flow ratios, no green below the minimum (:func:`_split`). The coordinated
+    splits it by Webster's flow ratios, no green below the minimum (`_split`). The coordinated
     group is the direction group with the largest critical flow ratio summed over the signals (on a
     tie, the first signal's first), and each signal's coordinated phase is that group's phase with the
     largest flow ratio there (the signal's largest, where the group has no phase). Offsets make a
@@ -424,7 +424,7 @@ def _green_wave_offsets(
     coordinated_group: str,
     groups: Mapping[str, Sequence[str]],
 ) -> dict[str, int]:
-    """Offsets of :func:`coordination_plans` (each group of signals joined by links: the first at 0)."""
+    """Offsets of `coordination_plans` (each group of signals joined by links: the first at 0)."""
     links = []
     for u in context.agents:
         for i, target in enumerate(context.downstream.get(u, ())):
@@ -458,7 +458,7 @@ def _green_wave_offsets(
 
 
 class CoordinatedActuatedController(_OneSecondSteps):
-    """Coordinated actuated control, as an arterial's signals run (see :func:`coordination_plans`).
+    """Coordinated actuated control, as an arterial's signals run (see `coordination_plans`).
 
     Each signal counts the cycle from its local zero. The coordinated phase is green at least until
     its split ends (the yield point) and rests in green while no other phase has a call; it yields to
@@ -585,7 +585,7 @@ class MaxPressureController(_Base):
 class HoldGroupController(_Base):
     """Holds one direction group's green at every signal for the whole episode (changing once, at the
     first decision, where another group starts green). Not a baseline: under it, that group's vehicles
-    never meet a red, which is how :func:`~signal_marl.evaluation.delay_floor` measures the delay no
+    never meet a red, which is how `delay_floor` measures the delay no
     signal timing can remove."""
 
     def __init__(self, group: str) -> None:
@@ -613,17 +613,17 @@ _CONTROLLERS: dict[str, type] = {
 BASELINES = tuple(_CONTROLLERS)
 """What ``--controller all`` evaluates: every baseline, in this order."""
 LOADED_CONTROLLERS = ("dqn", "clairvoyant")
-"""Names :func:`signal_marl.evaluation.resolve_controllers` builds from other modules: a trained
+"""Names `signal_marl.evaluation.resolve_controllers` builds from other modules: a trained
 checkpoint (`signal_marl.training`) and the clairvoyant bound (`signal_marl.experimental.planning`)."""
 
 
 def controller_names() -> list[str]:
-    """The baseline names :func:`make_controller` knows, in the order ``--controller all`` runs them."""
+    """The baseline names `make_controller` knows, in the order ``--controller all`` runs them."""
     return list(_CONTROLLERS)
 
 
 def make_controller(name: str) -> Controller:
-    """A fresh baseline by name (:func:`~signal_marl.specs.parse_controller`); ``coordinated-80s`` is
+    """A fresh baseline by name (`parse_controller`); ``coordinated-80s`` is
     ``coordinated`` on an 80 s cycle."""
     from signal_marl.specs import BaselineSpec, CoordinatedSpec, parse_controller
 

@@ -3,7 +3,7 @@
 ``evaluate(controllers, scenario, periods, seeds, out_dir)`` runs every (controller, period, seed) in
 worker processes (libsumo runs one simulation per process) and returns, and with ``out_dir`` writes:
 
-- ``summary.csv``: one row per run (see :data:`~signal_marl.results.SUMMARY_FIELDS`); ``summary.md``:
+- ``summary.csv``: one row per run (see `SUMMARY_FIELDS`); ``summary.md``:
   means with 95% confidence intervals across seeds, controller by period;
 - ``steps.csv``: per environment step and agent, the phase and the true queue (time-mean over the
   step) per direction group and per lane;
@@ -14,7 +14,7 @@ worker processes (libsumo runs one simulation per process) and returns, and with
   travel time, delay (time loss + insertion delay), waiting time and stops;
 - ``failures.csv``: runs that failed, with their seed and error (the others are kept);
 - ``evaluation.json``: what was asked (scenario, controllers, periods, seeds) and the versions of
-  the software that ran it (:func:`~signal_marl.versions.software_versions`).
+  the software that ran it (`software_versions`).
 """
 
 from __future__ import annotations
@@ -56,7 +56,7 @@ MAX_SEEDS = 100_000
 
 def parse_seeds(text: str) -> list[int]:
     """``"0-9"``, ``"3"``, ``"0,2,5-7"`` -> a sorted list of distinct non-negative seeds (at most
-    :data:`MAX_SEEDS`)."""
+    `MAX_SEEDS`)."""
     seeds: set[int] = set()
     for part in str(text).split(","):
         match = re.fullmatch(r"\s*(\d+)\s*(?:-\s*(\d+)\s*)?", part)
@@ -76,7 +76,7 @@ def parse_seeds(text: str) -> list[int]:
 
 
 def checked_seeds(seeds: str | Iterable[int]) -> list[int]:
-    """Seeds as text (:func:`parse_seeds`) or whole numbers >= 0 -> a sorted list of distinct seeds;
+    """Seeds as text (`parse_seeds`) or whole numbers >= 0 -> a sorted list of distinct seeds;
     anything else, or none at all, is refused."""
     if isinstance(seeds, str):
         chosen = parse_seeds(seeds)
@@ -126,7 +126,7 @@ def check_workers(workers: int | None) -> None:
 
 
 class PolicyController:
-    """Wraps a plain ``policy(observations, infos) -> actions`` callable as a :class:`Controller`."""
+    """Wraps a plain ``policy(observations, infos) -> actions`` callable as a `Controller`."""
 
     decision_s = None
     max_out = False
@@ -155,8 +155,8 @@ def resolve_controllers(
     """Controllers from names (``"all"``: the baselines; ``"dqn"``: the policy in ``checkpoint``,
     checked against ``scenario``; ``"clairvoyant"``: the rollout planner's bound, and its variants
     such as ``"clairvoyant-time-loss-sight-137.9m"`` or ``"clairvoyant-over-dqn"`` (planning over the
-    policy in ``checkpoint``), see :mod:`signal_marl.experimental.planning`), their specs
-    (:mod:`signal_marl.specs`), controller objects or plain policies."""
+    policy in ``checkpoint``), see `signal_marl.experimental.planning`), their specs
+    (`signal_marl.specs`), controller objects or plain policies."""
     items = (
         [controllers]
         if isinstance(controllers, str) or not isinstance(controllers, Sequence)
@@ -241,7 +241,7 @@ def _trained(name: str, checkpoint: Path | str | None, scenario: str | None) -> 
 
 
 def refuse_existing_results(out: Path) -> None:
-    """Raise :class:`ConfigurationError` if ``out`` holds an evaluation's result files or a floor
+    """Raise `ConfigurationError` if ``out`` holds an evaluation's result files or a floor
     already: results are never overwritten, and a stale floor would be drawn with new results."""
     existing = [name for name in (*RESULT_FILES, FLOOR_FILE) if (out / name).exists()]
     if existing:
@@ -251,7 +251,7 @@ def refuse_existing_results(out: Path) -> None:
 
 
 def check_output_folder(out: Path) -> None:
-    """Make ``out`` if it is missing; raise :class:`ConfigurationError` unless it is a folder this
+    """Make ``out`` if it is missing; raise `ConfigurationError` unless it is a folder this
     process can write, before any run (so that a long evaluation is not lost at its end)."""
     if out.exists() and not out.is_dir():
         raise ConfigurationError(f"{out} is a file, not a folder: choose a folder for the results")
@@ -284,7 +284,7 @@ def evaluate(
     """Run every (controller, period, seed); write the result files to ``out_dir`` if given.
 
     ``controllers`` is a name (``"actuated"``, ``"all"`` for every baseline), a
-    :class:`~signal_marl.controllers.Controller`, a ``policy(observations, infos)`` callable, or a list
+    `Controller`, a ``policy(observations, infos)`` callable, or a list
     of those; ``"dqn"`` is the policy trained into ``checkpoint``. Runs go to ``workers`` processes
     (default: one per core; ``0``: none, every run in this process); controllers that cannot be
     pickled run in this process. Workers start by importing the main module: a script calls this
@@ -347,7 +347,7 @@ def delay_floor(
     vehicle meets a red.
 
     Each period is run once per direction group with that group held green at every signal
-    (:class:`~signal_marl.controllers.HoldGroupController`, same seed, so the same vehicles); a
+    (`HoldGroupController`, same seed, so the same vehicles); a
     vehicle's floor is its lowest delay over those runs, the one where its own movement never turned
     red. What is left is car following on the approaches (slower drivers ahead, driver imperfection)
     and crossing the junction. Subtracting it from a controller's mean delay gives the delay the

@@ -1,9 +1,9 @@
 """``signal-marl reproduce``: train the paper's agent, evaluate it beside every baseline, write a report.
 
-Stages (each timed in the report): train with :func:`signal_marl.training.train` (or take
+Stages (each timed in the report): train with `signal_marl.training.train` (or take
 ``checkpoint``), evaluate ``dqn`` and every baseline on the three periods over seeds the agent
 never trained on, measure the no-signal delay floor on the same seeds
-(:func:`~signal_marl.evaluation.delay_floor`, ``OUT/evaluation/floor.csv``), draw the paper's figures,
+(`delay_floor`, ``OUT/evaluation/floor.csv``), draw the paper's figures,
 and write ``OUT/report.md``.
 
 ``baselines_from`` takes the baselines' runs and the floor from an earlier ``reproduce`` folder of
@@ -104,7 +104,7 @@ def training_network_note(scenario_id: str) -> str:
 
 
 def load_training() -> ModuleType:
-    """:mod:`signal_marl.training`, which needs the package's ``train`` extra (torch, torchrl, tyro)."""
+    """`signal_marl.training`, which needs the package's ``train`` extra (torch, torchrl, tyro)."""
     try:
         import signal_marl.training as training
     except ImportError as exc:
@@ -132,7 +132,7 @@ def reproduce(
     run's own; ``scenario``: the checkpoint's or the resumed run's own, else the reference one;
     ``baselines_from``: an earlier ``reproduce`` folder whose baselines and floor to take, see above;
     ``targets``: what the report checks the DQN's delay against, default the project's,
-    :func:`~signal_marl.targets.project_targets`)."""
+    `project_targets`)."""
     out = Path(out)
     if (out / "report.md").exists():
         raise ConfigurationError(f"{out} already holds a report; choose another folder or remove it")

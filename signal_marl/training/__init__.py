@@ -1,21 +1,21 @@
 """Training the paper's DQN agent with TorchRL (needs the package's ``train`` extra).
 
-The building blocks, one job per module, which :func:`train` and ``recipes/dqn.py`` compose:
+The building blocks, one job per module, which `train` and ``recipes/dqn.py`` compose:
 
-- :mod:`~signal_marl.training.config`: :class:`DQNConfig` (every setting, documented) and its presets;
-- :mod:`~signal_marl.training.environment`: the training environment of each collector worker;
-- :mod:`~signal_marl.training.model`: the shared Q-network, its greedy policy and exploration;
-- :mod:`~signal_marl.training.transitions`: collected steps -> one replay transition per decision;
-- :mod:`~signal_marl.training.learning`: the loss, the gradient step and the :class:`Learner`;
-- :mod:`~signal_marl.training.collector`: the collector and its workers;
-- :mod:`~signal_marl.training.logger` and :mod:`~signal_marl.training.curve`: the log and its figure;
-- :mod:`~signal_marl.training.checkpoint`: the checkpoint format (read with ``weights_only=True``);
-- :mod:`~signal_marl.training.seeds`: the seed scheme;
-- :mod:`~signal_marl.training.validation` and :mod:`~signal_marl.training.resume`: validation, resume;
-- :mod:`~signal_marl.training.stop`: stopping at a safe point on SIGINT / SIGTERM;
-- :mod:`~signal_marl.training.run`: a run in its folder, and :func:`train`;
-- :mod:`~signal_marl.training.command_line`: the command line (tyro);
-- :mod:`~signal_marl.training.controller`: a trained checkpoint as an evaluation controller.
+- `config`: `DQNConfig` (every setting, documented) and its presets;
+- `environment`: the training environment of each collector worker;
+- `model`: the shared Q-network, its greedy policy and exploration;
+- `transitions`: collected steps -> one replay transition per decision;
+- `learning`: the loss, the gradient step and the `Learner`;
+- `collector`: the collector and its workers;
+- `logger` and `curve`: the log and its figure;
+- `checkpoint`: the checkpoint format (read with ``weights_only=True``);
+- `seeds`: the seed scheme;
+- `validation` and `resume`: validation, resume;
+- `stop`: stopping at a safe point on SIGINT / SIGTERM;
+- `run`: a run in its folder, and `train`;
+- `command_line`: the command line (tyro);
+- `controller`: a trained checkpoint as an evaluation controller.
 """
 
 from signal_marl.training.checkpoint import (

@@ -2,9 +2,9 @@
 how it is read back.
 
 A checkpoint is a ``torch.save`` of a dict of tensors and plain containers, tagged with
-:data:`CHECKPOINT_FORMAT`, and is read with ``torch.load(weights_only=True)``: a file from a
+`CHECKPOINT_FORMAT`, and is read with ``torch.load(weights_only=True)``: a file from a
 stranger cannot run code. Every file is written atomically (a crash leaves the old one whole), and
-:func:`save_keeping_previous` keeps the file it replaces as ``NAME.prev.pt``, so that a checkpoint
+`save_keeping_previous` keeps the file it replaces as ``NAME.prev.pt``, so that a checkpoint
 damaged after it was written still leaves the one before it.
 """
 
@@ -34,13 +34,13 @@ def save_checkpoint(path: Path, payload: Mapping[str, Any]) -> None:
 
 
 def previous_path(path: Path) -> Path:
-    """Where :func:`save_keeping_previous` keeps the file ``path`` held before: ``NAME.prev.pt``."""
+    """Where `save_keeping_previous` keeps the file ``path`` held before: ``NAME.prev.pt``."""
     path = Path(path)
     return path.with_name(f"{path.stem}.prev{path.suffix}")
 
 
 def save_keeping_previous(path: Path, payload: Mapping[str, Any]) -> None:
-    """:func:`save_checkpoint`, keeping the file it replaces as :func:`previous_path`. At every moment
+    """`save_checkpoint`, keeping the file it replaces as `previous_path`. At every moment
     ``path`` holds a whole file (the old one, then the new one)."""
     path = Path(path)
     with atomic_path(path) as tmp:

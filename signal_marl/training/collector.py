@@ -30,7 +30,7 @@ def make_collector(
     the policy, replaced between two of its steps after each batch (TorchRL 0.16's default, opted
     into): a worker that does not take an update within TorchRL's timeout (60 s) no longer holds the
     learner for good, as with 0.15's default. The workers never see a Ctrl-C (the learner stops them);
-    an error in the block, when a worker has died, is the worker's death (:func:`check_collector_workers`)."""
+    an error in the block, when a worker has died, is the worker's death (`check_collector_workers`)."""
     count = config.collector_workers
     with contextlib.ExitStack() as cleanup:
         folder = cleanup.enter_context(

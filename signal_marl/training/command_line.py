@@ -1,6 +1,6 @@
 """The training's command line: ``--out DIR``, ``--resume``, ``--restart`` and one flag per field of
-:class:`~signal_marl.training.DQNConfig` (``--episodes 20 --compile False --hidden 64 64``), parsed
-by :mod:`tyro` from the dataclass itself, its field documentation as the help.
+`DQNConfig` (``--episodes 20 --compile False --hidden 64 64``), parsed
+by `tyro` from the dataclass itself, its field documentation as the help.
 
 The defaults are those of ``--preset`` (``default`` unless given), or with ``--resume`` the run's own
 configuration: a resumed run keeps it, and any other value given (but ``--episodes``) is refused.
@@ -112,7 +112,7 @@ def _exit(prog: str | None, error: Exception) -> None:
 
 
 def main(argv: Sequence[str] | None = None, prog: str | None = None) -> int:
-    """Train as the command line ``argv`` says (see :class:`TrainCommand`); print the checkpoint to
+    """Train as the command line ``argv`` says (see `TrainCommand`); print the checkpoint to
     evaluate. Exit status 0, 2 for bad input, 130 or 143 when stopped (the checkpoint saved)."""
     command = parse_command(argv, prog)
     with exit_on_error(prog):

@@ -1,7 +1,7 @@
-"""The training's one configuration, :class:`DQNConfig`, and its presets.
+"""The training's one configuration, `DQNConfig`, and its presets.
 
 Every field is documented below; the documentation is also the command line's help
-(``python recipes/dqn.py --help``), which :mod:`tyro` builds from this dataclass.
+(``python recipes/dqn.py --help``), which `tyro` builds from this dataclass.
 """
 
 from __future__ import annotations
@@ -58,10 +58,10 @@ class DQNConfig:
     """Double DQN's target: the online network chooses the next action, the target network values it."""
     dueling: bool = False
     """A dueling head: the state value plus the actions' advantages (see
-    :class:`~signal_marl.training.ScaledMLP`)."""
+    `ScaledMLP`)."""
     mirror: bool = False
     """Average the Q-values over the mirror images of each junction (each phase's two opposing
-    approaches swapped or not; see :func:`signal_marl.observation.mirror_symmetries`), so that
+    approaches swapped or not; see `signal_marl.observation.mirror_symmetries`), so that
     approaches alike are treated alike and each transition teaches every image of itself."""
     n_step: int = 1
     """Decisions summed into each TD target's reward before bootstrapping (1: one-step TD). Windows
@@ -71,7 +71,7 @@ class DQNConfig:
     over a 15 s change) instead of once per decision."""
     normalise: bool = False
     """Scale every observation entry to order one by fixed physical units (see
-    :func:`~signal_marl.training.observation_scale`)."""
+    `observation_scale`)."""
     reward_scale: float = 1.0
     """Factor on every reward before it enters the replay buffer (the log shows unscaled returns)."""
     loss_function: Literal["l1", "l2", "smooth_l1"] = "l2"
@@ -82,7 +82,7 @@ class DQNConfig:
     """Processes that collect (0: collect in this process, in turn with learning: slower, deterministic)."""
     seed: int = 0
     """The run's seed: torch's, and the base of the training episodes' demand seeds (see
-    :mod:`signal_marl.training.seeds`)."""
+    `signal_marl.training.seeds`)."""
     max_insertion_delay_s: int | None = 120
     """Drop a vehicle that waits so long to enter the network (``None``: never)."""
     demand: Literal["train", "train-hours"] = "train"
@@ -95,9 +95,9 @@ class DQNConfig:
     train_range_veh_h: tuple[float, float] | None = None
     """The ``"train"`` sampler's volume range per direction (``None``: the scenario's)."""
     reward: str = "paper"
-    """The reward, by its registered name (see :mod:`signal_marl.rewards`)."""
+    """The reward, by its registered name (see `signal_marl.rewards`)."""
     observation: str = "paper"
-    """The observation layout (see :mod:`signal_marl.observation`)."""
+    """The observation layout (see `signal_marl.observation`)."""
     action: Literal["keep-change", "phase"] = "keep-change"
     """``"keep-change"`` (the paper's) or ``"phase"`` (the agent names the next green phase)."""
     decision_s: int | None = None
@@ -116,7 +116,7 @@ class DQNConfig:
     validation_periods: tuple[str, ...] = ("all",)
     """The scenario's periods the validation runs (``("all",)``: every one)."""
     preset: Literal["paper", "default"] = "paper"
-    """The preset these settings started from (see :data:`PRESETS`)."""
+    """The preset these settings started from (see `PRESETS`)."""
 
     def __post_init__(self) -> None:
         for field in dataclasses.fields(self):  # lists (from Python or a checkpoint) held as tuples
@@ -213,11 +213,11 @@ PRESETS: dict[str, dict[str, object]] = {
         "validate_every": 25,
     },
 }
-"""Each preset's settings that differ from :class:`DQNConfig`'s defaults (the paper's)."""
+"""Each preset's settings that differ from `DQNConfig`'s defaults (the paper's)."""
 
 
 def make_config(preset: str = "default", **overrides: object) -> DQNConfig:
-    """The configuration of ``preset`` with ``overrides`` (fields of :class:`DQNConfig`; an unknown
+    """The configuration of ``preset`` with ``overrides`` (fields of `DQNConfig`; an unknown
     preset is refused by its check)."""
     return DQNConfig(**{**PRESETS.get(preset, {}), "preset": preset, **overrides})
 

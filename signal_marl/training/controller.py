@@ -16,7 +16,7 @@ from signal_marl.training.model import policy_from_checkpoint
 
 
 class DQNController:
-    """A trained checkpoint as a :class:`~signal_marl.controllers.Controller` (greedy, no exploration)."""
+    """A trained checkpoint as a `Controller` (greedy, no exploration)."""
 
     name = "dqn"
     program = "agent"
@@ -32,6 +32,7 @@ class DQNController:
         self._net = policy_from_checkpoint(payload)[0].module  # the weights read here serve every run
 
     def reset(self, context: ControllerContext) -> None:
+        """Refuse an episode whose agents, scenario or phases are not those the policy was trained on."""
         agents, scenario, num_phases = self._trained_on
         if agents != list(context.agents):
             raise ConfigurationError(
@@ -46,6 +47,7 @@ class DQNController:
         self._agents = list(context.agents)
 
     def act(self, observations: Mapping[str, np.ndarray], infos: Mapping[str, dict]) -> dict[str, int]:
+        """Each due agent's greedy action (with phase choice, among the phases its mask allows); the others keep."""
         with torch.no_grad():
             obs = torch.as_tensor(np.stack([observations[a] for a in self._agents]))
             values = self._net(obs)

@@ -1,4 +1,4 @@
-"""The learning side of a run: the DQN loss and its gradient step, and :class:`Learner`, which holds
+"""The learning side of a run: the DQN loss and its gradient step, and `Learner`, which holds
 what a checkpoint saves (policy, exploration, replay buffer, loss, optimiser, counters) and turns
 each collected batch into replay transitions and gradient steps."""
 
@@ -131,8 +131,8 @@ def new_counters() -> dict[str, Any]:
 class Learner:
     """The parts of a run that learn, and its counters: what a checkpoint holds.
 
-    Each collected batch goes to :meth:`observe` (its decisions into the replay buffer, exploration
-    annealed), then :meth:`learn` takes the gradient steps due (``updates_per_frame`` per frame once
+    Each collected batch goes to `observe` (its decisions into the replay buffer, exploration
+    annealed), then `learn` takes the gradient steps due (``updates_per_frame`` per frame once
     the buffer holds ``replay_start`` transitions)."""
 
     def __init__(
@@ -189,7 +189,7 @@ class Learner:
                 "counters": dict(self.counters)}  # fmt: skip
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
-        """Continue from a checkpoint's ``state`` (as :meth:`state_dict` gives it)."""
+        """Continue from a checkpoint's ``state`` (as `state_dict` gives it)."""
         self.loss.load_state_dict(state["loss"])
         self.optimiser.load_state_dict(state["optimiser"])
         self.exploration.load_state_dict(state["exploration"])

@@ -34,7 +34,7 @@ class TrainingLog:
         self.board = _tensorboard(Path(out), resumed_from)
 
     def write(self, row: dict[str, Any]) -> None:
-        """Append the row of one episode (:data:`LOG_FIELDS`)."""
+        """Append the row of one episode (`LOG_FIELDS`)."""
         with open(self.path, "a", newline="") as handle:
             csv.writer(handle).writerow([row[field] for field in LOG_FIELDS])
         if self.board is not None:
@@ -49,7 +49,7 @@ class TrainingLog:
 
 
 class EpisodeTracker:
-    """``tracker(batch)``: the statistics of the episodes a collected batch ends (:func:`episode_stats`),
+    """``tracker(batch)``: the statistics of the episodes a collected batch ends (`episode_stats`),
     following every trajectory under way across batches."""
 
     def __init__(self, reward_scale: float) -> None:

@@ -36,11 +36,11 @@ _BLOCK_SCALE = {
     "oldest_wait_s": 60.0,
     "cells": 3.0,
 }
-"""Divisor of each observation block (see :func:`~signal_marl.observation.observation_blocks`)."""
+"""Divisor of each observation block (see `observation_blocks`)."""
 
 
 def observation_scale(num_lanes: int, num_phases: int, kind: str = "paper") -> torch.Tensor:
-    """Per-entry divisor that brings every observation entry to order one (see :mod:`observation`)."""
+    """Per-entry divisor that brings every observation entry to order one (see `observation`)."""
     blocks = observation_blocks(num_phases, kind)
     scale = [[_BLOCK_SCALE[block.name]] * block_size(block, num_lanes) for block in blocks]
     return torch.tensor([entry for run in scale for entry in run])
@@ -55,7 +55,7 @@ class ScaledMLP(nn.Module):
     changing, is then learnt by every update, whichever action it took.
 
     ``symmetries`` (observation permutations, see
-    :func:`~signal_marl.observation.mirror_symmetries`): the Q-values are the mean over the
+    `mirror_symmetries`): the Q-values are the mean over the
     observation seen through each, so states that are mirror images of each other get the same
     values, and every transition teaches the network each of its mirror images.
     """
@@ -94,6 +94,7 @@ class ScaledMLP(nn.Module):
         )
 
     def forward(self, observation: torch.Tensor) -> torch.Tensor:
+        """The Q-values of the scaled observation (averaged over the symmetries, when there are some)."""
         scaled = observation / self.scale
         if self.symmetries is None:
             return self._q_values(scaled)
@@ -115,7 +116,7 @@ def build_policy(
     symmetries: Sequence[Sequence[int]] | None = None,
     num_actions: int = 2,
 ) -> TensorDictSequential:
-    """Q-network (see :class:`ScaledMLP`) followed by TorchRL's greedy ``QValueModule`` (masked by
+    """Q-network (see `ScaledMLP`) followed by TorchRL's greedy ``QValueModule`` (masked by
     the action mask); ``num_actions``: 2 (keep / change) or the phases (phase choice)."""
     q_net = TensorDictModule(
         ScaledMLP(obs_dim, hidden, scale, dueling, symmetries, num_actions),
@@ -145,7 +146,7 @@ def policy_from_checkpoint(payload: Mapping[str, Any]) -> TensorDictSequential:
 
 
 def make_policy(config: DQNConfig, shape: EnvShape) -> TensorDictSequential:
-    """The greedy policy :func:`build_policy` of ``config`` for environments of ``shape``."""
+    """The greedy policy `build_policy` of ``config`` for environments of ``shape``."""
     scale = (
         observation_scale(shape.num_lanes, shape.num_phases, config.observation) if config.normalise else None
     )

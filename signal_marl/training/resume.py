@@ -83,7 +83,7 @@ def _ways_out(out: Path) -> str:
 
 
 def refuse_existing_run(out: Path) -> None:
-    """Raise :class:`~signal_marl.ConfigurationError` if ``out`` holds a training run: a new run never
+    """Raise `ConfigurationError` if ``out`` holds a training run: a new run never
     overwrites one."""
     if (Path(out) / CHECKPOINT).exists():
         run_config(out)  # an unreadable one is refused with the way out, not sent to --resume
@@ -94,7 +94,7 @@ def refuse_existing_run(out: Path) -> None:
 
 
 def remove_run(out: Path) -> None:
-    """Remove the files of the run in ``out`` (:data:`RUN_FILES` and its TensorBoard logs), to start over."""
+    """Remove the files of the run in ``out`` (`RUN_FILES` and its TensorBoard logs), to start over."""
     for name in RUN_FILES:
         (Path(out) / name).unlink(missing_ok=True)
     shutil.rmtree(Path(out) / "tensorboard", ignore_errors=True)
@@ -102,7 +102,7 @@ def remove_run(out: Path) -> None:
 
 def check_resume(out: Path, settings: dict[str, Any]) -> DQNConfig:
     """The configuration of the training run in ``out`` to resume, refusing ``settings`` (fields of
-    :class:`DQNConfig`) that differ from it: a resumed run keeps its configuration, only ``episodes``
+    `DQNConfig`) that differ from it: a resumed run keeps its configuration, only ``episodes``
     may change."""
     run = run_config(out)
     if run is None:
@@ -125,7 +125,7 @@ def _as_stored(value: object) -> object:
 
 
 def run_seeds(config: DQNConfig, resume: Path | None = None) -> set[int]:
-    """:func:`~signal_marl.training.seeds.seeds_used` by a run of ``config`` until it has
+    """`seeds_used` by a run of ``config`` until it has
     ``config.episodes`` episodes: from the start, or resuming the run in the folder ``resume`` (with
     its own configuration but the episodes)."""
     if resume is None:

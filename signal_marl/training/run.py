@@ -1,6 +1,6 @@
-"""A training run in its folder, and :func:`train`, which builds one from a configuration and runs
+"""A training run in its folder, and `train`, which builds one from a configuration and runs
 its loop: collect, learn, sync the collector's weights, log the episodes that ended, validate and
-checkpoint, until it has its episodes or a stop is requested (see :mod:`~signal_marl.training.stop`).
+checkpoint, until it has its episodes or a stop is requested (see `stop`).
 
 ``recipes/dqn.py`` composes the same parts, block by block, as a TorchRL recipe does.
 """
@@ -42,7 +42,7 @@ def seed_learner(config: DQNConfig) -> None:
 
 
 def build_learner(config: DQNConfig, shape: EnvShape) -> Learner:
-    """The :class:`~signal_marl.training.learning.Learner` of ``config``: the shared Q-network, its
+    """The `Learner` of ``config``: the shared Q-network, its
     epsilon-greedy exploration, a uniform replay buffer, DQN's loss with hard target updates, fused
     Adam and the (compiled) gradient step. The parts are built in the order ``recipes/dqn.py``
     builds them, so the same seed gives the same weights."""
@@ -59,8 +59,8 @@ class TrainingRun:
     """A run in its folder ``out``: its learner, its log and its checkpoints; ``state`` (a checkpoint's)
     continues an earlier run, weights, optimiser, exploration, counters and replay buffer.
 
-    Open it (``with run:``) around the loop; after each collected batch, :meth:`sync` and
-    :meth:`end_episodes`; when the loop ends, :meth:`finish`. ``stop`` is polled at the safe points:
+    Open it (``with run:``) around the loop; after each collected batch, `sync` and
+    `end_episodes`; when the loop ends, `finish`. ``stop`` is polled at the safe points:
     after each batch and each validation."""
 
     def __init__(
@@ -150,7 +150,7 @@ class TrainingRun:
     def finish(self) -> Path:
         """Save the last checkpoint and draw the training curve; return the checkpoint to evaluate
         (``best.pt`` when validating, else the last). A stopped run saves, says how to continue and
-        ends as its stop signal does (:meth:`~signal_marl.training.StopRequests.raise_stop`)."""
+        ends as its stop signal does (`raise_stop`)."""
         self.close()
         if self.stop.requested or self.counters["episodes"] % self.config.checkpoint_every:
             self.save()  # else the last episode's periodic save holds this
@@ -162,7 +162,7 @@ class TrainingRun:
         return finished_checkpoint(self.out)
 
     def close(self) -> None:
-        """Close the log and the progress bar (:meth:`finish` does)."""
+        """Close the log and the progress bar (`finish` does)."""
         self.bar.close()
         self.log.close()
 

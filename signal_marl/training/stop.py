@@ -19,7 +19,7 @@ STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 
 class StopRequests:
-    """While open (``with StopRequests() as stop:``), SIGINT and SIGTERM set :attr:`signum` instead
+    """While open (``with StopRequests() as stop:``), SIGINT and SIGTERM set `signum` instead
     of raising; the handlers before are restored on the way out. Outside the main thread (where
     Python takes no signal handler) it only ever reports no stop."""
 

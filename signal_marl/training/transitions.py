@@ -2,7 +2,7 @@
 
 The environment steps whenever any agent is due; an agent's decision runs from the step where it
 decided to the one where it is due again (or the episode ends), and may cross the end of a
-collected batch. :class:`DecisionAssembler` turns each collected batch into the transitions it
+collected batch. `DecisionAssembler` turns each collected batch into the transitions it
 completes, with their rewards scaled, their discount exponents set and their n-step returns.
 """
 
@@ -40,7 +40,7 @@ def decision_transitions(batch: TensorDictBase) -> list[TensorDictBase]:
     agent's transition runs from the step where it decided to the one where it is due again, or
     where the episode ends: the rewards and ``steps_to_next_obs`` of those steps add up, and the next
     state is the last one's. A decision whose transition runs past the batch's end is left out
-    (:func:`stitched_decisions` carries it over to the trajectory's next batch).
+    (`stitched_decisions` carries it over to the trajectory's next batch).
 
     Returns one TensorDict per agent, its decisions in time order, each with a group of one agent
     (the agents share one network), without the ``due`` keys. With one agent every step is a
@@ -77,7 +77,7 @@ def batch_decisions(
     rewards scaled and its discount exponents set (in ``batch`` too, which the episode statistics
     read), only what the loss reads (faster sampling) and the flags that delimit each agent's
     decisions kept; a decision still open at the batch's end is completed by its trajectory's next
-    batch (:func:`stitched_decisions`)."""
+    batch (`stitched_decisions`)."""
     if config.reward_scale != 1.0:
         batch["next", GROUP, "reward"] = batch["next", GROUP, "reward"] * config.reward_scale
     batch["next", GROUP, "steps_to_next_obs"] = discount_steps(batch["next", GROUP, "duration_s"], config)
@@ -88,7 +88,7 @@ def batch_decisions(
 def stitched_decisions(
     batch: TensorDictBase, trajectory: torch.Tensor, open_tails: dict[int, TensorDictBase]
 ) -> list[TensorDictBase]:
-    """:func:`decision_transitions` of a collected batch (``trajectory``: its frames' trajectory
+    """`decision_transitions` of a collected batch (``trajectory``: its frames' trajectory
     ids), after the decisions its trajectory left open at the end of its previous batch, which
     ``open_tails`` holds by trajectory id. The decisions still open at this batch's end go into
     ``open_tails`` in turn, so that every decision is taken once, whichever worker's batch comes next."""
@@ -102,7 +102,7 @@ def stitched_decisions(
 def open_decisions(batch: TensorDictBase) -> TensorDictBase:
     """The frames of ``batch`` from its first decision still open at its end (the agent is not due
     again before the batch ends, and the episode goes on), to put before the same trajectory's next
-    batch. Only the open decisions keep their ``due`` flag, so that :func:`decision_transitions`
+    batch. Only the open decisions keep their ``due`` flag, so that `decision_transitions`
     takes every other decision once. Empty when every decision in ``batch`` is closed (always with
     one agent)."""
     decided, ends = _decisions_and_ends(batch)
@@ -162,7 +162,7 @@ def n_step_returns(batch: TensorDictBase, n: int, gamma: float) -> TensorDictBas
 
 class DecisionAssembler:
     """``assembler(batch)``: the replay transitions a collected (flat) batch completes, n-step
-    returns and all (:func:`batch_decisions`, :func:`n_step_returns`); the decisions it leaves
+    returns and all (`batch_decisions`, `n_step_returns`); the decisions it leaves
     open are kept by trajectory and completed by that trajectory's next batch."""
 
     def __init__(self, config: DQNConfig) -> None:
