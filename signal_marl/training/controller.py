@@ -47,7 +47,8 @@ class DQNController:
         self._agents = list(context.agents)
 
     def act(self, observations: Mapping[str, np.ndarray], infos: Mapping[str, dict]) -> dict[str, int]:
-        """Each due agent's greedy action (with phase choice, among the phases its mask allows); the others keep."""
+        """Each due agent's greedy action (with phase choice, among the phases its mask allows); the
+        others keep."""
         with torch.no_grad():
             obs = torch.as_tensor(np.stack([observations[a] for a in self._agents]))
             values = self._net(obs)
