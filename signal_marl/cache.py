@@ -79,13 +79,19 @@ def write_by_content(folder: Path, stem: str, suffix: str, text: str) -> Path:
     """
     data = text.encode()
     path = Path(folder) / f"{stem}-{hashlib.sha256(data).hexdigest()[:16]}{suffix}"
+    write_checked(path, data, "does not hold the content its name records")
+    return path
+
+
+def write_checked(path: Path, data: bytes, problem: str) -> None:
+    """Make ``path`` hold ``data``: nothing to do if it does; written whole (`atomic_path`) if it is
+    missing; rewritten, with a warning naming it and ``problem``, if its bytes differ."""
     with contextlib.suppress(FileNotFoundError):
         if path.read_bytes() == data:
-            return path
-        warn_rebuilt(path, "does not hold the content its name records")
+            return
+        warn_rebuilt(path, problem)
     with atomic_path(path) as tmp:
         tmp.write_bytes(data)
-    return path
 
 
 def warn_rebuilt(path: Path, problem: str) -> None:

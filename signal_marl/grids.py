@@ -19,7 +19,7 @@ from dataclasses import dataclass
 from itertools import pairwise
 from pathlib import Path
 
-from signal_marl.cache import atomic_write_text, cache_dir
+from signal_marl.cache import cache_dir, write_checked
 from signal_marl.demand import Route
 from signal_marl.errors import ConfigurationError
 from signal_marl.registry import Scenario
@@ -170,13 +170,12 @@ def _split(total: float, parts: int) -> list[float]:
 
 def _write_sources(name: str, texts: dict[str, str]) -> Path:
     """Write ``texts`` (file name -> content) into a cache folder named by their content, rewriting any
-    file there whose content differs (a corrupted or half-written one); return the folder."""
+    file there whose content differs (a corrupted or half-written one, with a warning); return the
+    folder."""
     digest = hashlib.sha256("".join(f"{k}\0{v}\0" for k, v in sorted(texts.items())).encode())
     folder = cache_dir() / "generated" / f"{name}-{digest.hexdigest()[:16]}"
     for file_name, text in texts.items():
-        path = folder / file_name
-        if not path.is_file() or path.read_text() != text:
-            atomic_write_text(path, text)
+        write_checked(folder / file_name, text.encode(), "does not hold the source generated for it")
     return folder
 
 

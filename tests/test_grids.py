@@ -90,7 +90,8 @@ def test_a_corrupted_generated_source_is_rewritten(forget_generated, tmp_path, m
     good = nodes.read_text()
     nodes.write_text(good[:40])
     signal_marl.unregister("arterial-2-v0")
-    assert Path(signal_marl.spec("arterial-2-v0").network) == folder
+    with pytest.warns(UserWarning, match="arterial_2.nod.xml does not hold the source generated for it"):
+        assert Path(signal_marl.spec("arterial-2-v0").network) == folder
     assert nodes.read_text() == good
 
 
