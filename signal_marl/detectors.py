@@ -259,6 +259,9 @@ class SensorBank:
         self._presence_each_second = [(i, f"pres_{lane}") for i, lane in enumerate(self.lanes)
                                       if diagnosed or f"pres_{lane}" in faulted]  # fmt: skip
         self._presence_read = [0] * len(self.lanes)  # what those presence detectors read now
+        self._presence_sampled = [False] * len(self.lanes)  # whether lane i's is among them
+        for i, _ in self._presence_each_second:
+            self._presence_sampled[i] = True
         if self._diagnostics is not None:
             self._diagnostics.reset()
         self._spurious = 0  # spurious advance passages so far (each counted in under its own id)
@@ -486,13 +489,12 @@ class SensorBank:
             return np.array(
                 [self._vehicles_within(p, 0.0, p.presence_m) for p in self.placements[lanes]], dtype=float
             )
-        count = self._sim.api.lanearea.getLastStepVehicleNumber
-        read = np.array([count(f"pres_{lane}") for lane in self.lanes[lanes]], dtype=float)
-        first = lanes.start
-        for i, _ in self._presence_each_second:
-            if first <= i < lanes.stop:
-                read[i - first] = self._presence_read[i]
-        return read
+        count, sampled = self._sim.api.lanearea.getLastStepVehicleNumber, self._presence_sampled
+        return np.array(
+            [self._presence_read[i] if sampled[i] else count(f"pres_{self.lanes[i]}")
+             for i in range(len(self.lanes))[lanes]],
+            dtype=float,
+        )  # fmt: skip
 
     def _cells(self, lanes: slice) -> np.ndarray:
         if self.mode == "oracle":  # each vehicle in the zone its front is on
