@@ -29,7 +29,7 @@ def unchecked() -> contextlib.ExitStack:
     present = lambda path: None if path.is_file() else "is missing"  # noqa: E731
     stack = contextlib.ExitStack()
     stack.enter_context(mock.patch("signal_marl.network.cached_problem", present))
-    stack.enter_context(mock.patch("signal_marl.detectors.write_by_content", trusting_write_by_content))
+    stack.enter_context(mock.patch("signal_marl.detector_layout.write_by_content", trusting_write_by_content))
     stack.enter_context(mock.patch("signal_marl.simulation._stderr_to", lambda _: contextlib.nullcontext()))
     return stack
 
